@@ -1,0 +1,140 @@
+"""Small SE(3) / SO(3) helpers on plain numpy arrays, and conversion to and from ``gtsam.Pose3``.
+
+Frame legend (used across the package):
+    a_T_b   pose of frame b in frame a, a (4, 4) homogeneous matrix or ``gtsam.Pose3``;
+            maps points from b to a: ``p_a = a_T_b @ [p_b; 1]``; chains as ``a_T_b @ b_T_c = a_T_c``.
+    a_R_b   its (3, 3) rotation, a_t_b its (3,) translation in metres.
+    Tangent vectors follow GTSAM: ``[omega (3, rad); v (3, m)]``, rotation first, right perturbation
+    ``T * Exp(xi)``.
+
+Everything here is pure numpy (no gtsam state), so it can be used in worker processes and tests.
+"""
+
+from __future__ import annotations
+
+from typing import Iterable, Sequence, Union
+
+import gtsam
+import numpy as np
+
+PoseLike = Union[gtsam.Pose3, np.ndarray]
+PoseSequence = Union[Sequence[gtsam.Pose3], np.ndarray]
+
+
+def skew(w: np.ndarray) -> np.ndarray:
+    """Skew-symmetric (3, 3) matrix ``[w]x`` of a (3,) vector, so that ``[w]x @ u == cross(w, u)``."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def so3_exp(w: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of the rotation vector ``w`` (3,) [rad] (Rodrigues)."""
+    w = np.asarray(w, dtype=float)
+    theta = float(np.linalg.norm(w))
+    K = skew(w)
+    if theta < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + (np.sin(theta) / theta) * K + ((1.0 - np.cos(theta)) / theta**2) * K @ K
+
+
+def so3_log(R: np.ndarray) -> np.ndarray:
+    """Rotation vector (3,) [rad], norm in [0, pi], of a rotation matrix ``R`` (3, 3)."""
+    return np.asarray(gtsam.Rot3.Logmap(gtsam.Rot3(np.asarray(R, dtype=float))), dtype=float)
+
+
+def se3(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Homogeneous (4, 4) matrix from a rotation (3, 3) and a translation (3,) [m]."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return T
+
+
+def se3_inv(T: np.ndarray) -> np.ndarray:
+    """Inverse of a homogeneous (4, 4) matrix, or of a stack (N, 4, 4)."""
+    T = np.asarray(T, dtype=float)
+    R = T[..., :3, :3]
+    t = T[..., :3, 3]
+    Rt = np.swapaxes(R, -1, -2)
+    out = np.zeros_like(T)
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, t)
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """Uniformly distributed (Haar) random rotation matrix (3, 3)."""
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    return quat_xyzw_to_matrix(q)
+
+
+def random_unit_vector(rng: np.random.Generator) -> np.ndarray:
+    """Uniformly distributed direction on the unit sphere, shape (3,)."""
+    v = rng.normal(size=3)
+    return v / np.linalg.norm(v)
+
+
+def quat_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of a unit quaternion given as ``[qx, qy, qz, qw]``."""
+    x, y, z, w = np.asarray(q, dtype=float) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion ``[qx, qy, qz, qw]`` (qw >= 0) of a rotation matrix (3, 3)."""
+    q = gtsam.Rot3(np.asarray(R, dtype=float)).toQuaternion()
+    out = np.array([q.x(), q.y(), q.z(), q.w()])
+    return -out if out[3] < 0 else out
+
+
+def to_matrix(pose: PoseLike) -> np.ndarray:
+    """A (4, 4) float array from a ``gtsam.Pose3`` or a (4, 4) array-like (copied, never aliased)."""
+    if isinstance(pose, gtsam.Pose3):
+        return np.array(pose.matrix(), dtype=float)
+    return np.array(pose, dtype=float, copy=True)
+
+
+def to_matrices(poses: Union[PoseSequence, Iterable[PoseLike]]) -> np.ndarray:
+    """A new (N, 4, 4) float array from a sequence of ``gtsam.Pose3`` or (4, 4) arrays, or an (N, 4, 4) array.
+
+    The result is always a copy: callers' data is never modified through it. Shapes are not validated
+    here; see :mod:`gtsam_handeye.validation` for checked conversion with user-facing errors.
+    """
+    if isinstance(poses, np.ndarray):
+        return np.array(poses, dtype=float, copy=True)
+    return np.array([to_matrix(p) for p in poses], dtype=float)
+
+
+def to_pose3(T: PoseLike) -> gtsam.Pose3:
+    """A ``gtsam.Pose3`` from a (4, 4) array (its rotation block must be orthonormal) or a Pose3."""
+    if isinstance(T, gtsam.Pose3):
+        return gtsam.Pose3(T)
+    T = np.asarray(T, dtype=float)
+    return gtsam.Pose3(gtsam.Rot3(T[:3, :3]), T[:3, 3].copy())
+
+
+def to_pose3_list(Ts: np.ndarray) -> list[gtsam.Pose3]:
+    """A list of ``gtsam.Pose3`` from an (N, 4, 4) array."""
+    return [to_pose3(T) for T in Ts]
+
+
+def rotation_angle(R: np.ndarray) -> float:
+    """Rotation angle [rad] in [0, pi] of a rotation matrix (3, 3), computed stably via the log map."""
+    return float(np.linalg.norm(so3_log(R)))
+
+
+def pose_difference(estimate: PoseLike, truth: PoseLike) -> tuple[float, float]:
+    """Rotation angle [rad] and translation distance [m] between two poses of the same frame.
+
+    Returns ``(angle(R_est^T R_true), |t_est - t_true|)``: the parameter error used in the paper's
+    Figs. 3 and 4 (orientation and position error of an estimated transformation).
+    """
+    Te, Tt = to_matrix(estimate), to_matrix(truth)
+    return rotation_angle(Te[:3, :3].T @ Tt[:3, :3]), float(np.linalg.norm(Te[:3, 3] - Tt[:3, 3]))

@@ -1,0 +1,318 @@
+"""The paper's error metric on SE(3) as pure residual functions with analytic Jacobians.
+
+Frame legend (Strobl & Hirzinger 2006, Sec. II; DESIGN.md):
+    base    S_B, robot base                 tcp     S_T, tool centre point / flange ("hand")
+    cam     S_C, camera ("eye")             target  S_0, calibration object / world
+    a_T_b   pose of frame b in frame a (4, 4), metres; p_a = a_T_b @ p_b; a_T_b @ b_T_c = a_T_c.
+
+The model predicts the robot reading and compares it with the measured one (Sec. III):
+
+    AX=ZB, station i:  predicted  base_T~tcp = base_T_target @ target_T_cam[i] @ inv(tcp_T_cam)
+    AX=XB, motion i-j: predicted  tcp_i_T~tcp_j = tcp_T_cam @ cam_i_T_cam_j @ inv(tcp_T_cam)
+
+For predicted P = (R~, t~) and measured M = (R^, t^):
+
+    theta  = |Log(R~^T R^)|                                   rotation error [rad]        (Sec. III-A)
+    a      = R~^T (t^ - t~)      |a| = |t^ - t~|              translation residual in S_B
+    b      = R~ (t'^ - t'~)      |b| = |t'^ - t'~|, t' = -R^T t, the residual in S_T   (Sec. III-B)
+    O_tra  = (|a| + |b|) / 2                                  translation error [m]
+
+Residual vector (9,), rotation first, so that with per-row sigmas ``[s_rot]*3 + [s_tra]*6``
+
+    r = [Log(R~^T R^) (3); w_a a (3); w_b b (3)],  w_a = sqrt(s/(4|a|)),  w_b = sqrt(s/(4|b|)),  s = |a|+|b|
+
+has ``|r_rot|^2 = theta^2`` and ``|r_tra|^2 = w_a^2|a|^2 + w_b^2|b|^2 = s^2/4 = O_tra^2`` *exactly*, so a
+factor's whitened squared norm is the paper's ``O_i = theta^2/s_rot^2 + O_tra^2/s_tra^2``. The weights
+are functions of the pose (their derivatives are part of the Jacobian), so the least-squares gradient
+``J^T r`` is the exact gradient of ``O_i / 2`` and Gauss-Newton / Levenberg-Marquardt converge to the exact
+minimum of the paper's cost. ``metric="rms"`` gives the smooth alternative ``w_a = w_b = 1/sqrt(2)``
+(``(|a|^2 + |b|^2)/2``, the mean of squares, *not* the paper's metric), useful as a warm start.
+
+Jacobians are with respect to GTSAM's right perturbation ``T * Exp(xi)``, ``xi = [omega; v]`` of each
+argument, shape (9, 6) per residual.
+
+Every function is vectorised: measurements may be one pose (4, 4) or a stack (N, 4, 4); the residuals
+then have shape (N, 9) and each Jacobian (N, 9, 6). The unknowns (hand-eye, robot-world) are single
+poses (4, 4), shared by all N residuals.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+
+RESIDUAL_DIM = 9
+METRICS = ("paper", "rms")
+
+_I3 = np.eye(3)
+_SQRT_HALF = float(np.sqrt(0.5))
+# Below this length [m] a translation residual counts as zero (guards 0/0 in the weights).
+_TINY = 1e-15
+
+
+def _stack(T: np.ndarray) -> np.ndarray:
+    T = np.asarray(T, dtype=float)
+    return T[None] if T.ndim == 2 else T
+
+
+def _inv(T: np.ndarray) -> np.ndarray:
+    """Inverse of a (..., 4, 4) rigid transform."""
+    R = np.swapaxes(T[..., :3, :3], -1, -2)
+    out = np.zeros(T.shape)
+    out[..., :3, :3] = R
+    out[..., :3, 3] = -(R @ T[..., :3, 3, None])[..., 0]
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def _skew(w: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) skew matrices of (..., 3) vectors."""
+    K = np.zeros(w.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
+    return K
+
+
+def _adjoint(T: np.ndarray) -> np.ndarray:
+    """GTSAM's Pose3 adjoint (..., 6, 6) for tangent order [omega; v]: [[R, 0], [t^ R, R]]."""
+    R = T[..., :3, :3]
+    A = np.zeros(T.shape[:-2] + (6, 6))
+    A[..., :3, :3] = R
+    A[..., 3:, 3:] = R
+    A[..., 3:, :3] = _skew(T[..., :3, 3]) @ R
+    return A
+
+
+def _so3_log_and_left_inverse_jacobian(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation vectors phi (N, 3), norm in [0, pi], of R (N, 3, 3) and Jl^-1(phi) (N, 3, 3).
+
+    ``Log(Exp(d) R) ~= phi + Jl^-1(phi) d`` for small d.
+    """
+    cos_theta = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) * 0.5, -1.0, 1.0)
+    theta = np.arccos(cos_theta)
+    w = np.stack((R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]), axis=1)
+    small = theta < 1e-4
+    near_pi = np.pi - theta < 1e-3
+    regular = ~(small | near_pi)
+    sin_theta = np.sin(theta)
+    scale = np.empty_like(theta)
+    scale[small] = 0.5 * (1.0 + theta[small] ** 2 / 6.0)
+    scale[~small] = theta[~small] / (2.0 * np.where(near_pi[~small], 1.0, sin_theta[~small]))
+    phi = w * scale[:, None]
+    for n in np.flatnonzero(near_pi):
+        # The antisymmetric part vanishes at pi: take the axis from the symmetric part.
+        B = 0.5 * (R[n] + R[n].T) + 0.5 * (1.0 - cos_theta[n]) * _I3
+        k = int(np.argmax(np.diag(B)))
+        axis = B[:, k] / np.linalg.norm(B[:, k])
+        phi[n] = theta[n] * (axis if axis @ w[n] >= 0 else -axis)
+    c = np.full_like(theta, 1.0 / 12.0)
+    c[small] += theta[small] ** 2 / 720.0
+    c[regular] = 1.0 / theta[regular] ** 2 - (1.0 + cos_theta[regular]) / (2.0 * theta[regular] * sin_theta[regular])
+    c[near_pi] = 1.0 / theta[near_pi] ** 2
+    K = _skew(phi)
+    return phi, _I3 - 0.5 * K + c[:, None, None] * (K @ K)
+
+
+def metric_residual(
+    base_T_tcp_predicted: np.ndarray,
+    base_T_tcp_measured: np.ndarray,
+    jacobian: bool = False,
+    metric: str = "paper",
+) -> tuple[np.ndarray, Optional[np.ndarray]]:
+    """The paper's residual between predicted and measured poses of the same frame.
+
+    Written for the robot reading ``base_T_tcp`` (AX=ZB); it is the same function for a tcp motion
+    ``tcp_i_T_tcp_j`` (AX=XB), with "base" then meaning the tcp frame at station i.
+
+    Args:
+        base_T_tcp_predicted: P (N, 4, 4) or (4, 4), the model's prediction [m].
+        base_T_tcp_measured: M, same shape, the measurement [m].
+        jacobian: also return d r / d xi_P for P <- P * Exp(xi_P).
+        metric: "paper" (exact O_tra, the default) or "rms" (smooth mean of squares; not the paper's).
+
+    Returns:
+        ``(r, J)``: r (N, 9) = [rotation vector (rad); weighted translation residuals (m)];
+        J (N, 9, 6) or None. Shapes lose the leading N when the inputs were single (4, 4) poses.
+    """
+    single = np.ndim(base_T_tcp_predicted) == 2
+    P, M = _stack(base_T_tcp_predicted), _stack(base_T_tcp_measured)
+    RP, tP, RM, tM = P[:, :3, :3], P[:, :3, 3], M[:, :3, :3], M[:, :3, 3]
+    RPt = np.swapaxes(RP, 1, 2)
+    phi, Jl_inv = _so3_log_and_left_inverse_jacobian(RPt @ RM)  # rotation of E = inv(P) @ M
+    a = (RPt @ (tM - tP)[:, :, None])[:, :, 0]  # translation of E: |a| = |t^ - t~|
+    u = (np.swapaxes(RM, 1, 2) @ tM[:, :, None])[:, :, 0]  # -t'^: the base origin seen from measured tcp
+    b = tP - (RP @ u[:, :, None])[:, :, 0]  # translation of G = P @ inv(M): R~ (t'^ - t'~)
+    n = len(P)
+    if metric == "rms":
+        wa = wb = np.full(n, _SQRT_HALF)
+    elif metric == "paper":
+        na = np.maximum(np.sqrt(np.einsum("ni,ni->n", a, a)), _TINY)
+        nb = np.maximum(np.sqrt(np.einsum("ni,ni->n", b, b)), _TINY)
+        wa, wb = 0.5 * np.sqrt(1.0 + nb / na), 0.5 * np.sqrt(1.0 + na / nb)
+    else:
+        raise ValueError(f"metric must be one of {METRICS}, got {metric!r}")
+    r = np.concatenate((phi, wa[:, None] * a, wb[:, None] * b), axis=1)
+    if not jacobian:
+        return (r[0], None) if single else (r, None)
+
+    # Derivatives of phi, a, b with respect to xi_P = [dw; dv]:
+    #   phi: -Jl^-1(phi) dw;   a: [a]x dw - dv;   b: R~ ([u]x dw + dv).
+    Da = np.zeros((n, 3, 6))
+    Da[:, :, :3] = _skew(a)
+    Da[:, :, 3:] = -_I3
+    Db = np.empty((n, 3, 6))
+    Db[:, :, :3] = RP @ _skew(u)
+    Db[:, :, 3:] = RP
+    J = np.zeros((n, RESIDUAL_DIM, 6))
+    J[:, :3, :3] = -Jl_inv
+    J[:, 3:6] = wa[:, None, None] * Da
+    J[:, 6:9] = wb[:, None, None] * Db
+    if metric == "paper":
+        # Weights' own derivatives: w_a = sqrt(1 + nb/na)/2  =>  dw_a = d(nb/na) / (8 w_a).
+        live = (na > _TINY) & (nb > _TINY)
+        dna = np.einsum("ni,nij->nj", a / na[:, None], Da)
+        dnb = np.einsum("ni,nij->nj", b / nb[:, None], Db)
+        dwa = (dnb / na[:, None] - (nb / na**2)[:, None] * dna) / (8.0 * wa[:, None])
+        dwb = (dna / nb[:, None] - (na / nb**2)[:, None] * dnb) / (8.0 * wb[:, None])
+        J[:, 3:6] += live[:, None, None] * a[:, :, None] * dwa[:, None, :]
+        J[:, 6:9] += live[:, None, None] * b[:, :, None] * dwb[:, None, :]
+    return (r[0], J[0]) if single else (r, J)
+
+
+def metric_errors(base_T_tcp_predicted: np.ndarray, base_T_tcp_measured: np.ndarray) -> np.ndarray:
+    """The paper's two error metrics between predicted and measured poses.
+
+    Args:
+        base_T_tcp_predicted: P (N, 4, 4) or (4, 4) [m].
+        base_T_tcp_measured: M, same shape [m].
+
+    Returns:
+        (N, 2) array (or (2,) for single poses) of ``[theta (rad), O_tra (m)]``.
+    """
+    single = np.ndim(base_T_tcp_predicted) == 2
+    P, M = _stack(base_T_tcp_predicted), _stack(base_T_tcp_measured)
+    E, G = _inv(P) @ M, P @ _inv(M)
+    RE = E[:, :3, :3]
+    cos_theta = (np.trace(RE, axis1=1, axis2=2) - 1.0) * 0.5
+    sin_theta = 0.5 * np.linalg.norm(
+        np.stack((RE[:, 2, 1] - RE[:, 1, 2], RE[:, 0, 2] - RE[:, 2, 0], RE[:, 1, 0] - RE[:, 0, 1]), axis=1), axis=1
+    )
+    theta = np.arctan2(sin_theta, cos_theta)
+    o_tra = 0.5 * (np.linalg.norm(E[:, :3, 3], axis=1) + np.linalg.norm(G[:, :3, 3], axis=1))
+    out = np.stack((theta, o_tra), axis=1)
+    return out[0] if single else out
+
+
+# --------------------------------------------------------------------------------------------------
+# AX=ZB: stations.
+
+
+def predict_base_T_tcp(tcp_T_cam: np.ndarray, base_T_target: np.ndarray, target_T_cam: np.ndarray) -> np.ndarray:
+    """Predicted robot readings ``base_T_target @ target_T_cam @ inv(tcp_T_cam)``, (4, 4) or (N, 4, 4).
+
+    Eye-to-hand uses the same function with (tcp_T_target, base_T_cam, cam_T_target).
+    """
+    return base_T_target @ np.asarray(target_T_cam, dtype=float) @ _inv(np.asarray(tcp_T_cam, dtype=float))
+
+
+def station_residual(
+    tcp_T_cam: np.ndarray,
+    base_T_target: np.ndarray,
+    target_T_cam: np.ndarray,
+    base_T_tcp: np.ndarray,
+    jacobians: bool = False,
+    metric: str = "paper",
+) -> tuple[np.ndarray, Optional[list[np.ndarray]]]:
+    """Residuals of AX=ZB stations: measured ``base_T_tcp`` against the loop through the camera.
+
+    Eye-in-hand loop ``base_T_tcp @ tcp_T_cam = base_T_target @ target_T_cam``. For eye-to-hand pass
+    ``(tcp_T_target, base_T_cam, cam_T_target, base_T_tcp)``: the loop has the same shape.
+
+    Args:
+        tcp_T_cam: hand-eye X (4, 4) [m], variable.
+        base_T_target: robot-world Z (4, 4) [m], variable.
+        target_T_cam: camera poses seen from the target, (4, 4) or (N, 4, 4) [m]; measured or variable.
+        base_T_tcp: measured robot readings, same shape as ``target_T_cam`` [m].
+        jacobians: also return the Jacobians.
+        metric: "paper" or "rms", see :func:`metric_residual`.
+
+    Returns:
+        ``(r, [H_tcp_T_cam, H_base_T_target, H_target_T_cam])`` with r (N, 9), each H (N, 9, 6) (no
+        leading N for single poses); or ``(r, None)``.
+    """
+    X = np.asarray(tcp_T_cam, dtype=float)
+    P = predict_base_T_tcp(X, base_T_target, target_T_cam)
+    r, J = metric_residual(P, base_T_tcp, jacobians, metric)
+    if not jacobians:
+        return r, None
+    # P = Z S inv(X):  xi_P = Ad(X inv(S)) xi_Z - Ad(X) xi_X + Ad(X) xi_S.
+    JX = J @ _adjoint(X)
+    JZ = J @ _adjoint(X @ _inv(np.asarray(target_T_cam, dtype=float)))
+    return r, [-JX, JZ, JX]
+
+
+# --------------------------------------------------------------------------------------------------
+# AX=XB: motions.
+
+
+def predict_tcp_motion(tcp_T_cam: np.ndarray, cam_i_T_cam_j: np.ndarray) -> np.ndarray:
+    """Predicted tcp motions ``tcp_T_cam @ cam_i_T_cam_j @ inv(tcp_T_cam)``, (4, 4) or (N, 4, 4)."""
+    X = np.asarray(tcp_T_cam, dtype=float)
+    return X @ np.asarray(cam_i_T_cam_j, dtype=float) @ _inv(X)
+
+
+def motion_residual(
+    tcp_T_cam: np.ndarray,
+    cam_i_T_cam_j: np.ndarray,
+    tcp_i_T_tcp_j: np.ndarray,
+    jacobians: bool = False,
+    metric: str = "paper",
+) -> tuple[np.ndarray, Optional[list[np.ndarray]]]:
+    """Residuals of AX=XB motions: measured tcp motions against the camera motions seen through X.
+
+    Args:
+        tcp_T_cam: hand-eye X (4, 4) [m], variable (eye-to-hand: tcp_T_target).
+        cam_i_T_cam_j: camera motions (4, 4) or (N, 4, 4) [m], ``cam_T_target[i] @ inv(cam_T_target[j])``
+            (eye-to-hand: target motions ``inv(cam_T_target[i]) @ cam_T_target[j]``).
+        tcp_i_T_tcp_j: measured tcp motions, same shape [m], ``inv(base_T_tcp[i]) @ base_T_tcp[j]``.
+        jacobians: also return the Jacobian.
+        metric: "paper" or "rms".
+
+    Returns:
+        ``(r, [H_tcp_T_cam])``, r (N, 9), H (N, 9, 6) (no leading N for single poses); or ``(r, None)``.
+    """
+    X = np.asarray(tcp_T_cam, dtype=float)
+    B = np.asarray(cam_i_T_cam_j, dtype=float)
+    r, J = metric_residual(predict_tcp_motion(X, B), tcp_i_T_tcp_j, jacobians, metric)
+    if not jacobians:
+        return r, None
+    # P = X B inv(X):  xi_P = (Ad(X inv(B)) - Ad(X)) xi_X.
+    return r, [J @ (_adjoint(X @ _inv(B)) - _adjoint(X))]
+
+
+def motion_residual_with_cameras(
+    tcp_T_cam: np.ndarray,
+    world_T_cam_i: np.ndarray,
+    world_T_cam_j: np.ndarray,
+    tcp_i_T_tcp_j: np.ndarray,
+    jacobians: bool = False,
+    metric: str = "paper",
+) -> tuple[np.ndarray, Optional[list[np.ndarray]]]:
+    """AX=XB residual with the two camera poses as variables (e.g. visual-odometry poses).
+
+    The camera motion is ``cam_i_T_cam_j = inv(world_T_cam_i) @ world_T_cam_j`` for any world frame
+    the camera poses live in (the target, or a visual-odometry map). Shapes as :func:`motion_residual`.
+
+    Returns:
+        ``(r, [H_tcp_T_cam, H_world_T_cam_i, H_world_T_cam_j])``; or ``(r, None)``.
+    """
+    X = np.asarray(tcp_T_cam, dtype=float)
+    B = _inv(np.asarray(world_T_cam_i, dtype=float)) @ world_T_cam_j
+    r, J = metric_residual(predict_tcp_motion(X, B), tcp_i_T_tcp_j, jacobians, metric)
+    if not jacobians:
+        return r, None
+    # xi_P = (Ad(X inv(B)) - Ad(X)) xi_X - Ad(X inv(B)) xi_i + Ad(X) xi_j.
+    JXB = J @ _adjoint(X @ _inv(B))
+    JX = J @ _adjoint(X)
+    return r, [JXB - JX, -JXB, JX]

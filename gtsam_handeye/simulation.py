@@ -1,0 +1,347 @@
+"""Synthetic eye-in-hand calibration data after the paper's simulation (Strobl & Hirzinger 2006, Sec. IV).
+
+Frame legend (``a_T_b`` = pose of frame b in frame a, a (4, 4) float array; metres, radians):
+    base    S_B, robot base
+    tcp     S_T, tool centre point / flange (the "hand")
+    cam     S_C, camera (the "eye"), optical axis = its +z axis
+    target  S_0, calibration object (the "world"); stations lie above it, at +z
+
+Eye-in-hand ground truth, for every station i::
+
+    base_T_tcp[i] @ tcp_T_cam = base_T_target @ target_T_cam[i]
+
+Recipe (paper, Sec. IV): camera stations ``target_T_cam`` at 25 and 45 cm above S_0 on the grid
+x, y in {-30, 0, 30} cm, all looking at the target origin (n = 18); a random hand-eye ``tcp_T_cam`` and
+robot-world ``base_T_target`` with |t| = 30 cm; the true robot readings ``base_T_tcp`` follow from the
+loop above and are then perturbed (noise model #1: pose noise, #2: motion noise, see
+:func:`perturb_pose` and :func:`simulate_stations`). The camera poses are kept noise-free: the paper
+takes the robot reading as the dominant error (Sec. II-C).
+
+Choices the paper leaves open, fixed here:
+    * Roll of each camera about its optical axis: uniform in :data:`DEFAULT_ROLL_RANGE_RAD`
+      = [-pi/4, pi/4) about a reference frame whose x axis is the target x axis projected onto the
+      image plane (roll 0 at the centre station: camera x = target x, camera y = -target y,
+      looking straight down).
+    * Station order: heights outer loop, then x, then y, each in the order given (ascending for the
+      defaults); noise model #2 accumulates along this order.
+    * Rotation noise acts on the orientation only (it does not swing the tcp position about the
+      base origin), so the position error is exactly the paper's Gaussian residual distance.
+
+All randomness comes from a ``numpy.random.Generator`` (or an int seed for :func:`simulate`), so every
+result is reproducible.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import product
+from typing import Optional, Sequence, Union
+
+import numpy as np
+
+from .poses import random_rotation, random_unit_vector, se3, se3_inv, so3_exp, to_matrices
+
+PAPER_SIGMA_ROT_RAD: float = float(np.deg2rad(0.15))
+"""Paper's std of the rotation-noise angle, 0.15 deg, in rad (each of the two factors in S_B and S_T)."""
+PAPER_SIGMA_TRA_M: float = 0.35e-3
+"""Paper's std of the translation-noise length, 0.35 mm, in m."""
+PAPER_HEIGHTS_M: tuple[float, ...] = (0.25, 0.45)
+"""Paper's station heights above the target [m]."""
+PAPER_OFFSETS_M: tuple[float, ...] = (-0.30, 0.0, 0.30)
+"""Paper's lateral station offsets in target x and y [m]."""
+PAPER_TRANSLATION_NORM_M: float = 0.30
+"""Paper's |t| of the hand-eye and robot-world transforms [m]."""
+DEFAULT_ROLL_RANGE_RAD: tuple[float, float] = (-np.pi / 4, np.pi / 4)
+"""Camera roll about its optical axis, drawn uniformly from [low, high) [rad] (the paper leaves it open).
++-45 deg is a modest, robot-friendly wrist range; on the paper's grid it gives station-to-station
+rotations of about 30-165 deg (median ~70 deg), i.e. well spread motion axes, while keeping every
+relative rotation clear of pi, where axis-angle based AX = XB methods become ill-conditioned
+(a full [-pi, pi) roll puts ~7 % of station pairs above 170 deg)."""
+NOISE_MODELS: tuple[int, ...] = (0, 1, 2)
+"""0: noise-free readings; 1: independent pose noise per station; 2: noise on each consecutive motion."""
+
+SeedLike = Union[int, np.random.Generator]
+
+
+@dataclass(frozen=True, eq=False)
+class SimulatedCalibration:
+    """One synthetic eye-in-hand calibration data set (compare fields with ``np.array_equal``).
+
+    Attributes:
+        tcp_T_cam: (4, 4) true hand-eye transform, pose of S_C in S_T [m, rad].
+        base_T_target: (4, 4) true robot-world transform, pose of S_0 in S_B.
+        target_T_cam: (N, 4, 4) camera stations, pose of S_C in S_0 (noise-free).
+        cam_T_target: (N, 4, 4) their inverses, pose of S_0 in S_C (what PnP would return; noise-free).
+        base_T_tcp_true: (N, 4, 4) true robot poses, pose of S_T in S_B.
+        base_T_tcp: (N, 4, 4) robot readings, pose of S_T in S_B, perturbed by ``noise_model``.
+        noise_model: ``"none"``, ``"pose"`` (paper's #1) or ``"motion"`` (paper's #2).
+        sigma_rot_rad: std [rad] of each rotation-noise angle (0 for ``"none"``).
+        sigma_tra_m: std [m] of the translation-noise length (0 for ``"none"``).
+        seed: the int seed the data were drawn from, or None if a Generator was passed.
+    """
+
+    tcp_T_cam: np.ndarray
+    base_T_target: np.ndarray
+    target_T_cam: np.ndarray
+    cam_T_target: np.ndarray
+    base_T_tcp_true: np.ndarray
+    base_T_tcp: np.ndarray
+    noise_model: str
+    sigma_rot_rad: float
+    sigma_tra_m: float
+    seed: Optional[int]
+
+    @property
+    def n(self) -> int:
+        """Number of stations N."""
+        return len(self.target_T_cam)
+
+
+_NOISE_MODEL_NAMES = {0: "none", 1: "pose", 2: "motion"}
+
+
+def _check_noise_model(noise_model: int) -> None:
+    """Raise ValueError unless ``noise_model`` is one of :data:`NOISE_MODELS`."""
+    if noise_model not in NOISE_MODELS:
+        raise ValueError(f"noise_model must be one of {NOISE_MODELS}, got {noise_model!r}")
+
+
+def camera_looking_at_origin(position: np.ndarray, roll_rad: float) -> np.ndarray:
+    """Pose ``target_T_cam`` (4, 4) of a camera at ``position`` whose optical axis (+z) hits the target origin.
+
+    Args:
+        position: (3,) camera centre in S_0 [m], not at the origin.
+        roll_rad: rotation [rad] about the optical axis, from a reference x axis: the target x axis
+            projected onto the image plane (the target y axis if x is nearly along the optical axis).
+
+    Returns:
+        (4, 4) pose of S_C in S_0, right-handed, camera z = -position / |position|.
+    """
+    p = np.asarray(position, dtype=float)
+    z = -p / np.linalg.norm(p)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x0 = ref - (ref @ z) * z
+    x0 /= np.linalg.norm(x0)
+    y0 = np.cross(z, x0)
+    x = np.cos(roll_rad) * x0 + np.sin(roll_rad) * y0
+    return se3(np.column_stack([x, np.cross(z, x), z]), p)
+
+
+def _stations_at(positions: np.ndarray, rng: np.random.Generator, roll_range_rad: tuple[float, float]) -> np.ndarray:
+    """(N, 4, 4) ``target_T_cam`` looking at the origin from (N, 3) positions, rolls uniform in the range."""
+    rolls = rng.uniform(roll_range_rad[0], roll_range_rad[1], size=len(positions))
+    return np.array([camera_looking_at_origin(p, r) for p, r in zip(positions, rolls)])
+
+
+def paper_camera_stations(
+    rng: np.random.Generator,
+    heights: Sequence[float] = PAPER_HEIGHTS_M,
+    offsets: Sequence[float] = PAPER_OFFSETS_M,
+    roll_range_rad: tuple[float, float] = DEFAULT_ROLL_RANGE_RAD,
+) -> np.ndarray:
+    """The paper's camera stations: a grid above the target, every camera looking at the target origin.
+
+    Args:
+        rng: source of the random rolls.
+        heights: station heights z above S_0 [m], each > 0 (paper: 0.25, 0.45).
+        offsets: lateral positions x and y in S_0 [m] (paper: -0.30, 0, 0.30).
+        roll_range_rad: [low, high) of the uniform roll about the optical axis [rad].
+
+    Returns:
+        (len(heights) * len(offsets)**2, 4, 4) ``target_T_cam``, pose of S_C in S_0, ordered by height
+        (outer loop), then x, then y. The camera at x = y = 0 looks straight down (camera z = -target z).
+    """
+    positions = np.array([(x, y, h) for h, x, y in product(heights, offsets, offsets)], dtype=float)
+    return _stations_at(positions, rng, roll_range_rad)
+
+
+def verification_stations(
+    rng: np.random.Generator,
+    n: int,
+    height_range_m: tuple[float, float] = (0.20, 0.50),
+    lateral_m: float = 0.35,
+    roll_range_rad: tuple[float, float] = DEFAULT_ROLL_RANGE_RAD,
+) -> np.ndarray:
+    """Random further camera stations in the calibration working volume (for the paper's Table I).
+
+    Args:
+        rng: source of positions and rolls.
+        n: number of stations.
+        height_range_m: [low, high) of the uniform height z above S_0 [m] (> 0).
+        lateral_m: x and y uniform in [-lateral_m, lateral_m) [m].
+        roll_range_rad: [low, high) of the uniform roll about the optical axis [rad].
+
+    Returns:
+        (n, 4, 4) ``target_T_cam``, pose of S_C in S_0, each looking at the target origin.
+    """
+    xy = rng.uniform(-lateral_m, lateral_m, size=(n, 2))
+    z = rng.uniform(height_range_m[0], height_range_m[1], size=(n, 1))
+    return _stations_at(np.hstack([xy, z]), rng, roll_range_rad)
+
+
+def random_hand_eye(rng: np.random.Generator, translation_norm: float = PAPER_TRANSLATION_NORM_M) -> np.ndarray:
+    """A random rigid transform: uniform (Haar) rotation, translation of fixed norm in a uniform direction.
+
+    Used for the true ``tcp_T_cam`` and ``base_T_target`` (paper: |t| = 0.30 m).
+
+    Args:
+        rng: source of randomness.
+        translation_norm: |t| [m].
+
+    Returns:
+        (4, 4) homogeneous transform.
+    """
+    return se3(random_rotation(rng), translation_norm * random_unit_vector(rng))
+
+
+def random_perturbation_vector(rng: np.random.Generator, sigma: float) -> np.ndarray:
+    """A (3,) vector of length ~ N(0, sigma) along a uniformly distributed direction.
+
+    A negative length flips the direction, so the norm is half-normal with RMS ``sigma`` (the paper's
+    sigma_theta or sigma_t); each component has std ``sigma / sqrt(3)``. Used as a rotation vector
+    [rad] and as a translation [m].
+    """
+    return rng.normal(0.0, sigma) * random_unit_vector(rng)
+
+
+def perturb_pose(T: np.ndarray, rng: np.random.Generator, sigma_rot_rad: float, sigma_tra_m: float) -> np.ndarray:
+    """The paper's noise model #1 on one robot reading ``a_T_b`` (e.g. ``base_T_tcp``).
+
+    Reading of Sec. IV and footnote 7 ("rotational errors appear both in S_T and S_B")::
+
+        R_noisy = Exp(w_a) @ R @ Exp(w_b)        w_a, w_b: rotation noise in frame a (S_B) and b (S_T)
+        t_noisy = t + dt                         dt: expressed in frame a (S_B)
+
+    with ``w_a``, ``w_b`` of angle ~ N(0, sigma_rot_rad) about uniform axes and ``dt`` of length
+    ~ N(0, sigma_tra_m) in a uniform direction (:func:`random_perturbation_vector`), drawn in that
+    order. The left rotation acts on the orientation only, i.e. it is not a rotation of the whole pose
+    about the origin of frame a, so ``|t_noisy - t|`` is exactly the paper's Gaussian residual distance.
+    (The paper names position residuals in both S_T and S_B; a single translation error, in S_B, is
+    drawn here.)
+    The combined rotation error ``angle(R^T R_noisy)`` has RMS ~ sqrt(2) * sigma_rot_rad.
+
+    Args:
+        T: (4, 4) pose of frame b in frame a.
+        rng: source of the noise.
+        sigma_rot_rad: std of each rotation angle [rad].
+        sigma_tra_m: std of the translation length [m].
+
+    Returns:
+        (4, 4) perturbed pose (a new array).
+    """
+    R_a = so3_exp(random_perturbation_vector(rng, sigma_rot_rad))
+    R_b = so3_exp(random_perturbation_vector(rng, sigma_rot_rad))
+    dt = random_perturbation_vector(rng, sigma_tra_m)
+    return se3(R_a @ T[:3, :3] @ R_b, T[:3, 3] + dt)
+
+
+def true_robot_poses(tcp_T_cam: np.ndarray, base_T_target: np.ndarray, target_T_cam: np.ndarray) -> np.ndarray:
+    """True ``base_T_tcp`` (N, 4, 4) = ``base_T_target @ target_T_cam[i] @ cam_T_tcp`` (eye-in-hand loop)."""
+    return base_T_target @ np.asarray(target_T_cam, dtype=float) @ se3_inv(tcp_T_cam)
+
+
+def simulate_stations(
+    rng: np.random.Generator,
+    tcp_T_cam: np.ndarray,
+    base_T_target: np.ndarray,
+    target_T_cam: np.ndarray,
+    noise_model: int,
+    sigma_rot_rad: float = PAPER_SIGMA_ROT_RAD,
+    sigma_tra_m: float = PAPER_SIGMA_TRA_M,
+) -> np.ndarray:
+    """Noisy robot readings ``base_T_tcp`` for given camera stations (shared by calibration and verification data).
+
+    Noise models:
+        0: none, the true poses.
+        1: pose noise, :func:`perturb_pose` applied to every true ``base_T_tcp[i]`` independently.
+        2: motion noise, :func:`perturb_pose` applied to every true consecutive motion
+           ``tcp_i_T_tcp_{i+1} = base_T_tcp[i]^-1 @ base_T_tcp[i+1]`` (rotation noise in S_T_i and
+           S_T_{i+1}, translation noise in S_T_i) and the readings chained:
+           ``noisy[0] = perturb_pose(base_T_tcp[0])`` (one model-#1 error as the starting pose),
+           ``noisy[i+1] = noisy[i] @ perturb_pose(tcp_i_T_tcp_{i+1})``. The pose error grows along
+           the station order (a random walk), while each measured motion has model-#1 statistics.
+
+    Args:
+        rng: source of the noise (draws in station order).
+        tcp_T_cam: (4, 4) true hand-eye, pose of S_C in S_T.
+        base_T_target: (4, 4) true robot-world, pose of S_0 in S_B.
+        target_T_cam: (N, 4, 4) camera stations, pose of S_C in S_0.
+        noise_model: 0, 1 or 2.
+        sigma_rot_rad: std of each rotation-noise angle [rad].
+        sigma_tra_m: std of the translation-noise length [m].
+
+    Returns:
+        (N, 4, 4) robot readings, pose of S_T in S_B.
+
+    Raises:
+        ValueError: for an unknown ``noise_model``.
+    """
+    _check_noise_model(noise_model)
+    truth = true_robot_poses(tcp_T_cam, base_T_target, target_T_cam)
+    if noise_model == 0:
+        return truth
+    if noise_model == 1:
+        return np.array([perturb_pose(T, rng, sigma_rot_rad, sigma_tra_m) for T in truth])
+    noisy = [perturb_pose(truth[0], rng, sigma_rot_rad, sigma_tra_m)]
+    for motion in se3_inv(truth[:-1]) @ truth[1:]:
+        noisy.append(noisy[-1] @ perturb_pose(motion, rng, sigma_rot_rad, sigma_tra_m))
+    return np.array(noisy)
+
+
+def simulate(
+    seed_or_rng: SeedLike,
+    noise_model: int = 1,
+    heights: Sequence[float] = PAPER_HEIGHTS_M,
+    offsets: Sequence[float] = PAPER_OFFSETS_M,
+    sigma_rot_rad: float = PAPER_SIGMA_ROT_RAD,
+    sigma_tra_m: float = PAPER_SIGMA_TRA_M,
+    target_T_cam: Optional[np.ndarray] = None,
+    translation_norm: float = PAPER_TRANSLATION_NORM_M,
+    roll_range_rad: tuple[float, float] = DEFAULT_ROLL_RANGE_RAD,
+) -> SimulatedCalibration:
+    """One Monte-Carlo run of the paper's simulation (Sec. IV).
+
+    Draws, in this order: ``tcp_T_cam``, ``base_T_target`` (:func:`random_hand_eye`), the stations
+    (:func:`paper_camera_stations`, unless ``target_T_cam`` is given), then the noise
+    (:func:`simulate_stations`).
+
+    Args:
+        seed_or_rng: an int seed (``np.random.default_rng(seed)``) or a Generator (advanced in place).
+        noise_model: 0 (none), 1 (pose noise, paper's #1) or 2 (motion noise, paper's #2).
+        heights: station heights above S_0 [m] (ignored if ``target_T_cam`` is given).
+        offsets: station x and y in S_0 [m] (ignored if ``target_T_cam`` is given).
+        sigma_rot_rad: std of each rotation-noise angle [rad] (paper: 0.15 deg).
+        sigma_tra_m: std of the translation-noise length [m] (paper: 0.35 mm).
+        target_T_cam: optional (N, 4, 4) camera stations, pose of S_C in S_0, used instead of the grid.
+        translation_norm: |t| of ``tcp_T_cam`` and ``base_T_target`` [m] (paper: 0.30).
+        roll_range_rad: [low, high) of the uniform camera roll [rad] (ignored if ``target_T_cam`` is given).
+
+    Returns:
+        The data set; noise sigmas are recorded as 0 for ``noise_model=0``.
+
+    Raises:
+        ValueError: for an unknown ``noise_model``.
+    """
+    _check_noise_model(noise_model)
+    seed = None if isinstance(seed_or_rng, np.random.Generator) else int(seed_or_rng)
+    rng = np.random.default_rng(seed) if seed is not None else seed_or_rng
+    tcp_T_cam = random_hand_eye(rng, translation_norm)
+    base_T_target = random_hand_eye(rng, translation_norm)
+    if target_T_cam is None:
+        stations = paper_camera_stations(rng, heights, offsets, roll_range_rad)
+    else:
+        stations = to_matrices(target_T_cam)
+    if noise_model == 0:
+        sigma_rot_rad, sigma_tra_m = 0.0, 0.0
+    return SimulatedCalibration(
+        tcp_T_cam=tcp_T_cam,
+        base_T_target=base_T_target,
+        target_T_cam=stations,
+        cam_T_target=se3_inv(stations),
+        base_T_tcp_true=true_robot_poses(tcp_T_cam, base_T_target, stations),
+        base_T_tcp=simulate_stations(rng, tcp_T_cam, base_T_target, stations, noise_model, sigma_rot_rad, sigma_tra_m),
+        noise_model=_NOISE_MODEL_NAMES[noise_model],
+        sigma_rot_rad=float(sigma_rot_rad),
+        sigma_tra_m=float(sigma_tra_m),
+        seed=seed,
+    )

@@ -1,0 +1,288 @@
+"""The owner of a calibration's hand-eye factors inside any GTSAM graph, and the paper's automatic
+weighting (Sec. III-D, Fig. 2).
+
+An :class:`HandEyeFactors` holds the measurements as plain data (:class:`~gtsam_handeye.factors.HandEyeTerm`),
+adds its factors to a ``NonlinearFactorGraph`` or an ``ISAM2`` and remembers where they went. After a
+solve it re-estimates
+
+    sigma_rot^2 = mean_i theta_i^2,    sigma_tra^2 = mean_i O_tra_i^2        (over its own factors only)
+
+rebuilds its own factors with the new noise model and swaps them in (``graph.replace`` or ISAM2's
+``removeFactorIndices``), until the ratio ``sigma_tra / sigma_rot`` has settled. Every round is recorded
+in :attr:`HandEyeFactors.history`. Factors of the user's graph are never touched.
+
+With a robust kernel, the sigmas are re-estimated robustly from the medians,
+``sigma^2 = median(e_i^2) / 0.4549`` (0.4549 = median of chi^2 with one degree of freedom, so that for the
+paper's Gaussian error model the estimate is consistent with the mean of squares), so that outliers do
+not inflate them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence
+
+import gtsam
+import numpy as np
+
+from .factors import HandEyeTerm, Robust, metric_noise_model
+
+#: Median of the chi-square distribution with one degree of freedom.
+_CHI2_1_MEDIAN = 0.454936423119572
+#: Floors of re-estimated sigmas (noise-free data give zero residuals).
+SIGMA_FLOOR_ROT = 1e-12
+SIGMA_FLOOR_TRA = 1e-12
+
+
+@dataclass(frozen=True)
+class WeightingRound:
+    """One round of the automatic weighting.
+
+    Attributes:
+        index: round number, 0 for the first solve.
+        sigma_rot: sigma of theta used in this round's solve [rad].
+        sigma_tra: sigma of O_tra used in this round's solve [m].
+        ratio: ``sigma_tra / sigma_rot`` of this solve [m/rad] (Fig. 2's weighting ratio).
+        rms_theta: RMS (or robust scale) of theta at this round's solution [rad]: the next sigma_rot.
+        rms_tra: the same for O_tra [m]: the next sigma_tra.
+        cost: the paper's cost sum_i O_i of the hand-eye factors at the solution, with this round's sigmas.
+        iterations: optimizer iterations of this round (None when unknown, e.g. ISAM2).
+    """
+
+    index: int
+    sigma_rot: float
+    sigma_tra: float
+    ratio: float
+    rms_theta: float
+    rms_tra: float
+    cost: float
+    iterations: Optional[int]
+
+
+def default_lm_params() -> gtsam.LevenbergMarquardtParams:
+    """LM settings that reach the exact minimum of the paper's cost (tight tolerances).
+
+    GTSAM's defaults (relative/absolute tolerance 1e-5) stop a few micrometres short; these stop when a
+    step changes the cost by less than 1e-12 of itself.
+    """
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-12)
+    params.setAbsoluteErrorTol(1e-20)
+    params.setMaxIterations(200)
+    params.setlambdaUpperBound(1e20)
+    return params
+
+
+@dataclass
+class HandEyeFactors:
+    """The hand-eye factors of one calibration, their noise model and its automatic re-weighting.
+
+    Args:
+        terms: the factors as data, from the ``*_term`` functions of :mod:`gtsam_handeye.factors`.
+        sigmas: ``(sigma_rot [rad], sigma_tra [m])`` to start from; with ``fixed=True`` they are kept.
+        fixed: keep the given sigmas (no re-weighting).
+        robust: None, "huber", "cauchy" or a ``gtsam.noiseModel.mEstimator`` around the noise model.
+    """
+
+    terms: Sequence[HandEyeTerm]
+    sigmas: tuple[float, float] = (1e-3, 1e-3)
+    fixed: bool = False
+    robust: Robust = None
+    history: list[WeightingRound] = field(default_factory=list)
+    indices: list[int] = field(default_factory=list)
+    #: Whether the last :meth:`optimize` saw the ratio settle (always True with fixed sigmas).
+    converged: bool = True
+
+    def __post_init__(self) -> None:
+        self.terms = tuple(self.terms)
+        if not self.terms:
+            raise ValueError("HandEyeFactors needs at least one term")
+        self.sigmas = (float(self.sigmas[0]), float(self.sigmas[1]))
+        self._factors()  # validates sigmas, robust kernel and term sizes now
+
+    # ---- building and placing the factors ------------------------------------------------------
+
+    def noise_model(self, n: int = 1) -> gtsam.noiseModel.Base:
+        """The current noise model of a hand-eye factor of n stations or motions (9n rows)."""
+        return metric_noise_model(*self.sigmas, self.robust, n)
+
+    def _factors(self) -> list[gtsam.CustomFactor]:
+        noise = {n: self.noise_model(n) for n in {term.size for term in self.terms}}
+        return [term.factor(noise[term.size]) for term in self.terms]
+
+    def graph(self) -> gtsam.NonlinearFactorGraph:
+        """A new graph holding only the hand-eye factors, with the current sigmas (to ``push_back``)."""
+        graph = gtsam.NonlinearFactorGraph()
+        for factor in self._factors():
+            graph.add(factor)
+        return graph
+
+    def add_to(self, graph: gtsam.NonlinearFactorGraph) -> list[int]:
+        """Append the hand-eye factors to ``graph`` and remember their indices (returned)."""
+        start = graph.size()
+        graph.push_back(self.graph())
+        self.indices = list(range(start, graph.size()))
+        return list(self.indices)
+
+    def replace_in(self, graph: gtsam.NonlinearFactorGraph) -> None:
+        """Swap the factors at :attr:`indices` for new ones with the current sigmas; nothing else changes."""
+        self._check_indices(graph)
+        for i, factor in zip(self.indices, self._factors()):
+            graph.replace(i, factor)
+
+    def _check_indices(self, graph: gtsam.NonlinearFactorGraph) -> None:
+        if len(self.indices) != len(self.terms):
+            raise RuntimeError("the hand-eye factors are not in this graph yet: call add_to(graph) first")
+        for i, term in zip(self.indices, self.terms):
+            if i >= graph.size() or graph.at(i) is None or tuple(graph.at(i).keys()) != term.keys:
+                raise RuntimeError(
+                    f"factor {i} of the graph is not the hand-eye factor on keys {term.keys}: the graph was "
+                    "reordered or factors were removed after add_to(); call add_to() on the graph again"
+                )
+
+    # ---- the metric and the re-estimation of the sigmas -------------------------------------------
+
+    def errors(self, values: gtsam.Values) -> np.ndarray:
+        """The paper's metrics of every station or motion at ``values``: (n, 2), [theta rad, O_tra m]."""
+        return np.concatenate([term.errors(values) for term in self.terms], axis=0)
+
+    def estimate_sigmas(self, values: gtsam.Values) -> tuple[float, float]:
+        """Sigmas re-estimated from the residuals at ``values`` (Sec. III-D; robustly with a kernel)."""
+        e2 = self.errors(values) ** 2
+        scale = np.median(e2, axis=0) / _CHI2_1_MEDIAN if self.robust is not None else np.mean(e2, axis=0)
+        return max(float(np.sqrt(scale[0])), SIGMA_FLOOR_ROT), max(float(np.sqrt(scale[1])), SIGMA_FLOOR_TRA)
+
+    def cost(self, values: gtsam.Values) -> float:
+        """The paper's cost ``sum_i theta_i^2/sigma_rot^2 + O_tra_i^2/sigma_tra^2`` with the current sigmas."""
+        e2 = self.errors(values) ** 2
+        return float(np.sum(e2[:, 0]) / self.sigmas[0] ** 2 + np.sum(e2[:, 1]) / self.sigmas[1] ** 2)
+
+    def _record(self, values: gtsam.Values, iterations: Optional[int]) -> tuple[WeightingRound, tuple[float, float]]:
+        new = self.estimate_sigmas(values)
+        rnd = WeightingRound(
+            index=len(self.history),
+            sigma_rot=self.sigmas[0],
+            sigma_tra=self.sigmas[1],
+            ratio=self.sigmas[1] / self.sigmas[0],
+            rms_theta=new[0],
+            rms_tra=new[1],
+            cost=self.cost(values),
+            iterations=iterations,
+        )
+        self.history.append(rnd)
+        return rnd, new
+
+    @staticmethod
+    def _settled(old: tuple[float, float], new: tuple[float, float], rtol: float) -> bool:
+        return abs((new[1] / new[0]) / (old[1] / old[0]) - 1.0) <= rtol
+
+    # ---- batch solving ----------------------------------------------------------------------------
+
+    def optimize(
+        self,
+        graph: gtsam.NonlinearFactorGraph,
+        initial: gtsam.Values,
+        params: Optional[gtsam.LevenbergMarquardtParams] = None,
+        max_rounds: int = 20,
+        rtol: float = 1e-3,
+        sigmas_from_initial: bool = True,
+        optimizer: Optional[Callable[[gtsam.NonlinearFactorGraph, gtsam.Values], tuple[gtsam.Values, int]]] = None,
+        round_tol: float = 1e-8,
+    ) -> gtsam.Values:
+        """Solve ``graph`` (which holds these factors, see :meth:`add_to`) with automatic re-weighting.
+
+        Each round solves the whole graph, records a :class:`WeightingRound`, re-estimates the sigmas
+        from the hand-eye residuals and swaps the hand-eye factors. When the ratio ``sigma_tra/sigma_rot``
+        changes by less than ``rtol`` (relative), one last, tightly converged solve with the settled sigmas
+        follows (also recorded): its result is the exact minimum of the paper's cost with those sigmas.
+        With fixed sigmas there is just that one solve.
+
+        Args:
+            graph: the user's graph, holding these factors at :attr:`indices` (added if not yet).
+            initial: initial values of every variable of ``graph``; not modified.
+            params: LM parameters of the final solve (default :func:`default_lm_params`).
+            max_rounds: maximum number of re-weighting rounds before the final solve.
+            rtol: relative change of the ratio at which the weighting counts as settled.
+            sigmas_from_initial: first re-estimate the sigmas from the residuals at ``initial`` (a good
+                closed-form start gives a good first weighting); ignored when the sigmas are fixed.
+            optimizer: optional ``f(graph, values) -> (values, iterations)`` used for every solve instead
+                of LM (e.g. Dogleg); ``params`` and ``round_tol`` are then unused.
+            round_tol: LM relative error tolerance of the intermediate rounds (the sigmas still move, so
+                they need not be solved to the last digit).
+
+        Returns:
+            The solution of the final solve.
+        """
+        if len(self.indices) != len(self.terms):
+            self.add_to(graph)
+        final = optimizer or (lambda g, v: _lm(g, v, params or default_lm_params()))
+        values = initial
+        if not self.fixed:
+            if sigmas_from_initial:
+                self.sigmas = self.estimate_sigmas(initial)
+                self.replace_in(graph)
+            if optimizer is None and params is None:
+                loose = default_lm_params()
+                loose.setRelativeErrorTol(round_tol)
+                step = lambda g, v: _lm(g, v, loose)  # noqa: E731
+            else:
+                step = final
+            self.converged = False
+            for _ in range(max_rounds):
+                values, iterations = step(graph, values)
+                _, new = self._record(values, iterations)
+                self.converged = self._settled(self.sigmas, new, rtol)
+                self.sigmas = new
+                self.replace_in(graph)
+                if self.converged:
+                    break
+        values, iterations = final(graph, values)
+        self._record(values, iterations)
+        return values
+
+    # ---- ISAM2 ------------------------------------------------------------------------------------
+
+    def update_isam2(
+        self,
+        isam: gtsam.ISAM2,
+        new_values: Optional[gtsam.Values] = None,
+        other_factors: Optional[gtsam.NonlinearFactorGraph] = None,
+    ) -> gtsam.ISAM2Result:
+        """Add the hand-eye factors (and optionally other new factors) to ``isam`` in one update.
+
+        The hand-eye factors go first, so that their ISAM2 indices are known and can be swapped later.
+        """
+        graph = self.graph()
+        if other_factors is not None:
+            graph.push_back(other_factors)
+        result = isam.update(graph, new_values if new_values is not None else gtsam.Values())
+        self.indices = list(result.getNewFactorsIndices())[: len(self.terms)]
+        return result
+
+    def reweight_isam2(self, isam: gtsam.ISAM2, relinearize_steps: int = 0) -> WeightingRound:
+        """Record the current ISAM2 estimate, re-estimate the sigmas and swap the hand-eye factors in ISAM2.
+
+        The old factors are removed with ``removeFactorIndices`` in the same update that adds the new ones.
+
+        Args:
+            isam: the ISAM2 holding these factors (see :meth:`update_isam2`).
+            relinearize_steps: extra ``isam.update()`` calls after the swap.
+        """
+        if len(self.indices) != len(self.terms):
+            raise RuntimeError("the hand-eye factors are not in this ISAM2 yet: call update_isam2() first")
+        rnd, new = self._record(isam.calculateEstimate(), None)
+        if not self.fixed:
+            self.sigmas = new
+            result = isam.update(self.graph(), gtsam.Values(), gtsam.KeyVector(self.indices))
+            self.indices = list(result.getNewFactorsIndices())
+        for _ in range(relinearize_steps):
+            isam.update()
+        return rnd
+
+
+def _lm(
+    graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, params: gtsam.LevenbergMarquardtParams
+) -> tuple[gtsam.Values, int]:
+    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+    result = optimizer.optimize()
+    return result, int(optimizer.iterations())
