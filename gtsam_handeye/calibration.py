@@ -161,7 +161,7 @@ def calibrate(
     if formulation == "AX=ZB":
         values.insert(ROBOT_WORLD_KEY, to_pose3(Z0))
     values = owner.optimize(graph, values, max_rounds=max_rounds)
-    marginals = gtsam.Marginals(graph, values)
+    marginals = owner.marginals(graph, values)
     X = values.atPose3(HAND_EYE_KEY)
 
     if formulation == "AX=ZB":
@@ -276,5 +276,5 @@ def _robot_world_after_hand_eye(
     values = gtsam.Values()
     values.insert(ROBOT_WORLD_KEY, to_pose3(_robot_world_from_stations(X, B, S)))
     values = owner.optimize(graph, values)
-    cov = gtsam.Marginals(graph, values).marginalCovariance(ROBOT_WORLD_KEY)
+    cov = owner.marginals(graph, values).marginalCovariance(ROBOT_WORLD_KEY)
     return values.atPose3(ROBOT_WORLD_KEY), np.array(cov)

@@ -221,10 +221,12 @@ def _error_function(term: HandEyeTerm) -> Callable:
             if len(H) != n_keys or len(J) != n_keys:
                 raise RuntimeError(f"hand-eye factor: {len(J)} Jacobians for {len(H)} keys")
             for i, Ji in enumerate(J):
-                Ji = np.ascontiguousarray(Ji, dtype=np.float64).reshape(-1, 6)
-                if Ji.shape != (rows, 6):
-                    raise RuntimeError(f"hand-eye factor: Jacobian {i} has shape {Ji.shape}, expected {(rows, 6)}")
-                H[i] = Ji
+                Ji = np.asarray(Ji)
+                if Ji.shape[-1:] != (6,) or Ji.size != rows * 6 or Ji.dtype != np.float64:
+                    raise RuntimeError(
+                        f"hand-eye factor: Jacobian {i} has shape {Ji.shape} ({Ji.dtype}), expected {(rows, 6)}"
+                    )
+                H[i] = np.ascontiguousarray(Ji.reshape(rows, 6))
         return r
 
     return error

@@ -19,7 +19,7 @@ not inflate them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Optional, Sequence
 
 import gtsam
@@ -139,6 +139,36 @@ class HandEyeFactors:
                     f"factor {i} of the graph is not the hand-eye factor on keys {term.keys}: the graph was "
                     "reordered or factors were removed after add_to(); call add_to() on the graph again"
                 )
+
+    # ---- uncertainty ------------------------------------------------------------------------------
+
+    def marginals(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> gtsam.Marginals:
+        """``gtsam.Marginals`` of ``graph`` at ``values`` with the hand-eye factors in their covariance form.
+
+        The paper's translation term (|a| + |b|)/2 is a norm, not smooth: at its minimum a station can sit
+        exactly on |a| = 0, where its Jacobian is unbounded and GTSAM's Cholesky fails. For the
+        covariance the hand-eye factors are therefore replaced (in a new graph; ``graph`` is untouched)
+        by the smooth "rms" metric, whose Hessian agrees with the paper's where |a| = |b|, with per-axis
+        sigmas: sigma_rot^2 = E[theta^2] spreads over the 3 axes of the rotation vector, hence
+        sigma_rot/sqrt(3) per row (likewise for translation), and a degrees-of-freedom correction
+        ``sqrt(m / (m - p))`` for the sigmas estimated from the same residuals (m = 6 per station or
+        motion, p = tangent dimensions of the variables shared by all hand-eye factors). Other factors are shared as they are.
+        """
+        self._check_indices(graph)
+        cov_graph = gtsam.NonlinearFactorGraph()
+        for i in range(graph.size()):
+            cov_graph.add(graph.at(i))
+        m = 6 * sum(term.size for term in self.terms)
+        # Only the variables every hand-eye factor shares (hand-eye, robot-world) are fitted to these
+        # residuals; per-station camera poses are held mostly by the user's other factors.
+        p = 6 * len(set.intersection(*(set(term.keys) for term in self.terms)))
+        dof = 1.0 if self.fixed else float(np.sqrt(m / max(m - p, 1)))
+        scale = dof / np.sqrt(3.0)
+        for i, term in zip(self.indices, self.terms):
+            smooth = replace(term, metric="rms")
+            cov_graph.replace(i, smooth.factor(metric_noise_model(
+                self.sigmas[0] * scale, self.sigmas[1] * scale, self.robust, term.size)))
+        return gtsam.Marginals(cov_graph, values)
 
     # ---- the metric and the re-estimation of the sigmas -------------------------------------------
 

@@ -1,0 +1,73 @@
+"""Helpers shared by the benchmark scripts in this folder (timing, errors, tables, JSON output).
+
+Not a public module: the scripts import it as ``_common`` (run them as ``python benchmarks/<script>.py``,
+which puts this folder on ``sys.path``).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence, TypeVar
+
+import numpy as np
+
+import gtsam_handeye as ghe
+from gtsam_handeye.poses import pose_difference
+
+T = TypeVar("T")
+
+#: The package's formulations with the paper's names: "SE" (stations, AX=ZB), "se" (motions, AX=XB).
+PAPER_NAMES: dict[str, str] = {"AX=ZB": "SE", "AX=XB": "se"}
+
+
+def run_calibrate(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, formulation: str) -> ghe.CalibrationResult:
+    """``ghe.calibrate`` eye-in-hand with the automatic weighting (the configuration every benchmark measures).
+
+    Args:
+        base_T_tcp: (N, 4, 4) robot readings [m].
+        cam_T_target: (N, 4, 4) camera poses of the target [m].
+        formulation: "AX=ZB" or "AX=XB".
+
+    Returns:
+        The calibration result.
+    """
+    return ghe.calibrate(base_T_tcp, cam_T_target, formulation=formulation, setup="eye_in_hand")
+
+
+def timed(fn: Callable[[], T]) -> tuple[T, float]:
+    """Call ``fn()`` once and return ``(its result, wall time [s])``."""
+    start = time.perf_counter()
+    result = fn()
+    return result, time.perf_counter() - start
+
+
+def error_deg_mm(estimate: Any, truth: np.ndarray) -> tuple[float, float]:
+    """Rotation error [deg] and translation error [mm] of an estimated pose (Pose3 or (4, 4)) against the truth."""
+    rot_rad, tra_m = pose_difference(estimate, truth)
+    return float(np.rad2deg(rot_rad)), tra_m * 1e3
+
+
+def format_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A plain-text table: left-aligned first column, right-aligned others, floats printed as given (str)."""
+    cells = [[str(h) for h in headers]] + [[str(c) for c in row] for row in rows]
+    widths = [max(len(r[k]) for r in cells) for k in range(len(headers))]
+
+    def line(row: list[str]) -> str:
+        return "  ".join(c.ljust(w) if k == 0 else c.rjust(w) for k, (c, w) in enumerate(zip(row, widths)))
+
+    return "\n".join([line(cells[0]), "  ".join("-" * w for w in widths)] + [line(r) for r in cells[1:]])
+
+
+def verdict(ok: bool) -> str:
+    """``"PASS"`` or ``"FAIL"``."""
+    return "PASS" if ok else "FAIL"
+
+
+def write_json(path: str, payload: dict[str, Any]) -> None:
+    """Write ``payload`` as indented JSON to ``path`` (parent folders are created)."""
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(payload, indent=2) + "\n")
+    print(f"wrote {out}")

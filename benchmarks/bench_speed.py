@@ -1,0 +1,113 @@
+"""Wall time of the full ``gtsam_handeye.calibrate()`` (closed-form start, automatic weighting, covariances).
+
+Measured, eye-in-hand, noise model #1 (pose noise on ``base_T_tcp``, the paper's 0.15 deg / 0.35 mm):
+
+* AX=ZB on the paper's 18 stations (Sec. IV, ``simulate(seed, 1)``): median over ``--repeats`` calls,
+  cycling over ``--seeds`` data sets. Target: <= 25 ms.
+* AX=XB on the same 18 stations (consecutive motions): median likewise; reported, no target.
+* AX=ZB on 1000 random stations (``verification_stations``, true robot poses, ``perturb_pose``):
+  median over ``--repeats-large`` calls, one data set per call. Target: <= 3 s.
+
+One untimed warm-up call per formulation comes first. The data are built before timing starts.
+Exit code 1 when a target fails.
+
+Run from the repository root::
+
+    PYTHONPATH=. python benchmarks/bench_speed.py [--repeats 50] [--json out/bench_speed.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+from _common import format_table, run_calibrate, timed, verdict, write_json
+from gtsam_handeye import simulation
+from gtsam_handeye.poses import se3_inv
+
+TARGET_18_S = 0.025
+TARGET_1000_S = 3.0
+
+
+@dataclass(frozen=True)
+class Case:
+    """One timed configuration: a formulation on a list of data sets ``(base_T_tcp, cam_T_target)``."""
+
+    name: str
+    formulation: str
+    data: list[tuple[np.ndarray, np.ndarray]]
+    calls: int
+    target_s: Optional[float]
+
+
+def paper_data(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's 18-station set-up with noise model #1: ``(base_T_tcp, cam_T_target)``."""
+    d = simulation.simulate(seed, 1)
+    return d.base_T_tcp, d.cam_T_target
+
+
+def many_stations_data(seed: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` random stations, random hand-eye and robot-world (|t| = 30 cm), noise model #1 on each reading."""
+    rng = np.random.default_rng(seed)
+    tcp_T_cam = simulation.random_hand_eye(rng)
+    base_T_target = simulation.random_hand_eye(rng)
+    target_T_cam = simulation.verification_stations(rng, n)
+    truth = simulation.true_robot_poses(tcp_T_cam, base_T_target, target_T_cam)
+    base_T_tcp = np.array([
+        simulation.perturb_pose(T, rng, simulation.PAPER_SIGMA_ROT_RAD, simulation.PAPER_SIGMA_TRA_M) for T in truth
+    ])
+    return base_T_tcp, se3_inv(target_T_cam)
+
+
+def median_time(case: Case) -> tuple[float, list[float]]:
+    """Median and all wall times [s] of ``case.calls`` calls, cycling over the case's data sets."""
+    times = [timed(lambda: run_calibrate(*case.data[k % len(case.data)], case.formulation))[1]
+             for k in range(case.calls)]
+    return statistics.median(times), times
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run the timings, print the table; return 0 if every target is met, else 1."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repeats", type=int, default=50, help="calls per 18-station case (default 50)")
+    parser.add_argument("--seeds", type=int, default=10, help="18-station data sets, seeds 0..N-1 (default 10)")
+    parser.add_argument("--repeats-large", type=int, default=5, help="calls on 1000 stations (default 5)")
+    parser.add_argument("--stations-large", type=int, default=1000, help="size of the large case (default 1000)")
+    parser.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    args = parser.parse_args(argv)
+
+    small = [paper_data(seed) for seed in range(args.seeds)]
+    large = [many_stations_data(1000 + k, args.stations_large) for k in range(args.repeats_large)]
+    cases = [
+        Case("AX=ZB, 18 stations", "AX=ZB", small, args.repeats, TARGET_18_S),
+        Case("AX=XB, 18 stations", "AX=XB", small, args.repeats, None),
+        Case(f"AX=ZB, {args.stations_large} stations", "AX=ZB", large, args.repeats_large, TARGET_1000_S),
+    ]
+    for formulation in ("AX=ZB", "AX=XB"):
+        run_calibrate(*small[0], formulation)  # warm-up, untimed
+
+    rows, results, ok = [], [], True
+    for case in cases:
+        median, times = median_time(case)
+        passed = case.target_s is None or median <= case.target_s
+        ok &= passed
+        target = "-" if case.target_s is None else f"<= {case.target_s * 1e3:g}"
+        rows.append([case.name, case.calls, f"{median * 1e3:.1f}", f"{min(times) * 1e3:.1f}",
+                     f"{max(times) * 1e3:.1f}", target, verdict(passed) if case.target_s else "info"])
+        results.append({"case": case.name, "formulation": case.formulation, "stations": len(case.data[0][0]),
+                        "calls": case.calls, "median_s": median, "times_s": times, "target_s": case.target_s,
+                        "passed": passed})
+    print(format_table(["case", "calls", "median ms", "min ms", "max ms", "target ms", "result"], rows))
+    print(f"overall: {verdict(ok)}")
+    if args.json:
+        write_json(args.json, {"benchmark": "speed", "results": results, "passed": ok})
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
