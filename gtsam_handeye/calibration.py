@@ -191,10 +191,7 @@ def calibrate(
 
 def _split(term, robust: Robust) -> list:
     """One batched term (fast), or one term per station when a robust kernel must act on each."""
-    if robust is None:
-        return [term]
-    return [type(term)(term.kind, term.keys, tuple(m[k : k + 1] for m in term.measurements), term.metric)
-            for k in range(term.size)]
+    return [term] if robust is None else term.split()
 
 
 def _robot_world_from_stations(X: np.ndarray, B: np.ndarray, S: np.ndarray) -> np.ndarray:

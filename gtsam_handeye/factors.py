@@ -135,6 +135,15 @@ class HandEyeTerm:
         """Number of stations or motions n in this term."""
         return len(self.measurements[-1])
 
+    def split(self) -> list["HandEyeTerm"]:
+        """One term per station or motion (e.g. for a robust kernel on each), same keys."""
+        n = self.size
+        return [
+            HandEyeTerm(self.kind, self.keys, tuple(m[k : k + 1] if len(m) == n else m for m in self.measurements),
+                        self.metric)
+            for k in range(n)
+        ]
+
     def factor(self, noise_model: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
         """A new ``gtsam.CustomFactor`` for this term; ``noise_model`` must have ``9 * size`` rows."""
         if noise_model.dim() != residuals.RESIDUAL_DIM * self.size:

@@ -112,8 +112,11 @@ def _relative_signs(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
     (Perron-Frobenius). Each sign is fixed by all other stations together, so it stays reliable
     where the ``w >= 0`` convention is ambiguous (rotations near 180 deg, ``w ~ 0``).
     """
-    _, vectors = np.linalg.eigh((q_a @ q_a.T) * (q_b @ q_b.T))
-    return np.where(vectors[:, -1] < 0, -1.0, 1.0)
+    # (q_a q_a^T) o (q_b q_b^T) = K K^T with K the row-wise Kronecker product (N, 16): its leading
+    # eigenvector is K's leading left singular vector, O(N) instead of an O(N^3) eigen-decomposition.
+    K = (q_a[:, :, None] * q_b[:, None, :]).reshape(len(q_a), 16)
+    U, _, _ = np.linalg.svd(K, full_matrices=False)
+    return np.where(U[:, 0] < 0, -1.0, 1.0)
 
 
 def _motion_quaternions(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
