@@ -1,0 +1,125 @@
+"""The ``gtsam-handeye`` command.
+
+    gtsam-handeye demo [--formulation AX=ZB|AX=XB] [--robust huber|cauchy] [--json]
+
+``demo`` calibrates the sample data shipped with the package (18 stations of the paper's set-up, see
+:mod:`gtsam_handeye.sample_data`) and prints the result, its 1-sigma uncertainty, the automatic
+weighting rounds and the per-station residuals in degrees and millimetres, next to the known truth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .calibration import CalibrationResult, calibrate
+from .poses import matrix_to_quat_xyzw, pose_difference, to_matrix
+from .sample_data import load_sample
+
+DEG = 180.0 / np.pi
+MM = 1000.0
+
+
+def _pose_lines(name: str, pose, std: np.ndarray) -> list[str]:
+    T = to_matrix(pose)
+    q = matrix_to_quat_xyzw(T[:3, :3])
+    return [
+        f"{name}:",
+        f"  translation [mm]     {T[0, 3] * MM:10.3f} {T[1, 3] * MM:10.3f} {T[2, 3] * MM:10.3f}"
+        f"   1-sigma {std[3] * MM:.3f} {std[4] * MM:.3f} {std[5] * MM:.3f}",
+        f"  quaternion xyzw      {q[0]:10.6f} {q[1]:10.6f} {q[2]:10.6f} {q[3]:10.6f}"
+        f"   1-sigma [deg] {std[0] * DEG:.4f} {std[1] * DEG:.4f} {std[2] * DEG:.4f}",
+    ]
+
+
+def format_result(result: CalibrationResult) -> str:
+    """A human-readable report of a calibration (degrees and millimetres)."""
+    names = ("tcp_T_cam", "base_T_target") if result.setup == "eye_in_hand" else ("tcp_T_target", "base_T_cam")
+    lines = [f"{result.formulation} {result.setup}, started from '{result.initializer}'"]
+    lines += _pose_lines(f"hand-eye {names[0]}", result.hand_eye, result.hand_eye_std)
+    lines += _pose_lines(f"robot-world {names[1]}", result.robot_world, result.robot_world_std)
+    lines.append(
+        f"robot noise (estimated): sigma_rot {result.sigma_rot * DEG:.4f} deg, sigma_tra {result.sigma_tra * MM:.4f} mm"
+    )
+    lines.append("automatic weighting (sigmas of each solve):")
+    lines.append("  round  sigma_rot [deg]  sigma_tra [mm]  ratio [mm/deg]  iterations")
+    for r in result.weighting_history:
+        lines.append(
+            f"  {r.index:5d}  {r.sigma_rot * DEG:15.4f}  {r.sigma_tra * MM:14.4f}  "
+            f"{r.ratio * MM / DEG:14.4f}  {r.iterations if r.iterations is not None else '-':>10}"
+        )
+    unit = "station" if result.formulation == "AX=ZB" else "motion"
+    lines.append(f"per-{unit} residuals:")
+    lines.append(f"  {unit:>7}  theta [deg]  O_tra [mm]")
+    labels = result.motion_pairs or range(len(result.station_residuals))
+    for label, (theta, o_tra) in zip(labels, result.station_residuals):
+        tag = f"{label[0]}-{label[1]}" if isinstance(label, tuple) else str(label)
+        lines.append(f"  {tag:>7}  {theta * DEG:11.4f}  {o_tra * MM:10.4f}")
+    lines += [f"warning: {w}" for w in result.warnings]
+    return "\n".join(lines)
+
+
+def _result_dict(result: CalibrationResult) -> dict:
+    return {
+        "formulation": result.formulation,
+        "setup": result.setup,
+        "hand_eye": to_matrix(result.hand_eye).tolist(),
+        "robot_world": to_matrix(result.robot_world).tolist(),
+        "covariance_hand_eye": result.covariance_hand_eye.tolist(),
+        "covariance_robot_world": result.covariance_robot_world.tolist(),
+        "sigma_rot_rad": result.sigma_rot,
+        "sigma_tra_m": result.sigma_tra,
+        "station_residuals": {"theta_rad": result.station_residuals[:, 0].tolist(),
+                              "o_tra_m": result.station_residuals[:, 1].tolist()},
+        "weighting_history": [r.__dict__ for r in result.weighting_history],
+        "warnings": result.warnings,
+    }
+
+
+def demo(args: argparse.Namespace) -> int:
+    """Calibrate the shipped sample and print the report (or JSON with ``--json``)."""
+    sample = load_sample()
+    result = calibrate(sample.base_T_tcp, sample.cam_T_target, formulation=args.formulation, robust=args.robust)
+    err_x = pose_difference(result.hand_eye, sample.tcp_T_cam)
+    err_z = pose_difference(result.robot_world, sample.base_T_target)
+    if args.json:
+        out = _result_dict(result)
+        out["error_vs_truth"] = {"hand_eye_deg_mm": [err_x[0] * DEG, err_x[1] * MM],
+                                 "robot_world_deg_mm": [err_z[0] * DEG, err_z[1] * MM]}
+        json.dump(out, sys.stdout, indent=2)
+        print()
+        return 0
+    print(f"sample data: {len(sample.base_T_tcp)} stations of the paper's set-up, robot noise "
+          f"{sample.sigma_rot_rad * DEG:.2f} deg / {sample.sigma_tra_m * MM:.2f} mm (noise model #1)\n")
+    print(format_result(result))
+    print("\nerror vs the known truth:")
+    print(f"  hand-eye     {err_x[0] * DEG:.4f} deg  {err_x[1] * MM:.4f} mm")
+    print(f"  robot-world  {err_z[0] * DEG:.4f} deg  {err_z[1] * MM:.4f} mm")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="gtsam-handeye",
+        description="Optimal hand-eye calibration (Strobl & Hirzinger 2006) with GTSAM.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("demo", help="calibrate the shipped sample data set and print the result")
+    p.add_argument("--formulation", choices=("AX=ZB", "AX=XB"), default="AX=ZB")
+    p.add_argument("--robust", choices=("huber", "cauchy"), default=None)
+    p.add_argument("--json", action="store_true", help="machine-readable output on stdout")
+    p.set_defaults(func=demo)
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
