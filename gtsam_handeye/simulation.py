@@ -24,8 +24,8 @@ Choices the paper leaves open, fixed here:
       looking straight down).
     * Station order: heights outer loop, then x, then y, each in the order given (ascending for the
       defaults); noise model #2 accumulates along this order.
-    * Rotation noise acts on the orientation only (it does not swing the tcp position about the
-      base origin), so the position error is exactly the paper's Gaussian residual distance.
+    * Pose noise is a rigid error in each of S_B and S_T (:func:`perturb_pose`), symmetric under
+      inversion like the paper's metric.
 
 All randomness comes from a ``numpy.random.Generator`` (or an int seed for :func:`simulate`), so every
 result is reproducible.
@@ -207,32 +207,35 @@ def random_perturbation_vector(rng: np.random.Generator, sigma: float) -> np.nda
 def perturb_pose(T: np.ndarray, rng: np.random.Generator, sigma_rot_rad: float, sigma_tra_m: float) -> np.ndarray:
     """The paper's noise model #1 on one robot reading ``a_T_b`` (e.g. ``base_T_tcp``).
 
-    Reading of Sec. IV and footnote 7 ("rotational errors appear both in S_T and S_B")::
+    Reading of Sec. IV and footnote 7 ("rotational errors appear both in S_T and S_B"; "the Euclidean
+    residual distances t~t and b~t also present real Gaussian pdfs"): a rigid error in each of the two
+    frames,
 
-        R_noisy = Exp(w_a) @ R @ Exp(w_b)        w_a, w_b: rotation noise in frame a (S_B) and b (S_T)
-        t_noisy = t + dt                         dt: expressed in frame a (S_B)
+        noisy = E_a @ T @ E_b,     E_x = (Exp(w_x), d_x)                 x = a (S_B), b (S_T)
 
-    with ``w_a``, ``w_b`` of angle ~ N(0, sigma_rot_rad) about uniform axes and ``dt`` of length
-    ~ N(0, sigma_tra_m) in a uniform direction (:func:`random_perturbation_vector`), drawn in that
-    order. The left rotation acts on the orientation only, i.e. it is not a rotation of the whole pose
-    about the origin of frame a, so ``|t_noisy - t|`` is exactly the paper's Gaussian residual distance.
-    (The paper names position residuals in both S_T and S_B; a single translation error, in S_B, is
-    drawn here.)
-    The combined rotation error ``angle(R^T R_noisy)`` has RMS ~ sqrt(2) * sigma_rot_rad.
+    with rotation vectors ``w_x`` of angle ~ N(0, sigma_rot_rad) about uniform axes and translations
+    ``d_x`` of length ~ N(0, sigma_tra_m) in uniform directions (:func:`random_perturbation_vector`),
+    drawn in the order w_a, d_a, w_b, d_b. The model is symmetric under inversion (``inv(noisy)`` has
+    the same distribution around ``inv(T)``), as the paper's metric is; each frame's rotation error moves
+    the other frame's origin by its lever arm, so the residual distances in both frames carry rotation
+    noise too. The combined rotation error ``angle(R^T R_noisy)`` has RMS ~ sqrt(2) * sigma_rot_rad.
+
+    (A reading with the rotation noise on the orientation only, positions perturbed by ``d`` alone, makes
+    the base-frame position residual noise-free of rotation; it favours one-frame metrics such as FN
+    over the paper's symmetric one, contrary to the paper's Fig. 3. See the README.)
 
     Args:
         T: (4, 4) pose of frame b in frame a.
         rng: source of the noise.
         sigma_rot_rad: std of each rotation angle [rad].
-        sigma_tra_m: std of the translation length [m].
+        sigma_tra_m: std of each translation length [m].
 
     Returns:
         (4, 4) perturbed pose (a new array).
     """
-    R_a = so3_exp(random_perturbation_vector(rng, sigma_rot_rad))
-    R_b = so3_exp(random_perturbation_vector(rng, sigma_rot_rad))
-    dt = random_perturbation_vector(rng, sigma_tra_m)
-    return se3(R_a @ T[:3, :3] @ R_b, T[:3, 3] + dt)
+    E_a = se3(so3_exp(random_perturbation_vector(rng, sigma_rot_rad)), random_perturbation_vector(rng, sigma_tra_m))
+    E_b = se3(so3_exp(random_perturbation_vector(rng, sigma_rot_rad)), random_perturbation_vector(rng, sigma_tra_m))
+    return E_a @ T @ E_b
 
 
 def true_robot_poses(tcp_T_cam: np.ndarray, base_T_target: np.ndarray, target_T_cam: np.ndarray) -> np.ndarray:

@@ -168,27 +168,44 @@ def test_perturbation_vector_statistics() -> None:
 
 
 def test_perturb_pose_structure() -> None:
-    # perturb_pose is Exp(w_B) R Exp(w_T), t + dt with the documented draw order w_B, w_T, dt.
+    # perturb_pose is E_B @ T @ E_T, E = (Exp(w), d), with the documented draw order w_B, d_B, w_T, d_T.
     T = random_hand_eye(np.random.default_rng(8), 0.8)
     noisy = perturb_pose(T, np.random.default_rng(9), 0.01, 0.002)
     rng = np.random.default_rng(9)
-    w_b, w_t, dt = (random_perturbation_vector(rng, s) for s in (0.01, 0.01, 0.002))
-    expected = se3(so3_exp(w_b) @ T[:3, :3] @ so3_exp(w_t), T[:3, 3] + dt)
+    w_b, d_b, w_t, d_t = (random_perturbation_vector(rng, s) for s in (0.01, 0.002, 0.01, 0.002))
+    expected = se3(so3_exp(w_b), d_b) @ T @ se3(so3_exp(w_t), d_t)
     np.testing.assert_allclose(noisy, expected, atol=1e-15)
 
 
 def test_perturb_pose_statistics() -> None:
     rng = np.random.default_rng(10)
-    T = random_hand_eye(rng, 0.8)  # a long lever arm: rotation noise must not move the position
+    T = random_hand_eye(rng, 0.8)
     noisy = np.array([perturb_pose(T, rng, PAPER_SIGMA_ROT_RAD, PAPER_SIGMA_TRA_M) for _ in range(N_SAMPLES)])
-    dt = noisy[:, :3, 3] - T[:3, 3]
-    assert rms(np.linalg.norm(dt, axis=1)) == pytest.approx(PAPER_SIGMA_TRA_M, rel=0.03)
-    assert np.all(np.abs((dt / np.linalg.norm(dt, axis=1, keepdims=True)).mean(axis=0)) < 0.03)
-    angles = [rotation_angle(T[:3, :3].T @ Rn) for Rn in noisy[:, :3, :3]]
-    # Exp(w_B) R Exp(w_T) = R Exp(R^T w_B) Exp(w_T): two independent isotropic errors, E|w|^2 = 2 sigma^2.
-    assert rms(np.array(angles)) == pytest.approx(np.sqrt(2) * PAPER_SIGMA_ROT_RAD, rel=0.03)
-    mean_err = np.mean([so3_log(T[:3, :3].T @ Rn) for Rn in noisy[:, :3, :3]], axis=0)
-    assert np.all(np.abs(mean_err) < 0.03 * PAPER_SIGMA_ROT_RAD)  # unbiased (std of mean ~0.006 sigma)
+    # The error pose in each frame: left error E_B = noisy @ inv(T) @ inv(E_T) is not observable alone,
+    # but the model is symmetric: inv(noisy) has the same statistics around inv(T) (lever 0.8 m each way).
+    err_b = noisy @ se3_inv(T)  # base-frame error incl. the tcp-frame rotation swung by the lever arm
+    err_t = se3_inv(T) @ noisy  # tcp-frame error incl. the base-frame rotation swung by the lever arm
+    for err in (err_b, err_t):
+        angles = np.array([rotation_angle(E[:3, :3]) for E in err])
+        # Two independent isotropic rotation errors: E|w|^2 = 2 sigma^2 in either frame.
+        assert rms(angles) == pytest.approx(np.sqrt(2) * PAPER_SIGMA_ROT_RAD, rel=0.03)
+        mean_w = np.mean([so3_log(E[:3, :3]) for E in err], axis=0)
+        assert np.all(np.abs(mean_w) < 0.03 * PAPER_SIGMA_ROT_RAD)  # unbiased (std of the mean ~0.006 sigma)
+    # Translation: d (RMS sigma_t) plus the other frame's rotation times the 0.8 m lever arm:
+    # E|.|^2 = sigma_t^2 + (0.8 sigma_rot)^2 * (2/3) (rotation about a uniform axis, lever fixed).
+    expected = np.sqrt(PAPER_SIGMA_TRA_M**2 + (0.8 * PAPER_SIGMA_ROT_RAD) ** 2 * 2.0 / 3.0)
+    for err in (err_b, err_t):
+        assert rms(np.linalg.norm(err[:, :3, 3], axis=1)) == pytest.approx(expected, rel=0.03)
+
+
+def test_perturbation_in_each_frame_has_the_stated_spread() -> None:
+    """With sigma_rot = 0 the two translations d_B, d_T add: E|dt|^2 = 2 sigma_t^2 (no lever arm)."""
+    rng = np.random.default_rng(12)
+    T = random_hand_eye(rng, 0.8)
+    noisy = np.array([perturb_pose(T, rng, 0.0, PAPER_SIGMA_TRA_M) for _ in range(N_SAMPLES)])
+    assert rms(np.linalg.norm(noisy[:, :3, 3] - T[:3, 3], axis=1)) == pytest.approx(
+        np.sqrt(2) * PAPER_SIGMA_TRA_M, rel=0.03)
+    np.testing.assert_allclose(noisy[:, :3, :3], np.broadcast_to(T[:3, :3], (N_SAMPLES, 3, 3)), atol=1e-15)
 
 
 # --- error growth: model #1 stationary, model #2 a random walk ----------------------------------------------
@@ -210,7 +227,12 @@ def test_noise_model_1_does_not_grow() -> None:
     # Every station: RMS sqrt(2) sigma_rot and sigma_tra; 300 runs give ~4 % std per station estimate
     # (seeds 0-299: worst deviation 8 %, margin 15 %).
     np.testing.assert_allclose(rot, np.sqrt(2) * PAPER_SIGMA_ROT_RAD, rtol=0.15)
-    np.testing.assert_allclose(tra, PAPER_SIGMA_TRA_M, rtol=0.15)
+    # Translation: d_B + R d_T (2 sigma_tra^2) plus the base-frame rotation swung by the station's lever arm
+    # |t_i| (2/3 sigma_rot^2 |t_i|^2): the level follows each station's distance to the base origin and
+    # nothing else (15 % per station, as for the rotation).
+    lever2 = np.mean([np.sum(simulate(seed, 0).base_T_tcp_true[:, :3, 3] ** 2, axis=1) for seed in range(300)], axis=0)
+    expected = np.sqrt(2 * PAPER_SIGMA_TRA_M**2 + 2.0 / 3.0 * PAPER_SIGMA_ROT_RAD**2 * lever2)
+    np.testing.assert_allclose(tra, expected, rtol=0.15)
 
 
 def test_noise_model_2_grows() -> None:
