@@ -17,9 +17,11 @@ translation error [mm] (``poses.pose_difference(estimate, truth)``), the worst t
 per call [ms]. Verdict: ``SE`` under noise #1 and ``se`` under noise #2 must each have a lower RMS rotation
 *and* a lower RMS translation error than the best OpenCV method for that quantity; exit code 1 if not.
 
-Before anything else the script checks every frame convention on noise-free data (noise model 0): each
-method must recover ``tcp_T_cam`` (and, where it estimates it, ``base_T_target``) to
-:data:`SELF_CHECK_TOL`, else it stops with an AssertionError. OpenCV is the optional extra ``bench``.
+The OpenCV wrappers are :data:`gtsam_handeye.opencv_methods.OPENCV_METHODS` (named here without their
+``cv_`` prefix). Before anything else the script checks every frame convention on noise-free data (noise
+model 0) with :func:`gtsam_handeye.opencv_methods.check_conventions`: each method must recover
+``tcp_T_cam`` and ``base_T_target`` to :data:`SELF_CHECK_TOL`, else it stops with an AssertionError
+(``ConventionCheckError``). OpenCV is the optional extra ``bench``.
 
 Run from the repository root::
 
@@ -33,24 +35,17 @@ import argparse
 import math
 import sys
 from dataclasses import dataclass, field
-from typing import Callable, Optional, Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
 from _common import PAPER_NAMES, error_deg_mm, format_table, run_calibrate, timed, verdict, write_json
-from gtsam_handeye import simulation
-from gtsam_handeye.poses import pose_difference, se3, se3_inv
+from gtsam_handeye import opencv_methods, simulation
+from gtsam_handeye.methods import Method, MethodResult
+from gtsam_handeye.opencv_methods import OPENCV_FORMULATION, OPENCV_METHODS, SELF_CHECK_TOL
 
-try:
-    import cv2
-except ImportError:  # reported by main()
-    cv2 = None
-
-#: A method: ``(base_T_tcp (N,4,4), cam_T_target (N,4,4)) -> (tcp_T_cam (4,4), base_T_target (4,4) or None)``.
-Method = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, Optional[np.ndarray]]]
-
-#: Largest rotation [rad] and translation [m] error allowed on noise-free data.
-SELF_CHECK_TOL = 1e-7
+#: OpenCV method names as printed here (without the package's ``cv_`` prefix) -> the package's names.
+OPENCV_NAMES = {name.removeprefix("cv_"): name for name in OPENCV_METHODS}
 SELF_CHECK_SEEDS = (0, 1, 2)
 NOISE_MODELS = {1: "noise #1 (pose)", 2: "noise #2 (motion)"}
 #: The package's method that each noise model favours (paper, Sec. V).
@@ -58,50 +53,14 @@ CHAMPION = {1: "SE", 2: "se"}
 
 
 def ghe_method(formulation: str) -> Method:
-    """``ghe.calibrate`` with automatic weighting in ``formulation``, as a :data:`Method`."""
+    """``ghe.calibrate`` with automatic weighting in ``formulation``, as a :data:`Method`.
 
-    def run(base_T_tcp: np.ndarray, cam_T_target: np.ndarray) -> tuple[np.ndarray, Optional[np.ndarray]]:
+    ``base_T_target`` is the one ``calibrate`` returns (for AX=XB refined with the paper's metric).
+    """
+
+    def run(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: None = None) -> MethodResult:
         r = run_calibrate(base_T_tcp, cam_T_target, formulation)
-        return r.hand_eye.matrix(), r.robot_world.matrix()
-
-    return run
-
-
-def _r_t(T: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """OpenCV's per-station inputs: lists of (3, 3) rotations and (3, 1) translations of a stack (N, 4, 4)."""
-    return list(T[:, :3, :3]), list(T[:, :3, 3:4])
-
-
-def _pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """(4, 4) pose from OpenCV's (3, 3) rotation and (3, 1) translation."""
-    return se3(np.asarray(R, dtype=float), np.asarray(t, dtype=float).reshape(3))
-
-
-def cv2_hand_eye(method: int) -> Method:
-    """``cv2.calibrateHandEye`` (AX=XB) as a :data:`Method`.
-
-    OpenCV names: gripper2base = ``base_T_tcp``, target2cam = ``cam_T_target``, cam2gripper = ``tcp_T_cam``.
-    """
-
-    def run(base_T_tcp: np.ndarray, cam_T_target: np.ndarray) -> tuple[np.ndarray, Optional[np.ndarray]]:
-        R, t = cv2.calibrateHandEye(*_r_t(base_T_tcp), *_r_t(cam_T_target), method=method)
-        return _pose(R, t), None
-
-    return run
-
-
-def cv2_robot_world_hand_eye(method: int) -> Method:
-    """``cv2.calibrateRobotWorldHandEye`` (AX=ZB) as a :data:`Method`.
-
-    OpenCV names, with world = target: world2cam = ``cam_T_target``, base2gripper = ``tcp_T_base``
-    (= inv(``base_T_tcp``)); outputs base2world = ``target_T_base`` and gripper2cam = ``cam_T_tcp``,
-    inverted here to ``base_T_target`` and ``tcp_T_cam``.
-    """
-
-    def run(base_T_tcp: np.ndarray, cam_T_target: np.ndarray) -> tuple[np.ndarray, Optional[np.ndarray]]:
-        R_bw, t_bw, R_gc, t_gc = cv2.calibrateRobotWorldHandEye(
-            *_r_t(cam_T_target), *_r_t(se3_inv(base_T_tcp)), method=method)
-        return se3_inv(_pose(R_gc, t_gc)), se3_inv(_pose(R_bw, t_bw))
+        return MethodResult(r.hand_eye.matrix(), r.robot_world.matrix(), r.sigma_tra / r.sigma_rot)
 
     return run
 
@@ -109,10 +68,7 @@ def cv2_robot_world_hand_eye(method: int) -> Method:
 def methods() -> dict[str, Method]:
     """Every compared method by name: the package's two, then OpenCV's seven."""
     out: dict[str, Method] = {PAPER_NAMES[f]: ghe_method(f) for f in ("AX=ZB", "AX=XB")}
-    for name in ("TSAI", "PARK", "HORAUD", "ANDREFF", "DANIILIDIS"):
-        out[name] = cv2_hand_eye(getattr(cv2, f"CALIB_HAND_EYE_{name}"))
-    for name in ("SHAH", "LI"):
-        out[name] = cv2_robot_world_hand_eye(getattr(cv2, f"CALIB_ROBOT_WORLD_HAND_EYE_{name}"))
+    out.update({short: OPENCV_METHODS[name] for short, name in OPENCV_NAMES.items()})
     return out
 
 
@@ -120,29 +76,7 @@ def kind(name: str) -> str:
     """Short description of a method: its formulation and source."""
     if name in ("SE", "se"):
         return ("AX=ZB" if name == "SE" else "AX=XB") + " ghe"
-    return ("AX=ZB" if name in ("SHAH", "LI") else "AX=XB") + " cv2"
-
-
-def check_conventions(all_methods: dict[str, Method]) -> float:
-    """Assert that every method recovers the truth from noise-free data; return the largest error seen.
-
-    Raises:
-        AssertionError: a method's ``tcp_T_cam`` or ``base_T_target`` error exceeds :data:`SELF_CHECK_TOL`
-            (a wrong frame convention or inversion), naming the method, seed and errors.
-    """
-    worst = 0.0
-    for seed in SELF_CHECK_SEEDS:
-        d = simulation.simulate(seed, 0)
-        for name, method in all_methods.items():
-            X, Z = method(d.base_T_tcp, d.cam_T_target)
-            checks = [("tcp_T_cam", X, d.tcp_T_cam)] + ([("base_T_target", Z, d.base_T_target)] if Z is not None else [])
-            for what, estimate, truth in checks:
-                rot, tra = pose_difference(estimate, truth)
-                worst = max(worst, rot, tra)
-                if not (rot <= SELF_CHECK_TOL and tra <= SELF_CHECK_TOL):  # also catches NaN
-                    raise AssertionError(f"convention self-check failed: {name} {what} on noise-free seed {seed}: "
-                                         f"rotation {rot:.3g} rad, translation {tra:.3g} m (tol {SELF_CHECK_TOL:g})")
-    return worst
+    return OPENCV_FORMULATION[OPENCV_NAMES[name]] + " cv2"
 
 
 @dataclass
@@ -184,7 +118,8 @@ def run_trials(all_methods: dict[str, Method], noise_model: int, seed: int, tria
         d = simulation.simulate(seed + k, noise_model)
         for name, method in all_methods.items():
             try:
-                (X, _), elapsed = timed(lambda: method(d.base_T_tcp, d.cam_T_target))
+                result, elapsed = timed(lambda: method(d.base_T_tcp, d.cam_T_target))
+                X = result.tcp_T_cam
             except Exception as exc:  # noqa: BLE001 - every failure is reported, none stops the benchmark
                 stats[name].failures.append(f"seed {seed + k}: {type(exc).__name__}: {exc}")
                 continue
@@ -229,13 +164,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="trial k uses seed + k (default 0)")
     parser.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = parser.parse_args(argv)
-    if cv2 is None:
+    if not opencv_methods.available():
         print("OpenCV is needed for this benchmark: pip install '.[bench]' (or opencv-python-headless)",
               file=sys.stderr)
         return 2
 
+    import cv2  # available, checked above
+
     all_methods = methods()
-    worst = check_conventions(all_methods)
+    worst = opencv_methods.check_conventions(SELF_CHECK_SEEDS, all_methods, SELF_CHECK_TOL)
     print(f"convention self-check on noise-free data (seeds {list(SELF_CHECK_SEEDS)}): all {len(all_methods)} "
           f"methods recover the truth, largest error {worst:.2e} (rad or m)")
     print(f"OpenCV {cv2.__version__}; {args.trials} trials per noise model, seeds {args.seed}..{args.seed + args.trials - 1}")

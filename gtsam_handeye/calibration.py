@@ -100,6 +100,7 @@ def calibrate(
     pairs: Union[str, Sequence[tuple[int, int]]] = "consecutive",
     initial: Optional[tuple[PoseLike, Optional[PoseLike]]] = None,
     max_rounds: int = 20,
+    start_sigmas: Optional[tuple[float, float]] = None,
 ) -> CalibrationResult:
     """Hand-eye (and robot-world) calibration with the paper's metric and automatic weighting.
 
@@ -118,6 +119,8 @@ def calibrate(
         initial: optional start ``(hand_eye, robot_world or None)``; default: the closed-form solution
             with the lowest cost among Tsai-Lenz, Park-Martin, Daniilidis (AX=XB) / Shah, linear (AX=ZB).
         max_rounds: maximum re-weighting rounds.
+        start_sigmas: automatic weighting only: ``(sigma_rot, sigma_tra)`` of the first solve (the paper's
+            "arbitrary prior weighting", Fig. 2); default: re-estimated from the residuals at the start.
 
     Returns:
         A :class:`CalibrationResult`.
@@ -129,9 +132,9 @@ def calibrate(
     if formulation not in FORMULATIONS:
         raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
     check_setup(setup)
-    if sigmas is not None:
-        if len(sigmas) != 2 or not all(np.isfinite(s) and s > 0 for s in sigmas):
-            raise ValueError(f"sigmas must be None or (sigma_rot_rad, sigma_tra_m), both > 0, got {sigmas!r}")
+    for name, pair in (("sigmas", sigmas), ("start_sigmas", start_sigmas)):
+        if pair is not None and (len(pair) != 2 or not all(np.isfinite(s) and s > 0 for s in pair)):
+            raise ValueError(f"{name} must be None or (sigma_rot_rad, sigma_tra_m), both > 0, got {pair!r}")
     B = as_pose_stack(base_T_tcp, "base_T_tcp")
     C = as_pose_stack(cam_T_target, "cam_T_target")
     check_station_pair(B, C)
@@ -153,14 +156,15 @@ def calibrate(
     else:
         name, X0, Z0, costs = _best_closed_form(formulation, B, S, terms, sigmas)
 
-    owner = HandEyeFactors(terms, sigmas=sigmas or (1e-3, 1e-3), fixed=sigmas is not None, robust=robust)
+    owner = HandEyeFactors(terms, sigmas=sigmas or start_sigmas or (1e-3, 1e-3), fixed=sigmas is not None,
+                           robust=robust)
     graph = gtsam.NonlinearFactorGraph()
     owner.add_to(graph)
     values = gtsam.Values()
     values.insert(HAND_EYE_KEY, to_pose3(X0))
     if formulation == "AX=ZB":
         values.insert(ROBOT_WORLD_KEY, to_pose3(Z0))
-    values = owner.optimize(graph, values, max_rounds=max_rounds)
+    values = owner.optimize(graph, values, max_rounds=max_rounds, sigmas_from_initial=start_sigmas is None)
     marginals = owner.marginals(graph, values)
     X = values.atPose3(HAND_EYE_KEY)
 

@@ -1,7 +1,9 @@
 """The ``gtsam-handeye`` command.
 
     gtsam-handeye demo [--formulation AX=ZB|AX=XB] [--robust huber|cauchy] [--json]
+    gtsam-handeye paper [--trials N] [--ratios K] [--out DIR] [--json FILE] [--seed S] [--workers W]
 
+``paper`` regenerates the paper's figures and tables (:mod:`gtsam_handeye.paper`).
 ``demo`` calibrates the sample data shipped with the package (18 stations of the paper's set-up, see
 :mod:`gtsam_handeye.sample_data`) and prints the result, its 1-sigma uncertainty, the automatic
 weighting rounds and the per-station residuals in degrees and millimetres, next to the known truth.
@@ -102,6 +104,27 @@ def demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def paper_command(args: argparse.Namespace) -> int:
+    """Run the paper reproduction; print the headline numbers and the checks."""
+    from pathlib import Path
+
+    from . import paper
+
+    for name in ("trials", "ratios"):
+        if getattr(args, name) < 0:
+            print(f"error: --{name} must be >= 0", file=sys.stderr)
+            return 2
+    report = paper.run_paper(
+        trials=args.trials, ratios=args.ratios, out=Path(args.out),
+        json_path=Path(args.json) if args.json else None, seed=args.seed, workers=args.workers,
+        opencv=not args.no_opencv, progress=None if args.quiet else paper.montecarlo._progress,
+        log=(lambda _m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)),
+    )
+    print(paper.format_report(report))
+    print(f"wrote figures, tables and {args.json or Path(args.out) / 'paper.json'} to {args.out}/")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="gtsam-handeye",
@@ -113,6 +136,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robust", choices=("huber", "cauchy"), default=None)
     p.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     p.set_defaults(func=demo)
+    p = sub.add_parser("paper", help="regenerate the paper's Monte Carlo figures and Table I")
+    p.add_argument("--trials", type=int, default=100, help="Monte Carlo runs per noise model (default 100)")
+    p.add_argument("--ratios", type=int, default=21,
+                   help="weighting ratios of the sweeps (default 21); 0 skips the sweeps")
+    p.add_argument("--out", default="paper_out", help="output folder (default paper_out)")
+    p.add_argument("--json", default=None, help="JSON report file (default OUT/paper.json)")
+    p.add_argument("--seed", type=int, default=0, help="first simulation seed (default 0)")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--no-opencv", action="store_true", help="leave OpenCV's methods out even if installed")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=paper_command)
     return parser
 
 

@@ -53,7 +53,7 @@ for the baselines' metrics, Sec. IV for the comparison.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from numbers import Real
 from typing import Callable, Optional
 
@@ -89,11 +89,14 @@ class MethodResult:
         ratio: the rotation/translation weighting ratio actually used, ``sigma_tra / sigma_rot`` [m/rad]
             in the method's own sense (see each method); for SE/se with automatic weighting the final
             estimated ratio; ``None`` for the unweighted methods.
+        rounds: SE/se with automatic weighting: the solves until the ratio settled (the final, tight
+            solve at the settled sigmas not counted); None otherwise.
     """
 
     tcp_T_cam: np.ndarray
     base_T_target: Optional[np.ndarray]
     ratio: Optional[float]
+    rounds: Optional[int] = None
 
 
 Method = Callable[..., MethodResult]
@@ -217,6 +220,11 @@ def _metric_sigmas(ratio: Optional[float]) -> Optional[tuple[float, float]]:
     return None if ratio is None else (1.0, ratio)
 
 
+def _rounds(res, ratio: Optional[float]) -> Optional[int]:
+    """Re-weighting solves of an automatic calibration (its history less the final tight solve)."""
+    return None if ratio is not None else len(res.weighting_history) - 1
+
+
 def SE(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: Optional[float] = None) -> MethodResult:
     """"SE": the paper's metric on SE(3) within AX = ZB (Strobl & Hirzinger 2006, Sec. III-C, D).
 
@@ -241,7 +249,8 @@ def SE(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: Optional[float] 
     ratio = _check_ratio(ratio, "SE")
     B, C = _stations(base_T_tcp, cam_T_target)
     res = calibrate(B, C, "AX=ZB", sigmas=_metric_sigmas(ratio))
-    return MethodResult(res.hand_eye.matrix(), res.robot_world.matrix(), res.sigma_tra / res.sigma_rot)
+    return MethodResult(res.hand_eye.matrix(), res.robot_world.matrix(), res.sigma_tra / res.sigma_rot,
+                        _rounds(res, ratio))
 
 
 def se(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: Optional[float] = None) -> MethodResult:
@@ -266,7 +275,7 @@ def se(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: Optional[float] 
     ratio = _check_ratio(ratio, "se")
     B, C = _stations(base_T_tcp, cam_T_target)
     res = calibrate(B, C, "AX=XB", sigmas=_metric_sigmas(ratio))
-    return _axxb_result(B, C, res.hand_eye.matrix(), res.sigma_tra / res.sigma_rot)
+    return replace(_axxb_result(B, C, res.hand_eye.matrix(), res.sigma_tra / res.sigma_rot), rounds=_rounds(res, ratio))
 
 
 # ----------------------------------------------------------------------------------------------

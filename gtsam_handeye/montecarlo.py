@@ -12,6 +12,8 @@ Row keys:
     z_rot_deg, z_tra_mm       error of base_T_target (None when the method does not estimate it)
     theta_rms_deg, o_tra_rms_mm   RMS of the paper's metrics over the calibration stations (AX=ZB
                               prediction of base_T_tcp with the estimate), Figs. 5 and 6
+    rounds                    re-weighting solves of the automatic weighting (None otherwise)
+    ratio_used                the ratio the method ended with (the automatic one for SE/se)
 """
 
 from __future__ import annotations
@@ -51,6 +53,8 @@ def _row(noise_model: int, seed: int, name: str, ratio: Optional[float], d, est)
         "z_tra_mm": None if z[1] is None else float(z[1] * 1e3),
         "theta_rms_deg": None,
         "o_tra_rms_mm": None,
+        "rounds": est.rounds,
+        "ratio_used": est.ratio,
     }
     if est.base_T_target is not None:
         P = residuals.predict_base_T_tcp(est.tcp_T_cam, est.base_T_target, se3_inv(d.cam_T_target))
@@ -73,11 +77,20 @@ def run_trial(args: tuple[int, int, Sequence[str], Sequence[float]]) -> list[dic
     d = simulation.simulate(seed, noise_model=noise_model)
     rows = []
     for name in names:
-        f = methods.METHODS[name]
+        f = lookup(name)
         sweep: Iterable[Optional[float]] = [None, *ratios] if name in methods.WEIGHTED else [None]
         for ratio in sweep:
             rows.append(_row(noise_model, seed, name, ratio, d, f(d.base_T_tcp, d.cam_T_target, ratio)))
     return rows
+
+
+def lookup(name: str) -> methods.Method:
+    """A method by name: the paper's (:data:`methods.METHODS`) or OpenCV's (``cv_*``, when installed)."""
+    if name in methods.METHODS:
+        return methods.METHODS[name]
+    from . import opencv_methods
+
+    return opencv_methods.OPENCV_METHODS[name]
 
 
 def _progress(done: int, total: int, stream=sys.stderr) -> None:

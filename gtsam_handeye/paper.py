@@ -1,0 +1,276 @@
+"""Regenerate the paper's evidence (Strobl & Hirzinger 2006, Secs. IV-V) from the package.
+
+``run_paper()`` (the ``gtsam-handeye paper`` command) produces, in an output folder:
+
+    fig2_weighting.png          Fig. 2: the weighting ratio over the automatic re-weighting rounds
+    fig3_parameters_nm1.png     Fig. 3: std of the errors of tcp_T_cam and base_T_target vs the ratio, noise #1
+    fig4_parameters_nm2.png     Fig. 4: the same, noise #2
+    fig5_metrics_nm1.png        Fig. 5: std of the metrics theta and O_tra vs the ratio, noise #1
+    fig6_metrics_nm2.png        Fig. 6: the same, noise #2
+    table1.csv                  Table I: calibrate on 10 / 37 stations, predict base_T_tcp on 27 more
+    summary.csv, trials.csv     every (noise model, method, ratio) statistic, and every single run
+    paper.json                  all of it as JSON (see :func:`run_paper`)
+
+"std" of an error that is an angle or a distance is its RMS over the Monte Carlo trials (the second
+moment the paper reports; its Sec. IV-A finds the biases negligible). Ratios are sigma_tra/sigma_rot
+[m/rad] in the methods' own sense (:mod:`gtsam_handeye.methods`).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from . import methods, montecarlo, opencv_methods, plots, residuals, simulation
+from .calibration import calibrate
+from .poses import se3_inv
+
+#: Start ratios [m/rad] of the Fig. 2 curves: four decades around the paper's noise ratio.
+FIG2_START_RATIOS = tuple(montecarlo.PAPER_RATIO * np.logspace(-2, 2, 5))
+TABLE1_SIZES = (10, 37)
+TABLE1_VERIFICATION = 27
+
+
+def all_method_names(opencv: bool = True) -> list[str]:
+    """The paper's seven methods, then OpenCV's seven when OpenCV is installed (and wanted)."""
+    names = list(methods.METHODS)
+    if opencv and opencv_methods.available():
+        names += list(opencv_methods.OPENCV_METHODS)
+    return names
+
+
+def weighting_curves(seed: int = 0, start_ratios: Sequence[float] = FIG2_START_RATIOS) -> dict[str, dict]:
+    """Fig. 2 data: the ratio used in each solve of the automatic weighting, from several start ratios.
+
+    Noise #1 with SE (AX=ZB) and noise #2 with se (AX=XB), one simulated data set each.
+
+    Returns:
+        ``{panel: {start ratio (str): [ratio of solve 0, 1, ...]}}`` [m/rad]; the last entry is the final
+        tight solve at the settled ratio.
+    """
+    out: dict[str, dict] = {}
+    for nm, formulation, name in ((1, "AX=ZB", "SE"), (2, "AX=XB", "se")):
+        d = simulation.simulate(seed, noise_model=nm)
+        panel = {}
+        for r0 in start_ratios:
+            res = calibrate(d.base_T_tcp, d.cam_T_target, formulation, start_sigmas=(1.0, float(r0)))
+            panel[f"{r0:.6g}"] = [h.ratio for h in res.weighting_history]
+        out[f"{name}, noise model #{nm}"] = panel
+    return out
+
+
+def table_one_trial(seed: int, names: Sequence[str]) -> list[dict]:
+    """One trial of Table I: calibrate on 10 and on 37 stations, predict 27 verification stations.
+
+    The stations are random in the working volume (:func:`simulation.verification_stations`), noise
+    model #1 on every robot reading (the paper's real system showed noise model #1, Sec. V-A).
+
+    Returns:
+        Rows ``{seed, method, stations, theta_deg: [27 values], o_tra_mm: [27 values]}``.
+    """
+    rng = np.random.default_rng(seed)
+    X, Z = simulation.random_hand_eye(rng), simulation.random_hand_eye(rng)
+    S_verify = simulation.verification_stations(rng, TABLE1_VERIFICATION)
+    B_verify = simulation.simulate_stations(rng, X, Z, S_verify, 1)
+    rows = []
+    for n in TABLE1_SIZES:
+        S = simulation.verification_stations(rng, n)
+        B = simulation.simulate_stations(rng, X, Z, S, 1)
+        for name in names:
+            est = montecarlo.lookup(name)(B, se3_inv(S))
+            P = residuals.predict_base_T_tcp(est.tcp_T_cam, est.base_T_target, S_verify)
+            e = residuals.metric_errors(P, B_verify)
+            rows.append({"seed": seed, "method": name, "stations": n,
+                         "theta_deg": np.rad2deg(e[:, 0]).tolist(), "o_tra_mm": (e[:, 1] * 1e3).tolist()})
+    return rows
+
+
+def table_one(trials: int, seed: int, names: Sequence[str],
+              progress: Optional[Callable[[int, int], None]] = None) -> list[dict]:
+    """Table I: per method and calibration size, the std (RMS) of theta [deg] and O_tra [mm] over all
+    verification stations of all trials."""
+    rows = []
+    for t in range(trials):
+        rows += table_one_trial(seed + 10_000 + t, names)
+        if progress:
+            progress(t + 1, trials)
+    out = []
+    for n in TABLE1_SIZES:
+        for name in names:
+            g = [r for r in rows if r["method"] == name and r["stations"] == n]
+            theta = np.concatenate([r["theta_deg"] for r in g])
+            o_tra = np.concatenate([r["o_tra_mm"] for r in g])
+            out.append({"method": name, "stations": n, "sigma_theta_deg": float(np.sqrt(np.mean(theta**2))),
+                        "sigma_t_mm": float(np.sqrt(np.mean(o_tra**2)))})
+    return out
+
+
+def _entry(summary: Sequence[dict], name: str) -> dict:
+    """The JSON entry of one method for one noise model: default weighting, plus the sweep's best point."""
+    rows = [s for s in summary if s["method"] == name]
+    default = next(s for s in rows if s["ratio"] is None)
+
+    def stats(s: dict) -> dict:
+        return {
+            "tcp_T_cam": {"rot_std_deg": s["x_rot_deg"], "tra_std_mm": s["x_tra_mm"]},
+            "base_T_target": None if s["z_rot_deg"] is None else {"rot_std_deg": s["z_rot_deg"],
+                                                                   "tra_std_mm": s["z_tra_mm"]},
+            "theta_std_deg": s["theta_rms_deg"],
+            "o_tra_std_mm": s["o_tra_rms_mm"],
+        }
+
+    entry = {**stats(default), "ratio": default.get("mean_ratio"), "weighting": _weighting_label(name)}
+    if default.get("max_rounds") is not None:
+        entry["rounds_max"] = default["max_rounds"]
+    sweep = [s for s in rows if s["ratio"] is not None]
+    if sweep:
+        best = min(sweep, key=lambda s: s["x_tra_mm"])
+        entry["best_sweep"] = {**stats(best), "ratio": best["ratio"]}
+        entry["sweep"] = [{"ratio": s["ratio"], **stats(s)} for s in sorted(sweep, key=lambda s: s["ratio"])]
+    return entry
+
+
+def _weighting_label(name: str) -> str:
+    return {"SE": "automatic", "se": "automatic", "FN": "lambda1 = lambda2 = 1",
+            "nl": "the paper's policy"}.get(name, "none")
+
+
+def checks(report: dict) -> dict:
+    """The claims the reproduction must show, evaluated on its own numbers (True / False / None)."""
+    out = {}
+    for nm, champion in (("noise_model_1", "SE"), ("noise_model_2", "se")):
+        entries = report[nm]
+        best = entries[champion]["tcp_T_cam"]
+        others = [e["tcp_T_cam"] for n, e in entries.items() if n != champion]
+        out[f"{nm}: {champion} has the lowest tcp_T_cam std (rotation and translation) of all methods"] = bool(
+            all(best["rot_std_deg"] <= o["rot_std_deg"] and best["tra_std_mm"] <= o["tra_std_mm"] for o in others))
+        sweep = entries[champion].get("sweep")
+        if sweep:
+            for key in ("rot_std_deg", "tra_std_mm"):
+                lowest = min(s["tcp_T_cam"][key] for s in sweep)
+                out[f"{nm}: {champion} automatic weighting within 5 % of the sweep's best ({key})"] = bool(
+                    best[key] <= 1.05 * lowest)
+        rounds = entries[champion].get("rounds_max")
+        out[f"{nm}: {champion} automatic weighting settles within 5 rounds (max over trials: {rounds})"] = (
+            None if rounds is None else bool(rounds <= 5))
+    return out
+
+
+def _summarize(rows: Sequence[dict]) -> list[dict]:
+    """montecarlo.summarize plus, for the default weighting, the mean final ratio and the most rounds."""
+    summary = montecarlo.summarize(rows)
+    for s in summary:
+        if s["ratio"] is None:
+            g = [r for r in rows if (r["noise_model"], r["method"], r["ratio"]) == (s["noise_model"], s["method"], None)]
+            used = [r["ratio_used"] for r in g if r.get("ratio_used") is not None]
+            s["mean_ratio"] = float(np.mean(used)) if used else None
+            rounds = [r["rounds"] for r in g if r.get("rounds") is not None]
+            s["max_rounds"] = max(rounds) if rounds else None
+    return summary
+
+
+def _write_csv(path: Path, rows: Sequence[dict]) -> None:
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def run_paper(
+    trials: int = 100,
+    ratios: int = 21,
+    out: Path = Path("paper_out"),
+    json_path: Optional[Path] = None,
+    seed: int = 0,
+    workers: Optional[int] = None,
+    opencv: bool = True,
+    progress: Optional[Callable[[int, int], None]] = montecarlo._progress,
+    log: Callable[[str], None] = print,
+) -> dict:
+    """Run the whole reproduction and write figures, tables and JSON.
+
+    Args:
+        trials: Monte Carlo runs per noise model (the paper: 100), also used for Table I.
+        ratios: number of weighting ratios of the weighted methods' sweep (the paper: 21); 0 skips the
+            sweeps (the methods at their default or automatic weighting only).
+        out: output folder (created).
+        json_path: JSON file (default ``out/paper.json``).
+        seed: first simulation seed.
+        workers: processes for the Monte Carlo (default: all cores).
+        opencv: include OpenCV's methods when installed.
+        progress: progress callback ``f(done, total)``; None for quiet.
+        log: where status lines go.
+
+    Returns:
+        The JSON report: ``{"noise_model_1": {method: entry}, "noise_model_2": {...}, "table_1": [...],
+        "weighting_rounds": {...}, "checks": {...}, "config": {...}, "seconds": ...}`` with entries
+        ``{"tcp_T_cam": {"rot_std_deg", "tra_std_mm"}, "base_T_target": {...} or None, "ratio", ...}``.
+    """
+    start = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    names = all_method_names(opencv)
+    sweep = montecarlo.ratio_sweep(ratios)
+    log(f"Monte Carlo: {trials} trials x 2 noise models, methods {', '.join(names)}, {len(sweep)} ratios")
+    rows = montecarlo.run_monte_carlo(trials, (1, 2), sweep, names, seed, workers, progress)
+    summary = _summarize(rows)
+    log(f"Table I: {trials} trials, calibrate on {TABLE1_SIZES} stations, verify on {TABLE1_VERIFICATION}")
+    table = table_one(trials, seed, names, progress)
+    log("Fig. 2: automatic weighting from several start ratios")
+    curves = weighting_curves(seed)
+
+    report: dict = {}
+    for nm in (1, 2):
+        sub = [s for s in summary if s["noise_model"] == nm]
+        report[f"noise_model_{nm}"] = {name: _entry(sub, name) for name in names}
+    report["table_1"] = table
+    report["weighting_rounds"] = curves
+    report["checks"] = checks(report)
+    report["config"] = {"trials": trials, "ratios": [float(r) for r in sweep], "seed": seed,
+                        "methods": names, "noise": {"sigma_rot_deg": float(np.rad2deg(simulation.PAPER_SIGMA_ROT_RAD)),
+                                                    "sigma_tra_mm": simulation.PAPER_SIGMA_TRA_M * 1e3}}
+
+    plots.weighting_rounds(curves, out / "fig2_weighting.png")
+    for nm, (fig_p, fig_m) in {1: ("fig3", "fig5"), 2: ("fig4", "fig6")}.items():
+        sub = [s for s in summary if s["noise_model"] == nm]
+        plots.sweep_panels(sub, [("x_tra_mm", "tcp_T_cam position [mm]"), ("x_rot_deg", "tcp_T_cam orientation [deg]"),
+                                 ("z_tra_mm", "base_T_target position [mm]"), ("z_rot_deg", "base_T_target orientation [deg]")],
+                           f"Fig. {fig_p[-1]} analogue: std of the parameter errors, noise model #{nm}",
+                           out / f"{fig_p}_parameters_nm{nm}.png")
+        plots.sweep_panels(sub, [("theta_rms_deg", "std of theta [deg]"), ("o_tra_rms_mm", "std of O_tra [mm]")],
+                           f"Fig. {fig_m[-1]} analogue: std of the error metrics, noise model #{nm}",
+                           out / f"{fig_m}_metrics_nm{nm}.png")
+    _write_csv(out / "table1.csv", table)
+    _write_csv(out / "summary.csv", summary)
+    _write_csv(out / "trials.csv", rows)
+    report["seconds"] = time.perf_counter() - start
+    Path(json_path or out / "paper.json").write_text(json.dumps(report, indent=2) + "\n")
+    return report
+
+
+def format_report(report: dict) -> str:
+    """The headline numbers as text: the per-method table of both noise models, Table I and the checks."""
+    lines = []
+    for nm in ("noise_model_1", "noise_model_2"):
+        lines.append(f"{nm.replace('_', ' ')}: std of the tcp_T_cam / base_T_target errors (default weighting)")
+        lines.append(f"  {'method':<14} {'X rot deg':>9} {'X tra mm':>9} {'Z rot deg':>9} {'Z tra mm':>9}  ratio")
+        for name, e in report[nm].items():
+            z = e["base_T_target"]
+            ratio = "-" if e["ratio"] is None else f"{e['ratio'] * 1e3:.3g} mm/rad"
+            lines.append(f"  {name:<14} {e['tcp_T_cam']['rot_std_deg']:9.4f} {e['tcp_T_cam']['tra_std_mm']:9.4f} "
+                         f"{z['rot_std_deg'] if z else float('nan'):9.4f} {z['tra_std_mm'] if z else float('nan'):9.4f}  {ratio}")
+    lines.append("Table I: std of theta [deg] / O_tra [mm] on 27 verification stations")
+    for n in TABLE1_SIZES:
+        cells = [f"{r['method']} {r['sigma_theta_deg']:.4f}/{r['sigma_t_mm']:.3f}" for r in report["table_1"]
+                 if r["stations"] == n]
+        lines.append(f"  {n:2d} stations: " + ", ".join(cells))
+    lines.append("checks:")
+    lines += [f"  [{'ok' if v else ('--' if v is None else 'FAIL')}] {k}" for k, v in report["checks"].items()]
+    lines.append(f"took {report['seconds']:.1f} s")
+    return "\n".join(lines)

@@ -1,0 +1,66 @@
+"""The paper reproduction: ``gtsam-handeye paper`` writes its figures, tables and JSON; the claims hold."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from gtsam_handeye import cli, methods, paper
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    code = cli.main(["paper", "--trials", "3", "--ratios", "3", "--out", str(out), "--seed", "5", "--workers", "2", "-q"])
+    assert code == 0
+    return out, json.loads((out / "paper.json").read_text())
+
+
+def test_writes_every_figure_and_table(small_run) -> None:
+    out, _ = small_run
+    for name in ("fig2_weighting.png", "fig3_parameters_nm1.png", "fig4_parameters_nm2.png", "fig5_metrics_nm1.png",
+                 "fig6_metrics_nm2.png"):
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+    assert (out / "table1.csv").read_text().startswith("method,stations,sigma_theta_deg,sigma_t_mm")
+    assert len((out / "summary.csv").read_text().splitlines()) > 1
+
+
+def test_json_schema(small_run) -> None:
+    _, report = small_run
+    for nm in ("noise_model_1", "noise_model_2"):
+        entries = report[nm]
+        assert set(methods.METHODS) <= set(entries)
+        for name, e in entries.items():
+            assert set(e["tcp_T_cam"]) == {"rot_std_deg", "tra_std_mm"}
+            assert e["base_T_target"] is None or set(e["base_T_target"]) == {"rot_std_deg", "tra_std_mm"}
+            assert "ratio" in e
+            if name in methods.WEIGHTED:
+                assert len(e["sweep"]) == 3 and e["best_sweep"]["ratio"] in [s["ratio"] for s in e["sweep"]]
+    assert {(r["method"], r["stations"]) for r in report["table_1"]} >= {(m, n) for m in methods.METHODS for n in (10, 37)}
+    assert report["config"]["trials"] == 3 and len(report["config"]["ratios"]) == 3
+    assert all(isinstance(v, bool) for v in report["checks"].values())
+
+
+def test_ratios_zero_skips_sweeps(tmp_path) -> None:
+    report = paper.run_paper(trials=1, ratios=0, out=tmp_path, workers=1, opencv=False, progress=None,
+                             log=lambda _m: None)
+    assert all("sweep" not in e for e in report["noise_model_1"].values())
+    assert set(report["noise_model_1"]) == set(methods.METHODS)
+
+
+def test_the_papers_claims_hold_on_30_trials(tmp_path) -> None:
+    """Noise #1: SE has the lowest tcp_T_cam std of the seven; noise #2: se. Automatic weighting settles
+    within 5 rounds. (30 trials, default weighting: margins measured 10-25 % over the runner-up.)"""
+    report = paper.run_paper(trials=30, ratios=0, out=tmp_path, workers=2,
+                             opencv=False, progress=None, log=lambda _m: None)
+    assert all(report["checks"].values()), report["checks"]
+
+
+def test_weighting_curves_converge_from_any_start() -> None:
+    curves = paper.weighting_curves(seed=1)
+    for panel in curves.values():
+        finals = [c[-1] for c in panel.values()]
+        assert max(finals) / min(finals) < 1.01  # same fixed point from four decades of start ratios
+        assert all(len(c) <= 7 for c in panel.values())  # <= 5 re-weighting rounds + start + final solve
