@@ -12,6 +12,8 @@ Row keys:
     z_rot_deg, z_tra_mm       error of base_T_target (None when the method does not estimate it)
     theta_rms_deg, o_tra_rms_mm   RMS of the paper's metrics over the calibration stations (AX=ZB
                               prediction of base_T_tcp with the estimate), Figs. 5 and 6
+    theta_motion_rms_deg, o_tra_motion_rms_mm   the same over the consecutive motions (AX=XB prediction
+                              of tcp_i_T_tcp_j), Figs. 5 and 6
     rounds                    re-weighting solves of the automatic weighting (None otherwise)
     ratio_used                the ratio the method ended with (the automatic one for SE/se)
 """
@@ -58,10 +60,18 @@ def _row(noise_model: int, seed: int, name: str, ratio: Optional[float], d, est)
     }
     if est.base_T_target is not None:
         P = residuals.predict_base_T_tcp(est.tcp_T_cam, est.base_T_target, se3_inv(d.cam_T_target))
-        e = residuals.metric_errors(P, d.base_T_tcp)
-        rms = np.sqrt(np.mean(e**2, axis=0))
-        row["theta_rms_deg"], row["o_tra_rms_mm"] = float(np.rad2deg(rms[0])), float(rms[1] * 1e3)
+        row["theta_rms_deg"], row["o_tra_rms_mm"] = _rms_deg_mm(residuals.metric_errors(P, d.base_T_tcp))
+    cam_motions = d.cam_T_target[:-1] @ se3_inv(d.cam_T_target[1:])
+    tcp_motions = se3_inv(d.base_T_tcp[:-1]) @ d.base_T_tcp[1:]
+    P = residuals.predict_tcp_motion(est.tcp_T_cam, cam_motions)
+    row["theta_motion_rms_deg"], row["o_tra_motion_rms_mm"] = _rms_deg_mm(residuals.metric_errors(P, tcp_motions))
     return row
+
+
+def _rms_deg_mm(errors: np.ndarray) -> tuple[float, float]:
+    """RMS of (n, 2) metric errors [rad, m] as (deg, mm)."""
+    rms = np.sqrt(np.mean(errors**2, axis=0))
+    return float(np.rad2deg(rms[0])), float(rms[1] * 1e3)
 
 
 def run_trial(args: tuple[int, int, Sequence[str], Sequence[float]]) -> list[dict]:
@@ -154,7 +164,8 @@ def summarize(rows: Sequence[dict]) -> list[dict]:
     out = []
     for (nm, name, ratio), g in groups.items():
         entry = {"noise_model": nm, "method": name, "ratio": ratio, "trials": len(g)}
-        for key in ("x_rot_deg", "x_tra_mm", "z_rot_deg", "z_tra_mm", "theta_rms_deg", "o_tra_rms_mm"):
+        for key in ("x_rot_deg", "x_tra_mm", "z_rot_deg", "z_tra_mm", "theta_rms_deg", "o_tra_rms_mm",
+                    "theta_motion_rms_deg", "o_tra_motion_rms_mm"):
             vals = [r[key] for r in g if r[key] is not None]
             entry[key] = float(np.sqrt(np.mean(np.square(vals)))) if vals else None
         out.append(entry)

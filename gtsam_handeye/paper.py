@@ -5,7 +5,7 @@
     fig2_weighting.png          Fig. 2: the weighting ratio over the automatic re-weighting rounds
     fig3_parameters_nm1.png     Fig. 3: std of the errors of tcp_T_cam and base_T_target vs the ratio, noise #1
     fig4_parameters_nm2.png     Fig. 4: the same, noise #2
-    fig5_metrics_nm1.png        Fig. 5: std of the metrics theta and O_tra vs the ratio, noise #1
+    fig5_metrics_nm1.png        Fig. 5: std of the metrics theta and O_tra (stations and motions) vs the ratio, noise #1
     fig6_metrics_nm2.png        Fig. 6: the same, noise #2
     table1.csv                  Table I: calibrate on 10 / 37 stations, predict base_T_tcp on 27 more
     summary.csv, trials.csv     every (noise model, method, ratio) statistic, and every single run
@@ -122,6 +122,8 @@ def _entry(summary: Sequence[dict], name: str) -> dict:
                                                                    "tra_std_mm": s["z_tra_mm"]},
             "theta_std_deg": s["theta_rms_deg"],
             "o_tra_std_mm": s["o_tra_rms_mm"],
+            "motion_theta_std_deg": s["theta_motion_rms_deg"],
+            "motion_o_tra_std_mm": s["o_tra_motion_rms_mm"],
         }
 
     entry = {**stats(default), "ratio": default.get("mean_ratio"), "weighting": _weighting_label(name)}
@@ -243,7 +245,10 @@ def run_paper(
                                  ("z_tra_mm", "base_T_target position [mm]"), ("z_rot_deg", "base_T_target orientation [deg]")],
                            f"Fig. {fig_p[-1]} analogue: std of the parameter errors, noise model #{nm}",
                            out / f"{fig_p}_parameters_nm{nm}.png")
-        plots.sweep_panels(sub, [("theta_rms_deg", "std of theta [deg]"), ("o_tra_rms_mm", "std of O_tra [mm]")],
+        plots.sweep_panels(sub, [("theta_rms_deg", "stations (AX=ZB): std of theta [deg]"),
+                                 ("o_tra_rms_mm", "stations (AX=ZB): std of O_tra [mm]"),
+                                 ("theta_motion_rms_deg", "motions (AX=XB): std of theta [deg]"),
+                                 ("o_tra_motion_rms_mm", "motions (AX=XB): std of O_tra [mm]")],
                            f"Fig. {fig_m[-1]} analogue: std of the error metrics, noise model #{nm}",
                            out / f"{fig_m}_metrics_nm{nm}.png")
     _write_csv(out / "table1.csv", table)

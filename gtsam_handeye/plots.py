@@ -93,7 +93,8 @@ def sweep_panels(
         ax.grid(True, which="both", alpha=0.3)
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 7), fontsize=8)
-    fig.suptitle(title + "   (dashed: default / automatic weighting, dotted: unweighted, *: best ratio)")
+    fig.suptitle(title + "\ndashed: default / automatic weighting; dotted: unweighted methods; *: best ratio of the sweep",
+                 fontsize=10)
     fig.tight_layout(rect=(0, 0.12, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
