@@ -6,7 +6,7 @@ Nothing here modifies or "fixes" the caller's data: every function returns new a
 
 from __future__ import annotations
 
-from typing import Iterable, Union
+from typing import Iterable, Optional, Sequence, Union
 
 import gtsam
 import numpy as np
@@ -23,12 +23,15 @@ ONE_AXIS_WARN_RAD = np.deg2rad(5.0)
 MIN_STATIONS = 3
 
 
-def as_pose_stack(poses: Union[PoseSequence, Iterable], name: str) -> np.ndarray:
+def as_pose_stack(
+    poses: Union[PoseSequence, Iterable], name: str, labels: Optional[Sequence[str]] = None
+) -> np.ndarray:
     """A checked (N, 4, 4) float copy of a sequence of ``gtsam.Pose3`` or of an (N, 4, 4) array.
 
     Args:
         poses: N poses [m], ``gtsam.Pose3`` objects or (4, 4) homogeneous matrices.
-        name: what the poses are (e.g. "base_T_tcp"), used in error messages.
+        name: what the poses are (e.g. "base_T_tcp", or a file name), used in error messages.
+        labels: how to name pose i in messages (e.g. "row 7"); default "station i".
 
     Raises:
         ValueError: wrong type or shape, NaN/inf, bottom row not [0, 0, 0, 1], or a rotation block that
@@ -45,14 +48,15 @@ def as_pose_stack(poses: Union[PoseSequence, Iterable], name: str) -> np.ndarray
         ) from None
     if T.ndim != 3 or T.shape[1:] != (4, 4):
         raise ValueError(f"{name}: expected shape (N, 4, 4) (N homogeneous 4x4 poses), got shape {T.shape}")
+    label = (lambda i: labels[i]) if labels is not None else (lambda i: f"station {i}")  # noqa: E731
     bad = ~np.all(np.isfinite(T), axis=(1, 2))
     if bad.any():
-        raise ValueError(f"{name}: station {int(np.argmax(bad))} contains NaN or inf; remove or re-measure it")
+        raise ValueError(f"{name}: {label(int(np.argmax(bad)))} contains NaN or inf; remove or re-measure it")
     bottom = np.abs(T[:, 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1)
     if (bottom > 1e-9).any():
         i = int(np.argmax(bottom))
         raise ValueError(
-            f"{name}: station {i} has bottom row {T[i, 3].tolist()}, expected [0, 0, 0, 1]: pass homogeneous "
+            f"{name}: {label(i)} has bottom row {T[i, 3].tolist()}, expected [0, 0, 0, 1]: pass homogeneous "
             "4x4 poses (maybe the matrix is transposed?)"
         )
     R = T[:, :3, :3]
@@ -62,7 +66,7 @@ def as_pose_stack(poses: Union[PoseSequence, Iterable], name: str) -> np.ndarray
     if bad.any():
         i = int(np.argmax(bad))
         raise ValueError(
-            f"{name}: the rotation of station {i} is not a rotation (max |R^T R - I| = {dev[i]:.2e}, "
+            f"{name}: the rotation of {label(i)} is not a rotation (max |R^T R - I| = {dev[i]:.2e}, "
             f"det = {det[i]:.6f}); pass orthonormal rotations with det +1 (check the units, the quaternion "
             "normalisation or a transposed matrix)"
         )
