@@ -13,7 +13,7 @@ the calibration target in the camera (what PnP / ``cv2.solvePnP`` / camera calib
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional, Sequence, Union
+from typing import Callable, Optional, Sequence, Union
 
 import gtsam
 import numpy as np
@@ -101,6 +101,7 @@ def calibrate(
     initial: Optional[tuple[PoseLike, Optional[PoseLike]]] = None,
     max_rounds: int = 20,
     start_sigmas: Optional[tuple[float, float]] = None,
+    progress: Optional[Callable[[WeightingRound], None]] = None,
 ) -> CalibrationResult:
     """Hand-eye (and robot-world) calibration with the paper's metric and automatic weighting.
 
@@ -121,6 +122,7 @@ def calibrate(
         max_rounds: maximum re-weighting rounds.
         start_sigmas: automatic weighting only: ``(sigma_rot, sigma_tra)`` of the first solve (the paper's
             "arbitrary prior weighting", Fig. 2); default: re-estimated from the residuals at the start.
+        progress: called with every :class:`WeightingRound` as it completes.
 
     Returns:
         A :class:`CalibrationResult`.
@@ -164,7 +166,8 @@ def calibrate(
     values.insert(HAND_EYE_KEY, to_pose3(X0))
     if formulation == "AX=ZB":
         values.insert(ROBOT_WORLD_KEY, to_pose3(Z0))
-    values = owner.optimize(graph, values, max_rounds=max_rounds, sigmas_from_initial=start_sigmas is None)
+    values = owner.optimize(graph, values, max_rounds=max_rounds, sigmas_from_initial=start_sigmas is None,
+                            progress=progress)
     marginals = owner.marginals(graph, values)
     X = values.atPose3(HAND_EYE_KEY)
 

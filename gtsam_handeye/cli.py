@@ -2,6 +2,9 @@
 
     gtsam-handeye demo [--formulation AX=ZB|AX=XB] [--robust huber|cauchy] [--json]
     gtsam-handeye paper [--trials N] [--ratios K] [--out DIR] [--json FILE] [--seed S] [--workers W]
+    gtsam-handeye calibrate ROBOT CAMERA [-o OUT.json] [--formulation ...] [--setup ...] [--units m|mm]
+                            [--robust huber|cauchy] [--report REPORT.png] [--force] [--json] [-q]
+    gtsam-handeye verify RESULT.json ROBOT CAMERA [--json]
 
 ``paper`` regenerates the paper's figures and tables (:mod:`gtsam_handeye.paper`).
 ``demo`` calibrates the sample data shipped with the package (18 stations of the paper's set-up, see
@@ -125,6 +128,106 @@ def paper_command(args: argparse.Namespace) -> int:
     return 0
 
 
+CONVENTIONS_HELP = """\
+conventions (a_T_b = pose of frame b in frame a, p_a = a_T_b @ p_b, metres):
+  ROBOT   base_T_tcp per station: the tool flange in the robot base, as the controller reports it
+          (ROS tf: lookup_transform(base, tool0); OpenCV: R_gripper2base, t_gripper2base).
+          If your file holds the base in the flange (tcp_T_base, OpenCV's base2gripper), pass --robot-inverse.
+  CAMERA  cam_T_target per station: the target in the camera, what solvePnP returns
+          (OpenCV: R_target2cam / rvec,tvec; ViSP: cPo; ROS tf: lookup_transform(camera, target)).
+          If your file holds the camera in the target (target_T_cam, ViSP oPc), pass --camera-inverse.
+  Quaternions are read by column name (qx,qy,qz,qw in any order); rotation vectors rx,ry,rz in radians.
+  Eye-to-hand (camera fixed, target on the flange): --setup eye_to_hand, same two files.
+file formats: .csv (header), .json/.yaml (list of 4x4), .npy (N,4,4), .tum/.txt (TUM), ViSP pose_*.yaml
+  (a folder or a glob). Time-stamped files are paired by stamp (nearest within --tolerance, or --interpolate).
+exit status: 0 ok, 2 bad input (one line 'error: ...' on stderr, nothing written)."""
+
+
+def _tool_error(func):
+    """Run a file command; bad input -> 'error: ...' on stderr and exit status 2, no traceback."""
+
+    def run(args: argparse.Namespace) -> int:
+        from .tool import ToolError
+
+        try:
+            return func(args)
+        except ToolError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+
+    return run
+
+
+def _warn(warnings: Sequence[str]) -> None:
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
+
+
+@_tool_error
+def calibrate_command(args: argparse.Namespace) -> int:
+    """Calibrate from two files, write the result / report, print the summary."""
+    from . import io, report, tool
+
+    out = tool.check_output(args.output, args.force)
+    png = tool.check_output(args.report, args.force)
+    progress = None
+    if not args.quiet and not args.json:
+        progress = tool.Progress()
+    payload, result, st, outliers = tool.calibrate_files(
+        args.robot, args.camera, args.formulation, args.setup, args.units, args.robust, args.robot_inverse,
+        args.camera_inverse, args.tolerance, args.interpolate, args.pairs,
+        progress=progress if progress and _many(args) else None)
+    if progress and _many(args):
+        progress.done()
+    _warn(payload["warnings"])
+    try:
+        if out is not None:
+            io.dump_result(out, payload, args.force)
+        if png is not None:
+            tool.write_png_atomic(png, lambda p: report.write_report(p, result, st.base_T_tcp, st.cam_T_target,
+                                                                     outliers), args.force)
+    except (io.OutputError, FileExistsError) as exc:
+        raise tool.ToolError(str(exc)) from None
+    if args.json:
+        print(json.dumps(payload, indent=2))
+    else:
+        print(tool.format_calibration(payload))
+        for path in (out, png):
+            if path is not None:
+                print(f"wrote {path}")
+    return 0
+
+
+def _many(args: argparse.Namespace) -> bool:
+    """Whether the input is large enough for a progress display (cheap: counts lines / entries)."""
+    from pathlib import Path
+
+    try:
+        return sum(1 for _ in Path(args.robot).open()) >= 200
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+@_tool_error
+def verify_command(args: argparse.Namespace) -> int:
+    """Predict further stations from a saved result and report the errors."""
+    from . import tool
+
+    v = tool.verify_files(args.result, args.robot, args.camera, args.units, args.robot_inverse,
+                          args.camera_inverse, args.tolerance, args.interpolate)
+    print(json.dumps(v, indent=2) if args.json else tool.format_verification(v))
+    return 0
+
+
+def _file_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--units", choices=("m", "mm"), default="m", help="translation unit of both files (default m)")
+    p.add_argument("--robot-inverse", action="store_true", help="ROBOT holds tcp_T_base (inverted): invert it")
+    p.add_argument("--camera-inverse", action="store_true", help="CAMERA holds target_T_cam (inverted): invert it")
+    p.add_argument("--tolerance", type=float, default=0.01, help="stamp pairing tolerance [s] (default 0.01)")
+    p.add_argument("--interpolate", action="store_true", help="interpolate robot poses at the camera stamps")
+    p.add_argument("--json", action="store_true", help="machine-readable output on stdout")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="gtsam-handeye",
@@ -147,6 +250,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-opencv", action="store_true", help="leave OpenCV's methods out even if installed")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=paper_command)
+
+    p = sub.add_parser("calibrate", help="calibrate from a robot pose file and a camera pose file",
+                       description="Hand-eye calibration from files (Strobl & Hirzinger 2006, automatic weighting).",
+                       epilog=CONVENTIONS_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("robot", metavar="ROBOT", help="robot poses base_T_tcp per station")
+    p.add_argument("camera", metavar="CAMERA", help="camera poses cam_T_target per station")
+    p.add_argument("-o", "--output", default=None, help="result file (.json or .yaml)")
+    p.add_argument("--formulation", choices=("AX=ZB", "AX=XB"), default="AX=ZB")
+    p.add_argument("--setup", choices=("eye_in_hand", "eye_to_hand"), default="eye_in_hand")
+    p.add_argument("--robust", choices=("huber", "cauchy"), default=None, help="robust kernel per station")
+    p.add_argument("--pairs", choices=("consecutive", "all"), default="consecutive", help="AX=XB motions")
+    p.add_argument("--report", default=None, help="write a one-page PNG report")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress display")
+    _file_options(p)
+    p.set_defaults(func=calibrate_command)
+
+    p = sub.add_parser("verify", help="predict further stations from a saved result (the paper's Table I check)",
+                       epilog=CONVENTIONS_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("result", metavar="RESULT", help="result written by 'calibrate -o'")
+    p.add_argument("robot", metavar="ROBOT")
+    p.add_argument("camera", metavar="CAMERA")
+    _file_options(p)
+    p.set_defaults(func=verify_command)
     return parser
 
 

@@ -218,6 +218,7 @@ class HandEyeFactors:
         sigmas_from_initial: bool = True,
         optimizer: Optional[Callable[[gtsam.NonlinearFactorGraph, gtsam.Values], tuple[gtsam.Values, int]]] = None,
         round_tol: float = 1e-8,
+        progress: Optional[Callable[[WeightingRound], None]] = None,
     ) -> gtsam.Values:
         """Solve ``graph`` (which holds these factors, see :meth:`add_to`) with automatic re-weighting.
 
@@ -239,6 +240,7 @@ class HandEyeFactors:
                 of LM (e.g. Dogleg); ``params`` and ``round_tol`` are then unused.
             round_tol: LM relative error tolerance of the intermediate rounds (the sigmas still move, so
                 they need not be solved to the last digit).
+            progress: called with each recorded round (e.g. to show progress on long calibrations).
 
         Returns:
             The solution of the final solve.
@@ -260,14 +262,18 @@ class HandEyeFactors:
             self.converged = False
             for _ in range(max_rounds):
                 values, iterations = step(graph, values)
-                _, new = self._record(values, iterations)
+                rnd, new = self._record(values, iterations)
+                if progress:
+                    progress(rnd)
                 self.converged = self._settled(self.sigmas, new, rtol)
                 self.sigmas = new
                 self.replace_in(graph)
                 if self.converged:
                     break
         values, iterations = final(graph, values)
-        self._record(values, iterations)
+        rnd, _ = self._record(values, iterations)
+        if progress:
+            progress(rnd)
         return values
 
     # ---- ISAM2 ------------------------------------------------------------------------------------
