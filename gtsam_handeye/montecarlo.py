@@ -103,7 +103,8 @@ def lookup(name: str) -> methods.Method:
     return opencv_methods.OPENCV_METHODS[name]
 
 
-def _progress(done: int, total: int, stream=sys.stderr) -> None:
+def _progress(done: int, total: int, stream=None) -> None:
+    stream = stream or sys.stderr
     width = 30
     filled = int(width * done / max(total, 1))
     stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} trials")

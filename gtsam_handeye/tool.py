@@ -311,8 +311,8 @@ def format_verification(v: dict) -> str:
 class Progress:
     """A one-line display of the weighting rounds on stderr, for long calibrations."""
 
-    def __init__(self, stream=sys.stderr) -> None:
-        self.stream = stream
+    def __init__(self, stream=None) -> None:
+        self.stream = stream or sys.stderr
 
     def __call__(self, rnd) -> None:
         self.stream.write(f"\rcalibrating: weighting round {rnd.index} (ratio {rnd.ratio * MM / DEG:.3f} mm/deg)  ")
