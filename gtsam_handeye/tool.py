@@ -218,7 +218,13 @@ def write_png_atomic(path: Path, draw: Callable[[Path], None], force: bool) -> N
 
 def format_calibration(payload: dict) -> str:
     """The human-readable summary printed by ``calibrate`` (degrees and millimetres)."""
-    lines = []
+    pairing, inputs = payload["inputs"]["pairing"], payload["inputs"]
+    how = {"nearest": "by nearest stamp", "interpolated": "by stamp, robot poses interpolated",
+           "index": "by order"}.get(pairing.get("mode"), pairing.get("mode"))
+    lines = [f"{inputs['stations']} stations: {inputs['robot']['path']} ({inputs['robot']['format']}) and "
+             f"{inputs['camera']['path']} ({inputs['camera']['format']}), paired {how}"
+             + (f" (max |dt| {pairing['max_dt_s'] * 1e3:.1f} ms)" if pairing.get("max_dt_s") is not None else "")
+             + (f", {len(pairing['unpaired_camera'])} camera poses unpaired" if pairing.get("unpaired_camera") else "")]
     for key in ("hand_eye", "robot_world"):
         e = payload[key]
         t, s = np.array(e["translation_m"]) * MM, e["std"]
