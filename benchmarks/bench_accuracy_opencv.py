@@ -26,7 +26,7 @@ model 0) with :func:`gtsam_handeye.opencv_methods.check_conventions`: each metho
 Run from the repository root::
 
     pip install '.[bench]'
-    PYTHONPATH=. python benchmarks/bench_accuracy_opencv.py [--trials 100] [--seed 0] [--json FILE]
+    python benchmarks/bench_accuracy_opencv.py [--trials 100] [--seed 0] [--json FILE]
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ Exit code 1 when a target fails.
 
 Run from the repository root::
 
-    PYTHONPATH=. python benchmarks/bench_speed.py [--repeats 50] [--json out/bench_speed.json]
+    python benchmarks/bench_speed.py [--repeats 50] [--json out/bench_speed.json]
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ correlated and large, and is worse here. (Under noise model #1 the picture rever
 Part 3 builds the same estimator by hand: ``ghe.tcp_motion`` / ``ghe.hand_motion`` for the motions,
 ``ghe.motion_term`` for the factor data, ``HandEyeFactors`` for the automatic weighting, LM to solve.
 
-Run:  cd /work/main && PYTHONPATH=. python examples/calibrate_axxb.py
+Run (after pip install .):  python examples/calibrate_axxb.py
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ Sec. III-D) until their ratio has settled.
 The data are the paper's simulation (Sec. IV): 18 stations, noise model #1 (independent pose noise on
 every robot reading: 0.15 deg, 0.35 mm), for which AX=ZB is the right formulation.
 
-Run:  cd /work/main && PYTHONPATH=. python examples/calibrate_axzb.py
+Run (after pip install .):  python examples/calibrate_axzb.py
 """
 
 from __future__ import annotations

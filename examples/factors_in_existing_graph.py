@@ -15,7 +15,7 @@ factor objects (identity) and their errors before and after.
 The same problem is then solved incrementally with ISAM2 (``update_isam2`` once, then a few
 ``reweight_isam2`` rounds) and compared with the batch answer.
 
-Run:  cd /work/main && PYTHONPATH=. python examples/factors_in_existing_graph.py
+Run (after pip install .):  python examples/factors_in_existing_graph.py
 """
 
 from __future__ import annotations
@@ -132,7 +132,7 @@ def main() -> dict[str, float]:
               f"{rnd.sigma_tra * 1e3:.4f} mm; after the swap h0 differs from batch by "
               f"{gap[0]:.2e} deg, {gap[1]:.2e} mm")
     # ISAM2 ends on the fixed point of the weighting; batch stopped once the ratio changed by < 1e-3
-    # (``optimize(rtol=1e-3)``), so the two differ by ~1e-6 deg / 1e-5 mm (with ``rtol=1e-10`` by ~1e-9).
+    # (``optimize(rtol=1e-3)``), so the two differ by ~1e-7 deg / 1e-6 mm (with ``rtol=1e-10`` by ~1e-9).
     estimate = isam.calculateEstimate()
     gaps = {key: pose_gap(estimate, batch, key) for key in (HAND_EYE, ROBOT_WORLD, X(0), X(1), X(2))}
     print("ISAM2 vs batch at the end:")

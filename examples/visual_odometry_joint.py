@@ -22,10 +22,10 @@ The two-step alternative integrates the VO motions into camera poses first and c
 if they were exact, ``ghe.calibrate(base_T_tcp, inv(world_T_cam))``; the joint solve starts from it.
 
 Robot readings: the paper's simulation (Sec. IV), 18 stations, noise model #1. Over the seeds 0..19 the
-RMS hand-eye error was 0.081 deg / 0.44 mm joint vs 0.112 deg / 0.61 mm two-step, and the robot-world
-0.74 mm vs 1.66 mm: the joint solve spreads the VO drift instead of taking it as exact.
+RMS hand-eye error was 0.079 deg / 0.69 mm joint vs 0.092 deg / 0.80 mm two-step, and the robot-world
+0.14 deg / 1.02 mm vs 0.25 deg / 1.85 mm: the joint solve spreads the VO drift instead of taking it as exact.
 
-Run:  cd /work/main && PYTHONPATH=. python examples/visual_odometry_joint.py
+Run:  python examples/visual_odometry_joint.py
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ import pytest
 EXAMPLES_DIR = Path(__file__).resolve().parents[1] / "examples"
 EXAMPLES = ("calibrate_axzb", "calibrate_axxb", "factors_in_existing_graph", "visual_odometry_joint")
 
-# Accuracy of the hand-eye under the paper's noise (measured: at most 0.08 deg, 0.41 mm over the examples).
+# Accuracy of the hand-eye under the paper's noise (measured: at most 0.09 deg, 0.80 mm over the examples).
 MAX_ROT_DEG = 1.0
 MAX_TRA_MM = 2.0
 
@@ -71,7 +71,7 @@ def test_calibrate_axzb(runs: dict[str, tuple[str, dict[str, Any]]]) -> None:
     # One residual line per station (18), between the table header and the next blank line.
     table = stdout.split("station  theta [deg]  O_tra [mm]\n")[1].split("\n\n")[0]
     assert len(table.splitlines()) == 18
-    # Measured: hand-eye 0.070 deg, 0.41 mm; robot-world 0.044 deg, 0.47 mm.
+    # Measured: hand-eye 0.076 deg, 0.67 mm; robot-world 0.084 deg, 0.15 mm.
     assert e["hand_eye_rot_deg"] < MAX_ROT_DEG and e["hand_eye_tra_mm"] < MAX_TRA_MM
     assert e["robot_world_rot_deg"] < MAX_ROT_DEG and e["robot_world_tra_mm"] < MAX_TRA_MM
 
@@ -79,12 +79,12 @@ def test_calibrate_axzb(runs: dict[str, tuple[str, dict[str, Any]]]) -> None:
 def test_calibrate_axxb(runs: dict[str, tuple[str, dict[str, Any]]]) -> None:
     stdout, e = runs["calibrate_axxb"]
     assert "17 consecutive motions" in stdout and "153 motions" in stdout
-    # Measured: 0.014 deg, 0.064 mm.
+    # Measured: 0.037 deg, 0.21 mm.
     assert e["hand_eye_rot_deg"] < MAX_ROT_DEG and e["hand_eye_tra_mm"] < MAX_TRA_MM
     # The hand-built factors are the same estimator as calibrate(formulation="AX=XB") (measured: 0).
     assert e["by_hand_vs_calibrate_rot_deg"] < 1e-6 and e["by_hand_vs_calibrate_tra_mm"] < 1e-5
-    # Noise model #2 favours AX=XB on consecutive motions (paper Sec. V); measured 0.064 mm vs 1.29 mm
-    # (AX=ZB) and 1.24 mm (all pairs).
+    # Noise model #2 favours AX=XB on consecutive motions (paper Sec. IV); measured 0.21 mm vs 0.45 mm
+    # (AX=ZB) and 0.42 mm (all pairs).
     assert e["hand_eye_tra_mm"] < e["axzb_tra_mm"]
     assert e["hand_eye_tra_mm"] < e["all_pairs_tra_mm"]
 
@@ -94,10 +94,10 @@ def test_factors_in_existing_graph(runs: dict[str, tuple[str, dict[str, Any]]]) 
     assert "same objects True, same errors True" in stdout
     # The user's factors are the very same objects with bit-identical errors after the re-weighting.
     assert e["user_factors_same_objects"] == 1.0 and e["user_factors_same_errors"] == 1.0
-    # Measured: hand-eye 0.023 deg, 0.13 mm.
+    # Measured: hand-eye 0.091 deg, 0.80 mm.
     assert e["hand_eye_rot_deg"] < MAX_ROT_DEG and e["hand_eye_tra_mm"] < MAX_TRA_MM
     assert e["robot_world_rot_deg"] < MAX_ROT_DEG and e["robot_world_tra_mm"] < MAX_TRA_MM
-    # ISAM2 matches batch over every variable. Measured 6.5e-7 deg, 5.5e-6 mm: batch stops when the
+    # ISAM2 matches batch over every variable. Measured 1.8e-7 deg, 1.1e-6 mm: batch stops when the
     # weighting ratio changes by < 1e-3, ISAM2 sits on the fixed point; 1-sigma is ~0.025 deg, 0.2 mm.
     assert e["isam2_vs_batch_rot_deg"] < 1e-5
     assert e["isam2_vs_batch_tra_mm"] < 1e-4
@@ -106,10 +106,10 @@ def test_factors_in_existing_graph(runs: dict[str, tuple[str, dict[str, Any]]]) 
 def test_visual_odometry_joint(runs: dict[str, tuple[str, dict[str, Any]]]) -> None:
     stdout, e = runs["visual_odometry_joint"]
     assert re.search(r"two-step\s+\d", stdout) and re.search(r"joint\s+\d", stdout)
-    # Measured: joint 0.057 deg, 0.31 mm; two-step 0.081 deg, 0.23 mm.
+    # Measured: joint 0.089 deg, 0.57 mm; two-step 0.096 deg, 0.62 mm.
     for method in ("joint", "two_step"):
         assert e[f"{method}_hand_eye_rot_deg"] < MAX_ROT_DEG
         assert e[f"{method}_hand_eye_tra_mm"] < MAX_TRA_MM
-    # The joint solve does not take the VO drift as exact: robot-world 0.67 mm vs 1.26 mm (this seed).
+    # The joint solve does not take the VO drift as exact: robot-world 0.56 mm vs 1.16 mm (this seed).
     assert e["joint_robot_world_tra_mm"] < 2.0
     assert e["joint_robot_world_tra_mm"] < e["two_step_robot_world_tra_mm"]
