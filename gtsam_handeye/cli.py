@@ -120,7 +120,7 @@ def paper_command(args: argparse.Namespace) -> int:
     report = paper.run_paper(
         trials=args.trials, ratios=args.ratios, out=Path(args.out),
         json_path=Path(args.json) if args.json else None, seed=args.seed, workers=args.workers,
-        opencv=not args.no_opencv, progress=None if args.quiet else paper.montecarlo._progress,
+        opencv=not args.no_opencv, progress=None if args.quiet else paper.montecarlo.progress_bar,
         log=(lambda _m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)),
     )
     print(paper.format_report(report))
@@ -170,14 +170,11 @@ def calibrate_command(args: argparse.Namespace) -> int:
 
     out = tool.check_output(args.output, args.force)
     png = tool.check_output(args.report, args.force)
-    progress = None
-    if not args.quiet and not args.json:
-        progress = tool.Progress()
+    progress = None if args.quiet or args.json else tool.Progress()
     payload, result, st, outliers = tool.calibrate_files(
         args.robot, args.camera, args.formulation, args.setup, args.units, args.robust, args.robot_inverse,
-        args.camera_inverse, args.tolerance, args.interpolate, args.pairs,
-        progress=progress if progress and _many(args) else None)
-    if progress and _many(args):
+        args.camera_inverse, args.tolerance, args.interpolate, args.pairs, progress=progress)
+    if progress:
         progress.done()
     _warn(payload["warnings"])
     try:
@@ -196,16 +193,6 @@ def calibrate_command(args: argparse.Namespace) -> int:
             if path is not None:
                 print(f"wrote {path}")
     return 0
-
-
-def _many(args: argparse.Namespace) -> bool:
-    """Whether the input is large enough for a progress display (cheap: counts lines / entries)."""
-    from pathlib import Path
-
-    try:
-        return sum(1 for _ in Path(args.robot).open()) >= 200
-    except (OSError, UnicodeDecodeError):
-        return False
 
 
 @_tool_error

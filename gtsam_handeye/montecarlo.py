@@ -103,7 +103,8 @@ def lookup(name: str) -> methods.Method:
     return opencv_methods.OPENCV_METHODS[name]
 
 
-def _progress(done: int, total: int, stream=None) -> None:
+def progress_bar(done: int, total: int, stream=None) -> None:
+    """A text progress bar on stderr (or ``stream``), redrawn in place."""
     stream = stream or sys.stderr
     width = 30
     filled = int(width * done / max(total, 1))
@@ -120,7 +121,7 @@ def run_monte_carlo(
     names: Sequence[str] = tuple(methods.METHODS),
     seed: int = 0,
     workers: Optional[int] = None,
-    progress: Optional[Callable[[int, int], None]] = _progress,
+    progress: Optional[Callable[[int, int], None]] = progress_bar,
 ) -> list[dict]:
     """Run the paper's Monte Carlo comparison.
 

@@ -192,7 +192,7 @@ def run_paper(
     seed: int = 0,
     workers: Optional[int] = None,
     opencv: bool = True,
-    progress: Optional[Callable[[int, int], None]] = montecarlo._progress,
+    progress: Optional[Callable[[int, int], None]] = montecarlo.progress_bar,
     log: Callable[[str], None] = print,
 ) -> dict:
     """Run the whole reproduction and write figures, tables and JSON.

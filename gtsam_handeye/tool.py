@@ -159,6 +159,8 @@ def calibrate_files(
     st = load_stations(robot_path, camera_path, units, robot_inverse, camera_inverse, tolerance_s, interpolate)
     warnings = diagnostics.unit_warnings(st.base_T_tcp, st.cam_T_target, st.robot.path, st.camera.path)
     warnings += diagnostics.data_warnings(st.base_T_tcp)
+    if len(st.base_T_tcp) < PROGRESS_FROM:
+        progress = None  # quick: no display
     try:
         result = calibrate(st.base_T_tcp, st.cam_T_target, formulation=formulation, setup=setup, robust=robust,
                            pairs=pairs, progress=progress)
@@ -319,11 +321,15 @@ class Progress:
 
     def __init__(self, stream=None) -> None:
         self.stream = stream or sys.stderr
+        self.used = False
 
     def __call__(self, rnd) -> None:
+        self.used = True
         self.stream.write(f"\rcalibrating: weighting round {rnd.index} (ratio {rnd.ratio * MM / DEG:.3f} mm/deg)  ")
         self.stream.flush()
 
     def done(self) -> None:
-        self.stream.write("\n")
-        self.stream.flush()
+        """End the line, if anything was shown."""
+        if self.used:
+            self.stream.write("\n")
+            self.stream.flush()
