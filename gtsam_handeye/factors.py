@@ -34,7 +34,9 @@ SETUPS = ("eye_in_hand", "eye_to_hand")
 ROBUST_KERNELS = ("huber", "cauchy")
 #: Default thresholds of the robust kernels, on the whitened residual norm of one factor. The norm of an
 #: inlier is sqrt(theta^2/s_rot^2 + O_tra^2/s_tra^2), about sqrt(2) on average with the estimated sigmas.
-ROBUST_DEFAULT_K = {"huber": 2.0, "cauchy": 2.0}
+#: Huber: the textbook 1.345; measured on the paper's set-up with 20 % gross outliers (8 seeds) it keeps
+#: the hand-eye error at 1.55x the clean one (2.0: 1.9x), with no loss on clean data. Cauchy: 2.0 (1.1x).
+ROBUST_DEFAULT_K = {"huber": 1.345, "cauchy": 2.0}
 
 Robust = Union[None, str, gtsam.noiseModel.mEstimator.Base]
 

@@ -130,7 +130,7 @@ def test_robust_kernel_recovers_from_gross_outliers() -> None:
     """20 % gross outliers (5 deg, 30 mm): Huber and Cauchy stay within 2x the clean error.
 
     The statistic is the RMS over 8 seeds of the hand-eye translation and rotation errors; the margin is
-    the issue's 2x (measured: about 1.1-1.4x for Cauchy, 1.2-1.7x for Huber).
+    the issue's 2x (measured: 1.15x / 1.05x for Cauchy, 1.56x / 1.55x for Huber, rotation / translation).
     """
     clean, robust_err = {"huber": [], "cauchy": []}, {"huber": [], "cauchy": []}
     plain = []
