@@ -120,11 +120,6 @@ def to_pose3(T: PoseLike) -> gtsam.Pose3:
     return gtsam.Pose3(gtsam.Rot3(T[:3, :3]), T[:3, 3].copy())
 
 
-def to_pose3_list(Ts: np.ndarray) -> list[gtsam.Pose3]:
-    """A list of ``gtsam.Pose3`` from an (N, 4, 4) array."""
-    return [to_pose3(T) for T in Ts]
-
-
 def rotation_angle(R: np.ndarray) -> float:
     """Rotation angle [rad] in [0, pi] of a rotation matrix (3, 3), computed stably via the log map."""
     return float(np.linalg.norm(so3_log(R)))
