@@ -113,9 +113,9 @@ def paper_command(args: argparse.Namespace) -> int:
 
     from . import paper
 
-    for name in ("trials", "ratios"):
-        if getattr(args, name) < 0:
-            print(f"error: --{name} must be >= 0", file=sys.stderr)
+    for name, low in (("trials", 1), ("ratios", 0)):
+        if getattr(args, name) < low:
+            print(f"error: --{name} must be >= {low}", file=sys.stderr)
             return 2
     report = paper.run_paper(
         trials=args.trials, ratios=args.ratios, out=Path(args.out),
