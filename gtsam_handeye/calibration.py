@@ -272,8 +272,9 @@ def _robot_world_after_hand_eye(
 
     Returns the pose and its (6, 6) covariance (conditional on the hand-eye).
     """
-    S = world_T_hand(C, setup)
-    terms = _split(robot_world_term(ROBOT_WORLD_KEY, X, B, C, setup), robust)
+    term = robot_world_term(ROBOT_WORLD_KEY, X, B, C, setup)
+    S = term.measurements[1]  # the stations' w_T_h, as the term holds them
+    terms = _split(term, robust)
     owner = HandEyeFactors(terms, sigmas=sigmas or (1e-3, 1e-3), fixed=sigmas is not None, robust=robust)
     graph = gtsam.NonlinearFactorGraph()
     owner.add_to(graph)

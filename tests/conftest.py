@@ -52,5 +52,18 @@ def setup_name(request) -> str:
     return request.param
 
 
+def perturbed_values(poses: dict, perturb: float, seed: int):
+    """``gtsam.Values`` holding each (4, 4) pose of ``{key: pose}`` retracted by N(0, perturb^2) noise."""
+    import gtsam
+
+    from gtsam_handeye.poses import to_pose3
+
+    rng = np.random.default_rng(seed)
+    v = gtsam.Values()
+    for key, T in poses.items():
+        v.insert(key, to_pose3(T).retract(rng.normal(size=6) * perturb))
+    return v
+
+
 def make_data(setup: str, seed: int, noise_model: int) -> Data:
     return (eye_in_hand if setup == "eye_in_hand" else eye_to_hand)(seed, noise_model)

@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 from gtsam.symbol_shorthand import C, W, X
 
+from conftest import perturbed_values
+
 import gtsam_handeye as ghe
 from gtsam_handeye import factors, residuals
 from gtsam_handeye import simulation as sim
@@ -21,11 +23,7 @@ def data():
 
 
 def _values(data, perturb: float = 0.0) -> gtsam.Values:
-    rng = np.random.default_rng(0)
-    v = gtsam.Values()
-    v.insert(X(1), to_pose3(data.tcp_T_cam).retract(rng.normal(size=6) * perturb))
-    v.insert(W(2), to_pose3(data.base_T_target).retract(rng.normal(size=6) * perturb))
-    return v
+    return perturbed_values({X(1): data.tcp_T_cam, W(2): data.base_T_target}, perturb, seed=0)
 
 
 @pytest.mark.parametrize("setup", factors.SETUPS)

@@ -7,9 +7,11 @@ import numpy as np
 import pytest
 from gtsam.symbol_shorthand import H, L, W
 
+from conftest import perturbed_values
+
 import gtsam_handeye as ghe
 from gtsam_handeye import simulation as sim
-from gtsam_handeye.poses import pose_difference, to_pose3
+from gtsam_handeye.poses import pose_difference
 
 
 @pytest.fixture(scope="module")
@@ -18,11 +20,7 @@ def data():
 
 
 def _initial(data, perturb: float = 0.02) -> gtsam.Values:
-    rng = np.random.default_rng(1)
-    v = gtsam.Values()
-    v.insert(H(0), to_pose3(data.tcp_T_cam).retract(rng.normal(size=6) * perturb))
-    v.insert(W(0), to_pose3(data.base_T_target).retract(rng.normal(size=6) * perturb))
-    return v
+    return perturbed_values({H(0): data.tcp_T_cam, W(0): data.base_T_target}, perturb, seed=1)
 
 
 def _user_graph() -> tuple[gtsam.NonlinearFactorGraph, list]:
