@@ -40,9 +40,10 @@ from typing import Optional, Sequence
 import numpy as np
 
 from _common import PAPER_NAMES, error_deg_mm, format_table, run_calibrate, timed, verdict, write_json
-from gtsam_handeye import opencv_methods, simulation
-from gtsam_handeye.methods import Method, MethodResult
-from gtsam_handeye.opencv_methods import OPENCV_FORMULATION, OPENCV_METHODS, SELF_CHECK_TOL
+from gtsam_handeye.paper import opencv as opencv_methods
+from gtsam_handeye.paper import simulation
+from gtsam_handeye.paper.methods import Method, MethodResult
+from gtsam_handeye.paper.opencv import OPENCV_FORMULATION, OPENCV_METHODS, SELF_CHECK_TOL
 
 #: OpenCV method names as printed here (without the package's ``cv_`` prefix) -> the package's names.
 OPENCV_NAMES = {name.removeprefix("cv_"): name for name in OPENCV_METHODS}

@@ -27,7 +27,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from _common import format_table, run_calibrate, timed, verdict, write_json
-from gtsam_handeye import simulation
+from gtsam_handeye.paper import simulation
 from gtsam_handeye.poses import se3_inv
 
 TARGET_18_S = 0.025

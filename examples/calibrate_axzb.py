@@ -22,7 +22,7 @@ import numpy as np
 
 import gtsam_handeye as ghe
 from gtsam_handeye.poses import pose_difference, so3_log
-from gtsam_handeye.simulation import simulate
+from gtsam_handeye.paper.simulation import simulate
 
 SEED = 7
 

@@ -36,7 +36,7 @@ from gtsam.symbol_shorthand import C
 
 import gtsam_handeye as ghe
 from gtsam_handeye.poses import pose_difference, se3_inv, to_matrix, to_pose3
-from gtsam_handeye.simulation import simulate
+from gtsam_handeye.paper.simulation import simulate
 
 SEED = 5
 VO_SIGMA_ROT = np.deg2rad(0.05)  # rad per axis and step

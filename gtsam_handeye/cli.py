@@ -23,7 +23,7 @@ import numpy as np
 
 from .calibration import CalibrationResult, calibrate
 from .poses import matrix_to_quat_xyzw, pose_difference, to_matrix
-from .sample_data import load_sample
+from .paper.sample_data import load_sample
 
 DEG = 180.0 / np.pi
 MM = 1000.0
@@ -111,7 +111,7 @@ def paper_command(args: argparse.Namespace) -> int:
     """Run the paper reproduction; print the headline numbers and the checks."""
     from pathlib import Path
 
-    from . import paper
+    from .paper import reproduction as paper
 
     for name, low in (("trials", 1), ("ratios", 0)):
         if getattr(args, name) < low:
@@ -147,7 +147,7 @@ def _tool_error(func):
     """Run a file command; bad input -> 'error: ...' on stderr and exit status 2, no traceback."""
 
     def run(args: argparse.Namespace) -> int:
-        from .tool import ToolError
+        from .files.session import ToolError
 
         try:
             return func(args)
@@ -166,7 +166,7 @@ def _warn(warnings: Sequence[str]) -> None:
 @_tool_error
 def calibrate_command(args: argparse.Namespace) -> int:
     """Calibrate from two files, write the result / report, print the summary."""
-    from . import io, report, tool
+    from .files import io, report, session as tool
 
     out = tool.check_output(args.output, args.force)
     png = tool.check_output(args.report, args.force)
@@ -198,7 +198,7 @@ def calibrate_command(args: argparse.Namespace) -> int:
 @_tool_error
 def verify_command(args: argparse.Namespace) -> int:
     """Predict further stations from a saved result and report the errors."""
-    from . import tool
+    from .files import session as tool
 
     v = tool.verify_files(args.result, args.robot, args.camera, args.units, args.robot_inverse,
                           args.camera_inverse, args.tolerance, args.interpolate)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 import pytest
-from conftest import eye_in_hand, make_data
+from helpers import eye_in_hand, make_data
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 

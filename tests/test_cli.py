@@ -9,7 +9,7 @@ import sys
 import numpy as np
 
 from gtsam_handeye import cli
-from gtsam_handeye.sample_data import load_sample, make_sample
+from gtsam_handeye.paper.sample_data import load_sample, make_sample
 
 
 def test_shipped_sample_is_the_documented_simulation() -> None:

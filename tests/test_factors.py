@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 from gtsam.symbol_shorthand import C, W, X
 
-from conftest import perturbed_values
+from helpers import perturbed_values
 
 import gtsam_handeye as ghe
-from gtsam_handeye import factors, residuals
-from gtsam_handeye import simulation as sim
+from gtsam_handeye import factors
+from gtsam_handeye import residuals
+from gtsam_handeye.paper import simulation as sim
 from gtsam_handeye.poses import se3_inv, to_pose3
 
 SIGMA_ROT, SIGMA_TRA = 0.003, 0.0008

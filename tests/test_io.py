@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import yaml
 
-from gtsam_handeye import io
-from gtsam_handeye.io import InputError, OutputError, PoseTable, pair_by_stamp, read_poses, write_poses, write_visp
+from gtsam_handeye.files import io
+from gtsam_handeye.files.io import InputError, OutputError, PoseTable, pair_by_stamp, read_poses, write_poses, write_visp
 from gtsam_handeye.poses import matrix_to_quat_xyzw, quat_xyzw_to_matrix, se3, so3_exp
-from gtsam_handeye.sample_data import load_sample
+from gtsam_handeye.paper.sample_data import load_sample
 
 SAMPLE = load_sample()
 POSES = SAMPLE.base_T_tcp

@@ -8,8 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gtsam_handeye import methods, simulation
-from gtsam_handeye.methods import FORMULATION, METHODS, WEIGHTED, MethodResult
+from gtsam_handeye.paper import methods
+from gtsam_handeye.paper import simulation
+from gtsam_handeye.paper.methods import FORMULATION, METHODS, WEIGHTED, MethodResult
 from gtsam_handeye.poses import pose_difference
 
 SEEDS = (0, 1, 2)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gtsam_handeye import methods, montecarlo
+from gtsam_handeye.paper import methods
+from gtsam_handeye.paper import montecarlo
 
 
 def test_sweep_is_log_spaced_around_the_papers_ratio() -> None:

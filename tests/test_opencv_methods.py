@@ -15,9 +15,10 @@ import sys
 import numpy as np
 import pytest
 
-from gtsam_handeye import opencv_methods, simulation
-from gtsam_handeye.methods import MethodResult
-from gtsam_handeye.opencv_methods import OPENCV_FORMULATION, OPENCV_METHODS
+from gtsam_handeye.paper import opencv as opencv_methods
+from gtsam_handeye.paper import simulation
+from gtsam_handeye.paper.methods import MethodResult
+from gtsam_handeye.paper.opencv import OPENCV_FORMULATION, OPENCV_METHODS
 from gtsam_handeye.poses import pose_difference
 
 SEEDS = (0, 1, 2)
@@ -107,6 +108,6 @@ def test_without_opencv(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def test_package_imports_without_opencv() -> None:
-    code = ("import sys; sys.modules['cv2'] = None; import gtsam_handeye, gtsam_handeye.opencv_methods as m; "
+    code = ("import sys; sys.modules['cv2'] = None; import gtsam_handeye, gtsam_handeye.paper.opencv as m; "
             "assert not m.available() and len(m.OPENCV_METHODS) == 7")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)

@@ -6,7 +6,9 @@ import json
 
 import pytest
 
-from gtsam_handeye import cli, methods, paper
+from gtsam_handeye import cli
+from gtsam_handeye.paper import methods
+from gtsam_handeye.paper import reproduction as paper
 
 
 @pytest.fixture(scope="module")

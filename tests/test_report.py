@@ -8,11 +8,11 @@ import matplotlib.image as mpimg
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
-from conftest import eye_to_hand
+from helpers import eye_to_hand
 
 import gtsam_handeye as ghe
-from gtsam_handeye.report import DPI, FIGSIZE, write_report
-from gtsam_handeye.sample_data import load_sample
+from gtsam_handeye.files.report import DPI, FIGSIZE, write_report
+from gtsam_handeye.paper.sample_data import load_sample
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from gtsam_handeye.poses import rotation_angle, se3, se3_inv, so3_exp, so3_log
-from gtsam_handeye.simulation import (
+from gtsam_handeye.paper.simulation import (
     DEFAULT_ROLL_RANGE_RAD,
     PAPER_SIGMA_ROT_RAD,
     PAPER_SIGMA_TRA_M,

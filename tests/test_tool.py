@@ -11,9 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gtsam_handeye import cli, io
+from gtsam_handeye import cli
+from gtsam_handeye.files import io
 from gtsam_handeye.poses import pose_difference, se3_inv
-from gtsam_handeye.sample_data import load_sample
+from gtsam_handeye.paper.sample_data import load_sample
 
 SAMPLES = Path(__file__).resolve().parents[1] / "gtsam_handeye" / "data" / "samples"
 
@@ -240,7 +241,7 @@ def test_help_explains_the_conventions(capsys) -> None:
 
 
 def test_progress_on_many_stations_and_quiet(files: Path, capsys) -> None:
-    from gtsam_handeye import simulation as sim
+    from gtsam_handeye.paper import simulation as sim
 
     s = load_sample()
     rng = np.random.default_rng(3)

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from gtsam.symbol_shorthand import H, L, W
 
-from conftest import perturbed_values
+from helpers import perturbed_values
 
 import gtsam_handeye as ghe
-from gtsam_handeye import simulation as sim
+from gtsam_handeye.paper import simulation as sim
 from gtsam_handeye.poses import pose_difference
 
 

@@ -56,7 +56,7 @@ import numpy as np
 
 from . import simulation
 from .methods import Method, MethodResult, _axxb_result, _no_ratio, _stations
-from .poses import pose_difference, se3, se3_inv
+from ..poses import pose_difference, se3, se3_inv
 
 #: Largest rotation [rad] and translation [m] error :func:`check_conventions` allows on noise-free data.
 SELF_CHECK_TOL = 1e-7

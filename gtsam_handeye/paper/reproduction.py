@@ -26,9 +26,11 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from . import methods, montecarlo, opencv_methods, plots, residuals, simulation
-from .calibration import calibrate
-from .poses import se3_inv
+from .. import residuals
+
+from . import methods, montecarlo, opencv as opencv_methods, plots, simulation
+from ..calibration import calibrate
+from ..poses import se3_inv
 
 #: Start ratios [m/rad] of the Fig. 2 curves: four decades around the paper's noise ratio.
 FIG2_START_RATIOS = tuple(montecarlo.PAPER_RATIO * np.logspace(-2, 2, 5))

@@ -74,8 +74,8 @@ from typing import Any, Iterable, Optional, Sequence, Union
 import numpy as np
 import yaml
 
-from .poses import matrix_to_quat_xyzw, quat_xyzw_to_matrix, se3, so3_exp, so3_log
-from .validation import MIN_STATIONS, ORTHONORMAL_TOL, as_pose_stack
+from ..poses import matrix_to_quat_xyzw, quat_xyzw_to_matrix, se3, so3_exp, so3_log
+from ..validation import MIN_STATIONS, ORTHONORMAL_TOL, as_pose_stack
 
 __all__ = [
     "FORMATS",
@@ -1027,7 +1027,7 @@ def write_sample_files(folder: PathLike, force: bool = True) -> list[Path]:
     Returns:
         The files written.
     """
-    from .sample_data import load_sample
+    from ..paper.sample_data import load_sample
 
     folder = Path(folder)
     sample = load_sample()

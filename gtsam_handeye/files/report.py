@@ -31,10 +31,10 @@ from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-from .calibration import CalibrationResult
-from .factors import world_T_hand
-from .poses import matrix_to_quat_xyzw, se3_inv, to_matrix
-from .validation import as_pose_stack, check_station_pair
+from ..calibration import CalibrationResult
+from ..factors import world_T_hand
+from ..poses import matrix_to_quat_xyzw, se3_inv, to_matrix
+from ..validation import as_pose_stack, check_station_pair
 
 DEG = 180.0 / np.pi
 MM = 1000.0

@@ -59,11 +59,11 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from . import initialization
-from .calibration import _robot_world_from_stations, calibrate
-from .factors import hand_motion, tcp_motion
-from .poses import matrix_to_quat_xyzw, quat_xyzw_to_matrix, se3, se3_inv, skew, so3_log
-from .validation import as_pose_stack, check_rotations_determine, check_station_pair
+from .. import initialization
+from ..calibration import _robot_world_from_stations, calibrate
+from ..factors import hand_motion, tcp_motion
+from ..poses import matrix_to_quat_xyzw, quat_xyzw_to_matrix, se3, se3_inv, skew, so3_log
+from ..validation import as_pose_stack, check_rotations_determine, check_station_pair
 
 #: Penalty weight of FN on ``||R R^T - I||_F^2`` of each free 3x3 rotation (paper: lambda3 = lambda4 = 1e6).
 FN_ORTHONORMALITY_WEIGHT = 1e6

@@ -10,8 +10,8 @@ from typing import Optional
 
 import numpy as np
 
-from .calibration import calibrate
-from .poses import se3_inv, so3_log
+from ..calibration import calibrate
+from ..poses import se3_inv, so3_log
 
 #: A translation longer than this [m] is unusual for a robot reading or a camera-to-target distance:
 #: the file is probably in millimetres.

@@ -27,8 +27,10 @@ from typing import Callable, Iterable, Optional, Sequence
 
 import numpy as np
 
-from . import methods, residuals, simulation
-from .poses import pose_difference, se3_inv
+from .. import residuals
+
+from . import methods, simulation
+from ..poses import pose_difference, se3_inv
 
 #: sigma_tra / sigma_rot of the paper's noise [m/rad]: the centre of the default sweep.
 PAPER_RATIO = simulation.PAPER_SIGMA_TRA_M / simulation.PAPER_SIGMA_ROT_RAD
@@ -98,7 +100,7 @@ def lookup(name: str) -> methods.Method:
     """A method by name: the paper's (:data:`methods.METHODS`) or OpenCV's (``cv_*``, when installed)."""
     if name in methods.METHODS:
         return methods.METHODS[name]
-    from . import opencv_methods
+    from . import opencv as opencv_methods
 
     return opencv_methods.OPENCV_METHODS[name]
 

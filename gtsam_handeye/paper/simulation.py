@@ -39,7 +39,7 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from .poses import random_rotation, random_unit_vector, se3, se3_inv, so3_exp, to_matrices
+from ..poses import random_rotation, random_unit_vector, se3, se3_inv, so3_exp, to_matrices
 
 PAPER_SIGMA_ROT_RAD: float = float(np.deg2rad(0.15))
 """Paper's std of the rotation-noise angle, 0.15 deg, in rad (each of the two factors in S_B and S_T)."""

@@ -23,12 +23,14 @@ from typing import Callable, Optional
 import gtsam
 import numpy as np
 
-from . import __version__, diagnostics, io
-from .calibration import CalibrationResult, calibrate
-from .factors import world_T_hand
-from .poses import matrix_to_quat_xyzw, se3_inv, to_matrix
-from .residuals import metric_errors, predict_base_T_tcp
-from .validation import as_pose_stack, check_station_pair
+from .. import __version__
+
+from . import diagnostics, io
+from ..calibration import CalibrationResult, calibrate
+from ..factors import world_T_hand
+from ..poses import matrix_to_quat_xyzw, se3_inv, to_matrix
+from ..residuals import metric_errors, predict_base_T_tcp
+from ..validation import as_pose_stack, check_station_pair
 
 DEG = 180.0 / np.pi
 MM = 1000.0
