@@ -14,8 +14,8 @@ between *consecutive* stations are the independent measurements: pairing every s
 (``pairs="all"``) re-uses the same increments in many long motions, whose accumulated errors are
 correlated and large, and is worse here. (Under noise model #1 the picture reverses.)
 
-Part 3 builds the same estimator by hand: ``ghe.tcp_motion`` / ``ghe.hand_motion`` for the motions,
-``ghe.motion_term`` for the factor data, ``HandEyeFactors`` for the automatic weighting, LM to solve.
+Part 3 builds the same estimator by hand: ``ghe.tcp_motion`` / ``ghe.mounted_motion`` for the motions,
+``ghe.motion_term`` for the factor data, ``AutoWeighting`` for the automatic weighting, LM to solve.
 
 Run (after pip install .):  python examples/calibrate_axxb.py
 """
@@ -39,17 +39,17 @@ def error_vs_truth(tcp_T_cam: gtsam.Pose3, data: SimulatedCalibration) -> tuple[
     return float(np.rad2deg(rot)), tra * 1e3
 
 
-def calibrate_by_hand(data: SimulatedCalibration) -> tuple[gtsam.Pose3, ghe.HandEyeFactors]:
+def calibrate_by_hand(data: SimulatedCalibration) -> tuple[gtsam.Pose3, ghe.AutoWeighting]:
     """AX=XB on consecutive motions, assembled from the package's building blocks."""
     B, C = data.base_T_tcp, data.cam_T_target
     # Motions between consecutive stations, (N-1, 4, 4) each.
     tcp_motions = ghe.tcp_motion(B[:-1], B[1:])  # tcp_i_T_tcp_j
-    cam_motions = ghe.hand_motion(C[:-1], C[1:], "eye_in_hand")  # cam_i_T_cam_j
+    cam_motions = ghe.mounted_motion(C[:-1], C[1:], "eye_in_hand")  # cam_i_T_cam_j
 
     # One batched factor for all motions (one numpy evaluation per linearisation); use one term per
     # motion instead if each needs its own robust kernel.
     X = gtsam.symbol("x", 0)  # the hand-eye tcp_T_cam
-    owner = ghe.HandEyeFactors([ghe.motion_term(X, tcp_motions, cam_motions)])
+    owner = ghe.AutoWeighting([ghe.motion_term(X, tcp_motions, cam_motions)])
     graph = gtsam.NonlinearFactorGraph()
     owner.add_to(graph)
 
@@ -87,9 +87,9 @@ def main() -> dict[str, float]:
     all_pairs = ghe.calibrate(data.base_T_tcp, data.cam_T_target, formulation="AX=XB", pairs="all")
     print(f"\n[2] calibrate(formulation='AX=XB', pairs='all'): {len(all_pairs.motion_pairs)} motions")
 
-    # 3. By hand: motion factors + HandEyeFactors + LM.
+    # 3. By hand: motion factors + AutoWeighting + LM.
     by_hand, owner = calibrate_by_hand(data)
-    print(f"\n[3] by hand (tcp_motion, hand_motion, motion_term, HandEyeFactors.optimize): "
+    print(f"\n[3] by hand (tcp_motion, mounted_motion, motion_term, AutoWeighting.optimize): "
           f"{len(owner.history)} weighting rounds, final sigmas {np.rad2deg(owner.sigmas[0]):.4f} deg, "
           f"{owner.sigmas[1] * 1e3:.4f} mm")
     diff_rot, diff_tra = pose_difference(by_hand, axxb.hand_eye)

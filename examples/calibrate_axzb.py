@@ -68,7 +68,7 @@ def main() -> dict[str, float]:
     # predicted and the measured robot reading.
     print("\nper-station residuals:")
     print("  station  theta [deg]  O_tra [mm]")
-    for i, (theta, o_tra) in enumerate(result.station_residuals):
+    for i, (theta, o_tra) in enumerate(result.residuals):
         print(f"  {i:7d}  {np.rad2deg(theta):11.4f}  {o_tra * 1e3:10.4f}")
 
     # Compare with the simulated truth.

@@ -7,7 +7,7 @@ The user's graph below already holds
   * an unrelated little pose chain ``X(0) - X(1) - X(2)`` (a prior and two ``BetweenFactorPose3``).
 
 The calibration adds one AX=ZB factor over all stations on the user's own keys ``h0`` (hand-eye
-``tcp_T_cam``) and ``w0``. ``HandEyeFactors`` owns only that factor: its automatic weighting
+``tcp_T_cam``) and ``w0``. ``AutoWeighting`` owns only that factor: its automatic weighting
 (Strobl & Hirzinger 2006, Sec. III-D) swaps *its own* factor between solves and never touches the
 user's factors, which keep their fixed noise models. The script checks this by comparing the user's
 factor objects (identity) and their errors before and after.
@@ -81,7 +81,7 @@ def main() -> dict[str, float]:
 
     # The calibration's factor (all 18 stations in one batched factor) on the user's keys.
     terms = [ghe.station_term(HAND_EYE, ROBOT_WORLD, data.base_T_tcp, data.cam_T_target)]
-    owner = ghe.HandEyeFactors(terms)
+    owner = ghe.AutoWeighting(terms)
     hand_eye_indices = owner.add_to(graph)
     print(f"graph: {len(user_indices)} user factors at {user_indices}, hand-eye factor(s) at {hand_eye_indices}")
 
@@ -122,7 +122,7 @@ def main() -> dict[str, float]:
     others = gtsam.NonlinearFactorGraph()
     for f in user_factors:
         others.add(f)
-    isam_owner = ghe.HandEyeFactors(terms)  # a fresh owner: starts from the default sigmas (1 mrad, 1 mm)
+    isam_owner = ghe.AutoWeighting(terms)  # a fresh owner: starts from the default sigmas (1 mrad, 1 mm)
     isam_owner.update_isam2(isam, initial, others)
     print(f"\nISAM2 ({ISAM2_ROUNDS} re-weighting rounds, 3 relinearisation steps each):")
     for _ in range(ISAM2_ROUNDS):

@@ -12,7 +12,7 @@ The joint graph:
   * VO: ``BetweenFactorPose3(C(i), C(i+1), cam_i_T_cam_{i+1})`` with the VO's own fixed noise
     (0.05 deg, 0.1 mm per axis and step) and a prior fixing ``C(0)`` at the identity (the VO gauge);
   * robot: one ``ghe.station_camera_term(x0, z0, C(i), base_T_tcp[i])`` per station (AX=ZB with the
-    camera pose as a variable). ``HandEyeFactors.optimize`` re-weights these hand-eye factors only
+    camera pose as a variable). ``AutoWeighting.optimize`` re-weights these hand-eye factors only
     (Strobl & Hirzinger 2006, Sec. III-D); the odometry keeps its noise model.
   When the robot's errors accumulate along its motions (the paper's noise model #2), use
   ``ghe.motion_camera_term(x0, C(i), C(i+1), ghe.tcp_motion(base_T_tcp[i], base_T_tcp[i+1]))`` instead:
@@ -97,7 +97,7 @@ def main() -> dict[str, float]:
         graph.add(gtsam.BetweenFactorPose3(C(i), C(i + 1), motion, vo_noise))
     # One hand-eye factor per station, on (tcp_T_cam, base_T_world, world_T_cam[i]).
     terms = [ghe.station_camera_term(HAND_EYE, ROBOT_WORLD, C(i), data.base_T_tcp[i]) for i in range(n)]
-    owner = ghe.HandEyeFactors(terms)
+    owner = ghe.AutoWeighting(terms)
     owner.add_to(graph)
 
     # Start from the two-step answer and the integrated VO.

@@ -6,14 +6,14 @@ flange, ``cam`` camera, ``target`` calibration object. Eye-in-hand loop:
 
 Entry points:
     calibrate()              standalone calibration from two lists of poses
-    HandEyeFactors           the owner of the hand-eye factors in your own graph (automatic weighting)
+    AutoWeighting           the owner of the hand-eye factors in your own graph (automatic weighting)
     station_factor() & co.   plain gtsam.CustomFactor factories
 """
 
 from .calibration import CalibrationResult, calibrate
 from .factors import (
     HandEyeTerm,
-    hand_motion,
+    mounted_motion,
     metric_noise_model,
     motion_camera_factor,
     motion_camera_term,
@@ -26,20 +26,20 @@ from .factors import (
     station_factor,
     station_term,
     tcp_motion,
-    world_T_hand,
+    fixed_T_mounted,
 )
-from .weighting import HandEyeFactors, WeightingRound, default_lm_params
+from .weighting import AutoWeighting, WeightingRound, default_lm_params
 
 __version__ = "0.1.0"
 
 __all__ = [
     "CalibrationResult",
-    "HandEyeFactors",
+    "AutoWeighting",
     "HandEyeTerm",
     "WeightingRound",
     "calibrate",
     "default_lm_params",
-    "hand_motion",
+    "mounted_motion",
     "metric_noise_model",
     "motion_camera_factor",
     "motion_camera_term",
@@ -52,5 +52,5 @@ __all__ = [
     "station_factor",
     "station_term",
     "tcp_motion",
-    "world_T_hand",
+    "fixed_T_mounted",
 ]

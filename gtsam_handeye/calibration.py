@@ -22,17 +22,17 @@ from . import initialization
 from .factors import (
     Robust,
     check_setup,
-    hand_motion,
+    mounted_motion,
     motion_pairs,
     motion_term,
     robot_world_term,
     station_term,
     tcp_motion,
-    world_T_hand,
+    fixed_T_mounted,
 )
 from .poses import PoseLike, PoseSequence, to_matrix, to_pose3
 from .validation import as_pose_stack, check_rotations_determine, check_station_pair
-from .weighting import HandEyeFactors, WeightingRound
+from .weighting import AutoWeighting, WeightingRound
 
 FORMULATIONS = ("AX=ZB", "AX=XB")
 HAND_EYE_KEY = gtsam.symbol("x", 0)
@@ -53,7 +53,7 @@ class CalibrationResult:
         covariance_hand_eye: (6, 6) covariance of ``hand_eye`` in GTSAM's Pose3 tangent (rotation first,
             [rad, m], right perturbation), from ``gtsam.Marginals``.
         covariance_robot_world: (6, 6) likewise for ``robot_world``.
-        station_residuals: (n, 2) ``[theta (rad), O_tra (m)]`` per station (AX=ZB) or motion (AX=XB).
+        residuals: (n, 2) ``[theta (rad), O_tra (m)]`` per station (AX=ZB) or motion (AX=XB).
         formulation: "AX=ZB" or "AX=XB".
         setup: "eye_in_hand" or "eye_to_hand".
         initializer: the closed-form method the solver started from ("given" for a caller's start).
@@ -70,7 +70,7 @@ class CalibrationResult:
     weighting_history: list[WeightingRound]
     covariance_hand_eye: np.ndarray
     covariance_robot_world: np.ndarray
-    station_residuals: np.ndarray
+    residuals: np.ndarray
     formulation: str
     setup: str
     initializer: str
@@ -141,7 +141,7 @@ def calibrate(
     C = as_pose_stack(cam_T_target, "cam_T_target")
     check_station_pair(B, C)
     warnings = check_rotations_determine(B)
-    S = world_T_hand(C, setup)  # w_T_h per station: the loop is B[i] @ hand_eye = robot_world @ S[i]
+    S = fixed_T_mounted(C, setup)  # w_T_h per station: the loop is B[i] @ hand_eye = robot_world @ S[i]
 
     if formulation == "AX=ZB":
         terms = _split(station_term(HAND_EYE_KEY, ROBOT_WORLD_KEY, B, C, setup), robust)
@@ -149,16 +149,16 @@ def calibrate(
     else:
         ij = motion_pairs(len(B), pairs)
         i, j = np.array(ij).T
-        terms = _split(motion_term(HAND_EYE_KEY, tcp_motion(B[i], B[j]), hand_motion(C[i], C[j], setup)), robust)
+        terms = _split(motion_term(HAND_EYE_KEY, tcp_motion(B[i], B[j]), mounted_motion(C[i], C[j], setup)), robust)
 
     if initial is not None:
         X0 = to_matrix(initial[0])
-        Z0 = to_matrix(initial[1]) if initial[1] is not None else _robot_world_from_stations(X0, B, S)
+        Z0 = to_matrix(initial[1]) if initial[1] is not None else initialization.robot_world_from_stations(X0, B, S)
         name, costs = "given", {}
     else:
         name, X0, Z0, costs = _best_closed_form(formulation, B, S, terms, sigmas)
 
-    owner = HandEyeFactors(terms, sigmas=sigmas or start_sigmas or (1e-3, 1e-3), fixed=sigmas is not None,
+    owner = AutoWeighting(terms, sigmas=sigmas or start_sigmas or (1e-3, 1e-3), fixed=sigmas is not None,
                            robust=robust)
     graph = gtsam.NonlinearFactorGraph()
     owner.add_to(graph)
@@ -185,7 +185,7 @@ def calibrate(
         weighting_history=list(owner.history),
         covariance_hand_eye=np.array(marginals.marginalCovariance(HAND_EYE_KEY)),
         covariance_robot_world=np.array(cov_z),
-        station_residuals=owner.errors(values),
+        residuals=owner.errors(values),
         formulation=formulation,
         setup=setup,
         initializer=name,
@@ -199,16 +199,6 @@ def calibrate(
 def _split(term, robust: Robust) -> list:
     """One batched term (fast), or one term per station when a robust kernel must act on each."""
     return [term] if robust is None else term.split()
-
-
-def _robot_world_from_stations(X: np.ndarray, B: np.ndarray, S: np.ndarray) -> np.ndarray:
-    """Chordal mean (4, 4) of the robot-world poses ``B[i] @ X @ inv(S[i])`` implied by each station."""
-    Zs = B @ X @ np.linalg.inv(S)
-    U, _, Vt = np.linalg.svd(Zs[:, :3, :3].sum(axis=0))
-    Z = np.eye(4)
-    Z[:3, :3] = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-    Z[:3, 3] = Zs[:, :3, 3].mean(axis=0)
-    return Z
 
 
 def _best_closed_form(
@@ -237,7 +227,7 @@ def _best_closed_form(
         for name, method in initialization.AXXB_METHODS.items():
             try:
                 X = method(A, Bm)
-                candidates[name] = (X, _robot_world_from_stations(X, B, S))
+                candidates[name] = (X, initialization.robot_world_from_stations(X, B, S))
             except ValueError as exc:
                 failures.append(f"{name}: {exc}")
     if not candidates:
@@ -275,11 +265,11 @@ def _robot_world_after_hand_eye(
     term = robot_world_term(ROBOT_WORLD_KEY, X, B, C, setup)
     S = term.measurements[1]  # the stations' w_T_h, as the term holds them
     terms = _split(term, robust)
-    owner = HandEyeFactors(terms, sigmas=sigmas or (1e-3, 1e-3), fixed=sigmas is not None, robust=robust)
+    owner = AutoWeighting(terms, sigmas=sigmas or (1e-3, 1e-3), fixed=sigmas is not None, robust=robust)
     graph = gtsam.NonlinearFactorGraph()
     owner.add_to(graph)
     values = gtsam.Values()
-    values.insert(ROBOT_WORLD_KEY, to_pose3(_robot_world_from_stations(X, B, S)))
+    values.insert(ROBOT_WORLD_KEY, to_pose3(initialization.robot_world_from_stations(X, B, S)))
     values = owner.optimize(graph, values)
     cov = owner.marginals(graph, values).marginalCovariance(ROBOT_WORLD_KEY)
     return values.atPose3(ROBOT_WORLD_KEY), np.array(cov)

@@ -60,8 +60,8 @@ def format_result(result: CalibrationResult) -> str:
     unit = "station" if result.formulation == "AX=ZB" else "motion"
     lines.append(f"per-{unit} residuals:")
     lines.append(f"  {unit:>7}  theta [deg]  O_tra [mm]")
-    labels = result.motion_pairs or range(len(result.station_residuals))
-    for label, (theta, o_tra) in zip(labels, result.station_residuals):
+    labels = result.motion_pairs or range(len(result.residuals))
+    for label, (theta, o_tra) in zip(labels, result.residuals):
         tag = f"{label[0]}-{label[1]}" if isinstance(label, tuple) else str(label)
         lines.append(f"  {tag:>7}  {theta * DEG:11.4f}  {o_tra * MM:10.4f}")
     lines += [f"warning: {w}" for w in result.warnings]
@@ -78,8 +78,8 @@ def _result_dict(result: CalibrationResult) -> dict:
         "covariance_robot_world": result.covariance_robot_world.tolist(),
         "sigma_rot_rad": result.sigma_rot,
         "sigma_tra_m": result.sigma_tra,
-        "station_residuals": {"theta_rad": result.station_residuals[:, 0].tolist(),
-                              "o_tra_m": result.station_residuals[:, 1].tolist()},
+        "residuals": {"theta_rad": result.residuals[:, 0].tolist(),
+                              "o_tra_m": result.residuals[:, 1].tolist()},
         "weighting_history": [r.__dict__ for r in result.weighting_history],
         "warnings": result.warnings,
     }

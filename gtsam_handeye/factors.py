@@ -79,20 +79,20 @@ def robust_estimator(robust: Union[str, gtsam.noiseModel.mEstimator.Base]) -> gt
     raise ValueError(f"robust must be None, one of {ROBUST_KERNELS} or a gtsam mEstimator, got {robust!r}")
 
 
-def world_T_hand(cam_T_target: Union[PoseLike, Sequence[PoseLike]], setup: str) -> np.ndarray:
+def fixed_T_mounted(cam_T_target: Union[PoseLike, Sequence[PoseLike]], setup: str) -> np.ndarray:
     """The loop's ``w_T_h`` (n, 4, 4) from the camera's view of the target (see legend), one or many stations."""
     check_setup(setup)
     C = _stack(cam_T_target)
     return se3_inv(C) if setup == "eye_in_hand" else C
 
 
-def hand_motion(cam_T_target_i: PoseLike, cam_T_target_j: PoseLike, setup: str) -> np.ndarray:
+def mounted_motion(cam_T_target_i: PoseLike, cam_T_target_j: PoseLike, setup: str) -> np.ndarray:
     """Motion of the hand-side frame h between stations i and j, ``h_i_T_h_j`` (n, 4, 4) for n pairs.
 
     Eye-in-hand: the camera motion ``cam_i_T_cam_j = cam_T_target[i] @ inv(cam_T_target[j])``;
     eye-to-hand: the target motion ``target_i_T_target_j = inv(cam_T_target[i]) @ cam_T_target[j]``.
     """
-    return se3_inv(world_T_hand(cam_T_target_i, setup)) @ world_T_hand(cam_T_target_j, setup)
+    return se3_inv(fixed_T_mounted(cam_T_target_i, setup)) @ fixed_T_mounted(cam_T_target_j, setup)
 
 
 def tcp_motion(base_T_tcp_i: PoseLike, base_T_tcp_j: PoseLike) -> np.ndarray:
@@ -277,7 +277,7 @@ def station_term(
     metric: str = "paper",
 ) -> HandEyeTerm:
     """Data of one AX=ZB station factor; see :func:`station_factor`."""
-    return _term("station", (hand_eye_key, robot_world_key), (world_T_hand(cam_T_target, setup), base_T_tcp), metric)
+    return _term("station", (hand_eye_key, robot_world_key), (fixed_T_mounted(cam_T_target, setup), base_T_tcp), metric)
 
 
 def station_factor(
@@ -348,21 +348,21 @@ def robot_world_term(
 
     Used to estimate ``base_T_target`` after an AX=XB calibration, from every station.
     """
-    S = world_T_hand(cam_T_target, setup)
+    S = fixed_T_mounted(cam_T_target, setup)
     return _term("station_fixed_hand_eye", (robot_world_key,), (tcp_T_cam, S, base_T_tcp), metric)
 
 
 def motion_term(
-    hand_eye_key: int, tcp_i_T_tcp_j: PoseLike, hand_i_T_hand_j: PoseLike, metric: str = "paper"
+    hand_eye_key: int, tcp_i_T_tcp_j: PoseLike, mounted_i_T_mounted_j: PoseLike, metric: str = "paper"
 ) -> HandEyeTerm:
     """Data of one AX=XB motion factor; see :func:`motion_factor`."""
-    return _term("motion", (hand_eye_key,), (hand_i_T_hand_j, tcp_i_T_tcp_j), metric)
+    return _term("motion", (hand_eye_key,), (mounted_i_T_mounted_j, tcp_i_T_tcp_j), metric)
 
 
 def motion_factor(
     hand_eye_key: int,
     tcp_i_T_tcp_j: PoseLike,
-    hand_i_T_hand_j: PoseLike,
+    mounted_i_T_mounted_j: PoseLike,
     noise_model: gtsam.noiseModel.Base,
     metric: str = "paper",
 ) -> gtsam.CustomFactor:
@@ -372,12 +372,12 @@ def motion_factor(
         hand_eye_key: key of ``tcp_T_cam`` (eye-to-hand: ``tcp_T_target``).
         tcp_i_T_tcp_j: the robot's motion (4, 4) [m], see :func:`tcp_motion`; or n of them (n, 4, 4)
             for one batched factor.
-        hand_i_T_hand_j: the camera's motion ``cam_i_T_cam_j`` (eye-to-hand: the target's), see
-            :func:`hand_motion`, shaped as ``tcp_i_T_tcp_j``.
+        mounted_i_T_mounted_j: the camera's motion ``cam_i_T_cam_j`` (eye-to-hand: the target's), see
+            :func:`mounted_motion`, shaped as ``tcp_i_T_tcp_j``.
         noise_model: from :func:`metric_noise_model` (``n=n`` for a batch).
         metric: "paper" or "rms".
     """
-    return motion_term(hand_eye_key, tcp_i_T_tcp_j, hand_i_T_hand_j, metric).factor(noise_model)
+    return motion_term(hand_eye_key, tcp_i_T_tcp_j, mounted_i_T_mounted_j, metric).factor(noise_model)
 
 
 def motion_camera_term(

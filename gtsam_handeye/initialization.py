@@ -363,6 +363,27 @@ def linear_axzb(base_T_tcp: np.ndarray, target_T_cam: np.ndarray) -> tuple[np.nd
     return se3(R_X, t_X), se3(R_Z, t_Z)
 
 
+def robot_world_from_stations(
+    tcp_T_mounted: np.ndarray, base_T_tcp: np.ndarray, fixed_T_mounted: np.ndarray
+) -> np.ndarray:
+    """The robot-world pose ``base_T_fixed`` (4, 4) implied by a hand-eye pose and every station.
+
+    Each station gives ``base_T_tcp[i] @ tcp_T_mounted @ inv(fixed_T_mounted[i])``; the result is their
+    chordal mean (rotations: SVD projection of the sum; translations: the mean).
+
+    Args:
+        tcp_T_mounted: the hand-eye pose (4, 4) [m].
+        base_T_tcp: robot readings (N, 4, 4) [m].
+        fixed_T_mounted: the mounted sensor frame in the fixed one per station (N, 4, 4) [m].
+    """
+    per_station = base_T_tcp @ tcp_T_mounted @ np.linalg.inv(fixed_T_mounted)
+    U, _, Vt = np.linalg.svd(per_station[:, :3, :3].sum(axis=0))
+    Z = np.eye(4)
+    Z[:3, :3] = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    Z[:3, 3] = per_station[:, :3, 3].mean(axis=0)
+    return Z
+
+
 AxxbMethod = Callable[[np.ndarray, np.ndarray], np.ndarray]
 AxzbMethod = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 

@@ -1,7 +1,7 @@
 """The owner of a calibration's hand-eye factors inside any GTSAM graph, and the paper's automatic
 weighting (Sec. III-D, Fig. 2).
 
-An :class:`HandEyeFactors` holds the measurements as plain data (:class:`~gtsam_handeye.factors.HandEyeTerm`),
+An :class:`AutoWeighting` holds the measurements as plain data (:class:`~gtsam_handeye.factors.HandEyeTerm`),
 adds its factors to a ``NonlinearFactorGraph`` or an ``ISAM2`` and remembers where they went. After a
 solve it re-estimates
 
@@ -9,7 +9,7 @@ solve it re-estimates
 
 rebuilds its own factors with the new noise model and swaps them in (``graph.replace`` or ISAM2's
 ``removeFactorIndices``), until the ratio ``sigma_tra / sigma_rot`` has settled. Every round is recorded
-in :attr:`HandEyeFactors.history`. Factors of the user's graph are never touched.
+in :attr:`AutoWeighting.history`. Factors of the user's graph are never touched.
 
 With a robust kernel, the sigmas are re-estimated robustly from the medians,
 ``sigma^2 = median(e_i^2) / 0.4549`` (0.4549 = median of chi^2 with one degree of freedom, so that for the
@@ -74,7 +74,7 @@ def default_lm_params() -> gtsam.LevenbergMarquardtParams:
 
 
 @dataclass
-class HandEyeFactors:
+class AutoWeighting:
     """The hand-eye factors of one calibration, their noise model and its automatic re-weighting.
 
     Args:
@@ -96,7 +96,7 @@ class HandEyeFactors:
     def __post_init__(self) -> None:
         self.terms = tuple(self.terms)
         if not self.terms:
-            raise ValueError("HandEyeFactors needs at least one term")
+            raise ValueError("AutoWeighting needs at least one term")
         self.sigmas = (float(self.sigmas[0]), float(self.sigmas[1]))
         self._factors()  # validates sigmas, robust kernel and term sizes now
 

@@ -24,7 +24,7 @@ def test_noise_free_recovers_truth_from_a_perturbed_start(setup_name: str, formu
         for est, truth in ((r.hand_eye, d.hand_eye), (r.robot_world, d.robot_world)):
             dr, dt = pose_difference(est, truth)
             assert dr < 1e-9 and dt < 1e-9, (initial is None, dr, dt)
-        assert r.station_residuals.shape == (d.base_T_tcp.shape[0] - (formulation == "AX=XB"), 2)
+        assert r.residuals.shape == (d.base_T_tcp.shape[0] - (formulation == "AX=XB"), 2)
 
 
 def _inv(T: np.ndarray) -> np.ndarray:
@@ -123,9 +123,9 @@ def test_result_fields(setup_name: str) -> None:
     assert isinstance(r.hand_eye, gtsam.Pose3) and isinstance(r.robot_world, gtsam.Pose3)
     assert r.covariance_hand_eye.shape == (6, 6) and r.covariance_robot_world.shape == (6, 6)
     assert np.all(np.linalg.eigvalsh(r.covariance_hand_eye) > 0)
-    assert r.station_residuals.shape == (18, 2)
+    assert r.residuals.shape == (18, 2)
     # sigma^2 is the mean of the squared residuals at the solution (Sec. III-D), to the settling tolerance.
-    rms = np.sqrt(np.mean(r.station_residuals**2, axis=0))
+    rms = np.sqrt(np.mean(r.residuals**2, axis=0))
     np.testing.assert_allclose([r.sigma_rot, r.sigma_tra], rms, rtol=2e-3)
     assert r.converged and len(r.weighting_history) >= 2
     assert r.initializer in r.initial_costs and r.initial_costs[r.initializer] == min(r.initial_costs.values())
@@ -140,7 +140,7 @@ def test_axxb_estimates_robot_world_after_hand_eye() -> None:
     dr, dt = pose_difference(r.robot_world, d.robot_world)
     assert dr < np.deg2rad(2) and dt < 0.02  # noise #2 accumulates: the robot-world is poorly defined
     r_all = ghe.calibrate(d.base_T_tcp, d.cam_T_target, formulation="AX=XB", pairs="all")
-    assert len(r_all.motion_pairs) == 153 and r_all.station_residuals.shape == (153, 2)
+    assert len(r_all.motion_pairs) == 153 and r_all.residuals.shape == (153, 2)
 
 
 def test_fixed_sigmas() -> None:

@@ -37,7 +37,7 @@ def test_whitened_norm_equals_the_papers_cost(data, setup: str) -> None:
     for i in range(data.n):
         f = ghe.station_factor(X(1), W(2), data.base_T_tcp[i], cam_T_target[i], noise, setup)
         P = residuals.predict_base_T_tcp(v.atPose3(X(1)).matrix(), v.atPose3(W(2)).matrix(),
-                                         factors.world_T_hand(cam_T_target[i], setup)[0])
+                                         factors.fixed_T_mounted(cam_T_target[i], setup)[0])
         theta, o_tra = residuals.metric_errors(P, data.base_T_tcp[i])
         paper = theta**2 / SIGMA_ROT**2 + o_tra**2 / SIGMA_TRA**2
         assert 2 * f.error(v) == pytest.approx(paper, rel=1e-12)
@@ -73,7 +73,7 @@ def test_motion_and_camera_factors_linearise(data) -> None:
     """Every factory builds a factor on the user's keys that linearises to the right shapes."""
     noise = ghe.metric_noise_model(SIGMA_ROT, SIGMA_TRA)
     A = ghe.tcp_motion(data.base_T_tcp[0], data.base_T_tcp[1])
-    Bm = ghe.hand_motion(data.cam_T_target[0], data.cam_T_target[1], "eye_in_hand")
+    Bm = ghe.mounted_motion(data.cam_T_target[0], data.cam_T_target[1], "eye_in_hand")
     v = _values(data, 0.01)
     v.insert(C(0), to_pose3(data.target_T_cam[0]))
     v.insert(C(1), to_pose3(data.target_T_cam[1]))

@@ -51,7 +51,7 @@ def test_eye_to_hand_report(tmp_path: Path) -> None:
 
 def test_outlier_mask_is_drawn(sample, tmp_path: Path) -> None:
     result = ghe.calibrate(sample.base_T_tcp, sample.cam_T_target)
-    mask = np.zeros(len(result.station_residuals), dtype=bool)
+    mask = np.zeros(len(result.residuals), dtype=bool)
     mask[[4, 11]] = True
     plain, marked = tmp_path / "plain.png", tmp_path / "marked.png"
     write_report(plain, result, sample.base_T_tcp, sample.cam_T_target, outliers=np.zeros_like(mask))

@@ -38,7 +38,7 @@ def _user_graph() -> tuple[gtsam.NonlinearFactorGraph, list]:
 
 def test_weighting_settles_on_the_residual_rms(data) -> None:
     """After the automatic weighting, the sigmas are the RMS of theta and O_tra at the solution (Sec. III-D)."""
-    owner = ghe.HandEyeFactors([ghe.station_term(H(0), W(0), data.base_T_tcp, data.cam_T_target)])
+    owner = ghe.AutoWeighting([ghe.station_term(H(0), W(0), data.base_T_tcp, data.cam_T_target)])
     graph = gtsam.NonlinearFactorGraph()
     owner.add_to(graph)
     values = owner.optimize(graph, _initial(data))
@@ -57,7 +57,7 @@ def test_weighting_settles_on_the_residual_rms(data) -> None:
 
 
 def test_fixed_sigmas_are_kept(data) -> None:
-    owner = ghe.HandEyeFactors([ghe.station_term(H(0), W(0), data.base_T_tcp, data.cam_T_target)],
+    owner = ghe.AutoWeighting([ghe.station_term(H(0), W(0), data.base_T_tcp, data.cam_T_target)],
                                sigmas=(0.002, 0.0005), fixed=True)
     graph = gtsam.NonlinearFactorGraph()
     owner.add_to(graph)
@@ -67,7 +67,7 @@ def test_fixed_sigmas_are_kept(data) -> None:
 
 def test_reweighting_never_touches_other_factors(data) -> None:
     graph, own = _user_graph()
-    owner = ghe.HandEyeFactors([ghe.station_term(H(0), W(0), data.base_T_tcp, data.cam_T_target)])
+    owner = ghe.AutoWeighting([ghe.station_term(H(0), W(0), data.base_T_tcp, data.cam_T_target)])
     indices = owner.add_to(graph)
     assert indices == [2]
     initial = _initial(data)
@@ -84,7 +84,7 @@ def test_reweighting_never_touches_other_factors(data) -> None:
 
 
 def test_detects_a_reordered_graph(data) -> None:
-    owner = ghe.HandEyeFactors([ghe.station_term(H(0), W(0), data.base_T_tcp, data.cam_T_target)])
+    owner = ghe.AutoWeighting([ghe.station_term(H(0), W(0), data.base_T_tcp, data.cam_T_target)])
     graph = gtsam.NonlinearFactorGraph()
     owner.add_to(graph)
     other = gtsam.NonlinearFactorGraph()
@@ -96,7 +96,7 @@ def test_detects_a_reordered_graph(data) -> None:
 def test_isam2_gives_the_batch_answer(data) -> None:
     """Re-weighting inside ISAM2 (removeFactorIndices) reaches the batch LM solution."""
     terms = [ghe.station_term(H(0), W(0), data.base_T_tcp, data.cam_T_target)]
-    batch_owner = ghe.HandEyeFactors(terms)
+    batch_owner = ghe.AutoWeighting(terms)
     graph, _ = _user_graph()
     batch_owner.add_to(graph)
     initial = _initial(data)
@@ -109,7 +109,7 @@ def test_isam2_gives_the_batch_answer(data) -> None:
     params.relinearizeSkip = 1
     isam = gtsam.ISAM2(params)
     first = batch_owner.history[0]
-    owner = ghe.HandEyeFactors(terms, sigmas=(first.sigma_rot, first.sigma_tra))
+    owner = ghe.AutoWeighting(terms, sigmas=(first.sigma_rot, first.sigma_tra))
     other, _ = _user_graph()
     owner.update_isam2(isam, initial, other)
     for _ in range(30):

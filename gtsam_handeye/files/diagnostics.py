@@ -90,7 +90,7 @@ def convention_warnings(
             r = calibrate(B, C, formulation=formulation, setup=setup)
         except ValueError:
             return None
-        return np.sqrt(np.mean(r.station_residuals**2, axis=0))
+        return np.sqrt(np.mean(r.residuals**2, axis=0))
 
     given = np.asarray(rms) if rms is not None else fit(base_T_tcp, cam_T_target)
     variants = {

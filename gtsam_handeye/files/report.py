@@ -32,7 +32,7 @@ from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
 from ..calibration import CalibrationResult
-from ..factors import world_T_hand
+from ..factors import fixed_T_mounted
 from ..poses import matrix_to_quat_xyzw, se3_inv, to_matrix
 from ..validation import as_pose_stack, check_station_pair
 
@@ -64,7 +64,7 @@ def write_report(
         result: the calibration, from :func:`gtsam_handeye.calibrate`.
         base_T_tcp: (N, 4, 4) robot readings the calibration used [m].
         cam_T_target: (N, 4, 4) camera poses of the target the calibration used [m].
-        outliers: optional bool mask, one per row of ``result.station_residuals`` (station for AX=ZB,
+        outliers: optional bool mask, one per row of ``result.residuals`` (station for AX=ZB,
             motion for AX=XB); default: rows whose theta or O_tra exceeds 3 estimated sigmas.
         title: figure title; default names the formulation and set-up.
 
@@ -87,9 +87,9 @@ def write_report(
 
     labels = _residual_labels(result)
     unit = "station" if result.formulation == "AX=ZB" else "motion"
-    _residual_panel(ax_theta, result.station_residuals[:, 0] * DEG, result.sigma_rot * DEG, labels, mask,
+    _residual_panel(ax_theta, result.residuals[:, 0] * DEG, result.sigma_rot * DEG, labels, mask,
                     "theta [deg]", f"(a) rotation residual theta per {unit}")
-    _residual_panel(ax_tra, result.station_residuals[:, 1] * MM, result.sigma_tra * MM, labels, mask,
+    _residual_panel(ax_tra, result.residuals[:, 1] * MM, result.sigma_tra * MM, labels, mask,
                     "O_tra [mm]", f"(a) translation residual O_tra per {unit}")
     ax_tra.set_xlabel(unit + (" (i-j)" if unit == "motion" else " index"))
     _weighting_panel(ax_rounds, result)
@@ -103,10 +103,10 @@ def write_report(
 
 def _outlier_mask(result: CalibrationResult, outliers: Optional[np.ndarray]) -> np.ndarray:
     """The bool outlier mask per residual row: the caller's, or the 3-sigma rule."""
-    n = len(result.station_residuals)
+    n = len(result.residuals)
     if outliers is None:
         limits = OUTLIER_SIGMAS * np.array([result.sigma_rot, result.sigma_tra])
-        return np.any(result.station_residuals > limits, axis=1)
+        return np.any(result.residuals > limits, axis=1)
     mask = np.asarray(outliers, dtype=bool).reshape(-1)
     if mask.shape != (n,):
         raise ValueError(f"outliers must have one entry per residual row ({n}), got shape {np.shape(outliers)}")
@@ -117,7 +117,7 @@ def _residual_labels(result: CalibrationResult) -> list[str]:
     """Tick label per residual row: the station index (AX=ZB) or the motion's station pair "i-j" (AX=XB)."""
     if result.motion_pairs:
         return [f"{i}-{j}" for i, j in result.motion_pairs]
-    return [str(i) for i in range(len(result.station_residuals))]
+    return [str(i) for i in range(len(result.residuals))]
 
 
 def _residual_panel(
@@ -201,7 +201,7 @@ def _frames_panel(ax: Axes, result: CalibrationResult, base_T_tcp: np.ndarray, c
     """
     hand_eye, robot_world = to_matrix(result.hand_eye), to_matrix(result.robot_world)
     hand_side = base_T_tcp @ hand_eye  # base_T_cam (eye-in-hand) or base_T_target (eye-to-hand) per station
-    seen = hand_side @ se3_inv(world_T_hand(cam_T_target, result.setup))  # the fixed frame per station
+    seen = hand_side @ se3_inv(fixed_T_mounted(cam_T_target, result.setup))  # the fixed frame per station
     hand_name, fixed_name = ("camera", "target") if result.setup == "eye_in_hand" else ("target", "camera")
     points = np.concatenate([np.zeros((1, 3)), base_T_tcp[:, :3, 3], hand_side[:, :3, 3], robot_world[None, :3, 3]])
     size = float(np.ptp(points, axis=0).max()) or 1.0
@@ -272,7 +272,7 @@ def _result_text(result: CalibrationResult, n_stations: int, n_outliers: int) ->
     unit = "station" if result.formulation == "AX=ZB" else "motion"
     lines = [
         f"{result.formulation}, {result.setup}, started from {result.initializer}",
-        f"{n_stations} stations, {len(result.station_residuals)} {unit} residuals, {n_outliers} outlier(s)",
+        f"{n_stations} stations, {len(result.residuals)} {unit} residuals, {n_outliers} outlier(s)",
         f"sigma_rot {result.sigma_rot * DEG:.4f} deg   sigma_tra {result.sigma_tra * MM:.4f} mm",
         "",
         f"{'':12}{_row(('x/roll', 'y/pitch', 'z/yaw'), 's')}     1-sigma x, y, z",

@@ -27,7 +27,7 @@ from .. import __version__
 
 from . import diagnostics, io
 from ..calibration import CalibrationResult, calibrate
-from ..factors import world_T_hand
+from ..factors import fixed_T_mounted
 from ..poses import matrix_to_quat_xyzw, se3_inv, to_matrix
 from ..residuals import metric_errors, predict_base_T_tcp
 from ..validation import as_pose_stack, check_station_pair
@@ -122,13 +122,13 @@ def pose_entry(name: str, pose: gtsam.Pose3, covariance: np.ndarray) -> dict:
 
 def outlier_mask(result: CalibrationResult) -> np.ndarray:
     """Stations (motions) whose theta or O_tra exceeds :data:`OUTLIER_SIGMAS` estimated sigmas."""
-    e = result.station_residuals
+    e = result.residuals
     return (e[:, 0] > OUTLIER_SIGMAS * result.sigma_rot) | (e[:, 1] > OUTLIER_SIGMAS * result.sigma_tra)
 
 
 def _residual_rows(result: CalibrationResult, st: Stations, outliers: np.ndarray) -> list[dict]:
     rows = []
-    for k, ((theta, o_tra), bad) in enumerate(zip(result.station_residuals, outliers)):
+    for k, ((theta, o_tra), bad) in enumerate(zip(result.residuals, outliers)):
         if result.motion_pairs:
             i, j = result.motion_pairs[k]
             where = {"motion": [i, j], "robot_rows": [st.robot_rows[i], st.robot_rows[j]],
@@ -168,7 +168,7 @@ def calibrate_files(
                            pairs=pairs, progress=progress)
     except ValueError as exc:
         raise ToolError(f"{st.robot.path}, {st.camera.path}: {exc}") from None
-    rms = np.sqrt(np.mean(result.station_residuals**2, axis=0))
+    rms = np.sqrt(np.mean(result.residuals**2, axis=0))
     conv, fits = diagnostics.convention_warnings(st.base_T_tcp, st.cam_T_target, formulation, setup, tuple(rms))
     warnings += result.warnings + conv
     outliers = outlier_mask(result)
@@ -259,7 +259,7 @@ def verify_files(result_path: str, robot_path: str, camera_path: str, units: str
     """
     saved = load_result(result_path)
     st = load_stations(robot_path, camera_path, units, robot_inverse, camera_inverse, tolerance_s, interpolate)
-    S = world_T_hand(st.cam_T_target, saved["setup"])
+    S = fixed_T_mounted(st.cam_T_target, saved["setup"])
     P = predict_base_T_tcp(saved["hand_eye"], saved["robot_world"], S)
     e = metric_errors(P, st.base_T_tcp)
     theta, o_tra = e[:, 0] * DEG, e[:, 1] * MM

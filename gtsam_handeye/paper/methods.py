@@ -60,8 +60,8 @@ from typing import Callable, Optional
 import numpy as np
 
 from .. import initialization
-from ..calibration import _robot_world_from_stations, calibrate
-from ..factors import hand_motion, tcp_motion
+from ..calibration import calibrate
+from ..factors import mounted_motion, tcp_motion
 from ..poses import matrix_to_quat_xyzw, quat_xyzw_to_matrix, se3, se3_inv, skew, so3_log
 from ..validation import as_pose_stack, check_rotations_determine, check_station_pair
 
@@ -133,12 +133,12 @@ def _no_ratio(ratio: Optional[float], method: str) -> None:
 
 def _consecutive_motions(B: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(tcp motions, cam motions), each (N-1, 4, 4): ``tcp_i_T_tcp_{i+1}`` and ``cam_i_T_cam_{i+1}``."""
-    return tcp_motion(B[:-1], B[1:]), hand_motion(C[:-1], C[1:], "eye_in_hand")
+    return tcp_motion(B[:-1], B[1:]), mounted_motion(C[:-1], C[1:], "eye_in_hand")
 
 
 def _axxb_result(B: np.ndarray, C: np.ndarray, tcp_T_cam: np.ndarray, ratio: Optional[float]) -> MethodResult:
     """A :class:`MethodResult` of an AX=XB method, with ``base_T_target`` as the stations' chordal mean."""
-    return MethodResult(tcp_T_cam, _robot_world_from_stations(tcp_T_cam, B, se3_inv(C)), ratio)
+    return MethodResult(tcp_T_cam, initialization.robot_world_from_stations(tcp_T_cam, B, se3_inv(C)), ratio)
 
 
 def _forward_difference_jacobian(residual_fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray) -> np.ndarray:

@@ -29,7 +29,7 @@ i.e. the package's ``b_T_a``). ``cv2.calibrateHandEye`` (AX=XB; gripper = tcp)::
 
 ``base_T_target`` is not estimated by these; as for the paper's AX=XB methods it is computed afterwards
 from every station, as the chordal mean of ``base_T_tcp[i] @ tcp_T_cam @ cam_T_target[i]``
-(:func:`gtsam_handeye.calibration._robot_world_from_stations`, the same helper
+(:func:`gtsam_handeye.initialization.robot_world_from_stations`, the same helper
 :mod:`gtsam_handeye.methods` uses). ``cv2.calibrateRobotWorldHandEye`` (AX=ZB; world = target,
 gripper = tcp)::
 
