@@ -1,56 +1,71 @@
 """gtsam_handeye: optimal hand-eye calibration (Strobl & Hirzinger, IROS 2006) as GTSAM factors.
 
-Frames: ``a_T_b`` is the pose of frame b in frame a (metres, radians); ``base`` robot base, ``tcp`` tool
-flange, ``cam`` camera, ``target`` calibration object. Eye-in-hand loop:
-``base_T_tcp[i] @ tcp_T_cam = base_T_target @ inv(cam_T_target[i])``.
+Frames: see docs/frames.md (``a_T_b`` is the pose of frame b in frame a, metres, radians).
 
 Entry points:
     calibrate()              standalone calibration from two lists of poses
-    AutoWeighting           the owner of the hand-eye factors in your own graph (automatic weighting)
-    station_factor() & co.   plain gtsam.CustomFactor factories
+    AutoWeighting            the paper's automatic weighting of hand-eye factors in your own graph
+    station_term() & co.     the factors as typed terms; station_factor() & co. build single factors
+    CalibrationResult        the result, with to_dict() / from_dict() (one versioned schema)
+
+This package imports only gtsam and numpy; the file tool (:mod:`gtsam_handeye.files`) and the paper's
+reproduction (:mod:`gtsam_handeye.paper`) are subpackages loaded on demand.
 """
 
-from .calibration import CalibrationResult, calibrate
+from importlib import metadata as _metadata
+
+from .calibration import calibrate
 from .factors import (
-    HandEyeTerm,
-    mounted_motion,
-    metric_noise_model,
+    fixed_T_mounted,
     motion_camera_factor,
     motion_camera_term,
     motion_factor,
     motion_pairs,
     motion_term,
+    mounted_motion,
     robot_world_term,
     station_camera_factor,
     station_camera_term,
     station_factor,
     station_term,
     tcp_motion,
-    fixed_T_mounted,
 )
-from .weighting import AutoWeighting, WeightingRound, default_lm_params
+from .noise import metric_noise_model
+from .results import CalibrationResult, WeightingRound, format_result
+from .terms import HandEyeTerm, MotionCameraTerm, MotionTerm, RobotWorldTerm, StationCameraTerm, StationTerm
+from .weighting import AutoWeighting, default_lm_params
 
-__version__ = "0.1.0"
+try:
+    __version__ = _metadata.version("gtsam-handeye")
+except _metadata.PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
 
 __all__ = [
-    "CalibrationResult",
     "AutoWeighting",
+    "CalibrationResult",
     "HandEyeTerm",
+    "MotionCameraTerm",
+    "MotionTerm",
+    "RobotWorldTerm",
+    "StationCameraTerm",
+    "StationTerm",
     "WeightingRound",
+    "__version__",
     "calibrate",
     "default_lm_params",
-    "mounted_motion",
+    "fixed_T_mounted",
+    "format_result",
     "metric_noise_model",
     "motion_camera_factor",
     "motion_camera_term",
     "motion_factor",
     "motion_pairs",
     "motion_term",
+    "mounted_motion",
     "robot_world_term",
     "station_camera_factor",
     "station_camera_term",
     "station_factor",
     "station_term",
     "tcp_motion",
-    "fixed_T_mounted",
 ]

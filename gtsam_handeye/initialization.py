@@ -1,29 +1,18 @@
 """Closed-form (linear) initial estimates for hand-eye and robot-world calibration.
 
-Frame legend (see ``DESIGN.md``): ``a_T_b`` is the pose of frame ``b`` in frame ``a``, a (4, 4)
-homogeneous matrix in metres and radians, mapping points from ``b`` to ``a``.
-
-    base    robot base (paper S_B)
-    tcp     tool centre point / flange, the "hand" (S_T)
-    cam     camera, the "eye" (S_C)
-    target  calibration object / world (S_0)
-
-Two problem forms, written for eye-in-hand (camera on the tcp, target fixed):
+Frames and letters: see docs/frames.md. A is the robot side, B the sensor side, X the hand-eye
+``tcp_T_mounted``, Z the robot-world ``base_T_fixed`` (eye-in-hand: mounted = cam, fixed = target):
 
 AX = XB, from motions between pairs of stations (i, j); :data:`AXXB_METHODS`::
 
-    A_k = tcp_i_T_tcp_j = base_T_tcp[i]^-1 @ base_T_tcp[j]       (hand motion)
-    B_k = cam_i_T_cam_j = cam_T_target[i] @ cam_T_target[j]^-1    (camera motion)
-    X   = tcp_T_cam
-    f(tcp_motions, cam_motions) -> tcp_T_cam
+    A_k = tcp_i_T_tcp_j = inv(base_T_tcp[i]) @ base_T_tcp[j]                  (robot motion)
+    B_k = mounted_i_T_mounted_j (eye-in-hand cam_T_target[i] @ inv(cam_T_target[j]))   (sensor motion)
+    f(tcp_motions, mounted_motions) -> tcp_T_mounted
 
 AX = ZB, from the stations themselves; :data:`AXZB_METHODS`::
 
-    A_i = base_T_tcp[i],  B_i = target_T_cam[i],  X = tcp_T_cam,  Z = base_T_target
-    f(base_T_tcp, target_T_cam) -> (tcp_T_cam, base_T_target)
-
-For eye-to-hand (camera fixed, target on the tcp) swap ``cam`` and ``target`` in all names: e.g.
-``f(base_T_tcp, cam_T_target) -> (tcp_T_target, base_T_cam)``.
+    A_i = base_T_tcp[i],  B_i = fixed_T_mounted[i] (eye-in-hand target_T_cam[i])
+    f(base_T_tcp, fixed_T_mounted) -> (tcp_T_mounted, base_T_fixed)
 
 All functions use numpy only, never modify their inputs, and return new arrays whose rotation
 blocks are orthonormal with determinant +1. They raise ``ValueError`` when there is too little
@@ -33,7 +22,7 @@ Quaternions are ``[x, y, z, w]`` as in :mod:`gtsam_handeye.poses`.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -176,7 +165,7 @@ def _axzb_translations(
 # ----------------------------------------------------------------------------------------------
 
 
-def tsai_lenz(tcp_motions: np.ndarray, cam_motions: np.ndarray) -> np.ndarray:
+def tsai_lenz(tcp_motions: np.ndarray, mounted_motions: np.ndarray) -> np.ndarray:
     """Hand-eye transformation from motions, AX = XB, by Tsai & Lenz (1989).
 
     The rotation comes from the modified Rodrigues parameters ``P = 2 sin(theta/2) n`` of each
@@ -190,7 +179,7 @@ def tsai_lenz(tcp_motions: np.ndarray, cam_motions: np.ndarray) -> np.ndarray:
 
     Args:
         tcp_motions: (M, 4, 4) hand motions ``A_k = tcp_i_T_tcp_j`` [m], M >= 2.
-        cam_motions: (M, 4, 4) camera motions ``B_k = cam_i_T_cam_j`` [m], paired with ``tcp_motions``.
+        mounted_motions: (M, 4, 4) sensor motions ``B_k = mounted_i_T_mounted_j`` (eye-in-hand ``cam_i_T_cam_j``) [m], paired with ``tcp_motions``.
 
     Returns:
         (4, 4) ``tcp_T_cam`` [m].
@@ -198,7 +187,7 @@ def tsai_lenz(tcp_motions: np.ndarray, cam_motions: np.ndarray) -> np.ndarray:
     Raises:
         ValueError: bad shapes, M < 2, or the motions' rotation axes are all parallel.
     """
-    A, B = _check_inputs(tcp_motions, cam_motions, ("tcp_motions", "cam_motions"), 2, "motions")
+    A, B = _check_inputs(tcp_motions, mounted_motions, ("tcp_motions", "mounted_motions"), 2, "motions")
     q_a, q_b = _motion_quaternions(A, B)
     p_a, p_b = 2.0 * q_a[:, :3], 2.0 * q_b[:, :3]  # 2 sin(theta/2) n, with consistent signs
     C = np.vstack([skew(v) for v in p_a + p_b])
@@ -208,7 +197,7 @@ def tsai_lenz(tcp_motions: np.ndarray, cam_motions: np.ndarray) -> np.ndarray:
     return se3(R_X, _axxb_translation(A, B, R_X, "tsai_lenz: translation system"))
 
 
-def park_martin(tcp_motions: np.ndarray, cam_motions: np.ndarray) -> np.ndarray:
+def park_martin(tcp_motions: np.ndarray, mounted_motions: np.ndarray) -> np.ndarray:
     """Hand-eye transformation from motions, AX = XB, by Park & Martin (1994).
 
     With rotation vectors ``alpha_k = log(R_A_k)``, ``beta_k = log(R_B_k)`` (``alpha_k = R_X beta_k``)
@@ -223,7 +212,7 @@ def park_martin(tcp_motions: np.ndarray, cam_motions: np.ndarray) -> np.ndarray:
 
     Args:
         tcp_motions: (M, 4, 4) hand motions ``A_k = tcp_i_T_tcp_j`` [m], M >= 2.
-        cam_motions: (M, 4, 4) camera motions ``B_k = cam_i_T_cam_j`` [m], paired with ``tcp_motions``.
+        mounted_motions: (M, 4, 4) sensor motions ``B_k = mounted_i_T_mounted_j`` (eye-in-hand ``cam_i_T_cam_j``) [m], paired with ``tcp_motions``.
 
     Returns:
         (4, 4) ``tcp_T_cam`` [m].
@@ -231,7 +220,7 @@ def park_martin(tcp_motions: np.ndarray, cam_motions: np.ndarray) -> np.ndarray:
     Raises:
         ValueError: bad shapes, M < 2, or the motions' rotation axes are all parallel.
     """
-    A, B = _check_inputs(tcp_motions, cam_motions, ("tcp_motions", "cam_motions"), 2, "motions")
+    A, B = _check_inputs(tcp_motions, mounted_motions, ("tcp_motions", "mounted_motions"), 2, "motions")
     alpha = np.array([so3_log(R) for R in A[:, :3, :3]])
     beta = np.array([so3_log(R) for R in B[:, :3, :3]])
     M = beta.T @ alpha  # sum_k beta_k alpha_k^T
@@ -240,7 +229,7 @@ def park_martin(tcp_motions: np.ndarray, cam_motions: np.ndarray) -> np.ndarray:
     return se3(R_X, _axxb_translation(A, B, R_X, "park_martin: translation system"))
 
 
-def daniilidis(tcp_motions: np.ndarray, cam_motions: np.ndarray) -> np.ndarray:
+def daniilidis(tcp_motions: np.ndarray, mounted_motions: np.ndarray) -> np.ndarray:
     """Hand-eye transformation from motions, AX = XB, by Daniilidis (1999) dual quaternions.
 
     Each motion gives 6 linear equations in the 8 dual-quaternion coefficients of X; the stacked
@@ -254,7 +243,7 @@ def daniilidis(tcp_motions: np.ndarray, cam_motions: np.ndarray) -> np.ndarray:
 
     Args:
         tcp_motions: (M, 4, 4) hand motions ``A_k = tcp_i_T_tcp_j`` [m], M >= 2.
-        cam_motions: (M, 4, 4) camera motions ``B_k = cam_i_T_cam_j`` [m], paired with ``tcp_motions``.
+        mounted_motions: (M, 4, 4) sensor motions ``B_k = mounted_i_T_mounted_j`` (eye-in-hand ``cam_i_T_cam_j``) [m], paired with ``tcp_motions``.
 
     Returns:
         (4, 4) ``tcp_T_cam`` [m].
@@ -262,7 +251,7 @@ def daniilidis(tcp_motions: np.ndarray, cam_motions: np.ndarray) -> np.ndarray:
     Raises:
         ValueError: bad shapes, M < 2, or the motions' rotation axes are all parallel.
     """
-    A, B = _check_inputs(tcp_motions, cam_motions, ("tcp_motions", "cam_motions"), 2, "motions")
+    A, B = _check_inputs(tcp_motions, mounted_motions, ("tcp_motions", "mounted_motions"), 2, "motions")
     # The 8-column system can look well-posed when only noise separates the axes; check A directly.
     _require_rank(np.linalg.svd(_hand_rotation_rows(A), compute_uv=False), 3, "daniilidis: hand rotation system")
     blocks = []
@@ -291,7 +280,7 @@ def daniilidis(tcp_motions: np.ndarray, cam_motions: np.ndarray) -> np.ndarray:
 # ----------------------------------------------------------------------------------------------
 
 
-def shah(base_T_tcp: np.ndarray, target_T_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def shah(base_T_tcp: np.ndarray, fixed_T_mounted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Hand-eye and robot-world transformations, AX = ZB, by Shah (2013) Kronecker product.
 
     ``R_A R_X = R_Z R_B`` is linear in ``[vec(R_X); vec(R_Z)]``:
@@ -305,7 +294,7 @@ def shah(base_T_tcp: np.ndarray, target_T_cam: np.ndarray) -> tuple[np.ndarray, 
 
     Args:
         base_T_tcp: (N, 4, 4) robot readings ``A_i`` [m], N >= 3.
-        target_T_cam: (N, 4, 4) camera poses in the target frame ``B_i`` [m], paired with ``base_T_tcp``.
+        fixed_T_mounted: (N, 4, 4) sensor poses ``B_i`` (eye-in-hand ``target_T_cam``) [m], paired with ``base_T_tcp``.
 
     Returns:
         ``(tcp_T_cam, base_T_target)``, each (4, 4) [m].
@@ -313,7 +302,7 @@ def shah(base_T_tcp: np.ndarray, target_T_cam: np.ndarray) -> tuple[np.ndarray, 
     Raises:
         ValueError: bad shapes, N < 3, or the relative rotations are all about one axis.
     """
-    A, B = _check_inputs(base_T_tcp, target_T_cam, ("base_T_tcp", "target_T_cam"), 3, "stations")
+    A, B = _check_inputs(base_T_tcp, fixed_T_mounted, ("base_T_tcp", "fixed_T_mounted"), 3, "stations")
     eye = np.eye(3)
     K = np.vstack(
         [np.hstack([np.kron(eye, R_a), -np.kron(R_b.T, eye)]) for R_a, R_b in zip(A[:, :3, :3], B[:, :3, :3])]
@@ -326,7 +315,7 @@ def shah(base_T_tcp: np.ndarray, target_T_cam: np.ndarray) -> tuple[np.ndarray, 
     return se3(R_X, t_X), se3(R_Z, t_Z)
 
 
-def linear_axzb(base_T_tcp: np.ndarray, target_T_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def linear_axzb(base_T_tcp: np.ndarray, fixed_T_mounted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Hand-eye and robot-world transformations, AX = ZB, linear quaternion method ("LI").
 
     ``q_A q_X = s_i q_Z q_B`` per station is linear in ``[q_X; q_Z]``:
@@ -345,7 +334,7 @@ def linear_axzb(base_T_tcp: np.ndarray, target_T_cam: np.ndarray) -> tuple[np.nd
 
     Args:
         base_T_tcp: (N, 4, 4) robot readings ``A_i`` [m], N >= 3.
-        target_T_cam: (N, 4, 4) camera poses in the target frame ``B_i`` [m], paired with ``base_T_tcp``.
+        fixed_T_mounted: (N, 4, 4) sensor poses ``B_i`` (eye-in-hand ``target_T_cam``) [m], paired with ``base_T_tcp``.
 
     Returns:
         ``(tcp_T_cam, base_T_target)``, each (4, 4) [m].
@@ -353,7 +342,7 @@ def linear_axzb(base_T_tcp: np.ndarray, target_T_cam: np.ndarray) -> tuple[np.nd
     Raises:
         ValueError: bad shapes, N < 3, or the relative rotations are all about one axis.
     """
-    A, B = _check_inputs(base_T_tcp, target_T_cam, ("base_T_tcp", "target_T_cam"), 3, "stations")
+    A, B = _check_inputs(base_T_tcp, fixed_T_mounted, ("base_T_tcp", "fixed_T_mounted"), 3, "stations")
     q_a, q_b = _quaternions(A), _quaternions(B)
     signs = _relative_signs(q_a, q_b)  # q_A = s q_Z q_B q_X^*; the global sign is absorbed by q_Z
     K = np.vstack([np.hstack([_quat_left(a), -s * _quat_right(b)]) for a, b, s in zip(q_a, q_b, signs)])
@@ -387,12 +376,12 @@ def robot_world_from_stations(
 AxxbMethod = Callable[[np.ndarray, np.ndarray], np.ndarray]
 AxzbMethod = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
-#: AX = XB initialisers by name: ``f(tcp_motions, cam_motions) -> tcp_T_cam``.
+#: AX = XB initialisers by name: ``f(tcp_motions, mounted_motions) -> tcp_T_mounted``.
 AXXB_METHODS: dict[str, AxxbMethod] = {
     "tsai_lenz": tsai_lenz,
     "park_martin": park_martin,
     "daniilidis": daniilidis,
 }
 
-#: AX = ZB initialisers by name: ``f(base_T_tcp, target_T_cam) -> (tcp_T_cam, base_T_target)``.
+#: AX = ZB initialisers by name: ``f(base_T_tcp, fixed_T_mounted) -> (tcp_T_mounted, base_T_fixed)``.
 AXZB_METHODS: dict[str, AxzbMethod] = {"shah": shah, "linear_axzb": linear_axzb}

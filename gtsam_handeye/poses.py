@@ -1,18 +1,15 @@
 """Small SE(3) / SO(3) helpers on plain numpy arrays, and conversion to and from ``gtsam.Pose3``.
 
-Frame legend (used across the package):
-    a_T_b   pose of frame b in frame a, a (4, 4) homogeneous matrix or ``gtsam.Pose3``;
-            maps points from b to a: ``p_a = a_T_b @ [p_b; 1]``; chains as ``a_T_b @ b_T_c = a_T_c``.
-    a_R_b   its (3, 3) rotation, a_t_b its (3,) translation in metres.
-    Tangent vectors follow GTSAM: ``[omega (3, rad); v (3, m)]``, rotation first, right perturbation
-    ``T * Exp(xi)``.
+Frames: see docs/frames.md (``a_T_b`` is the pose of frame b in frame a, a (4, 4) matrix or
+``gtsam.Pose3``; tangent vectors ``[omega (rad); v (m)]``, rotation first, right perturbation).
 
 Everything here is pure numpy (no gtsam state), so it can be used in worker processes and tests.
 """
 
 from __future__ import annotations
 
-from typing import Iterable, Sequence, Union
+from collections.abc import Iterable, Sequence
+from typing import Any, Union
 
 import gtsam
 import numpy as np
@@ -89,8 +86,8 @@ def quat_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
 
 def matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
     """Unit quaternion ``[qx, qy, qz, qw]`` (qw >= 0) of a rotation matrix (3, 3)."""
-    q = gtsam.Rot3(np.asarray(R, dtype=float)).toQuaternion()
-    out = np.array([q.x(), q.y(), q.z(), q.w()])
+    q: Any = gtsam.Rot3(np.asarray(R, dtype=float)).toQuaternion()  # the wheel's stubs omit coeffs()
+    out = np.asarray(q.coeffs(), dtype=np.float64)  # Eigen order: x, y, z, w
     return -out if out[3] < 0 else out
 
 
@@ -101,7 +98,7 @@ def to_matrix(pose: PoseLike) -> np.ndarray:
     return np.array(pose, dtype=float, copy=True)
 
 
-def to_matrices(poses: Union[PoseSequence, Iterable[PoseLike]]) -> np.ndarray:
+def to_matrices(poses: PoseSequence | Iterable[PoseLike]) -> np.ndarray:
     """A new (N, 4, 4) float array from a sequence of ``gtsam.Pose3`` or (4, 4) arrays, or an (N, 4, 4) array.
 
     The result is always a copy: callers' data is never modified through it. Shapes are not validated

@@ -1,14 +1,11 @@
 """The paper's error metric on SE(3) as pure residual functions with analytic Jacobians.
 
-Frame legend (Strobl & Hirzinger 2006, Sec. II; DESIGN.md):
-    base    S_B, robot base                 tcp     S_T, tool centre point / flange ("hand")
-    cam     S_C, camera ("eye")             target  S_0, calibration object / world
-    a_T_b   pose of frame b in frame a (4, 4), metres; p_a = a_T_b @ p_b; a_T_b @ b_T_c = a_T_c.
+Frames: see docs/frames.md (``mounted`` = the sensor frame the tcp carries, ``fixed`` = the frame fixed
+in the base; eye-in-hand: cam and target). The model predicts the robot reading and compares it with
+the measured one (Sec. III):
 
-The model predicts the robot reading and compares it with the measured one (Sec. III):
-
-    AX=ZB, station i:  predicted  base_T~tcp = base_T_target @ target_T_cam[i] @ inv(tcp_T_cam)
-    AX=XB, motion i-j: predicted  tcp_i_T~tcp_j = tcp_T_cam @ cam_i_T_cam_j @ inv(tcp_T_cam)
+    AX=ZB, station i:  predicted  base_T~tcp = base_T_fixed @ fixed_T_mounted[i] @ inv(tcp_T_mounted)
+    AX=XB, motion i-j: predicted  tcp_i_T~tcp_j = tcp_T_mounted @ mounted_i_T_mounted_j @ inv(tcp_T_mounted)
 
 For predicted P = (R~, t~) and measured M = (R^, t^):
 
@@ -37,8 +34,6 @@ poses (4, 4), shared by all N residuals.
 """
 
 from __future__ import annotations
-
-from typing import Optional
 
 import numpy as np
 
@@ -119,7 +114,7 @@ def metric_residual(
     base_T_tcp_measured: np.ndarray,
     jacobian: bool = False,
     metric: str = "paper",
-) -> tuple[np.ndarray, Optional[np.ndarray]]:
+) -> tuple[np.ndarray, np.ndarray | None]:
     """The paper's residual between predicted and measured poses of the same frame.
 
     Written for the robot reading ``base_T_tcp`` (AX=ZB); it is the same function for a tcp motion
@@ -208,111 +203,117 @@ def metric_errors(base_T_tcp_predicted: np.ndarray, base_T_tcp_measured: np.ndar
 # AX=ZB: stations.
 
 
-def predict_base_T_tcp(tcp_T_cam: np.ndarray, base_T_target: np.ndarray, target_T_cam: np.ndarray) -> np.ndarray:
-    """Predicted robot readings ``base_T_target @ target_T_cam @ inv(tcp_T_cam)``, (4, 4) or (N, 4, 4).
+def predict_base_T_tcp(tcp_T_mounted: np.ndarray, base_T_fixed: np.ndarray, fixed_T_mounted: np.ndarray) -> np.ndarray:
+    """Predicted robot readings ``base_T_fixed @ fixed_T_mounted @ inv(tcp_T_mounted)``, (4, 4) or (N, 4, 4).
 
-    Eye-to-hand uses the same function with (tcp_T_target, base_T_cam, cam_T_target).
+    Args:
+        tcp_T_mounted: hand-eye (4, 4) [m] (eye-in-hand ``tcp_T_cam``).
+        base_T_fixed: robot-world (4, 4) [m] (eye-in-hand ``base_T_target``).
+        fixed_T_mounted: the sensor's poses (4, 4) or (N, 4, 4) [m] (eye-in-hand ``target_T_cam``).
     """
-    return base_T_target @ np.asarray(target_T_cam, dtype=float) @ _inv(np.asarray(tcp_T_cam, dtype=float))
+    return base_T_fixed @ np.asarray(fixed_T_mounted, dtype=float) @ _inv(np.asarray(tcp_T_mounted, dtype=float))
 
 
 def station_residual(
-    tcp_T_cam: np.ndarray,
-    base_T_target: np.ndarray,
-    target_T_cam: np.ndarray,
+    tcp_T_mounted: np.ndarray,
+    base_T_fixed: np.ndarray,
     base_T_tcp: np.ndarray,
+    fixed_T_mounted: np.ndarray,
     jacobians: bool = False,
     metric: str = "paper",
-) -> tuple[np.ndarray, Optional[list[np.ndarray]]]:
-    """Residuals of AX=ZB stations: measured ``base_T_tcp`` against the loop through the camera.
+) -> tuple[np.ndarray, list[np.ndarray] | None]:
+    """Residuals of AX=ZB stations: measured ``base_T_tcp`` against the loop through the sensor.
 
-    Eye-in-hand loop ``base_T_tcp @ tcp_T_cam = base_T_target @ target_T_cam``. For eye-to-hand pass
-    ``(tcp_T_target, base_T_cam, cam_T_target, base_T_tcp)``: the loop has the same shape.
+    Loop ``base_T_tcp @ tcp_T_mounted = base_T_fixed @ fixed_T_mounted`` (eye-in-hand: mounted = cam,
+    fixed = target; eye-to-hand: mounted = target, fixed = cam).
 
     Args:
-        tcp_T_cam: hand-eye X (4, 4) [m], variable.
-        base_T_target: robot-world Z (4, 4) [m], variable.
-        target_T_cam: camera poses seen from the target, (4, 4) or (N, 4, 4) [m]; measured or variable.
-        base_T_tcp: measured robot readings, same shape as ``target_T_cam`` [m].
+        tcp_T_mounted: hand-eye (4, 4) [m], variable.
+        base_T_fixed: robot-world (4, 4) [m], variable.
+        base_T_tcp: measured robot readings, (4, 4) or (N, 4, 4) [m].
+        fixed_T_mounted: the sensor's poses, same shape as ``base_T_tcp`` [m]; measured or variable.
         jacobians: also return the Jacobians.
         metric: "paper" or "rms", see :func:`metric_residual`.
 
     Returns:
-        ``(r, [H_tcp_T_cam, H_base_T_target, H_target_T_cam])`` with r (N, 9), each H (N, 9, 6) (no
+        ``(r, [H_tcp_T_mounted, H_base_T_fixed, H_fixed_T_mounted])`` with r (N, 9), each H (N, 9, 6) (no
         leading N for single poses); or ``(r, None)``.
     """
-    X = np.asarray(tcp_T_cam, dtype=float)
-    P = predict_base_T_tcp(X, base_T_target, target_T_cam)
-    r, J = metric_residual(P, base_T_tcp, jacobians, metric)
-    if not jacobians:
+    tcp_T_mounted = np.asarray(tcp_T_mounted, dtype=float)
+    base_T_tcp_predicted = predict_base_T_tcp(tcp_T_mounted, base_T_fixed, fixed_T_mounted)
+    r, J = metric_residual(base_T_tcp_predicted, base_T_tcp, jacobians, metric)
+    if J is None:
         return r, None
-    # P = Z S inv(X):  xi_P = Ad(X inv(S)) xi_Z - Ad(X) xi_X + Ad(X) xi_S.
-    JX = J @ _adjoint(X)
-    JZ = J @ _adjoint(X @ _inv(np.asarray(target_T_cam, dtype=float)))
-    return r, [-JX, JZ, JX]
+    # P = Z B inv(X):  xi_P = Ad(X inv(B)) xi_Z - Ad(X) xi_X + Ad(X) xi_B.
+    J_mounted = J @ _adjoint(tcp_T_mounted)
+    J_fixed = J @ _adjoint(tcp_T_mounted @ _inv(np.asarray(fixed_T_mounted, dtype=float)))
+    return r, [-J_mounted, J_fixed, J_mounted]
 
 
 # --------------------------------------------------------------------------------------------------
 # AX=XB: motions.
 
 
-def predict_tcp_motion(tcp_T_cam: np.ndarray, cam_i_T_cam_j: np.ndarray) -> np.ndarray:
-    """Predicted tcp motions ``tcp_T_cam @ cam_i_T_cam_j @ inv(tcp_T_cam)``, (4, 4) or (N, 4, 4)."""
-    X = np.asarray(tcp_T_cam, dtype=float)
-    return X @ np.asarray(cam_i_T_cam_j, dtype=float) @ _inv(X)
+def predict_tcp_motion(tcp_T_mounted: np.ndarray, mounted_i_T_mounted_j: np.ndarray) -> np.ndarray:
+    """Predicted tcp motions ``tcp_T_mounted @ mounted_i_T_mounted_j @ inv(tcp_T_mounted)``, (4, 4) or (N, 4, 4)."""
+    tcp_T_mounted = np.asarray(tcp_T_mounted, dtype=float)
+    return tcp_T_mounted @ np.asarray(mounted_i_T_mounted_j, dtype=float) @ _inv(tcp_T_mounted)
 
 
 def motion_residual(
-    tcp_T_cam: np.ndarray,
-    cam_i_T_cam_j: np.ndarray,
+    tcp_T_mounted: np.ndarray,
     tcp_i_T_tcp_j: np.ndarray,
+    mounted_i_T_mounted_j: np.ndarray,
     jacobians: bool = False,
     metric: str = "paper",
-) -> tuple[np.ndarray, Optional[list[np.ndarray]]]:
-    """Residuals of AX=XB motions: measured tcp motions against the camera motions seen through X.
+) -> tuple[np.ndarray, list[np.ndarray] | None]:
+    """Residuals of AX=XB motions: measured tcp motions against the sensor's motions seen through the hand-eye.
 
     Args:
-        tcp_T_cam: hand-eye X (4, 4) [m], variable (eye-to-hand: tcp_T_target).
-        cam_i_T_cam_j: camera motions (4, 4) or (N, 4, 4) [m], ``cam_T_target[i] @ inv(cam_T_target[j])``
-            (eye-to-hand: target motions ``inv(cam_T_target[i]) @ cam_T_target[j]``).
-        tcp_i_T_tcp_j: measured tcp motions, same shape [m], ``inv(base_T_tcp[i]) @ base_T_tcp[j]``.
+        tcp_T_mounted: hand-eye (4, 4) [m], variable (eye-in-hand ``tcp_T_cam``).
+        tcp_i_T_tcp_j: measured tcp motions (4, 4) or (N, 4, 4) [m], ``inv(base_T_tcp[i]) @ base_T_tcp[j]``.
+        mounted_i_T_mounted_j: the sensor's motions, same shape [m] (eye-in-hand
+            ``cam_T_target[i] @ inv(cam_T_target[j])``; eye-to-hand ``inv(cam_T_target[i]) @ cam_T_target[j]``).
         jacobians: also return the Jacobian.
         metric: "paper" or "rms".
 
     Returns:
-        ``(r, [H_tcp_T_cam])``, r (N, 9), H (N, 9, 6) (no leading N for single poses); or ``(r, None)``.
+        ``(r, [H_tcp_T_mounted])``, r (N, 9), H (N, 9, 6) (no leading N for single poses); or ``(r, None)``.
     """
-    X = np.asarray(tcp_T_cam, dtype=float)
-    B = np.asarray(cam_i_T_cam_j, dtype=float)
-    r, J = metric_residual(predict_tcp_motion(X, B), tcp_i_T_tcp_j, jacobians, metric)
-    if not jacobians:
+    tcp_T_mounted = np.asarray(tcp_T_mounted, dtype=float)
+    mounted_i_T_mounted_j = np.asarray(mounted_i_T_mounted_j, dtype=float)
+    predicted = predict_tcp_motion(tcp_T_mounted, mounted_i_T_mounted_j)
+    r, J = metric_residual(predicted, tcp_i_T_tcp_j, jacobians, metric)
+    if J is None:
         return r, None
     # P = X B inv(X):  xi_P = (Ad(X inv(B)) - Ad(X)) xi_X.
-    return r, [J @ (_adjoint(X @ _inv(B)) - _adjoint(X))]
+    return r, [J @ (_adjoint(tcp_T_mounted @ _inv(mounted_i_T_mounted_j)) - _adjoint(tcp_T_mounted))]
 
 
 def motion_residual_with_cameras(
-    tcp_T_cam: np.ndarray,
-    world_T_cam_i: np.ndarray,
-    world_T_cam_j: np.ndarray,
+    tcp_T_mounted: np.ndarray,
     tcp_i_T_tcp_j: np.ndarray,
+    fixed_T_mounted_i: np.ndarray,
+    fixed_T_mounted_j: np.ndarray,
     jacobians: bool = False,
     metric: str = "paper",
-) -> tuple[np.ndarray, Optional[list[np.ndarray]]]:
-    """AX=XB residual with the two camera poses as variables (e.g. visual-odometry poses).
+) -> tuple[np.ndarray, list[np.ndarray] | None]:
+    """AX=XB residual with the two sensor poses as variables (e.g. visual-odometry camera poses).
 
-    The camera motion is ``cam_i_T_cam_j = inv(world_T_cam_i) @ world_T_cam_j`` for any world frame
-    the camera poses live in (the target, or a visual-odometry map). Shapes as :func:`motion_residual`.
+    The sensor motion is ``mounted_i_T_mounted_j = inv(fixed_T_mounted_i) @ fixed_T_mounted_j`` for any
+    frame fixed while the robot moves (the target, or a visual-odometry map). Shapes as
+    :func:`motion_residual`.
 
     Returns:
-        ``(r, [H_tcp_T_cam, H_world_T_cam_i, H_world_T_cam_j])``; or ``(r, None)``.
+        ``(r, [H_tcp_T_mounted, H_fixed_T_mounted_i, H_fixed_T_mounted_j])``; or ``(r, None)``.
     """
-    X = np.asarray(tcp_T_cam, dtype=float)
-    B = _inv(np.asarray(world_T_cam_i, dtype=float)) @ world_T_cam_j
-    r, J = metric_residual(predict_tcp_motion(X, B), tcp_i_T_tcp_j, jacobians, metric)
-    if not jacobians:
+    tcp_T_mounted = np.asarray(tcp_T_mounted, dtype=float)
+    mounted_i_T_mounted_j = _inv(np.asarray(fixed_T_mounted_i, dtype=float)) @ fixed_T_mounted_j
+    predicted = predict_tcp_motion(tcp_T_mounted, mounted_i_T_mounted_j)
+    r, J = metric_residual(predicted, tcp_i_T_tcp_j, jacobians, metric)
+    if J is None:
         return r, None
     # xi_P = (Ad(X inv(B)) - Ad(X)) xi_X - Ad(X inv(B)) xi_i + Ad(X) xi_j.
-    JXB = J @ _adjoint(X @ _inv(B))
-    JX = J @ _adjoint(X)
-    return r, [JXB - JX, -JXB, JX]
+    J_i = J @ _adjoint(tcp_T_mounted @ _inv(mounted_i_T_mounted_j))
+    J_j = J @ _adjoint(tcp_T_mounted)
+    return r, [J_i - J_j, -J_i, J_j]

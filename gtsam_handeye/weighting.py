@@ -1,7 +1,7 @@
 """The owner of a calibration's hand-eye factors inside any GTSAM graph, and the paper's automatic
 weighting (Sec. III-D, Fig. 2).
 
-An :class:`AutoWeighting` holds the measurements as plain data (:class:`~gtsam_handeye.factors.HandEyeTerm`),
+An :class:`AutoWeighting` holds the measurements as plain data (:class:`~gtsam_handeye.terms.HandEyeTerm`),
 adds its factors to a ``NonlinearFactorGraph`` or an ``ISAM2`` and remembers where they went. After a
 solve it re-estimates
 
@@ -19,44 +19,21 @@ not inflate them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from typing import Callable, Optional, Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
 
-from .factors import HandEyeTerm, Robust, metric_noise_model
+from .noise import Robust, metric_noise_model
+from .results import WeightingRound
+from .terms import HandEyeTerm
 
 #: Median of the chi-square distribution with one degree of freedom.
 _CHI2_1_MEDIAN = 0.454936423119572
 #: Floors of re-estimated sigmas (noise-free data give zero residuals).
 SIGMA_FLOOR_ROT = 1e-12
 SIGMA_FLOOR_TRA = 1e-12
-
-
-@dataclass(frozen=True)
-class WeightingRound:
-    """One round of the automatic weighting.
-
-    Attributes:
-        index: round number, 0 for the first solve.
-        sigma_rot: sigma of theta used in this round's solve [rad].
-        sigma_tra: sigma of O_tra used in this round's solve [m].
-        ratio: ``sigma_tra / sigma_rot`` of this solve [m/rad] (Fig. 2's weighting ratio).
-        rms_theta: RMS (or robust scale) of theta at this round's solution [rad]: the next sigma_rot.
-        rms_tra: the same for O_tra [m]: the next sigma_tra.
-        cost: the paper's cost sum_i O_i of the hand-eye factors at the solution, with this round's sigmas.
-        iterations: optimizer iterations of this round (None when unknown, e.g. ISAM2).
-    """
-
-    index: int
-    sigma_rot: float
-    sigma_tra: float
-    ratio: float
-    rms_theta: float
-    rms_tra: float
-    cost: float
-    iterations: Optional[int]
 
 
 def default_lm_params() -> gtsam.LevenbergMarquardtParams:
@@ -165,7 +142,7 @@ class AutoWeighting:
         dof = 1.0 if self.fixed else float(np.sqrt(m / max(m - p, 1)))
         scale = dof / np.sqrt(3.0)
         for i, term in zip(self.indices, self.terms):
-            smooth = replace(term, metric="rms")
+            smooth = term.with_metric("rms")
             cov_graph.replace(i, smooth.factor(metric_noise_model(
                 self.sigmas[0] * scale, self.sigmas[1] * scale, self.robust, term.size)))
         return gtsam.Marginals(cov_graph, values)
@@ -187,7 +164,7 @@ class AutoWeighting:
         e2 = self.errors(values) ** 2
         return float(np.sum(e2[:, 0]) / self.sigmas[0] ** 2 + np.sum(e2[:, 1]) / self.sigmas[1] ** 2)
 
-    def _record(self, values: gtsam.Values, iterations: Optional[int]) -> tuple[WeightingRound, tuple[float, float]]:
+    def _record(self, values: gtsam.Values, iterations: int | None) -> tuple[WeightingRound, tuple[float, float]]:
         new = self.estimate_sigmas(values)
         rnd = WeightingRound(
             index=len(self.history),
@@ -212,13 +189,13 @@ class AutoWeighting:
         self,
         graph: gtsam.NonlinearFactorGraph,
         initial: gtsam.Values,
-        params: Optional[gtsam.LevenbergMarquardtParams] = None,
+        params: gtsam.LevenbergMarquardtParams | None = None,
         max_rounds: int = 20,
         rtol: float = 1e-3,
         sigmas_from_initial: bool = True,
-        optimizer: Optional[Callable[[gtsam.NonlinearFactorGraph, gtsam.Values], tuple[gtsam.Values, int]]] = None,
+        optimizer: Callable[[gtsam.NonlinearFactorGraph, gtsam.Values], tuple[gtsam.Values, int]] | None = None,
         round_tol: float = 1e-8,
-        progress: Optional[Callable[[WeightingRound], None]] = None,
+        progress: Callable[[WeightingRound], None] | None = None,
     ) -> gtsam.Values:
         """Solve ``graph`` (which holds these factors, see :meth:`add_to`) with automatic re-weighting.
 
@@ -256,7 +233,7 @@ class AutoWeighting:
             if optimizer is None and params is None:
                 loose = default_lm_params()
                 loose.setRelativeErrorTol(round_tol)
-                step = lambda g, v: _lm(g, v, loose)  # noqa: E731
+                step = lambda g, v: _lm(g, v, loose)
             else:
                 step = final
             self.converged = False
@@ -281,8 +258,8 @@ class AutoWeighting:
     def update_isam2(
         self,
         isam: gtsam.ISAM2,
-        new_values: Optional[gtsam.Values] = None,
-        other_factors: Optional[gtsam.NonlinearFactorGraph] = None,
+        new_values: gtsam.Values | None = None,
+        other_factors: gtsam.NonlinearFactorGraph | None = None,
     ) -> gtsam.ISAM2Result:
         """Add the hand-eye factors (and optionally other new factors) to ``isam`` in one update.
 

@@ -7,13 +7,11 @@ import numpy as np
 import pytest
 from gtsam.symbol_shorthand import C, W, X
 
-from helpers import perturbed_values
-
 import gtsam_handeye as ghe
-from gtsam_handeye import factors
-from gtsam_handeye import residuals
+from gtsam_handeye import factors, residuals
 from gtsam_handeye.paper import simulation as sim
 from gtsam_handeye.poses import se3_inv, to_pose3
+from helpers import perturbed_values
 
 SIGMA_ROT, SIGMA_TRA = 0.003, 0.0008
 
@@ -95,13 +93,13 @@ def test_motion_and_camera_factors_linearise(data) -> None:
 
 def test_wrong_shaped_jacobian_raises_instead_of_segfaulting(data, monkeypatch) -> None:
     """A residual returning a wrong-shaped Jacobian is stopped in Python, before GTSAM sees it."""
-    good = factors._RESIDUAL["station"]
+    good = ghe.StationTerm.residual
 
     def bad(term, poses, jac):
         r, H = good(term, poses, jac)
         return r, ([h[..., :5] for h in H] if jac else None)
 
-    monkeypatch.setitem(factors._RESIDUAL, "station", bad)
+    monkeypatch.setattr(ghe.StationTerm, "residual", bad)
     f = ghe.station_factor(X(1), W(2), data.base_T_tcp[0], data.cam_T_target[0], ghe.metric_noise_model(1e-3, 1e-3))
     graph = gtsam.NonlinearFactorGraph()
     graph.add(f)
@@ -134,9 +132,9 @@ def test_measurements_are_copied_and_read_only(data) -> None:
     B = data.base_T_tcp.copy()
     term = ghe.station_term(X(1), W(2), B, data.cam_T_target)
     B[0, 0, 3] += 1.0  # the caller changes its array afterwards: the term must not see it
-    assert term.measurements[1][0, 0, 3] == data.base_T_tcp[0, 0, 3]
+    assert term.base_T_tcp[0, 0, 3] == data.base_T_tcp[0, 0, 3]
     with pytest.raises(ValueError):
-        term.measurements[1][0, 0, 3] = 0.0
+        term.base_T_tcp[0, 0, 3] = 0.0
 
 
 def test_motion_pairs() -> None:
@@ -145,3 +143,20 @@ def test_motion_pairs() -> None:
     assert ghe.motion_pairs(3, [(0, 2)]) == [(0, 2)]
     with pytest.raises(ValueError, match="distinct stations"):
         ghe.motion_pairs(3, [(0, 3)])
+
+
+def test_terms_are_typed_and_compare_by_identity(data) -> None:
+    term = ghe.station_term(X(1), W(2), data.base_T_tcp, data.cam_T_target)
+    assert isinstance(term, ghe.StationTerm) and term.keys == (X(1), W(2)) and term.size == 18
+    twin = ghe.station_term(X(1), W(2), data.base_T_tcp, data.cam_T_target)
+    assert term == term and term != twin and len({term, twin}) == 2  # neither == nor hash() raises
+    parts = term.split()
+    assert [p.size for p in parts] == [1] * 18 and all(isinstance(p, ghe.StationTerm) for p in parts)
+    np.testing.assert_array_equal(parts[4].base_T_tcp[0], data.base_T_tcp[4])
+
+
+def test_term_batches_must_have_equal_lengths(data) -> None:
+    with pytest.raises(ValueError, match="same number of poses"):
+        ghe.station_term(X(1), W(2), data.base_T_tcp, data.cam_T_target[:17])
+    with pytest.raises(ValueError, match="holds one station"):
+        ghe.station_camera_term(X(1), W(2), X(3), data.base_T_tcp[:2])

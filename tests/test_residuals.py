@@ -35,10 +35,10 @@ def test_station_jacobians(metric: str, seed: int, noise: float) -> None:
     rng = np.random.default_rng(seed)
     X, Z, S = _pose(rng), _pose(rng), _pose(rng)
     M = _noisy(residuals.predict_base_T_tcp(X.matrix(), Z.matrix(), S.matrix()), rng, noise).matrix()
-    r, H = residuals.station_residual(X.matrix(), Z.matrix(), S.matrix(), M, True, metric)
+    r, H = residuals.station_residual(X.matrix(), Z.matrix(), M, S.matrix(), True, metric)
 
     def f(x: gtsam.Pose3, z: gtsam.Pose3, s: gtsam.Pose3) -> np.ndarray:
-        return residuals.station_residual(x.matrix(), z.matrix(), s.matrix(), M, False, metric)[0]
+        return residuals.station_residual(x.matrix(), z.matrix(), M, s.matrix(), False, metric)[0]
 
     assert r.shape == (9,)
     # The weights curve on the scale of the residual itself: the step must be well below it.
@@ -54,8 +54,8 @@ def test_motion_jacobian(metric: str, seed: int) -> None:
     rng = np.random.default_rng(seed)
     X, B = _pose(rng), _pose(rng)
     A = _noisy(residuals.predict_tcp_motion(X.matrix(), B.matrix()), rng, 1e-2).matrix()
-    _, H = residuals.motion_residual(X.matrix(), B.matrix(), A, True, metric)
-    numeric = numericalDerivative11(lambda x: residuals.motion_residual(x.matrix(), B.matrix(), A, False, metric)[0], X, 1e-6)
+    _, H = residuals.motion_residual(X.matrix(), A, B.matrix(), True, metric)
+    numeric = numericalDerivative11(lambda x: residuals.motion_residual(x.matrix(), A, B.matrix(), False, metric)[0], X, 1e-6)
     np.testing.assert_allclose(H[0], numeric, atol=ATOL)
 
 
@@ -64,10 +64,10 @@ def test_motion_with_cameras_jacobians(metric: str) -> None:
     rng = np.random.default_rng(7)
     X, Si, Sj = _pose(rng), _pose(rng), _pose(rng)
     A = _noisy(residuals.predict_tcp_motion(X.matrix(), Si.inverse().compose(Sj).matrix()), rng, 1e-2).matrix()
-    _, H = residuals.motion_residual_with_cameras(X.matrix(), Si.matrix(), Sj.matrix(), A, True, metric)
+    _, H = residuals.motion_residual_with_cameras(X.matrix(), A, Si.matrix(), Sj.matrix(), True, metric)
 
     def f(x: gtsam.Pose3, a: gtsam.Pose3, b: gtsam.Pose3) -> np.ndarray:
-        return residuals.motion_residual_with_cameras(x.matrix(), a.matrix(), b.matrix(), A, False, metric)[0]
+        return residuals.motion_residual_with_cameras(x.matrix(), A, a.matrix(), b.matrix(), False, metric)[0]
 
     for Hk, nd in zip(H, (numericalDerivative31, numericalDerivative32, numericalDerivative33)):
         np.testing.assert_allclose(Hk, nd(f, X, Si, Sj, 1e-6), atol=ATOL)
@@ -79,9 +79,9 @@ def test_batch_equals_single() -> None:
     X, Z = _pose(rng).matrix(), _pose(rng).matrix()
     S = np.array([_pose(rng).matrix() for _ in range(5)])
     M = np.array([_noisy(residuals.predict_base_T_tcp(X, Z, s), rng, 1e-2).matrix() for s in S])
-    r, H = residuals.station_residual(X, Z, S, M, True)
+    r, H = residuals.station_residual(X, Z, M, S, True)
     for n in range(5):
-        rn, Hn = residuals.station_residual(X, Z, S[n], M[n], True)
+        rn, Hn = residuals.station_residual(X, Z, M[n], S[n], True)
         np.testing.assert_allclose(r[n], rn, atol=1e-15)
         for k in range(3):
             np.testing.assert_allclose(H[k][n], Hn[k], atol=1e-14)
@@ -110,7 +110,7 @@ def test_residual_norm_is_the_papers_metric(seed: int) -> None:
     r, _ = residuals.metric_residual(P, M)
     R_err = P[:3, :3].T @ M[:3, :3]
     theta = np.arccos(np.clip((np.trace(R_err) - 1) / 2, -1, 1))
-    t_inv = lambda T: -T[:3, :3].T @ T[:3, 3]  # noqa: E731
+    t_inv = lambda T: -T[:3, :3].T @ T[:3, 3]
     o_tra = (np.linalg.norm(M[:3, 3] - P[:3, 3]) + np.linalg.norm(t_inv(M) - t_inv(P))) / 2
     assert np.linalg.norm(r[:3]) == pytest.approx(theta, abs=1e-12)
     assert np.linalg.norm(r[3:]) == pytest.approx(o_tra, rel=1e-12)

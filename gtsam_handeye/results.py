@@ -1,0 +1,316 @@
+"""The calibration result, its one versioned file schema, and its one text form.
+
+Frames: see docs/frames.md. :class:`CalibrationResult` is what :func:`gtsam_handeye.calibrate` returns;
+:meth:`CalibrationResult.to_dict` gives the JSON-ready dictionary (schema :data:`SCHEMA`, version
+:data:`SCHEMA_VERSION`) that ``gtsam-handeye demo --json`` prints and ``calibrate -o`` writes, and
+:meth:`CalibrationResult.from_dict` reads it back (extra keys, such as a file tool's ``inputs``, are
+ignored). :func:`format_result` is the human-readable text of a result.
+
+Schema, version 1 (angles in the ``*_rad`` / ``*_deg`` fields, lengths in ``*_m`` / ``*_mm``; the SI
+fields are the ones read back, the others are for people)::
+
+    schema, schema_version, tool, convention, formulation, setup,
+    hand_eye, robot_world:  {name, matrix (4x4, m), translation_m, quaternion_xyzw, rpy_deg,
+                             rpy_convention, std {rotation_deg, translation_mm}, covariance (6x6,
+                             GTSAM tangent [rot; trans], rad and m), covariance_convention}
+    robot_noise:            {sigma_rot_rad, sigma_tra_m, sigma_rot_deg, sigma_tra_mm, estimated}
+    residuals:              [{station: k} or {motion: [i, j]}, theta_rad, o_tra_m, theta_deg, o_tra_mm,
+                             outlier], one per station (AX=ZB) or motion (AX=XB)
+    outlier_rule:           {sigmas, theta_deg, o_tra_mm}
+    weighting_history:      [{round, sigma_rot_rad, sigma_tra_m, ratio_m_per_rad, rms_theta_rad,
+                             rms_tra_m, cost, iterations, sigma_rot_deg, sigma_tra_mm, ratio_mm_per_deg}]
+    initializer, initial_costs, converged, warnings
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from importlib import metadata
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from .conventions import CONVENTION, DEG, FRAME_NAMES, MM, OUTLIER_SIGMAS, outlier_mask
+from .poses import matrix_to_quat_xyzw, to_matrix, to_pose3
+
+SCHEMA = "gtsam_handeye.calibration_result"
+SCHEMA_VERSION = 1
+RPY_CONVENTION = "roll, pitch, yaw about x, y, z: R = Rz(yaw) @ Ry(pitch) @ Rx(roll) (as ROS)"
+COVARIANCE_CONVENTION = (
+    "GTSAM Pose3 tangent, right perturbation T @ Exp(xi), xi = [rot x, y, z (rad); trans x, y, z (m)]"
+)
+
+
+def tool_version() -> str:
+    """``"gtsam-handeye X.Y.Z"`` from the installed package's metadata."""
+    try:
+        return f"gtsam-handeye {metadata.version('gtsam-handeye')}"
+    except metadata.PackageNotFoundError:  # running from a source tree that was never installed
+        return "gtsam-handeye (not installed)"
+
+
+@dataclass(frozen=True)
+class WeightingRound:
+    """One round of the automatic weighting.
+
+    Attributes:
+        index: round number, 0 for the first solve.
+        sigma_rot: sigma of theta used in this round's solve [rad].
+        sigma_tra: sigma of O_tra used in this round's solve [m].
+        ratio: ``sigma_tra / sigma_rot`` of this solve [m/rad] (Fig. 2's weighting ratio).
+        rms_theta: RMS (or robust scale) of theta at this round's solution [rad]: the next sigma_rot.
+        rms_tra: the same for O_tra [m]: the next sigma_tra.
+        cost: the paper's cost sum_i O_i of the hand-eye factors at the solution, with this round's sigmas.
+        iterations: optimizer iterations of this round (None when unknown, e.g. ISAM2).
+    """
+
+    index: int
+    sigma_rot: float
+    sigma_tra: float
+    ratio: float
+    rms_theta: float
+    rms_tra: float
+    cost: float
+    iterations: int | None
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """The result of :func:`gtsam_handeye.calibrate`.
+
+    Attributes:
+        hand_eye: ``tcp_T_cam`` (eye-in-hand) or ``tcp_T_target`` (eye-to-hand).
+        robot_world: ``base_T_target`` (eye-in-hand) or ``base_T_cam`` (eye-to-hand); for AX=XB estimated
+            after the hand-eye from every station.
+        sigma_rot: estimated (or the given fixed) sigma of the robot's rotation error theta [rad].
+        sigma_tra: estimated (or given) sigma of the translation error O_tra [m].
+        weighting_history: one :class:`WeightingRound` per solve.
+        covariance_hand_eye: (6, 6) covariance of ``hand_eye`` in GTSAM's Pose3 tangent (rotation first,
+            [rad, m], right perturbation), from ``gtsam.Marginals``.
+        covariance_robot_world: (6, 6) likewise for ``robot_world``.
+        residuals: (n, 2) ``[theta (rad), O_tra (m)]`` per station (AX=ZB) or motion (AX=XB).
+        formulation: "AX=ZB" or "AX=XB".
+        setup: "eye_in_hand" or "eye_to_hand".
+        initializer: the closed-form method the solver started from ("given" for a caller's start).
+        initial_costs: the paper's cost of each closed-form candidate, with the sigmas used to rank them.
+        motion_pairs: the station pairs (i, j) of the AX=XB motions (empty for AX=ZB).
+        converged: whether the automatic weighting settled within its round limit.
+        warnings: messages about weakly determined data.
+        sigmas_estimated: whether the sigmas were estimated (automatic weighting) or given.
+    """
+
+    hand_eye: gtsam.Pose3
+    robot_world: gtsam.Pose3
+    sigma_rot: float
+    sigma_tra: float
+    weighting_history: list[WeightingRound]
+    covariance_hand_eye: np.ndarray
+    covariance_robot_world: np.ndarray
+    residuals: np.ndarray
+    formulation: str
+    setup: str
+    initializer: str
+    initial_costs: dict[str, float]
+    motion_pairs: list[tuple[int, int]] = field(default_factory=list)
+    converged: bool = True
+    warnings: list[str] = field(default_factory=list)
+    sigmas_estimated: bool = True
+
+    @property
+    def hand_eye_std(self) -> np.ndarray:
+        """1-sigma uncertainty of ``hand_eye``, (6,): rotation about x, y, z [rad], translation [m]."""
+        return np.sqrt(np.diag(self.covariance_hand_eye))
+
+    @property
+    def robot_world_std(self) -> np.ndarray:
+        """1-sigma uncertainty of ``robot_world``, (6,), as :attr:`hand_eye_std`."""
+        return np.sqrt(np.diag(self.covariance_robot_world))
+
+    @property
+    def frame_names(self) -> tuple[str, str]:
+        """The names of (hand_eye, robot_world) for this set-up, e.g. ``("tcp_T_cam", "base_T_target")``."""
+        return FRAME_NAMES[self.setup]
+
+    @property
+    def outliers(self) -> np.ndarray:
+        """(n,) bool: rows of :attr:`residuals` above :data:`~gtsam_handeye.conventions.OUTLIER_SIGMAS` sigmas."""
+        return outlier_mask(self.residuals, self.sigma_rot, self.sigma_tra)
+
+    # ---- the file schema ----------------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """The result as a JSON-ready dictionary of schema :data:`SCHEMA` version :data:`SCHEMA_VERSION`."""
+        names = self.frame_names
+        rows = []
+        for k, ((theta, o_tra), bad) in enumerate(zip(self.residuals, self.outliers)):
+            where: dict[str, Any] = {"motion": list(self.motion_pairs[k])} if self.motion_pairs else {"station": k}
+            rows.append({**where, "theta_rad": float(theta), "o_tra_m": float(o_tra), "theta_deg": float(theta * DEG),
+                         "o_tra_mm": float(o_tra * MM), "outlier": bool(bad)})
+        return {
+            "schema": SCHEMA,
+            "schema_version": SCHEMA_VERSION,
+            "tool": tool_version(),
+            "convention": CONVENTION,
+            "formulation": self.formulation,
+            "setup": self.setup,
+            "hand_eye": pose_entry(names[0], self.hand_eye, self.covariance_hand_eye),
+            "robot_world": pose_entry(names[1], self.robot_world, self.covariance_robot_world),
+            "robot_noise": {"sigma_rot_rad": self.sigma_rot, "sigma_tra_m": self.sigma_tra,
+                            "sigma_rot_deg": self.sigma_rot * DEG, "sigma_tra_mm": self.sigma_tra * MM,
+                            "estimated": self.sigmas_estimated},
+            "residuals": rows,
+            "outlier_rule": {"sigmas": OUTLIER_SIGMAS, "theta_deg": OUTLIER_SIGMAS * self.sigma_rot * DEG,
+                             "o_tra_mm": OUTLIER_SIGMAS * self.sigma_tra * MM},
+            "weighting_history": [
+                {"round": r.index, "sigma_rot_rad": r.sigma_rot, "sigma_tra_m": r.sigma_tra,
+                 "ratio_m_per_rad": r.ratio, "rms_theta_rad": r.rms_theta, "rms_tra_m": r.rms_tra, "cost": r.cost,
+                 "iterations": r.iterations, "sigma_rot_deg": r.sigma_rot * DEG, "sigma_tra_mm": r.sigma_tra * MM,
+                 "ratio_mm_per_deg": r.ratio * MM / DEG}
+                for r in self.weighting_history
+            ],
+            "initializer": self.initializer,
+            "initial_costs": dict(self.initial_costs),
+            "converged": self.converged,
+            "warnings": list(self.warnings),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> CalibrationResult:
+        """A result from :meth:`to_dict`'s dictionary (e.g. a loaded result file).
+
+        Raises:
+            ValueError: not a result of this schema, a newer schema version, or a missing / malformed
+                field (the message names it).
+        """
+        if not isinstance(data, dict) or data.get("schema") != SCHEMA:
+            raise ValueError(f"not a calibration result: expected \"schema\": \"{SCHEMA}\"")
+        version = data.get("schema_version")
+        if not isinstance(version, int) or not 1 <= version <= SCHEMA_VERSION:
+            raise ValueError(
+                f"calibration result schema_version {version!r} is not supported (this version reads 1 to "
+                f"{SCHEMA_VERSION}): upgrade gtsam-handeye or recalibrate"
+            )
+        where = "calibration result"
+        try:
+            setup = str(data["setup"])
+            if setup not in FRAME_NAMES:
+                raise ValueError(f"setup must be one of {tuple(FRAME_NAMES)}, got {setup!r}")
+            noise = data["robot_noise"]
+            sigma_rot, sigma_tra = float(noise["sigma_rot_rad"]), float(noise["sigma_tra_m"])
+            for name, value in (("sigma_rot_rad", sigma_rot), ("sigma_tra_m", sigma_tra)):
+                if not (np.isfinite(value) and value > 0):
+                    raise ValueError(f"robot_noise.{name} must be a positive finite number, got {value!r}")
+            hand_eye, cov_x = _read_pose_entry(data["hand_eye"], "hand_eye")
+            robot_world, cov_z = _read_pose_entry(data["robot_world"], "robot_world")
+            rows = data["residuals"]
+            residuals = np.array([[float(r["theta_rad"]), float(r["o_tra_m"])] for r in rows]).reshape(-1, 2)
+            pairs = [(int(r["motion"][0]), int(r["motion"][1])) for r in rows if "motion" in r]
+            history = [
+                WeightingRound(int(r["round"]), float(r["sigma_rot_rad"]), float(r["sigma_tra_m"]),
+                               float(r["ratio_m_per_rad"]), float(r["rms_theta_rad"]), float(r["rms_tra_m"]),
+                               float(r["cost"]), None if r["iterations"] is None else int(r["iterations"]))
+                for r in data["weighting_history"]
+            ]
+            return cls(
+                hand_eye=hand_eye, robot_world=robot_world, sigma_rot=sigma_rot, sigma_tra=sigma_tra,
+                weighting_history=history, covariance_hand_eye=cov_x, covariance_robot_world=cov_z,
+                residuals=residuals, formulation=str(data["formulation"]), setup=setup,
+                initializer=str(data["initializer"]),
+                initial_costs={str(k): float(v) for k, v in data["initial_costs"].items()},
+                motion_pairs=pairs, converged=bool(data["converged"]), warnings=[str(w) for w in data["warnings"]],
+                sigmas_estimated=bool(noise["estimated"]),
+            )
+        except KeyError as exc:
+            raise ValueError(f"{where}: the field {exc} is missing") from None
+        except (TypeError, AttributeError, IndexError) as exc:
+            raise ValueError(f"{where}: a field has the wrong type ({exc})") from None
+
+
+def pose_entry(name: str, pose: gtsam.Pose3, covariance: np.ndarray) -> dict[str, Any]:
+    """A pose in every form a user may need: matrix, translation, quaternion (xyzw), RPY, 1-sigma, covariance.
+
+    Args:
+        name: the pose's frame name, e.g. "tcp_T_cam".
+        pose: the pose [m].
+        covariance: its (6, 6) covariance in GTSAM's tangent (rotation first) [rad, m].
+    """
+    T = to_matrix(pose)
+    std = np.sqrt(np.diag(covariance))
+    rpy = np.asarray(pose.rotation().rpy())
+    return {
+        "name": name,
+        "matrix": T.tolist(),
+        "translation_m": T[:3, 3].tolist(),
+        "quaternion_xyzw": matrix_to_quat_xyzw(T[:3, :3]).tolist(),
+        "rpy_deg": (rpy * DEG).tolist(),
+        "rpy_convention": RPY_CONVENTION,
+        "std": {"rotation_deg": (std[:3] * DEG).tolist(), "translation_mm": (std[3:] * MM).tolist()},
+        "covariance": np.asarray(covariance).tolist(),
+        "covariance_convention": COVARIANCE_CONVENTION,
+    }
+
+
+def _read_pose_entry(entry: dict[str, Any], name: str) -> tuple[gtsam.Pose3, np.ndarray]:
+    """The pose and covariance of a :func:`pose_entry`, checked (a rigid 4x4, a finite 6x6)."""
+    T = np.array(entry["matrix"], dtype=float)
+    cov = np.array(entry["covariance"], dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise ValueError(f"{name}.matrix must be a finite 4x4 matrix, got shape {T.shape}")
+    R = T[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) <= 0 or np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-9:
+        raise ValueError(f"{name}.matrix is not a rigid transform (rotation block not orthonormal or bad last row)")
+    if cov.shape != (6, 6) or not np.all(np.isfinite(cov)):
+        raise ValueError(f"{name}.covariance must be a finite 6x6 matrix, got shape {cov.shape}")
+    return to_pose3(T), cov
+
+
+# ---- text --------------------------------------------------------------------------------------------
+
+
+def _pose_lines(title: str, pose: gtsam.Pose3, std: np.ndarray) -> list[str]:
+    T = to_matrix(pose)
+    rpy = np.asarray(pose.rotation().rpy()) * DEG
+    return [
+        f"{title}:",
+        "  translation [mm]  " + "  ".join(f"{v:10.3f}" for v in T[:3, 3] * MM)
+        + "   1-sigma " + " ".join(f"{v:.3f}" for v in std[3:] * MM),
+        "  rpy [deg]         " + "  ".join(f"{v:10.4f}" for v in rpy)
+        + "   1-sigma " + " ".join(f"{v:.4f}" for v in std[:3] * DEG),
+        "  quaternion xyzw   " + "  ".join(f"{v:10.6f}" for v in matrix_to_quat_xyzw(T[:3, :3])),
+    ]
+
+
+def format_result(result: CalibrationResult, labels: Sequence[str] | None = None) -> str:
+    """A human-readable report of a calibration (degrees and millimetres).
+
+    Args:
+        result: the calibration.
+        labels: how to name each row of ``result.residuals`` (default: the station index, or "i-j"
+            for a motion).
+    """
+    names = result.frame_names
+    lines = [f"{result.formulation} {result.setup}, started from '{result.initializer}'"]
+    lines += _pose_lines(f"hand-eye {names[0]}", result.hand_eye, result.hand_eye_std)
+    lines += _pose_lines(f"robot-world {names[1]}", result.robot_world, result.robot_world_std)
+    how = "estimated" if result.sigmas_estimated else "given"
+    lines.append(f"robot noise ({how}): sigma_rot {result.sigma_rot * DEG:.4f} deg, "
+                 f"sigma_tra {result.sigma_tra * MM:.4f} mm")
+    lines.append("automatic weighting (sigmas of each solve):")
+    lines.append("  round  sigma_rot [deg]  sigma_tra [mm]  ratio [mm/deg]  iterations")
+    for r in result.weighting_history:
+        lines.append(
+            f"  {r.index:5d}  {r.sigma_rot * DEG:15.4f}  {r.sigma_tra * MM:14.4f}  "
+            f"{r.ratio * MM / DEG:14.4f}  {r.iterations if r.iterations is not None else '-':>10}"
+        )
+    unit = "station" if result.formulation == "AX=ZB" else "motion"
+    if labels is None:
+        labels = [f"{i}-{j}" for i, j in result.motion_pairs] or [str(k) for k in range(len(result.residuals))]
+    width = max([len(unit)] + [len(label) for label in labels])
+    lines.append(f"per-{unit} residuals:")
+    lines.append(f"  {unit:>{width}}  theta [deg]  O_tra [mm]")
+    for label, (theta, o_tra), bad in zip(labels, result.residuals, result.outliers):
+        lines.append(f"  {label:>{width}}  {theta * DEG:11.4f}  {o_tra * MM:10.4f}{'   OUTLIER' if bad else ''}")
+    lines += [f"warning: {w}" for w in result.warnings]
+    return "\n".join(lines)

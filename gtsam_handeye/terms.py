@@ -1,0 +1,342 @@
+"""Hand-eye factors as typed data: one frozen dataclass per factor kind.
+
+Frames: see docs/frames.md. ``mounted`` is the sensor frame the tcp carries (cam eye-in-hand, target
+eye-to-hand), ``fixed`` the frame fixed in the base (target eye-in-hand, cam eye-to-hand). Every term
+holds its graph keys and its measurements by their frame names, as read-only float copies
+(``(n, 4, 4)`` stacks for batched measurements), and can
+
+* build its ``gtsam.CustomFactor`` (:meth:`HandEyeTerm.factor`): a closure over the term, never a
+  subclass of CustomFactor (a bound-method callback leaks; measured on the gtsam 4.3 wheel);
+* evaluate the paper's metrics at given values (:meth:`HandEyeTerm.errors`).
+
+A term of n stations or motions is one factor of 9n rows (one numpy evaluation per linearisation);
+:meth:`HandEyeTerm.split` gives one term per station, e.g. for a robust kernel on each.
+
+Terms compare and hash by identity (``eq=False``): two terms with equal data are still two factors.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar, TypeVar
+
+import gtsam
+import numpy as np
+
+from . import residuals
+from .poses import PoseLike, se3_inv, to_matrices, to_matrix
+
+TermT = TypeVar("TermT", bound="HandEyeTerm")
+Jacobians = list[np.ndarray] | None
+
+
+def pose_stack(poses: PoseLike | Sequence[PoseLike], name: str) -> np.ndarray:
+    """A new read-only (n, 4, 4) float array of one pose or of a sequence / stack of poses.
+
+    Args:
+        poses: a ``gtsam.Pose3``, a (4, 4) array, a sequence of either, or an (n, 4, 4) array [m].
+        name: the argument's name, for the error message.
+
+    Raises:
+        ValueError: the poses do not form an (n, 4, 4) stack.
+    """
+    if isinstance(poses, gtsam.Pose3):
+        stack = to_matrix(poses)[None]
+    elif isinstance(poses, np.ndarray):
+        stack = np.array(poses, dtype=float)
+    else:
+        stack = to_matrices(poses)
+    if stack.ndim == 2:
+        stack = stack[None]
+    if stack.ndim != 3 or stack.shape[1:] != (4, 4) or len(stack) == 0:
+        raise ValueError(f"{name}: expected a pose (4, 4) or a stack (n, 4, 4), got shape {stack.shape}")
+    stack.setflags(write=False)
+    return stack
+
+
+class HandEyeTerm(ABC):
+    """Base of the term kinds: what every hand-eye factor can do.
+
+    Subclasses are frozen dataclasses; ``_BATCHED`` names their (n, 4, 4) measurement fields (split
+    per station), ``_SINGLE`` their single-pose fields (held as (1, 4, 4), shared by all stations).
+    """
+
+    _BATCHED: ClassVar[tuple[str, ...]] = ()
+    _SINGLE: ClassVar[tuple[str, ...]] = ()
+    #: Whether the term may hold more than one station or motion (false when a camera pose is a key).
+    _MAY_BATCH: ClassVar[bool] = True
+    metric: str
+
+    def __post_init__(self) -> None:
+        if self.metric not in residuals.METRICS:
+            raise ValueError(f"metric must be one of {residuals.METRICS}, got {self.metric!r}")
+        for name in self._BATCHED + self._SINGLE:
+            object.__setattr__(self, name, pose_stack(getattr(self, name), name))
+        for name in self._SINGLE:
+            if len(getattr(self, name)) != 1:
+                raise ValueError(f"{name}: expected one pose (4, 4), got {len(getattr(self, name))}")
+        sizes = {len(getattr(self, name)) for name in self._BATCHED}
+        if len(sizes) != 1:
+            raise ValueError(
+                f"{type(self).__name__}: {', '.join(self._BATCHED)} must hold the same number of poses, got "
+                + ", ".join(str(len(getattr(self, name))) for name in self._BATCHED)
+            )
+        if not self._MAY_BATCH and sizes != {1}:
+            raise ValueError(f"{type(self).__name__} holds one station or motion (its camera pose is a key)")
+        for field in dataclasses.fields(self):  # type: ignore[arg-type]
+            if field.name.endswith("_key"):
+                object.__setattr__(self, field.name, int(getattr(self, field.name)))
+
+    @property
+    @abstractmethod
+    def keys(self) -> tuple[int, ...]:
+        """The factor's keys, in the order of its Jacobians."""
+
+    @abstractmethod
+    def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
+        """Residuals (n, 9) and, when asked, one (n, 9, 6) Jacobian per key, at the keys' poses (4, 4)."""
+
+    @abstractmethod
+    def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """The model's predictions and the measured robot poses, (n, 4, 4) each, at the keys' poses."""
+
+    @property
+    def size(self) -> int:
+        """Number of stations or motions n in this term."""
+        return len(getattr(self, self._BATCHED[0]))
+
+    def split(self: TermT) -> list[TermT]:
+        """One term per station or motion (e.g. for a robust kernel on each), on the same keys."""
+        return [
+            dataclasses.replace(self, **{name: getattr(self, name)[k : k + 1] for name in self._BATCHED})  # type: ignore[type-var]
+            for k in range(self.size)
+        ]
+
+    def with_metric(self: TermT, metric: str) -> TermT:
+        """The same term with another metric ("paper" or "rms")."""
+        return dataclasses.replace(self, metric=metric)  # type: ignore[type-var]
+
+    def factor(self, noise_model: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
+        """A new ``gtsam.CustomFactor`` for this term; ``noise_model`` must have ``9 * size`` rows."""
+        rows = residuals.RESIDUAL_DIM * self.size
+        if noise_model.dim() != rows:
+            raise ValueError(
+                f"noise model has {noise_model.dim()} rows, the {type(self).__name__} needs {rows}: "
+                f"use metric_noise_model(..., n={self.size})"
+            )
+        return gtsam.CustomFactor(noise_model, list(self.keys), _error_function(self))
+
+    def predicted_and_measured(self, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray]:
+        """The model's predictions and the measurements, (n, 4, 4) each, at ``values``."""
+        return self.predict([values.atPose3(k).matrix() for k in self.keys])
+
+    def errors(self, values: gtsam.Values) -> np.ndarray:
+        """The paper's metrics at ``values``: (n, 2) array of ``[theta (rad), O_tra (m)]``."""
+        return residuals.metric_errors(*self.predicted_and_measured(values))
+
+
+@dataclass(frozen=True, eq=False)
+class StationTerm(HandEyeTerm):
+    """AX=ZB stations on (hand-eye ``tcp_T_mounted``, robot-world ``base_T_fixed``).
+
+    Loop ``base_T_tcp[i] @ tcp_T_mounted = base_T_fixed @ fixed_T_mounted[i]``.
+
+    Attributes:
+        hand_eye_key: key of ``tcp_T_mounted`` (a Pose3).
+        robot_world_key: key of ``base_T_fixed`` (a Pose3).
+        base_T_tcp: robot readings (n, 4, 4) [m].
+        fixed_T_mounted: the sensor's poses (n, 4, 4) [m] (eye-in-hand ``inv(cam_T_target[i])``).
+        metric: "paper" or "rms".
+    """
+
+    hand_eye_key: int
+    robot_world_key: int
+    base_T_tcp: np.ndarray
+    fixed_T_mounted: np.ndarray
+    metric: str = "paper"
+    _BATCHED: ClassVar[tuple[str, ...]] = ("base_T_tcp", "fixed_T_mounted")
+
+    @property
+    def keys(self) -> tuple[int, ...]:
+        return (self.hand_eye_key, self.robot_world_key)
+
+    def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
+        tcp_T_mounted, base_T_fixed = poses
+        r, H = residuals.station_residual(
+            tcp_T_mounted, base_T_fixed, self.base_T_tcp, self.fixed_T_mounted, jacobians, self.metric
+        )
+        return r, (H[:2] if H is not None else None)
+
+    def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        tcp_T_mounted, base_T_fixed = poses
+        return residuals.predict_base_T_tcp(tcp_T_mounted, base_T_fixed, self.fixed_T_mounted), self.base_T_tcp
+
+
+@dataclass(frozen=True, eq=False)
+class StationCameraTerm(HandEyeTerm):
+    """One AX=ZB station whose sensor pose ``fixed_T_mounted`` is a variable (e.g. a visual-odometry pose).
+
+    Attributes:
+        hand_eye_key: key of ``tcp_T_mounted``.
+        robot_world_key: key of ``base_T_fixed`` (with a VO map as the fixed frame: ``base_T_world``).
+        camera_key: key of this station's ``fixed_T_mounted`` (eye-in-hand ``world_T_cam``).
+        base_T_tcp: the robot reading (1, 4, 4) [m].
+        metric: "paper" or "rms".
+    """
+
+    hand_eye_key: int
+    robot_world_key: int
+    camera_key: int
+    base_T_tcp: np.ndarray
+    metric: str = "paper"
+    _BATCHED: ClassVar[tuple[str, ...]] = ("base_T_tcp",)
+    _MAY_BATCH: ClassVar[bool] = False
+
+    @property
+    def keys(self) -> tuple[int, ...]:
+        return (self.hand_eye_key, self.robot_world_key, self.camera_key)
+
+    def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
+        tcp_T_mounted, base_T_fixed, fixed_T_mounted = poses
+        return residuals.station_residual(
+            tcp_T_mounted, base_T_fixed, self.base_T_tcp, fixed_T_mounted[None], jacobians, self.metric
+        )
+
+    def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        tcp_T_mounted, base_T_fixed, fixed_T_mounted = poses
+        return residuals.predict_base_T_tcp(tcp_T_mounted, base_T_fixed, fixed_T_mounted[None]), self.base_T_tcp
+
+
+@dataclass(frozen=True, eq=False)
+class RobotWorldTerm(HandEyeTerm):
+    """AX=ZB stations on the robot-world pose alone, the hand-eye held fixed (after an AX=XB solve).
+
+    Attributes:
+        robot_world_key: key of ``base_T_fixed``.
+        tcp_T_mounted: the fixed hand-eye pose (1, 4, 4) [m].
+        base_T_tcp: robot readings (n, 4, 4) [m].
+        fixed_T_mounted: the sensor's poses (n, 4, 4) [m].
+        metric: "paper" or "rms".
+    """
+
+    robot_world_key: int
+    tcp_T_mounted: np.ndarray
+    base_T_tcp: np.ndarray
+    fixed_T_mounted: np.ndarray
+    metric: str = "paper"
+    _BATCHED: ClassVar[tuple[str, ...]] = ("base_T_tcp", "fixed_T_mounted")
+    _SINGLE: ClassVar[tuple[str, ...]] = ("tcp_T_mounted",)
+
+    @property
+    def keys(self) -> tuple[int, ...]:
+        return (self.robot_world_key,)
+
+    def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
+        r, H = residuals.station_residual(
+            self.tcp_T_mounted[0], poses[0], self.base_T_tcp, self.fixed_T_mounted, jacobians, self.metric
+        )
+        return r, ([H[1]] if H is not None else None)
+
+    def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        predicted = residuals.predict_base_T_tcp(self.tcp_T_mounted[0], poses[0], self.fixed_T_mounted)
+        return predicted, self.base_T_tcp
+
+
+@dataclass(frozen=True, eq=False)
+class MotionTerm(HandEyeTerm):
+    """AX=XB motions on the hand-eye pose: ``tcp_i_T_tcp_j @ tcp_T_mounted = tcp_T_mounted @ mounted_i_T_mounted_j``.
+
+    Attributes:
+        hand_eye_key: key of ``tcp_T_mounted``.
+        tcp_i_T_tcp_j: the robot's motions (n, 4, 4) [m].
+        mounted_i_T_mounted_j: the sensor's motions (n, 4, 4) [m] (eye-in-hand ``cam_i_T_cam_j``).
+        metric: "paper" or "rms".
+    """
+
+    hand_eye_key: int
+    tcp_i_T_tcp_j: np.ndarray
+    mounted_i_T_mounted_j: np.ndarray
+    metric: str = "paper"
+    _BATCHED: ClassVar[tuple[str, ...]] = ("tcp_i_T_tcp_j", "mounted_i_T_mounted_j")
+
+    @property
+    def keys(self) -> tuple[int, ...]:
+        return (self.hand_eye_key,)
+
+    def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
+        return residuals.motion_residual(
+            poses[0], self.tcp_i_T_tcp_j, self.mounted_i_T_mounted_j, jacobians, self.metric
+        )
+
+    def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        return residuals.predict_tcp_motion(poses[0], self.mounted_i_T_mounted_j), self.tcp_i_T_tcp_j
+
+
+@dataclass(frozen=True, eq=False)
+class MotionCameraTerm(HandEyeTerm):
+    """One AX=XB motion whose two sensor poses ``fixed_T_mounted`` at i and j are variables.
+
+    Only the relative motion ``inv(fixed_T_mounted_i) @ fixed_T_mounted_j`` enters, so the fixed frame
+    may be any frame that does not move with the robot (e.g. a visual-odometry map).
+
+    Attributes:
+        hand_eye_key: key of ``tcp_T_mounted``.
+        camera_i_key: key of ``fixed_T_mounted`` at station i (eye-in-hand ``world_T_cam_i``).
+        camera_j_key: the same at station j.
+        tcp_i_T_tcp_j: the robot's motion (1, 4, 4) [m].
+        metric: "paper" or "rms".
+    """
+
+    hand_eye_key: int
+    camera_i_key: int
+    camera_j_key: int
+    tcp_i_T_tcp_j: np.ndarray
+    metric: str = "paper"
+    _BATCHED: ClassVar[tuple[str, ...]] = ("tcp_i_T_tcp_j",)
+    _MAY_BATCH: ClassVar[bool] = False
+
+    @property
+    def keys(self) -> tuple[int, ...]:
+        return (self.hand_eye_key, self.camera_i_key, self.camera_j_key)
+
+    def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
+        tcp_T_mounted, fixed_T_mounted_i, fixed_T_mounted_j = poses
+        return residuals.motion_residual_with_cameras(
+            tcp_T_mounted, self.tcp_i_T_tcp_j, fixed_T_mounted_i[None], fixed_T_mounted_j[None], jacobians,
+            self.metric,
+        )
+
+    def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        tcp_T_mounted, fixed_T_mounted_i, fixed_T_mounted_j = poses
+        mounted_i_T_mounted_j = (se3_inv(fixed_T_mounted_i) @ fixed_T_mounted_j)[None]
+        return residuals.predict_tcp_motion(tcp_T_mounted, mounted_i_T_mounted_j), self.tcp_i_T_tcp_j
+
+
+def _error_function(term: HandEyeTerm) -> Any:
+    """The CustomFactor callback for ``term``: a closure over immutable data only."""
+    n_keys = len(term.keys)
+    rows = residuals.RESIDUAL_DIM * term.size
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
+        poses = [values.atPose3(k).matrix() for k in this.keys()]
+        r, J = term.residual(poses, H is not None)
+        r = r.reshape(rows)
+        if not np.all(np.isfinite(r)):
+            raise ValueError(f"hand-eye factor on keys {list(term.keys)}: non-finite residual")
+        if H is not None:
+            # GTSAM segfaults on a wrong-shaped or unassigned Jacobian: check everything before assigning.
+            if J is None or len(H) != n_keys or len(J) != n_keys:
+                raise RuntimeError(f"hand-eye factor: {0 if J is None else len(J)} Jacobians for {len(H)} keys")
+            for i, Ji in enumerate(J):
+                Ji = np.asarray(Ji)
+                if Ji.shape[-1:] != (6,) or Ji.size != rows * 6 or Ji.dtype != np.float64:
+                    raise RuntimeError(
+                        f"hand-eye factor: Jacobian {i} has shape {Ji.shape} ({Ji.dtype}), expected {(rows, 6)}"
+                    )
+                H[i] = np.ascontiguousarray(Ji.reshape(rows, 6))
+        return r
+
+    return error
