@@ -6,7 +6,7 @@ Nothing here modifies or "fixes" the caller's data: every function returns new a
 
 from __future__ import annotations
 
-from typing import Iterable, Optional, Sequence, Union
+from collections.abc import Iterable, Sequence
 
 import gtsam
 import numpy as np
@@ -24,7 +24,7 @@ MIN_STATIONS = 3
 
 
 def as_pose_stack(
-    poses: Union[PoseSequence, Iterable], name: str, labels: Optional[Sequence[str]] = None
+    poses: PoseSequence | Iterable, name: str, labels: Sequence[str] | None = None
 ) -> np.ndarray:
     """A checked (N, 4, 4) float copy of a sequence of ``gtsam.Pose3`` or of an (N, 4, 4) array.
 
@@ -48,7 +48,7 @@ def as_pose_stack(
         ) from None
     if T.ndim != 3 or T.shape[1:] != (4, 4):
         raise ValueError(f"{name}: expected shape (N, 4, 4) (N homogeneous 4x4 poses), got shape {T.shape}")
-    label = (lambda i: labels[i]) if labels is not None else (lambda i: f"station {i}")  # noqa: E731
+    label = (lambda i: labels[i]) if labels is not None else (lambda i: f"station {i}")
     bad = ~np.all(np.isfinite(T), axis=(1, 2))
     if bad.any():
         raise ValueError(f"{name}: {label(int(np.argmax(bad)))} contains NaN or inf; remove or re-measure it")

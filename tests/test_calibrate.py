@@ -5,12 +5,12 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 import pytest
-from helpers import eye_in_hand, make_data
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
 import gtsam_handeye as ghe
 from gtsam_handeye.poses import pose_difference, to_pose3
+from helpers import eye_in_hand, make_data
 
 
 @pytest.mark.parametrize("formulation", ["AX=ZB", "AX=XB"])
@@ -64,7 +64,7 @@ def _paper_cost(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, s_rot: float, 
 
 def _independent_minimum(cost, p0: np.ndarray, scale: np.ndarray) -> np.ndarray:
     """BFGS, then alternating Nelder-Mead / Powell restarts (derivative-free: the cost has kinks)."""
-    f = lambda q: cost(p0 + q * scale)  # noqa: E731
+    f = lambda q: cost(p0 + q * scale)
     res = minimize(f, np.zeros(12), method="BFGS", options={"gtol": 1e-9})
     for _ in range(3):
         res = minimize(f, res.x, method="Nelder-Mead",

@@ -7,11 +7,10 @@ import numpy as np
 import pytest
 from gtsam.symbol_shorthand import H, L, W
 
-from helpers import perturbed_values
-
 import gtsam_handeye as ghe
 from gtsam_handeye.paper import simulation as sim
 from gtsam_handeye.poses import pose_difference
+from helpers import perturbed_values
 
 
 @pytest.fixture(scope="module")
@@ -146,7 +145,7 @@ def test_robust_kernel_recovers_from_gross_outliers() -> None:
             clean[kernel].append(pose_difference(c.hand_eye, d.tcp_T_cam))
             robust_err[kernel].append(pose_difference(r.hand_eye, d.tcp_T_cam))
         plain.append(pose_difference(ghe.calibrate(B, d.cam_T_target).hand_eye, d.tcp_T_cam))
-    rms = lambda e: np.sqrt(np.mean(np.square(e), axis=0))  # noqa: E731
+    rms = lambda e: np.sqrt(np.mean(np.square(e), axis=0))
     for kernel in ("huber", "cauchy"):
         ratio = rms(robust_err[kernel]) / rms(clean[kernel])
         assert np.all(ratio < 2.0), (kernel, ratio)
