@@ -44,20 +44,20 @@ def calibrate_by_hand(data: SimulatedCalibration) -> tuple[gtsam.Pose3, ghe.Auto
     B, C = data.base_T_tcp, data.cam_T_target
     # Motions between consecutive stations, (N-1, 4, 4) each.
     tcp_motions = ghe.tcp_motion(B[:-1], B[1:])  # tcp_i_T_tcp_j
-    cam_motions = ghe.mounted_motion(C[:-1], C[1:], "eye_in_hand")  # cam_i_T_cam_j
+    mounted_motions = ghe.mounted_motion(C[:-1], C[1:], "eye_in_hand")  # cam_i_T_cam_j
 
     # One batched factor for all motions (one numpy evaluation per linearisation); use one term per
     # motion instead if each needs its own robust kernel.
     X = gtsam.symbol("x", 0)  # the hand-eye tcp_T_cam
-    owner = ghe.AutoWeighting([ghe.motion_term(X, tcp_motions, cam_motions)])
+    weighting = ghe.AutoWeighting([ghe.motion_term(X, tcp_motions, mounted_motions)])
     graph = gtsam.NonlinearFactorGraph()
-    owner.add_to(graph)
+    weighting.add_to(graph)
 
     # Start from a closed-form solution (Park & Martin); optimize() re-weights and runs LM each round.
     initial = gtsam.Values()
-    initial.insert(X, to_pose3(park_martin(tcp_motions, cam_motions)))
-    values = owner.optimize(graph, initial)
-    return values.atPose3(X), owner
+    initial.insert(X, to_pose3(park_martin(tcp_motions, mounted_motions)))
+    values = weighting.optimize(graph, initial)
+    return values.atPose3(X), weighting
 
 
 def main() -> dict[str, float]:
@@ -88,10 +88,10 @@ def main() -> dict[str, float]:
     print(f"\n[2] calibrate(formulation='AX=XB', pairs='all'): {len(all_pairs.motion_pairs)} motions")
 
     # 3. By hand: motion factors + AutoWeighting + LM.
-    by_hand, owner = calibrate_by_hand(data)
+    by_hand, weighting = calibrate_by_hand(data)
     print(f"\n[3] by hand (tcp_motion, mounted_motion, motion_term, AutoWeighting.optimize): "
-          f"{len(owner.history)} weighting rounds, final sigmas {np.rad2deg(owner.sigmas[0]):.4f} deg, "
-          f"{owner.sigmas[1] * 1e3:.4f} mm")
+          f"{len(weighting.history)} weighting rounds, final sigmas {np.rad2deg(weighting.sigmas[0]):.4f} deg, "
+          f"{weighting.sigmas[1] * 1e3:.4f} mm")
     diff_rot, diff_tra = pose_difference(by_hand, axxb.hand_eye)
     print(f"    difference to [1]: {np.rad2deg(diff_rot):.2e} deg, {diff_tra * 1e3:.2e} mm")
 

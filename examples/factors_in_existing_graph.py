@@ -81,14 +81,14 @@ def main() -> dict[str, float]:
 
     # The calibration's factor (all 18 stations in one batched factor) on the user's keys.
     terms = [ghe.station_term(HAND_EYE, ROBOT_WORLD, data.base_T_tcp, data.cam_T_target)]
-    owner = ghe.AutoWeighting(terms)
-    hand_eye_indices = owner.add_to(graph)
+    weighting = ghe.AutoWeighting(terms)
+    hand_eye_indices = weighting.add_to(graph)
     print(f"graph: {len(user_indices)} user factors at {user_indices}, hand-eye factor(s) at {hand_eye_indices}")
 
     # ---- batch: LM on the whole graph, re-weighting the hand-eye factor between solves -----------
-    batch = owner.optimize(graph, initial)
+    batch = weighting.optimize(graph, initial)
     print("\nbatch weighting history:")
-    for rnd in owner.history:
+    for rnd in weighting.history:
         print(f"  round {rnd.index}: sigma_rot {np.rad2deg(rnd.sigma_rot):.4f} deg, sigma_tra "
               f"{rnd.sigma_tra * 1e3:.4f} mm, ratio {rnd.sigma_tra * 1e3 / np.rad2deg(rnd.sigma_rot):.4f} mm/deg, "
               f"{rnd.iterations} LM iterations")
@@ -98,8 +98,8 @@ def main() -> dict[str, float]:
     same_errors = all(graph.at(i).error(initial) == e for i, e in zip(user_indices, user_errors))
     print(f"user factors untouched by the re-weighting: same objects {same_objects}, same errors {same_errors}")
 
-    # Uncertainty of the joint solution (the owner swaps in the smooth covariance form of its factor).
-    marginals = owner.marginals(graph, batch)
+    # Uncertainty of the joint solution (the weighting swaps in the smooth covariance form of its factor).
+    marginals = weighting.marginals(graph, batch)
     std_h = np.sqrt(np.diag(marginals.marginalCovariance(HAND_EYE)))
     std_w = np.sqrt(np.diag(marginals.marginalCovariance(ROBOT_WORLD)))
     print(f"1-sigma h0 (tcp_T_cam):     rot [deg] {np.array2string(np.rad2deg(std_h[:3]), precision=4)}, "
@@ -122,11 +122,11 @@ def main() -> dict[str, float]:
     others = gtsam.NonlinearFactorGraph()
     for f in user_factors:
         others.add(f)
-    isam_owner = ghe.AutoWeighting(terms)  # a fresh owner: starts from the default sigmas (1 mrad, 1 mm)
-    isam_owner.update_isam2(isam, initial, others)
+    isam_weighting = ghe.AutoWeighting(terms)  # a fresh weighting: starts from the default sigmas (1 mrad, 1 mm)
+    isam_weighting.update_isam2(isam, initial, others)
     print(f"\nISAM2 ({ISAM2_ROUNDS} re-weighting rounds, 3 relinearisation steps each):")
     for _ in range(ISAM2_ROUNDS):
-        rnd = isam_owner.reweight_isam2(isam, relinearize_steps=3)
+        rnd = isam_weighting.reweight_isam2(isam, relinearize_steps=3)
         gap = pose_gap(isam.calculateEstimate(), batch, HAND_EYE)
         print(f"  round {rnd.index}: sigma_rot {np.rad2deg(rnd.sigma_rot):.4f} deg, sigma_tra "
               f"{rnd.sigma_tra * 1e3:.4f} mm; after the swap h0 differs from batch by "

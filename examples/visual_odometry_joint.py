@@ -97,8 +97,8 @@ def main() -> dict[str, float]:
         graph.add(gtsam.BetweenFactorPose3(C(i), C(i + 1), motion, vo_noise))
     # One hand-eye factor per station, on (tcp_T_cam, base_T_world, world_T_cam[i]).
     terms = [ghe.station_camera_term(HAND_EYE, ROBOT_WORLD, C(i), data.base_T_tcp[i]) for i in range(n)]
-    owner = ghe.AutoWeighting(terms)
-    owner.add_to(graph)
+    weighting = ghe.AutoWeighting(terms)
+    weighting.add_to(graph)
 
     # Start from the two-step answer and the integrated VO.
     initial = gtsam.Values()
@@ -106,10 +106,10 @@ def main() -> dict[str, float]:
     initial.insert(ROBOT_WORLD, two_step.robot_world)
     for i, pose in enumerate(world_T_cam):
         initial.insert(C(i), pose)
-    joint = owner.optimize(graph, initial)
+    joint = weighting.optimize(graph, initial)
 
     print("\njoint weighting history (hand-eye factors only; the VO noise stays fixed):")
-    for rnd in owner.history:
+    for rnd in weighting.history:
         print(f"  round {rnd.index}: sigma_rot {np.rad2deg(rnd.sigma_rot):.4f} deg, sigma_tra "
               f"{rnd.sigma_tra * 1e3:.4f} mm, {rnd.iterations} LM iterations")
     cam_err = [pose_difference(joint.atPose3(C(i)), se3_inv(data.target_T_cam[0]) @ data.target_T_cam[i])

@@ -11,6 +11,8 @@ import contextlib
 import importlib.util
 import io
 import re
+import subprocess
+import sys
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -48,10 +50,11 @@ def runs() -> dict[str, tuple[str, dict[str, Any]]]:
 
 
 @pytest.mark.parametrize("name", EXAMPLES)
-def test_example_is_a_script(name: str) -> None:
-    source = (EXAMPLES_DIR / f"{name}.py").read_text()
-    assert "def main(" in source
-    assert 'if __name__ == "__main__":\n    main()' in source
+def test_example_is_a_script(name: str, runs: dict[str, tuple[str, dict[str, Any]]]) -> None:
+    """``python examples/NAME.py`` runs main() and prints what main() prints when imported."""
+    done = subprocess.run([sys.executable, str(EXAMPLES_DIR / f"{name}.py")], capture_output=True, text=True,
+                          check=True, timeout=300)
+    assert done.stdout == runs[name][0]
 
 
 @pytest.mark.parametrize("name", EXAMPLES)
