@@ -6,9 +6,9 @@
                             [--robust huber|cauchy] [--report REPORT.png] [--force] [--json] [-q]
     gtsam-handeye verify RESULT.json ROBOT CAMERA [--json]
 
-``paper`` regenerates the paper's figures and tables (:mod:`gtsam_handeye.paper`).
+``paper`` regenerates the paper's figures and tables (:mod:`gtsam_handeye.paper.reproduction`).
 ``demo`` calibrates the sample data shipped with the package (18 stations of the paper's set-up, see
-:mod:`gtsam_handeye.sample_data`) and prints the result, its 1-sigma uncertainty, the automatic
+:mod:`gtsam_handeye.paper.sample_data`) and prints the result, its 1-sigma uncertainty, the automatic
 weighting rounds and the per-station residuals in degrees and millimetres, next to the known truth.
 """
 
@@ -16,73 +16,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
-from .calibration import CalibrationResult, calibrate
-from .poses import matrix_to_quat_xyzw, pose_difference, to_matrix
+from .calibration import calibrate
+from .conventions import DEG, MM
 from .paper.sample_data import load_sample
-
-DEG = 180.0 / np.pi
-MM = 1000.0
-
-
-def _pose_lines(name: str, pose, std: np.ndarray) -> list[str]:
-    T = to_matrix(pose)
-    q = matrix_to_quat_xyzw(T[:3, :3])
-    return [
-        f"{name}:",
-        f"  translation [mm]     {T[0, 3] * MM:10.3f} {T[1, 3] * MM:10.3f} {T[2, 3] * MM:10.3f}"
-        f"   1-sigma {std[3] * MM:.3f} {std[4] * MM:.3f} {std[5] * MM:.3f}",
-        f"  quaternion xyzw      {q[0]:10.6f} {q[1]:10.6f} {q[2]:10.6f} {q[3]:10.6f}"
-        f"   1-sigma [deg] {std[0] * DEG:.4f} {std[1] * DEG:.4f} {std[2] * DEG:.4f}",
-    ]
-
-
-def format_result(result: CalibrationResult) -> str:
-    """A human-readable report of a calibration (degrees and millimetres)."""
-    names = ("tcp_T_cam", "base_T_target") if result.setup == "eye_in_hand" else ("tcp_T_target", "base_T_cam")
-    lines = [f"{result.formulation} {result.setup}, started from '{result.initializer}'"]
-    lines += _pose_lines(f"hand-eye {names[0]}", result.hand_eye, result.hand_eye_std)
-    lines += _pose_lines(f"robot-world {names[1]}", result.robot_world, result.robot_world_std)
-    lines.append(
-        f"robot noise (estimated): sigma_rot {result.sigma_rot * DEG:.4f} deg, sigma_tra {result.sigma_tra * MM:.4f} mm"
-    )
-    lines.append("automatic weighting (sigmas of each solve):")
-    lines.append("  round  sigma_rot [deg]  sigma_tra [mm]  ratio [mm/deg]  iterations")
-    for r in result.weighting_history:
-        lines.append(
-            f"  {r.index:5d}  {r.sigma_rot * DEG:15.4f}  {r.sigma_tra * MM:14.4f}  "
-            f"{r.ratio * MM / DEG:14.4f}  {r.iterations if r.iterations is not None else '-':>10}"
-        )
-    unit = "station" if result.formulation == "AX=ZB" else "motion"
-    lines.append(f"per-{unit} residuals:")
-    lines.append(f"  {unit:>7}  theta [deg]  O_tra [mm]")
-    labels = result.motion_pairs or range(len(result.residuals))
-    for label, (theta, o_tra) in zip(labels, result.residuals):
-        tag = f"{label[0]}-{label[1]}" if isinstance(label, tuple) else str(label)
-        lines.append(f"  {tag:>7}  {theta * DEG:11.4f}  {o_tra * MM:10.4f}")
-    lines += [f"warning: {w}" for w in result.warnings]
-    return "\n".join(lines)
-
-
-def _result_dict(result: CalibrationResult) -> dict:
-    return {
-        "formulation": result.formulation,
-        "setup": result.setup,
-        "hand_eye": to_matrix(result.hand_eye).tolist(),
-        "robot_world": to_matrix(result.robot_world).tolist(),
-        "covariance_hand_eye": result.covariance_hand_eye.tolist(),
-        "covariance_robot_world": result.covariance_robot_world.tolist(),
-        "sigma_rot_rad": result.sigma_rot,
-        "sigma_tra_m": result.sigma_tra,
-        "residuals": {"theta_rad": result.residuals[:, 0].tolist(),
-                              "o_tra_m": result.residuals[:, 1].tolist()},
-        "weighting_history": [r.__dict__ for r in result.weighting_history],
-        "warnings": result.warnings,
-    }
+from .poses import pose_difference
+from .results import format_result
 
 
 def demo(args: argparse.Namespace) -> int:
@@ -92,7 +36,7 @@ def demo(args: argparse.Namespace) -> int:
     err_x = pose_difference(result.hand_eye, sample.tcp_T_cam)
     err_z = pose_difference(result.robot_world, sample.base_T_target)
     if args.json:
-        out = _result_dict(result)
+        out = result.to_dict()
         out["error_vs_truth"] = {"hand_eye_deg_mm": [err_x[0] * DEG, err_x[1] * MM],
                                  "robot_world_deg_mm": [err_z[0] * DEG, err_z[1] * MM]}
         json.dump(out, sys.stdout, indent=2)
@@ -111,19 +55,19 @@ def paper_command(args: argparse.Namespace) -> int:
     """Run the paper reproduction; print the headline numbers and the checks."""
     from pathlib import Path
 
-    from .paper import reproduction as paper
+    from .paper import montecarlo, reproduction
 
     for name, low in (("trials", 1), ("ratios", 0)):
         if getattr(args, name) < low:
             print(f"error: --{name} must be >= {low}", file=sys.stderr)
             return 2
-    report = paper.run_paper(
+    report = reproduction.run_paper(
         trials=args.trials, ratios=args.ratios, out=Path(args.out),
         json_path=Path(args.json) if args.json else None, seed=args.seed, workers=args.workers,
-        opencv=not args.no_opencv, progress=None if args.quiet else paper.montecarlo.progress_bar,
+        opencv=not args.no_opencv, progress=None if args.quiet else montecarlo.progress_bar,
         log=(lambda _m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)),
     )
-    print(paper.format_report(report))
+    print(reproduction.format_report(report))
     print(f"wrote figures, tables and {args.json or Path(args.out) / 'paper.json'} to {args.out}/")
     return 0
 
@@ -143,16 +87,39 @@ file formats: .csv (header), .json/.yaml (list of 4x4), .npy (N,4,4), .tum/.txt 
 exit status: 0 ok, 2 bad input (one line 'error: ...' on stderr, nothing written)."""
 
 
+#: The flag of each keyword argument that library messages name in backticks (`force=True`, `robust='cauchy'`).
+CLI_FLAGS = {"force": "--force", "robot_inverse": "--robot-inverse", "camera_inverse": "--camera-inverse",
+             "robust": "--robust", "units": "--units", "tolerance_s": "--tolerance", "interpolate": "--interpolate",
+             "setup": "--setup", "formulation": "--formulation", "pairs": "--pairs"}
+_API_OPTION = re.compile(r"`(\w+)=([^`]*)`")
+
+
+def cli_flags(message: str) -> str:
+    """A library message with its API options as this command's flags.
+
+    `force=True` -> --force, `robust='cauchy'` -> --robust cauchy, `tolerance_s=...` -> --tolerance;
+    options without a flag (see :data:`CLI_FLAGS`) are left as they are.
+    """
+
+    def flag(m: re.Match[str]) -> str:
+        name, value = m.group(1), m.group(2).strip("'\"")
+        if name not in CLI_FLAGS:
+            return m.group(0)
+        return CLI_FLAGS[name] if value in ("True", "...") else f"{CLI_FLAGS[name]} {value}"
+
+    return _API_OPTION.sub(flag, message)
+
+
 def _tool_error(func):
     """Run a file command; bad input -> 'error: ...' on stderr and exit status 2, no traceback."""
 
     def run(args: argparse.Namespace) -> int:
-        from .files.session import ToolError
+        from .files.errors import ToolError
 
         try:
             return func(args)
         except ToolError as exc:
-            print(f"error: {exc}", file=sys.stderr)
+            print(f"error: {cli_flags(str(exc))}", file=sys.stderr)
             return 2
 
     return run
@@ -160,35 +127,37 @@ def _tool_error(func):
 
 def _warn(warnings: Sequence[str]) -> None:
     for w in warnings:
-        print(f"warning: {w}", file=sys.stderr)
+        print(f"warning: {cli_flags(w)}", file=sys.stderr)
 
 
 @_tool_error
 def calibrate_command(args: argparse.Namespace) -> int:
     """Calibrate from two files, write the result / report, print the summary."""
-    from .files import io, report, session as tool
+    from .files import atomic, errors, report
+    from .files import session as tool
 
     out = tool.check_output(args.output, args.force)
     png = tool.check_output(args.report, args.force)
     progress = None if args.quiet or args.json else tool.Progress()
-    payload, result, st, outliers = tool.calibrate_files(
+    payload, result, st = tool.calibrate_files(
         args.robot, args.camera, args.formulation, args.setup, args.units, args.robust, args.robot_inverse,
         args.camera_inverse, args.tolerance, args.interpolate, args.pairs, progress=progress)
     if progress:
         progress.done()
+    payload["warnings"] = [cli_flags(w) for w in payload["warnings"]]
     _warn(payload["warnings"])
     try:
         if out is not None:
-            io.dump_result(out, payload, args.force)
+            atomic.dump_result(out, payload, args.force)
         if png is not None:
             tool.write_png_atomic(png, lambda p: report.write_report(p, result, st.base_T_tcp, st.cam_T_target,
-                                                                     outliers), args.force)
-    except (io.OutputError, FileExistsError) as exc:
+                                                                     result.outliers), args.force)
+    except (errors.OutputError, FileExistsError) as exc:
         raise tool.ToolError(str(exc)) from None
     if args.json:
         print(json.dumps(payload, indent=2))
     else:
-        print(tool.format_calibration(payload))
+        print(tool.format_calibration(payload, result, st))
         for path in (out, png):
             if path is not None:
                 print(f"wrote {path}")
@@ -264,7 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     return args.func(args)
 

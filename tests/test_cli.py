@@ -33,7 +33,7 @@ def test_demo_json_is_within_the_noise_of_the_truth(capsys) -> None:
     deg, mm = out["error_vs_truth"]["hand_eye_deg_mm"]
     # The paper's noise (0.15 deg, 0.35 mm per reading) gives ~0.06 deg / 0.3 mm RMS for 18 stations.
     assert deg < 0.25 and mm < 1.2
-    assert len(out["residuals"]["theta_rad"]) == 18
+    assert len(out["residuals"]) == 18
 
 
 def test_console_script_entry_point() -> None:

@@ -1,4 +1,4 @@
-"""Pose file reading and writing (gtsam_handeye.io): round trips, user-facing errors, pairing, atomic writes."""
+"""Pose file reading and writing (gtsam_handeye.files): round trips, user-facing errors, pairing, atomic writes."""
 
 from __future__ import annotations
 
@@ -10,10 +10,19 @@ import numpy as np
 import pytest
 import yaml
 
-from gtsam_handeye.files import io
-from gtsam_handeye.files.io import InputError, OutputError, PoseTable, pair_by_stamp, read_poses, write_poses, write_visp
-from gtsam_handeye.poses import matrix_to_quat_xyzw, quat_xyzw_to_matrix, se3, so3_exp
+from gtsam_handeye.files import (
+    InputError,
+    OutputError,
+    PoseTable,
+    atomic,
+    pair_by_stamp,
+    read_poses,
+    samples,
+    write_poses,
+    write_visp,
+)
 from gtsam_handeye.paper.sample_data import load_sample
+from gtsam_handeye.poses import matrix_to_quat_xyzw, quat_xyzw_to_matrix, se3, so3_exp
 
 SAMPLE = load_sample()
 POSES = SAMPLE.base_T_tcp
@@ -105,7 +114,7 @@ def test_visp_file_as_written_by_visp(tmp_path):
 
 def test_visp_writer_refuses_stale_and_existing(tmp_path):
     write_visp(tmp_path, POSES, "pose_fPe_")
-    with pytest.raises(FileExistsError, match="--force"):
+    with pytest.raises(FileExistsError, match="force=True"):
         write_visp(tmp_path, POSES, "pose_fPe")
     with pytest.raises(OutputError, match=r"holds pose_fPe_11.yaml, .* \(and 3 more\), which would be read as extra"):
         write_visp(tmp_path, POSES[:10], "pose_fPe", force=True)
@@ -420,19 +429,19 @@ def test_pair_visp_station_numbers(tmp_path):
 
 def test_atomic_write(tmp_path):
     p = tmp_path / "result.json"
-    io.atomic_write_text(p, "one\n", force=False)
+    atomic.atomic_write_text(p, "one\n", force=False)
     assert p.read_text() == "one\n"
-    with pytest.raises(FileExistsError, match=r"result.json exists; pass --force to overwrite"):
-        io.atomic_write_text(p, "two\n", force=False)
+    with pytest.raises(FileExistsError, match=r"result.json exists; pass `force=True` to overwrite"):
+        atomic.atomic_write_text(p, "two\n", force=False)
     assert p.read_text() == "one\n"
-    io.atomic_write_text(p, "two\n", force=True)
+    atomic.atomic_write_text(p, "two\n", force=True)
     assert p.read_text() == "two\n"
     with pytest.raises(OutputError) as info:
-        io.atomic_write_text(tmp_path / "missing" / "r.json", "x", force=True)
+        atomic.atomic_write_text(tmp_path / "missing" / "r.json", "x", force=True)
     assert f"folder {tmp_path / 'missing'} does not exist: create it first" in str(info.value)
     assert isinstance(info.value, ValueError)
     with pytest.raises(OutputError, match="is a folder"):
-        io.atomic_write_text(tmp_path, "x", force=True)
+        atomic.atomic_write_text(tmp_path, "x", force=True)
     assert sorted(f.name for f in tmp_path.iterdir()) == ["result.json"]  # no temporary files left
 
 
@@ -443,9 +452,9 @@ def test_atomic_write_failure_leaves_old_file_and_no_temp(tmp_path, monkeypatch)
     def boom(src, dst):
         raise OSError("disk full")
 
-    monkeypatch.setattr(io.os, "replace", boom)
+    monkeypatch.setattr(atomic.os, "replace", boom)
     with pytest.raises(OSError, match="disk full"):
-        io.atomic_write_text(p, "new", force=True)
+        atomic.atomic_write_text(p, "new", force=True)
     assert p.read_text() == "old"
     assert [f.name for f in tmp_path.iterdir()] == ["r.txt"]
 
@@ -453,7 +462,7 @@ def test_atomic_write_failure_leaves_old_file_and_no_temp(tmp_path, monkeypatch)
 def test_write_poses_refuses_and_checks(tmp_path):
     p = tmp_path / "p.csv"
     write_poses(p, POSES)
-    with pytest.raises(FileExistsError, match="--force"):
+    with pytest.raises(FileExistsError, match="force=True"):
         write_poses(p, POSES)
     write_poses(p, POSES[:3], force=True)
     assert len(read_poses(p)) == 3
@@ -479,15 +488,15 @@ def test_dump_result(tmp_path):
                "file": Path("x.csv"), "nested": {"v": np.arange(3)}}
     expected = {"hand_eye": np.eye(4).tolist(), "sigma": 0.5, "n": 3, "labels": ["a", "b"], "file": "x.csv",
                 "nested": {"v": [0, 1, 2]}}
-    io.dump_result(tmp_path / "r.json", payload, force=False)
+    atomic.dump_result(tmp_path / "r.json", payload, force=False)
     text = (tmp_path / "r.json").read_text()
     assert json.loads(text) == expected and text.startswith('{\n  "hand_eye"')
-    io.dump_result(tmp_path / "r.yml", payload, force=False)
+    atomic.dump_result(tmp_path / "r.yml", payload, force=False)
     assert yaml.safe_load((tmp_path / "r.yml").read_text()) == expected
     with pytest.raises(FileExistsError):
-        io.dump_result(tmp_path / "r.json", payload, force=False)
+        atomic.dump_result(tmp_path / "r.json", payload, force=False)
     with pytest.raises(OutputError, match="use .json, .yaml or .yml"):
-        io.dump_result(tmp_path / "r.txt", payload, force=True)
+        atomic.dump_result(tmp_path / "r.txt", payload, force=True)
 
 
 def test_errors_pickle():
@@ -506,9 +515,9 @@ SAMPLES = Path(str(resources.files("gtsam_handeye").joinpath("data", "samples"))
 
 
 def test_shipped_samples_read_back_as_load_sample():
-    robot_stamps = io.SAMPLE_STATION_PERIOD_S * np.arange(18)
+    robot_stamps = samples.SAMPLE_STATION_PERIOD_S * np.arange(18)
     for name, truth, stamps in (("robot.csv", POSES, robot_stamps),
-                                ("camera.csv", SAMPLE.cam_T_target, robot_stamps + io.SAMPLE_CAMERA_DELAY_S),
+                                ("camera.csv", SAMPLE.cam_T_target, robot_stamps + samples.SAMPLE_CAMERA_DELAY_S),
                                 ("robot.tum", POSES, robot_stamps),
                                 ("camera.json", SAMPLE.cam_T_target, None),
                                 ("robot.npy", POSES, None),
@@ -527,16 +536,16 @@ def test_shipped_samples_read_back_as_load_sample():
 
 
 def test_shipped_samples_are_current(tmp_path):
-    written = io.write_sample_files(tmp_path)
+    written = samples.write_sample_files(tmp_path, SAMPLE.base_T_tcp, SAMPLE.cam_T_target)
     assert len(written) == 5 + 2 * 18
     for f in written:
         rel = f.relative_to(tmp_path)
         shipped = SAMPLES / rel
-        assert shipped.is_file(), f"{rel} is not shipped: run python -m gtsam_handeye.io"
+        assert shipped.is_file(), f"{rel} is not shipped: run python scripts/make_sample_files.py"
         if f.suffix == ".npy":
             np.testing.assert_array_equal(np.load(f), np.load(shipped))
         else:
-            assert f.read_text() == shipped.read_text(), f"{rel} is stale: run python -m gtsam_handeye.io"
+            assert f.read_text() == shipped.read_text(), f"{rel} is stale: run python scripts/make_sample_files.py"
     shipped_all = {p.relative_to(SAMPLES) for p in SAMPLES.rglob("*") if p.is_file()}
     assert shipped_all == {f.relative_to(tmp_path) for f in written}
 

@@ -8,11 +8,11 @@ import matplotlib.image as mpimg
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
-from helpers import eye_to_hand
 
 import gtsam_handeye as ghe
 from gtsam_handeye.files.report import DPI, FIGSIZE, write_report
 from gtsam_handeye.paper.sample_data import load_sample
+from helpers import eye_to_hand
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from gtsam_handeye import cli
-from gtsam_handeye.files import io
-from gtsam_handeye.poses import pose_difference, se3_inv
+from gtsam_handeye.files import write_poses
 from gtsam_handeye.paper.sample_data import load_sample
+from gtsam_handeye.poses import pose_difference, se3_inv
 
 SAMPLES = Path(__file__).resolve().parents[1] / "gtsam_handeye" / "data" / "samples"
 
@@ -109,6 +109,26 @@ def test_verify_reports_the_table_one_statistics(files: Path, capsys) -> None:
     assert v["worst"][0]["theta_deg"] + 0 >= 0
 
 
+
+def test_demo_json_is_a_result_file_that_verify_reads(files: Path, capsys) -> None:
+    """One result schema: what ``demo --json`` prints, ``verify`` reads (the demo's data are the samples)."""
+    code, stdout, _ = run(["demo", "--json"], capsys)
+    assert code == 0
+    (files / "out/demo.json").write_text(stdout)
+    code, stdout, _ = run(["verify", str(files / "out/demo.json"), str(files / "in/robot.csv"),
+                           str(files / "in/camera.csv"), "--json"], capsys)
+    v = json.loads(stdout)
+    assert code == 0 and v["stations"] == 18
+    assert v["ratio_to_calibration"]["theta"] == pytest.approx(1.0, rel=0.01)
+
+
+def test_verify_refuses_a_file_of_another_schema(files: Path, capsys) -> None:
+    (files / "out/other.json").write_text(json.dumps({"poses": []}))
+    code, stdout, stderr = run(["verify", str(files / "out/other.json"), str(files / "in/robot.csv"),
+                                str(files / "in/camera.csv")], capsys)
+    assert code == 2 and stdout == "" and "not a calibration result" in stderr
+
+
 # --- bad input: exit status 2, one line 'error: ...' naming file and row, nothing written -----------------
 
 
@@ -164,8 +184,8 @@ def test_rotations_about_one_axis_are_refused(files: Path, capsys) -> None:
 
     B = np.array([truth.base_T_tcp[0] @ se3(so3_exp([0, 0, a]), [0.02 * a, 0, 0]) for a in angles])
     C = se3_inv(se3_inv(truth.base_T_target) @ B @ truth.tcp_T_cam)
-    io.write_poses(files / "in/one_axis_robot.npy", B)
-    io.write_poses(files / "in/one_axis_camera.npy", C)
+    write_poses(files / "in/one_axis_robot.npy", B)
+    write_poses(files / "in/one_axis_camera.npy", C)
     code, _, stderr = run(["calibrate", str(files / "in/one_axis_robot.npy"), str(files / "in/one_axis_camera.npy"),
                            "-o", str(files / "out/r.json")], capsys)
     assert code == 2 and stderr.startswith("error: ") and "one axis" in stderr and "one_axis_robot.npy" in stderr
@@ -202,7 +222,7 @@ def test_millimetres_given_as_metres_are_suspected(files: Path, capsys) -> None:
     s = load_sample()
     B = s.base_T_tcp.copy()
     B[:, :3, 3] *= 1000.0  # robot file written in mm, camera in m
-    io.write_poses(files / "in/robot_mm.npy", B)
+    write_poses(files / "in/robot_mm.npy", B)
     code, out, err = run(["calibrate", str(files / "in/robot_mm.npy"), str(files / "in/camera.json"), "--json"],
                          capsys)
     assert code == 0
@@ -212,7 +232,7 @@ def test_millimetres_given_as_metres_are_suspected(files: Path, capsys) -> None:
 
 def test_inverted_camera_convention_is_suspected_and_the_flag_fixes_it(files: Path, capsys) -> None:
     s = load_sample()
-    io.write_poses(files / "in/target_T_cam.npy", se3_inv(s.cam_T_target))
+    write_poses(files / "in/target_T_cam.npy", se3_inv(s.cam_T_target))
     args = ["calibrate", str(files / "in/robot.npy"), str(files / "in/target_T_cam.npy"), "--json"]
     code, out, err = run(args, capsys)
     assert code == 0 and "--camera-inverse" in err and "fit much better" in err
@@ -247,8 +267,8 @@ def test_progress_on_many_stations_and_quiet(files: Path, capsys) -> None:
     rng = np.random.default_rng(3)
     S = sim.verification_stations(rng, 300)
     B = sim.simulate_stations(rng, s.tcp_T_cam, s.base_T_target, S, 1)
-    io.write_poses(files / "in/r300.csv", B)
-    io.write_poses(files / "in/c300.csv", se3_inv(S))
+    write_poses(files / "in/r300.csv", B)
+    write_poses(files / "in/c300.csv", se3_inv(S))
     args = ["calibrate", str(files / "in/r300.csv"), str(files / "in/c300.csv")]
     code, _, err = run(args, capsys)
     assert code == 0 and "calibrating: weighting round" in err

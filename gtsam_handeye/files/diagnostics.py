@@ -6,8 +6,6 @@ here changes the data. The convention check calibrates the alternatives and says
 
 from __future__ import annotations
 
-from typing import Optional
-
 import numpy as np
 
 from ..calibration import calibrate
@@ -39,7 +37,7 @@ def unit_warnings(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, robot: str, 
         if median > SUSPICIOUS_LENGTH_M:
             out.append(
                 f"{name}: median translation {median:.1f} m is implausibly long: are the values in millimetres? "
-                "If so pass --units mm (both files must use the same unit)"
+                "If so pass `units='mm'` (both files must use the same unit)"
             )
     return out
 
@@ -65,7 +63,7 @@ def convention_warnings(
     cam_T_target: np.ndarray,
     formulation: str,
     setup: str,
-    rms: Optional[tuple[float, float]] = None,
+    rms: tuple[float, float] | None = None,
 ) -> tuple[list[str], dict]:
     """Calibrate with the robot and / or camera poses inverted and report a convention that fits better.
 
@@ -81,11 +79,12 @@ def convention_warnings(
         rms: RMS ``(theta rad, O_tra m)`` of the given convention's calibration, if already known.
 
     Returns:
-        ``(warnings, fits)``: ``fits`` maps each convention tried to its RMS ``[theta deg, O_tra mm]``
-        (or None where it could not be calibrated).
+        ``(warnings, fits)``: ``fits`` maps each convention tried ("as given", "robot inverted", "camera
+        inverted", "both inverted") to its RMS ``[theta deg, O_tra mm]`` (or None where it could not be
+        calibrated).
     """
 
-    def fit(B: np.ndarray, C: np.ndarray) -> Optional[np.ndarray]:
+    def fit(B: np.ndarray, C: np.ndarray) -> np.ndarray | None:
         try:
             r = calibrate(B, C, formulation=formulation, setup=setup)
         except ValueError:
@@ -93,24 +92,28 @@ def convention_warnings(
         return np.sqrt(np.mean(r.residuals**2, axis=0))
 
     given = np.asarray(rms) if rms is not None else fit(base_T_tcp, cam_T_target)
-    variants = {
-        "robot poses inverted (the file holds tcp_T_base: --robot-inverse)": (se3_inv(base_T_tcp), cam_T_target),
-        "camera poses inverted (the file holds target_T_cam: --camera-inverse) or the other --setup": (
-            base_T_tcp, se3_inv(cam_T_target)),
-        "both inverted (--robot-inverse --camera-inverse)": (se3_inv(base_T_tcp), se3_inv(cam_T_target)),
-    }
+    other_setup = "eye_to_hand" if setup == "eye_in_hand" else "eye_in_hand"
+    variants = (  # (key in fits, what the message says, the poses)
+        ("robot inverted", "robot poses inverted (the file holds tcp_T_base: `robot_inverse=True`)",
+         se3_inv(base_T_tcp), cam_T_target),
+        ("camera inverted", "camera poses inverted (the file holds target_T_cam: `camera_inverse=True`) or the "
+         f"other set-up (`setup='{other_setup}'`)", base_T_tcp, se3_inv(cam_T_target)),
+        ("both inverted", "both inverted (`robot_inverse=True`, `camera_inverse=True`)",
+         se3_inv(base_T_tcp), se3_inv(cam_T_target)),
+    )
     fits: dict = {"as given": None if given is None else [float(np.rad2deg(given[0])), float(given[1] * 1e3)]}
     better = []
-    for label, (B, C) in variants.items():
+    for key, label, B, C in variants:
         e = fit(B, C)
-        fits[label] = None if e is None else [float(np.rad2deg(e[0])), float(e[1] * 1e3)]
+        fits[key] = None if e is None else [float(np.rad2deg(e[0])), float(e[1] * 1e3)]
         if e is not None and given is not None and np.all(e * CONVENTION_FACTOR < given):
             better.append((label, e))
-    if not better:
+    if not better or given is None:
         return [], fits
     e = min((b[1] for b in better), key=lambda v: v[1])
     options = ", or with the ".join(b[0] for b in better)
-    note = " (these fit equally: the data cannot tell them apart, check how each file was written)" if len(better) > 1 else ""
+    note = (" (these fit equally: the data cannot tell them apart, check how each file was written)"
+            if len(better) > 1 else "")
     return [
         f"the data fit much better with the {options}: RMS {np.rad2deg(e[0]):.3f} deg / {e[1] * 1e3:.3f} mm instead of "
         f"{np.rad2deg(given[0]):.3f} deg / {given[1] * 1e3:.3f} mm as given{note}"

@@ -11,8 +11,7 @@ Layout of the figure (14 x 9 in, 100 dpi, i.e. 1400 x 900 px):
     |                               |  (d) result text          |
     +-------------------------------+---------------------------+
 
-Frames (``a_T_b`` = pose of b in a, metres): eye-in-hand ``hand_eye = tcp_T_cam`` and
-``robot_world = base_T_target``; eye-to-hand ``hand_eye = tcp_T_target`` and ``robot_world = base_T_cam``.
+Frames: see docs/frames.md (``hand_eye`` is ``tcp_T_mounted``, ``robot_world`` is ``base_T_fixed``).
 The figure is drawn with matplotlib's object API on its own :class:`~matplotlib.figure.Figure` (no pyplot
 state is touched).
 """
@@ -20,8 +19,8 @@ state is touched).
 from __future__ import annotations
 
 import textwrap
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Optional, Sequence
 
 import gtsam
 import numpy as np
@@ -31,15 +30,13 @@ from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-from ..calibration import CalibrationResult
+from ..conventions import DEG, MM, OUTLIER_SIGMAS
+from ..results import CalibrationResult
 from ..factors import fixed_T_mounted
 from ..poses import matrix_to_quat_xyzw, se3_inv, to_matrix
 from ..validation import as_pose_stack, check_station_pair
 
-DEG = 180.0 / np.pi
-MM = 1000.0
 #: Residuals beyond this many estimated sigmas are outliers (when no mask is given) and get a line.
-OUTLIER_SIGMAS = 3.0
 FIGSIZE = (14.0, 9.0)
 DPI = 100
 
@@ -54,13 +51,14 @@ def write_report(
     result: CalibrationResult,
     base_T_tcp: np.ndarray,
     cam_T_target: np.ndarray,
-    outliers: Optional[np.ndarray] = None,
+    outliers: np.ndarray | None = None,
     title: str = "",
 ) -> None:
     """Write a one-page PNG report of ``result`` to ``path``.
 
     Args:
-        path: PNG file to write (written directly; make it a temporary path for an atomic write).
+        path: PNG file to write (written directly; for an atomic write draw through
+            :func:`gtsam_handeye.files.atomic.atomic_write_with`).
         result: the calibration, from :func:`gtsam_handeye.calibrate`.
         base_T_tcp: (N, 4, 4) robot readings the calibration used [m].
         cam_T_target: (N, 4, 4) camera poses of the target the calibration used [m].
@@ -101,12 +99,11 @@ def write_report(
     fig.savefig(path, format="png", dpi=DPI)
 
 
-def _outlier_mask(result: CalibrationResult, outliers: Optional[np.ndarray]) -> np.ndarray:
+def _outlier_mask(result: CalibrationResult, outliers: np.ndarray | None) -> np.ndarray:
     """The bool outlier mask per residual row: the caller's, or the 3-sigma rule."""
     n = len(result.residuals)
     if outliers is None:
-        limits = OUTLIER_SIGMAS * np.array([result.sigma_rot, result.sigma_tra])
-        return np.any(result.residuals > limits, axis=1)
+        return result.outliers
     mask = np.asarray(outliers, dtype=bool).reshape(-1)
     if mask.shape != (n,):
         raise ValueError(f"outliers must have one entry per residual row ({n}), got shape {np.shape(outliers)}")
@@ -194,30 +191,32 @@ def _band(values: np.ndarray, low: float, high: float) -> tuple[float, float]:
 
 
 def _frames_panel(ax: Axes, result: CalibrationResult, base_T_tcp: np.ndarray, cam_T_target: np.ndarray) -> None:
-    """3D view: base at the origin, tcp and the hand-side frame per station, the fixed frame large.
+    """3D view: base at the origin, tcp and the mounted frame per station, the fixed frame large.
 
-    The dotted line of each station runs from its hand-side frame to the fixed frame as that station's
-    camera measurement places it (``base_T_tcp[i] @ hand_eye @ inv(w_T_h[i])``).
+    The dotted line of each station runs from its mounted frame to the fixed frame as that station's
+    camera measurement places it (``base_T_tcp[i] @ tcp_T_mounted @ inv(fixed_T_mounted[i])``).
     """
-    hand_eye, robot_world = to_matrix(result.hand_eye), to_matrix(result.robot_world)
-    hand_side = base_T_tcp @ hand_eye  # base_T_cam (eye-in-hand) or base_T_target (eye-to-hand) per station
-    seen = hand_side @ se3_inv(fixed_T_mounted(cam_T_target, result.setup))  # the fixed frame per station
+    tcp_T_mounted, base_T_fixed = to_matrix(result.hand_eye), to_matrix(result.robot_world)
+    base_T_mounted = base_T_tcp @ tcp_T_mounted  # per station
+    base_T_fixed_seen = base_T_mounted @ se3_inv(fixed_T_mounted(cam_T_target, result.setup))  # per station
     hand_name, fixed_name = ("camera", "target") if result.setup == "eye_in_hand" else ("target", "camera")
-    points = np.concatenate([np.zeros((1, 3)), base_T_tcp[:, :3, 3], hand_side[:, :3, 3], robot_world[None, :3, 3]])
+    points = np.concatenate([np.zeros((1, 3)), base_T_tcp[:, :3, 3], base_T_mounted[:, :3, 3],
+                             base_T_fixed[None, :3, 3]])
     size = float(np.ptp(points, axis=0).max()) or 1.0
     small, large = 0.06 * size, 0.15 * size
 
     _draw_triads(ax, np.eye(4)[None], large, lw=3.0)
-    _draw_triads(ax, robot_world[None], large, lw=3.0)
+    _draw_triads(ax, base_T_fixed[None], large, lw=3.0)
     _draw_triads(ax, base_T_tcp, small, lw=1.2)
-    _draw_triads(ax, hand_side, small, lw=1.2)
-    _draw_segments(ax, base_T_tcp[:, :3, 3], hand_side[:, :3, 3], color="0.45", lw=0.8, ls="-")
-    _draw_segments(ax, hand_side[:, :3, 3], seen[:, :3, 3], color="0.6", lw=0.6, ls=":")
+    _draw_triads(ax, base_T_mounted, small, lw=1.2)
+    _draw_segments(ax, base_T_tcp[:, :3, 3], base_T_mounted[:, :3, 3], color="0.45", lw=0.8, ls="-")
+    _draw_segments(ax, base_T_mounted[:, :3, 3], base_T_fixed_seen[:, :3, 3], color="0.6", lw=0.6, ls=":")
     ax.scatter(*base_T_tcp[:, :3, 3].T, color="k", s=10, depthshade=False)
-    ax.scatter(*hand_side[:, :3, 3].T, color="tab:purple", marker="s", s=14, depthshade=False)
-    for name, T in (("base", np.eye(4)), (fixed_name, robot_world)):
+    ax.scatter(*base_T_mounted[:, :3, 3].T, color="tab:purple", marker="s", s=14, depthshade=False)
+    for name, T in (("base", np.eye(4)), (fixed_name, base_T_fixed)):
         ax.text(*(T[:3, 3] + [0.0, 0.0, 1.2 * large]), name, fontsize=10, fontweight="bold", ha="center",
-                zorder=1000, bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor="none", alpha=0.8))
+                zorder=1000,
+                bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "edgecolor": "none", "alpha": 0.8})
 
     _set_equal_aspect(ax, points, pad=large)
     ax.set_xlabel("x [m]", fontsize=9)
@@ -263,7 +262,7 @@ def _text_panel(ax: Axes, result: CalibrationResult, n_stations: int, n_outliers
     ax.set_title("(d) result", fontsize=11, loc="left")
     ax.text(0.0, 1.0, _result_text(result, n_stations, n_outliers), transform=ax.transAxes, va="top", ha="left",
             family="monospace", fontsize=9.2, linespacing=1.25,
-            bbox=dict(boxstyle="round,pad=0.5", facecolor="whitesmoke", edgecolor="0.6"))
+            bbox={"boxstyle": "round,pad=0.5", "facecolor": "whitesmoke", "edgecolor": "0.6"})
 
 
 def _result_text(result: CalibrationResult, n_stations: int, n_outliers: int) -> str:

@@ -1,0 +1,7 @@
+"""One module per pose file format; :mod:`gtsam_handeye.files.registry` maps names and extensions to them.
+
+:mod:`.csv_poses` (CSV: quaternion xyzw / wxyz or rotation vector), :mod:`.tum` (TUM trajectories),
+:mod:`.matrices` (JSON / YAML / NPY 4x4 matrices), :mod:`.visp` (ViSP pose files, one per station).
+Each has ``read_*(path, divisor) -> PoseTable`` and ``encode_*(poses, stamps) -> bytes`` (ViSP:
+:func:`~.visp.write_visp`).
+"""

@@ -1,0 +1,168 @@
+"""CSV pose files: one pose per row, columns named by a header line.
+
+Formats ``csv-quat-xyzw``, ``csv-quat-wxyz`` (a unit quaternion, the name tells which of qx or qw comes
+first) and ``csv-rotvec`` (a rotation vector). The header names the columns (case-insensitive, cells may
+be padded with spaces): translation ``x, y, z`` (or ``tx, ty, tz``) [m, or mm with ``units="mm"``];
+rotation either ``qx, qy, qz, qw`` in any column order or ``rx, ry, rz`` [rad] (axis times angle, any
+angle); optional time stamp ``stamp`` (or ``time``, ``timestamp``) [s]. Other columns are ignored;
+blank lines and lines starting with ``#`` are skipped. Example::
+
+    stamp,x,y,z,qx,qy,qz,qw
+    0.0,0.1835,-0.3369,0.5209,-0.1611,-0.6992,0.1019,0.6891
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ...poses import matrix_to_quat_xyzw, se3, so3_exp, so3_log
+from ..errors import InputError
+from ..table import PoseTable, cell, content_lines, float_text, number, quat_matrix, read_text
+
+__all__ = ["CSV_FORMATS", "encode_csv", "read_csv"]
+
+#: The rotation columns of each CSV format, in the order written.
+CSV_FORMATS = {
+    "csv-quat-xyzw": ("qx", "qy", "qz", "qw"),
+    "csv-quat-wxyz": ("qw", "qx", "qy", "qz"),
+    "csv-rotvec": ("rx", "ry", "rz"),
+}
+
+_CSV_HELP = (
+    "expected translation x, y, z (or tx, ty, tz), rotation qx, qy, qz, qw (any order) or rx, ry, rz [rad], "
+    "optional stamp (or time, timestamp)"
+)
+_QUAT = ("qx", "qy", "qz", "qw")
+_ROTVEC = ("rx", "ry", "rz")
+
+
+def _split(path: Path, row: int, line: str) -> list[str]:
+    try:
+        return [c.strip() for c in next(csv.reader([line], skipinitialspace=True))]
+    except csv.Error as exc:
+        raise InputError(path, row, f"unreadable row ({exc}): fix or delete the row") from None
+
+
+def _resolve_column(path: Path, row: int, index: dict[str, int], names: Sequence[str]) -> int | None:
+    """The column of the one name of ``names`` (aliases) in the header, or None; two aliases are an error."""
+    found = [n for n in names if n in index]
+    if len(found) > 1:
+        raise InputError(path, row, f"the header has both {' and '.join(found)}: keep one of these columns "
+                         "(or rename the others)")
+    return index[found[0]] if found else None
+
+
+def _header_index(path: Path, row: int, line: str) -> tuple[list[str], dict[str, int]]:
+    """The lower-case column names and name -> column of the header line."""
+    header = [c.lower() for c in _split(path, row, line)]
+    if any(header) and all(number(c) is not None for c in header if c):
+        raise InputError(path, row, f"the first line holds numbers, not column names: add a header line such as "
+                         f"'stamp,x,y,z,qx,qy,qz,qw' ({_CSV_HELP})")
+    index: dict[str, int] = {}
+    for k, name in enumerate(header):
+        if name and name in index:
+            raise InputError(path, row, f"column {name} appears twice in the header: rename or delete one")
+        index.setdefault(name, k)
+    return header, index
+
+
+def read_csv(path: Path, divisor: float) -> PoseTable:
+    """Read a CSV pose file (see the module docstring).
+
+    Args:
+        path: the file.
+        divisor: file translation / divisor = metres (1 or 1000).
+
+    Returns:
+        The table; its format tells the rotation columns found.
+
+    Raises:
+        InputError: an empty file, a bad header or a bad row (with its line number).
+    """
+    lines = content_lines(read_text(path))
+    if not lines:
+        raise InputError(path, None, "the file is empty: write a header line (e.g. 'stamp,x,y,z,qx,qy,qz,qw') and "
+                         "one row per station")
+    head_row, head_line = lines[0]
+    header, index = _header_index(path, head_row, head_line)
+    col = {c: _resolve_column(path, head_row, index, (c, "t" + c)) for c in "xyz"}
+    stamp_col = _resolve_column(path, head_row, index, ("stamp", "timestamp", "time"))
+    q_present = [c for c in _QUAT if c in index]
+    r_present = [c for c in _ROTVEC if c in index]
+    missing = [c for c in "xyz" if col[c] is None]
+    if q_present and r_present:
+        raise InputError(path, head_row, "the header has both quaternion (qx, qy, qz, qw) and rotation vector "
+                         "(rx, ry, rz) columns: keep one rotation (or rename the other columns)")
+    if q_present or r_present:
+        missing += [c for c in (_QUAT if q_present else _ROTVEC) if c not in index]
+    else:
+        missing.append("qx, qy, qz, qw or rx, ry, rz")
+    if missing:
+        hint = ""
+        if len(header) == 1 and re.search(r"[;\t ]", head_line.strip()):
+            hint = "; the header has no commas: separate the cells with commas"
+        raise InputError(
+            path, head_row,
+            f"the header is missing column(s) {', '.join(missing)}: it has {', '.join(repr(h) for h in header)}; "
+            f"{_CSV_HELP}: rename the columns{hint}",
+        )
+    if len(lines) == 1:
+        raise InputError(path, None, "no data rows after the header: add one row per station")
+    rot_names = _QUAT if q_present else _ROTVEC
+    used = [(c, k) for c, k in col.items() if k is not None] + [(n, index[n]) for n in rot_names]
+    fix = "fix or delete the row"
+    poses, stamps, rows = [], [], []
+    for row, line in lines[1:]:
+        cells = _split(path, row, line)
+        if len(cells) != len(header):
+            raise InputError(
+                path, row,
+                f"the row has {len(cells)} cells but the header has {len(header)} columns: fix the row (a missing "
+                "or extra comma, or a decimal comma? use '.' for decimals) or delete it",
+            )
+        v = {name: cell(path, row, cells[k], header[k], fix) for name, k in used}
+        t = np.array([v["x"], v["y"], v["z"]]) / divisor
+        if q_present:
+            R = quat_matrix(path, row, np.array([v["qx"], v["qy"], v["qz"], v["qw"]]))
+        else:
+            R = so3_exp(np.array([v["rx"], v["ry"], v["rz"]]))
+        poses.append(se3(R, t))
+        if stamp_col is not None:
+            stamps.append(cell(path, row, cells[stamp_col], header[stamp_col], fix))
+        rows.append(row)
+    fmt = "csv-rotvec"
+    if q_present:
+        fmt = "csv-quat-wxyz" if index["qw"] < index["qx"] else "csv-quat-xyzw"
+    return PoseTable(np.array(poses), np.array(stamps) if stamp_col is not None else None, tuple(rows), str(path), fmt)
+
+
+def encode_csv(fmt: str, poses: np.ndarray, stamps: np.ndarray | None) -> bytes:
+    """The CSV text of ``poses`` in format ``fmt`` (a key of :data:`CSV_FORMATS`).
+
+    Quaternions are written with qw >= 0, rotation vectors with angle in [0, pi], floats at round-trip
+    precision.
+
+    Args:
+        fmt: "csv-quat-xyzw", "csv-quat-wxyz" or "csv-rotvec".
+        poses: (N, 4, 4) checked poses [m].
+        stamps: (N,) stamps [s] (a leading ``stamp`` column), or None.
+
+    Returns:
+        The UTF-8 file content.
+    """
+    rot = CSV_FORMATS[fmt]
+    lines = [",".join((["stamp"] if stamps is not None else []) + ["x", "y", "z", *rot])]
+    for k, T in enumerate(poses):
+        if fmt == "csv-rotvec":
+            r = list(so3_log(T[:3, :3]))
+        else:
+            q = matrix_to_quat_xyzw(T[:3, :3])
+            r = list(q) if fmt == "csv-quat-xyzw" else [q[3], q[0], q[1], q[2]]
+        values = ([stamps[k]] if stamps is not None else []) + list(T[:3, 3]) + r
+        lines.append(",".join(float_text(v) for v in values))
+    return ("\n".join(lines) + "\n").encode("utf-8")
