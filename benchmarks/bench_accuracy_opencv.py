@@ -17,9 +17,9 @@ translation error [mm] (``poses.pose_difference(estimate, truth)``), the worst t
 per call [ms]. Verdict: ``SE`` under noise #1 and ``se`` under noise #2 must each have a lower RMS rotation
 *and* a lower RMS translation error than the best OpenCV method for that quantity; exit code 1 if not.
 
-The OpenCV wrappers are :data:`gtsam_handeye.opencv_methods.OPENCV_METHODS` (named here without their
-``cv_`` prefix). Before anything else the script checks every frame convention on noise-free data (noise
-model 0) with :func:`gtsam_handeye.opencv_methods.check_conventions`: each method must recover
+The OpenCV wrappers are the registry entries :data:`gtsam_handeye.paper.opencv.OPENCV_METHODS` (named
+here without their ``cv_`` prefix). Before anything else the script checks every frame convention on
+noise-free data (noise model 0) with :func:`gtsam_handeye.paper.opencv.check_conventions`: each method must recover
 ``tcp_T_cam`` and ``base_T_target`` to :data:`SELF_CHECK_TOL`, else it stops with an AssertionError
 (``ConventionCheckError``). OpenCV is the optional extra ``bench``.
 
@@ -32,18 +32,19 @@ Run from the repository root::
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Optional, Sequence
 
 import numpy as np
 
 from _common import PAPER_NAMES, error_deg_mm, format_table, run_calibrate, timed, verdict, write_json
 from gtsam_handeye.paper import opencv as opencv_methods
 from gtsam_handeye.paper import simulation
-from gtsam_handeye.paper.methods import Method, MethodResult
-from gtsam_handeye.paper.opencv import OPENCV_FORMULATION, OPENCV_METHODS, SELF_CHECK_TOL
+from gtsam_handeye.paper.methods import MethodFunction, MethodResult
+from gtsam_handeye.paper.opencv import OPENCV_METHODS, SELF_CHECK_TOL
 
 #: OpenCV method names as printed here (without the package's ``cv_`` prefix) -> the package's names.
 OPENCV_NAMES = {name.removeprefix("cv_"): name for name in OPENCV_METHODS}
@@ -53,22 +54,22 @@ NOISE_MODELS = {1: "noise #1 (pose)", 2: "noise #2 (motion)"}
 CHAMPION = {1: "SE", 2: "se"}
 
 
-def ghe_method(formulation: str) -> Method:
-    """``ghe.calibrate`` with automatic weighting in ``formulation``, as a :data:`Method`.
+def ghe_method(formulation: str) -> MethodFunction:
+    """``ghe.calibrate`` with automatic weighting in ``formulation``, as a method function (``ratio`` ignored).
 
     ``base_T_target`` is the one ``calibrate`` returns (for AX=XB refined with the paper's metric).
     """
 
-    def run(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: None = None) -> MethodResult:
+    def run(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: float | None = None) -> MethodResult:
         r = run_calibrate(base_T_tcp, cam_T_target, formulation)
         return MethodResult(r.hand_eye.matrix(), r.robot_world.matrix(), r.sigma_tra / r.sigma_rot)
 
     return run
 
 
-def methods() -> dict[str, Method]:
-    """Every compared method by name: the package's two, then OpenCV's seven."""
-    out: dict[str, Method] = {PAPER_NAMES[f]: ghe_method(f) for f in ("AX=ZB", "AX=XB")}
+def methods() -> dict[str, MethodFunction]:
+    """Every compared method by name: the package's two, then OpenCV's seven (registry entries)."""
+    out: dict[str, MethodFunction] = {PAPER_NAMES[f]: ghe_method(f) for f in ("AX=ZB", "AX=XB")}
     out.update({short: OPENCV_METHODS[name] for short, name in OPENCV_NAMES.items()})
     return out
 
@@ -77,7 +78,7 @@ def kind(name: str) -> str:
     """Short description of a method: its formulation and source."""
     if name in ("SE", "se"):
         return ("AX=ZB" if name == "SE" else "AX=XB") + " ghe"
-    return OPENCV_FORMULATION[OPENCV_NAMES[name]] + " cv2"
+    return OPENCV_METHODS[OPENCV_NAMES[name]].formulation + " cv2"
 
 
 @dataclass
@@ -109,7 +110,7 @@ class Stats:
         return self.rot_deg[i], self.seeds[i], self.tra_mm[j], self.seeds[j]
 
 
-def run_trials(all_methods: dict[str, Method], noise_model: int, seed: int, trials: int) -> dict[str, Stats]:
+def run_trials(all_methods: dict[str, MethodFunction], noise_model: int, seed: int, trials: int) -> dict[str, Stats]:
     """Every method on ``trials`` simulated data sets ``simulate(seed + k, noise_model)``.
 
     A method that raises or returns a non-finite pose is recorded as a failure of that trial (seed and error).
@@ -119,9 +120,9 @@ def run_trials(all_methods: dict[str, Method], noise_model: int, seed: int, tria
         d = simulation.simulate(seed + k, noise_model)
         for name, method in all_methods.items():
             try:
-                result, elapsed = timed(lambda: method(d.base_T_tcp, d.cam_T_target))
+                result, elapsed = timed(functools.partial(method, d.base_T_tcp, d.cam_T_target))
                 X = result.tcp_T_cam
-            except Exception as exc:  # noqa: BLE001 - every failure is reported, none stops the benchmark
+            except Exception as exc:
                 stats[name].failures.append(f"seed {seed + k}: {type(exc).__name__}: {exc}")
                 continue
             rot, tra = error_deg_mm(X, d.tcp_T_cam)
@@ -158,7 +159,7 @@ def table(stats: dict[str, Stats]) -> str:
     return format_table(headers, rows)
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """Self-check, run the trials, print the tables and verdicts; return 0, 1 (a verdict fails) or 2 (no cv2)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--trials", type=int, default=100, help="Monte Carlo trials per noise model (default 100)")
@@ -176,7 +177,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     worst = opencv_methods.check_conventions(SELF_CHECK_SEEDS, all_methods, SELF_CHECK_TOL)
     print(f"convention self-check on noise-free data (seeds {list(SELF_CHECK_SEEDS)}): all {len(all_methods)} "
           f"methods recover the truth, largest error {worst:.2e} (rad or m)")
-    print(f"OpenCV {cv2.__version__}; {args.trials} trials per noise model, seeds {args.seed}..{args.seed + args.trials - 1}")
+    print(f"OpenCV {cv2.__version__}; {args.trials} trials per noise model, "
+          f"seeds {args.seed}..{args.seed + args.trials - 1}")
 
     ok, payload = True, {"benchmark": "accuracy_opencv", "opencv": cv2.__version__, "trials": args.trials,
                          "seed": args.seed, "self_check_max_error": worst, "noise_models": {}}

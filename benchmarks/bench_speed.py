@@ -19,10 +19,11 @@ Run from the repository root::
 from __future__ import annotations
 
 import argparse
+import functools
 import statistics
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Optional, Sequence
 
 import numpy as np
 
@@ -42,7 +43,7 @@ class Case:
     formulation: str
     data: list[tuple[np.ndarray, np.ndarray]]
     calls: int
-    target_s: Optional[float]
+    target_s: float | None
 
 
 def paper_data(seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -66,12 +67,12 @@ def many_stations_data(seed: int, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 def median_time(case: Case) -> tuple[float, list[float]]:
     """Median and all wall times [s] of ``case.calls`` calls, cycling over the case's data sets."""
-    times = [timed(lambda: run_calibrate(*case.data[k % len(case.data)], case.formulation))[1]
+    times = [timed(functools.partial(run_calibrate, *case.data[k % len(case.data)], case.formulation))[1]
              for k in range(case.calls)]
     return statistics.median(times), times
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """Run the timings, print the table; return 0 if every target is met, else 1."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=50, help="calls per 18-station case (default 50)")

@@ -1,4 +1,4 @@
-"""Tests of the paper's seven methods (gtsam_handeye.methods) on the simulated eye-in-hand data of Sec. IV.
+"""Tests of the paper's seven methods (gtsam_handeye.paper.methods) on the simulated eye-in-hand data of Sec. IV.
 
 Frames: ``a_T_b`` is the pose of b in a (metres, radians); the truth is ``tcp_T_cam`` and ``base_T_target``.
 """
@@ -8,13 +8,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gtsam_handeye.paper import methods
-from gtsam_handeye.paper import simulation
-from gtsam_handeye.paper.methods import FORMULATION, METHODS, WEIGHTED, MethodResult
+from gtsam_handeye.paper import methods, simulation
+from gtsam_handeye.paper.methods import METHODS, MethodResult, common, horaud_dornaika
 from gtsam_handeye.poses import pose_difference
 
 SEEDS = (0, 1, 2)
 NAMES = list(METHODS)
+WEIGHTED = {name for name, method in METHODS.items() if method.weighted}
+FORMULATION = {name: method.formulation for name, method in METHODS.items()}
 WEIGHTED_NAMES = [name for name in NAMES if name in WEIGHTED]
 UNWEIGHTED_NAMES = [name for name in NAMES if name not in WEIGHTED]
 #: A given weighting ratio sigma_tra / sigma_rot [m/rad] (the paper's noise: 0.35 mm / 0.15 deg ~ 0.13).
@@ -202,7 +203,7 @@ def _rosenbrock_jacobian(x: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("jac_fn", [None, _rosenbrock_jacobian])
 def test_levenberg_marquardt_rosenbrock(jac_fn) -> None:
     x0 = np.array([-1.2, 1.0])
-    x = methods._levenberg_marquardt(_rosenbrock, x0, jac_fn)
+    x = common.levenberg_marquardt(_rosenbrock, x0, jac_fn)
     np.testing.assert_allclose(x, [1.0, 1.0], atol=1e-7)
     np.testing.assert_array_equal(x0, [-1.2, 1.0])
 
@@ -212,9 +213,9 @@ def test_analytic_jacobians_match_finite_differences() -> None:
     B, C = data.base_T_tcp, data.cam_T_target
     A = np.linalg.inv(C)  # target_T_cam
     rng = np.random.default_rng(0)
-    fn = methods._fn_problem(A[:, :3, :3], A[:, :3, 3], B[:, :3, :3], B[:, :3, 3], 1.0, 7.0, 1e2)
-    nl = methods._nl_data(B, C).problem(7.0)
+    fn = horaud_dornaika._fn_problem(B[:, :3, :3], B[:, :3, 3], A[:, :3, :3], A[:, :3, 3], 1.0, 7.0, 1e2)
+    nl = horaud_dornaika._nl_data(B, C).problem(7.0)
     for (residual, jacobian), n in ((fn, 24), (nl, 7)):
         x = rng.normal(size=n)
         J = jacobian(x)
-        np.testing.assert_allclose(J, methods._forward_difference_jacobian(residual, x), atol=1e-5 * np.abs(J).max())
+        np.testing.assert_allclose(J, common.forward_difference_jacobian(residual, x), atol=1e-5 * np.abs(J).max())

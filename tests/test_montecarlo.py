@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gtsam_handeye.paper import methods
-from gtsam_handeye.paper import montecarlo
+from gtsam_handeye.paper import methods, montecarlo
 
 
 def test_sweep_is_log_spaced_around_the_papers_ratio() -> None:
@@ -20,7 +19,8 @@ def test_runner_rows_workers_and_determinism() -> None:
     ratios = montecarlo.ratio_sweep(3)
     kwargs = dict(trials=2, noise_models=(1,), ratios=ratios, progress=None)
     rows = montecarlo.run_monte_carlo(workers=2, **kwargs)
-    per_trial = len(methods.METHODS) + len(methods.WEIGHTED) * len(ratios)
+    weighted = [name for name, method in methods.METHODS.items() if method.weighted]
+    per_trial = len(methods.METHODS) + len(weighted) * len(ratios)
     assert len(rows) == 2 * per_trial
     serial = montecarlo.run_monte_carlo(workers=1, **kwargs)
     assert rows == serial  # same seeds, same data, same answers in any process

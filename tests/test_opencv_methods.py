@@ -1,4 +1,4 @@
-"""Tests of the OpenCV baseline wrappers (gtsam_handeye.opencv_methods): frame conventions and signature.
+"""Tests of the OpenCV baseline wrappers (gtsam_handeye.paper.opencv): frame conventions and signature.
 
 OpenCV is in the ``test`` extra, so :func:`test_available` fails (rather than everything being skipped
 silently) when it is missing; the tests that call OpenCV are then skipped, and the ones that check the
@@ -18,7 +18,7 @@ import pytest
 from gtsam_handeye.paper import opencv as opencv_methods
 from gtsam_handeye.paper import simulation
 from gtsam_handeye.paper.methods import MethodResult
-from gtsam_handeye.paper.opencv import OPENCV_FORMULATION, OPENCV_METHODS
+from gtsam_handeye.paper.opencv import OPENCV_METHODS
 from gtsam_handeye.poses import pose_difference
 
 SEEDS = (0, 1, 2)
@@ -35,8 +35,9 @@ def test_available() -> None:
 
 def test_registry() -> None:
     assert NAMES == ["cv_TSAI", "cv_PARK", "cv_HORAUD", "cv_ANDREFF", "cv_DANIILIDIS", "cv_SHAH", "cv_LI"]
-    assert OPENCV_FORMULATION == {name: "AX=ZB" if name in ("cv_SHAH", "cv_LI") else "AX=XB" for name in NAMES}
-    assert all(OPENCV_METHODS[name].__name__ == name for name in NAMES)
+    formulation = {name: method.formulation for name, method in OPENCV_METHODS.items()}
+    assert formulation == {name: "AX=ZB" if name in ("cv_SHAH", "cv_LI") else "AX=XB" for name in NAMES}
+    assert all(OPENCV_METHODS[name].function.__name__ == name for name in NAMES)
 
 
 @needs_cv2

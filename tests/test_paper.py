@@ -38,7 +38,7 @@ def test_json_schema(small_run) -> None:
             assert set(e["tcp_T_cam"]) == {"rot_std_deg", "tra_std_mm"}
             assert e["base_T_target"] is None or set(e["base_T_target"]) == {"rot_std_deg", "tra_std_mm"}
             assert "ratio" in e
-            if name in methods.WEIGHTED:
+            if name in methods.METHODS and methods.METHODS[name].weighted:
                 assert len(e["sweep"]) == 3 and e["best_sweep"]["ratio"] in [s["ratio"] for s in e["sweep"]]
     assert {(r["method"], r["stations"]) for r in report["table_1"]} >= {(m, n) for m in methods.METHODS for n in (10, 37)}
     assert report["config"]["trials"] == 3 and len(report["config"]["ratios"]) == 3

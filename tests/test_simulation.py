@@ -1,4 +1,4 @@
-"""Tests of gtsam_handeye.simulation (the paper's Sec. IV synthetic data). All seeds are fixed."""
+"""Tests of gtsam_handeye.paper.simulation (the paper's Sec. IV synthetic data). All seeds are fixed."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ from itertools import product
 import numpy as np
 import pytest
 
-from gtsam_handeye.poses import rotation_angle, se3, se3_inv, so3_exp, so3_log
 from gtsam_handeye.paper.simulation import (
     DEFAULT_ROLL_RANGE_RAD,
     PAPER_SIGMA_ROT_RAD,
@@ -22,6 +21,7 @@ from gtsam_handeye.paper.simulation import (
     simulate_stations,
     verification_stations,
 )
+from gtsam_handeye.poses import rotation_angle, se3, se3_inv, so3_exp, so3_log
 
 N_SAMPLES = 20000  # relative std of an RMS estimate ~ 1/sqrt(2 N) = 0.5 %: a 3 % margin is ~6 sigma
 

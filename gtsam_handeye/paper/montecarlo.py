@@ -1,10 +1,11 @@
 """Monte Carlo runner for the paper's comparison (Sec. IV): every method on the same simulated data.
 
-One trial = one :func:`gtsam_handeye.simulation.simulate` draw (random ``tcp_T_cam``, ``base_T_target``,
-the 18 stations, noise model #1 or #2). Every method of :mod:`gtsam_handeye.methods` runs on it at its
-default weighting; the weighted methods also run at each ratio of a sweep (Figs. 3-6). Trials are spread
-over worker processes; results are plain dicts (one row per trial, method and ratio), easy to dump
-as JSON or CSV.
+One trial = one :func:`gtsam_handeye.paper.simulation.simulate` draw (random X = ``tcp_T_cam``, Z =
+``base_T_target``, the 18 stations, noise model #1 or #2). Every method asked for (registry entries of
+:data:`gtsam_handeye.paper.methods.METHODS` or :data:`gtsam_handeye.paper.opencv.OPENCV_METHODS`, see
+:func:`lookup`) runs on it at its default weighting; the weighted ones (``Method.weighted``) also run at
+each ratio of a sweep (Figs. 3-6). Trials are spread over worker processes; results are plain dicts (one
+row per trial, method and ratio), easy to dump as JSON or CSV. Frames: ``docs/frames.md``.
 
 Row keys:
     noise_model (1 | 2), seed, method, ratio (float, or None for the method's default weighting),
@@ -22,28 +23,51 @@ from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from typing import Callable, Iterable, Optional, Sequence
+from typing import Any, TextIO
 
 import numpy as np
 
 from .. import residuals
-
-from . import methods, simulation
+from ..factors import fixed_T_mounted, tcp_motion
 from ..poses import pose_difference, se3_inv
+from . import simulation
+from .methods import METHODS, Method, MethodResult
 
 #: sigma_tra / sigma_rot of the paper's noise [m/rad]: the centre of the default sweep.
 PAPER_RATIO = simulation.PAPER_SIGMA_TRA_M / simulation.PAPER_SIGMA_ROT_RAD
 
 
 def ratio_sweep(k: int = 21, decades: float = 2.0, centre: float = PAPER_RATIO) -> np.ndarray:
-    """``k`` weighting ratios [m/rad], log-spaced over +-``decades`` around ``centre`` (the paper uses 21)."""
+    """Weighting ratios for the sweep of the weighted methods, log-spaced around ``centre``.
+
+    Args:
+        k: number of ratios (the paper uses 21); 0 for none.
+        decades: half-width of the sweep in decades.
+        centre: the middle ratio [m/rad].
+
+    Returns:
+        (k,) ratios [m/rad], ``centre * logspace(-decades, decades, k)``.
+    """
     if k == 0:
         return np.zeros(0)
     return centre * np.logspace(-decades, decades, k)
 
 
-def _row(noise_model: int, seed: int, name: str, ratio: Optional[float], d, est) -> dict:
+#: The default sweep: the paper's 21 ratios [m/rad] over +-2 decades around :data:`PAPER_RATIO`.
+DEFAULT_RATIOS: tuple[float, ...] = tuple(float(r) for r in ratio_sweep())
+
+
+def _row(
+    noise_model: int,
+    seed: int,
+    name: str,
+    ratio: float | None,
+    d: simulation.SimulatedCalibration,
+    est: MethodResult,
+) -> dict[str, Any]:
+    """One row of the module docstring: the errors of the estimate ``est`` of method ``name`` on data ``d``."""
     x_rot, x_tra = pose_difference(est.tcp_T_cam, d.tcp_T_cam)
     z = pose_difference(est.base_T_target, d.base_T_target) if est.base_T_target is not None else (None, None)
     row = {
@@ -61,10 +85,12 @@ def _row(noise_model: int, seed: int, name: str, ratio: Optional[float], d, est)
         "ratio_used": est.ratio,
     }
     if est.base_T_target is not None:
-        P = residuals.predict_base_T_tcp(est.tcp_T_cam, est.base_T_target, se3_inv(d.cam_T_target))
+        target_T_cam = fixed_T_mounted(d.cam_T_target, "eye_in_hand")
+        P = residuals.predict_base_T_tcp(est.tcp_T_cam, est.base_T_target, target_T_cam)
         row["theta_rms_deg"], row["o_tra_rms_mm"] = _rms_deg_mm(residuals.metric_errors(P, d.base_T_tcp))
+    # The consecutive motions, cam_i_T_cam_j = cam_T_target[i] @ inv(cam_T_target[j]) and tcp_i_T_tcp_j.
     cam_motions = d.cam_T_target[:-1] @ se3_inv(d.cam_T_target[1:])
-    tcp_motions = se3_inv(d.base_T_tcp[:-1]) @ d.base_T_tcp[1:]
+    tcp_motions = tcp_motion(d.base_T_tcp[:-1], d.base_T_tcp[1:])
     P = residuals.predict_tcp_motion(est.tcp_T_cam, cam_motions)
     row["theta_motion_rms_deg"], row["o_tra_motion_rms_mm"] = _rms_deg_mm(residuals.metric_errors(P, tcp_motions))
     return row
@@ -76,11 +102,12 @@ def _rms_deg_mm(errors: np.ndarray) -> tuple[float, float]:
     return float(np.rad2deg(rms[0])), float(rms[1] * 1e3)
 
 
-def run_trial(args: tuple[int, int, Sequence[str], Sequence[float]]) -> list[dict]:
+def run_trial(args: tuple[int, int, Sequence[str], Sequence[float]]) -> list[dict[str, Any]]:
     """All methods (and the ratio sweep of the weighted ones) on one simulated data set.
 
     Args:
-        args: ``(noise_model, seed, method names, ratios)``; a tuple so that it can be mapped over a pool.
+        args: ``(noise_model, seed, method names, ratios [m/rad])``; a tuple so that it can be mapped over
+            a pool (the methods are looked up by name in the worker, :func:`lookup`).
 
     Returns:
         One row per (method, ratio); see the module docstring.
@@ -89,24 +116,42 @@ def run_trial(args: tuple[int, int, Sequence[str], Sequence[float]]) -> list[dic
     d = simulation.simulate(seed, noise_model=noise_model)
     rows = []
     for name in names:
-        f = lookup(name)
-        sweep: Iterable[Optional[float]] = [None, *ratios] if name in methods.WEIGHTED else [None]
+        method = lookup(name)
+        sweep: Iterable[float | None] = [None, *ratios] if method.weighted else [None]
         for ratio in sweep:
-            rows.append(_row(noise_model, seed, name, ratio, d, f(d.base_T_tcp, d.cam_T_target, ratio)))
+            rows.append(_row(noise_model, seed, name, ratio, d, method(d.base_T_tcp, d.cam_T_target, ratio)))
     return rows
 
 
-def lookup(name: str) -> methods.Method:
-    """A method by name: the paper's (:data:`methods.METHODS`) or OpenCV's (``cv_*``, when installed)."""
-    if name in methods.METHODS:
-        return methods.METHODS[name]
-    from . import opencv as opencv_methods
+def lookup(name: str) -> Method:
+    """A registered method by name: the paper's (:data:`~.methods.METHODS`) or OpenCV's (``cv_*``).
 
-    return opencv_methods.OPENCV_METHODS[name]
+    Args:
+        name: e.g. ``"SE"`` or ``"cv_TSAI"`` (OpenCV's need OpenCV installed only when called).
+
+    Returns:
+        The registry entry.
+
+    Raises:
+        KeyError: an unknown name.
+    """
+    if name in METHODS:
+        return METHODS[name]
+    from .opencv import OPENCV_METHODS
+
+    if name not in OPENCV_METHODS:
+        raise KeyError(f"unknown method {name!r}; known: {', '.join([*METHODS, *OPENCV_METHODS])}")
+    return OPENCV_METHODS[name]
 
 
-def progress_bar(done: int, total: int, stream=None) -> None:
-    """A text progress bar on stderr (or ``stream``), redrawn in place."""
+def progress_bar(done: int, total: int, stream: TextIO | None = None) -> None:
+    """A text progress bar, redrawn in place.
+
+    Args:
+        done: trials done.
+        total: trials in all.
+        stream: where to draw it; None for ``sys.stderr``.
+    """
     stream = stream or sys.stderr
     width = 30
     filled = int(width * done / max(total, 1))
@@ -119,26 +164,34 @@ def progress_bar(done: int, total: int, stream=None) -> None:
 def run_monte_carlo(
     trials: int = 100,
     noise_models: Sequence[int] = (1, 2),
-    ratios: Sequence[float] = tuple(ratio_sweep()),
-    names: Sequence[str] = tuple(methods.METHODS),
+    ratios: Sequence[float] | np.ndarray = DEFAULT_RATIOS,
+    names: Sequence[str] = tuple(METHODS),
     seed: int = 0,
-    workers: Optional[int] = None,
-    progress: Optional[Callable[[int, int], None]] = progress_bar,
-) -> list[dict]:
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = progress_bar,
+) -> list[dict[str, Any]]:
     """Run the paper's Monte Carlo comparison.
 
     Args:
-        trials: Monte Carlo runs per noise model (the paper: 100).
+        trials: Monte Carlo runs per noise model (the paper: 100), at least 1.
         noise_models: which of the paper's noise models (1, 2).
         ratios: weighting ratios [m/rad] for the weighted methods' sweep (empty: defaults only).
-        names: methods to run (keys of :data:`gtsam_handeye.methods.METHODS`).
+        names: methods to run, by registry name (:func:`lookup`).
         seed: trial t uses simulation seed ``seed + t`` (the same data for every method).
         workers: processes (default: the machine's cores); 1 runs in this process.
         progress: ``f(done, total)`` called after each trial (default: a bar on stderr); None: quiet.
 
     Returns:
         Rows as described in the module docstring, ordered by noise model, trial, method, ratio.
+
+    Raises:
+        ValueError: ``trials`` below 1.
+        KeyError: an unknown method name.
     """
+    if trials < 1:
+        raise ValueError(f"trials must be at least 1, got {trials!r}")
+    for name in names:
+        lookup(name)  # unknown names fail here, not in a worker
     jobs = [(nm, seed + t, tuple(names), tuple(float(r) for r in ratios)) for nm in noise_models for t in range(trials)]
     workers = workers or os.cpu_count() or 1
     rows: list[dict] = []
@@ -156,13 +209,21 @@ def run_monte_carlo(
     return rows
 
 
-def summarize(rows: Sequence[dict]) -> list[dict]:
+def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per (noise model, method, ratio): the std over trials of each error, like the paper's figures.
 
     The "std" of an error that is an angle or a distance (never negative) is its RMS over the trials,
     i.e. the second moment the paper reports (Sec. IV-A: the biases are negligible).
+
+    Args:
+        rows: rows of :func:`run_monte_carlo`.
+
+    Returns:
+        One entry per (noise model, method, ratio), in order of first appearance: ``noise_model``,
+        ``method``, ``ratio``, ``trials`` and the RMS of each error key of the rows (deg, mm; None when no
+        trial has the error).
     """
-    groups: dict[tuple, list[dict]] = {}
+    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
     for r in rows:
         groups.setdefault((r["noise_model"], r["method"], r["ratio"]), []).append(r)
     out = []

@@ -1,13 +1,13 @@
-"""OpenCV's hand-eye solvers as baselines, on the signature of :mod:`gtsam_handeye.methods`.
+"""OpenCV's hand-eye solvers as baselines, registered like the paper's methods (:mod:`gtsam_handeye.paper.methods`).
 
-Every method is called like the paper's seven (:data:`gtsam_handeye.methods.METHODS`)::
+Every method is a :class:`~.methods.common.MethodFunction` on eye-in-hand data, robot pose first::
 
     f(base_T_tcp (N, 4, 4), cam_T_target (N, 4, 4), ratio=None) -> MethodResult
 
-on eye-in-hand data, and returns the hand-eye ``tcp_T_cam`` and the robot-world ``base_T_target``. None
-of OpenCV's solvers has a rotation/translation weighting, so ``ratio`` must be None (``ValueError``
-otherwise) and the result's ``ratio`` is None. Frame legend as in :mod:`gtsam_handeye.methods`:
-``a_T_b`` is the pose of frame b in frame a, a (4, 4) homogeneous matrix in metres and radians.
+and returns the hand-eye X = ``tcp_T_cam`` and the robot-world Z = ``base_T_target``. None of OpenCV's
+solvers has a rotation/translation weighting, so ``ratio`` must be None (``ValueError`` otherwise), the
+result's ``ratio`` is None and every :class:`~.methods.common.Method` of :data:`OPENCV_METHODS` has
+``weighted=False``. Frames: ``docs/frames.md``; letters: :mod:`gtsam_handeye.paper.methods`.
 
 Methods (:data:`OPENCV_METHODS`; the ``cv_`` prefix keeps OpenCV's ``LI`` apart from the paper's ``LI``):
 
@@ -23,40 +23,41 @@ Methods (:data:`OPENCV_METHODS`; the ``cv_`` prefix keeps OpenCV's ``LI`` apart 
 OpenCV's frame names mapped onto the package's (OpenCV's ``a2b`` is the pose of frame a in frame b,
 i.e. the package's ``b_T_a``). ``cv2.calibrateHandEye`` (AX=XB; gripper = tcp)::
 
-    input   R_gripper2base, t_gripper2base  = base_T_tcp[i]
-    input   R_target2cam,   t_target2cam    = cam_T_target[i]
-    output  R_cam2gripper,  t_cam2gripper   = tcp_T_cam
+    input   R_gripper2base, t_gripper2base  = base_T_tcp[i]      (A_i)
+    input   R_target2cam,   t_target2cam    = cam_T_target[i]    (inv(B_i))
+    output  R_cam2gripper,  t_cam2gripper   = tcp_T_cam          (X)
 
 ``base_T_target`` is not estimated by these; as for the paper's AX=XB methods it is computed afterwards
 from every station, as the chordal mean of ``base_T_tcp[i] @ tcp_T_cam @ cam_T_target[i]``
-(:func:`gtsam_handeye.initialization.robot_world_from_stations`, the same helper
-:mod:`gtsam_handeye.methods` uses). ``cv2.calibrateRobotWorldHandEye`` (AX=ZB; world = target,
+(:func:`~.methods.common.axxb_result`). ``cv2.calibrateRobotWorldHandEye`` (AX=ZB; world = target,
 gripper = tcp)::
 
-    input   R_world2cam,    t_world2cam     = cam_T_target[i]
-    input   R_base2gripper, t_base2gripper  = tcp_T_base[i] = inv(base_T_tcp[i])
-    output  R_base2world,   t_base2world    = target_T_base,  returned inverted as base_T_target
-    output  R_gripper2cam,  t_gripper2cam   = cam_T_tcp,      returned inverted as tcp_T_cam
+    input   R_world2cam,    t_world2cam     = cam_T_target[i]                   (inv(B_i))
+    input   R_base2gripper, t_base2gripper  = tcp_T_base[i] = inv(base_T_tcp[i])  (inv(A_i))
+    output  R_base2world,   t_base2world    = target_T_base,  returned inverted as base_T_target  (Z)
+    output  R_gripper2cam,  t_gripper2cam   = cam_T_tcp,      returned inverted as tcp_T_cam      (X)
 
 OpenCV is optional: this module imports without it and imports ``cv2`` only when a method is called
 (:func:`available` tells whether it can be); install ``opencv-python-headless`` (the ``bench`` and
 ``test`` extras). :func:`check_conventions` verifies the mapping above on noise-free simulated data.
 
-The inputs are checked as in :mod:`gtsam_handeye.methods` (``ValueError`` for bad shapes, NaN/inf,
-non-rotations, fewer than 3 stations, rotations all about one axis) and never modified.
+The inputs are checked as for the paper's methods (:func:`~.methods.common.checked_stations`:
+``ValueError`` for bad shapes, NaN/inf, non-rotations, fewer than 3 stations, rotations all about one
+axis) and never modified.
 """
 
 from __future__ import annotations
 
 import importlib
+from collections.abc import Mapping, Sequence
 from types import ModuleType
-from typing import Any, Mapping, Optional, Sequence
+from typing import Any
 
 import numpy as np
 
-from . import simulation
-from .methods import Method, MethodResult, _axxb_result, _no_ratio, _stations
 from ..poses import pose_difference, se3, se3_inv
+from . import simulation
+from .methods.common import Method, MethodFunction, MethodResult, axxb_result, checked_stations, require_no_ratio
 
 #: Largest rotation [rad] and translation [m] error :func:`check_conventions` allows on noise-free data.
 SELF_CHECK_TOL = 1e-7
@@ -106,24 +107,33 @@ def _cv2() -> ModuleType:
 
 
 def _r_t(T: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """OpenCV's per-station inputs: lists of (3, 3) rotations and (3, 1) translations of a stack (N, 4, 4)."""
+    """OpenCV's per-station inputs from a stack (N, 4, 4): lists of N (3, 3) rotations and N (3, 1) translations [m]."""
     return [np.ascontiguousarray(R) for R in T[:, :3, :3]], [np.ascontiguousarray(t) for t in T[:, :3, 3:4]]
 
 
 def _pose(R: Any, t: Any) -> np.ndarray:
-    """(4, 4) pose from OpenCV's (3, 3) rotation and (3, 1) translation."""
+    """(4, 4) pose from OpenCV's (3, 3) rotation and (3, 1) translation [m]."""
     return se3(np.asarray(R, dtype=float), np.asarray(t, dtype=float).reshape(3))
 
 
 def _hand_eye_method(name: str, flag: str) -> Method:
-    """The :data:`Method` ``name``: ``cv2.calibrateHandEye`` with ``cv2.CALIB_HAND_EYE_<flag>`` (AX=XB)."""
+    """The :class:`Method` ``name``: ``cv2.calibrateHandEye`` with ``cv2.CALIB_HAND_EYE_<flag>`` (AX=XB).
 
-    def run(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: None = None) -> MethodResult:
-        _no_ratio(ratio, name)
-        B, C = _stations(base_T_tcp, cam_T_target)
+    Args:
+        name: the method's name (``cv_<flag>``).
+        flag: suffix of OpenCV's ``CALIB_HAND_EYE_*`` constant.
+
+    Returns:
+        The registry entry, ``formulation="AX=XB"``, ``weighted=False``.
+    """
+
+    def run(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: float | None = None) -> MethodResult:
+        require_no_ratio(ratio, name)
+        base_T_tcp, cam_T_target = checked_stations(base_T_tcp, cam_T_target)
         cv2 = _cv2()
-        R, t = cv2.calibrateHandEye(*_r_t(B), *_r_t(C), method=getattr(cv2, f"CALIB_HAND_EYE_{flag}"))
-        return _axxb_result(B, C, _pose(R, t), None)
+        R, t = cv2.calibrateHandEye(*_r_t(base_T_tcp), *_r_t(cam_T_target),
+                                    method=getattr(cv2, f"CALIB_HAND_EYE_{flag}"))
+        return axxb_result(base_T_tcp, cam_T_target, _pose(R, t), None)
 
     run.__name__ = run.__qualname__ = name
     run.__doc__ = f""""{name}": ``cv2.calibrateHandEye(..., method=cv2.CALIB_HAND_EYE_{flag})``, within AX = XB.
@@ -143,22 +153,30 @@ def _hand_eye_method(name: str, flag: str) -> Method:
         ValueError: bad input, or a ratio given.
         ImportError: OpenCV is not installed.
     """
-    return run
+    return Method(name, run, "AX=XB", weighted=False, reference=f"OpenCV cv2.calibrateHandEye, CALIB_HAND_EYE_{flag}")
 
 
 def _robot_world_method(name: str, flag: str) -> Method:
-    """The :data:`Method` ``name``: ``cv2.calibrateRobotWorldHandEye`` with ``CALIB_ROBOT_WORLD_HAND_EYE_<flag>``."""
+    """The :class:`Method` ``name``: ``cv2.calibrateRobotWorldHandEye`` with ``CALIB_ROBOT_WORLD_HAND_EYE_<flag>``.
 
-    def run(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: None = None) -> MethodResult:
-        _no_ratio(ratio, name)
-        B, C = _stations(base_T_tcp, cam_T_target)
+    Args:
+        name: the method's name (``cv_<flag>``).
+        flag: suffix of OpenCV's ``CALIB_ROBOT_WORLD_HAND_EYE_*`` constant.
+
+    Returns:
+        The registry entry, ``formulation="AX=ZB"``, ``weighted=False``.
+    """
+
+    def run(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: float | None = None) -> MethodResult:
+        require_no_ratio(ratio, name)
+        base_T_tcp, cam_T_target = checked_stations(base_T_tcp, cam_T_target)
         cv2 = _cv2()
-        R_bw, t_bw, R_gc, t_gc = cv2.calibrateRobotWorldHandEye(
-            *_r_t(C), *_r_t(se3_inv(B)), method=getattr(cv2, f"CALIB_ROBOT_WORLD_HAND_EYE_{flag}"))
-        return MethodResult(se3_inv(_pose(R_gc, t_gc)), se3_inv(_pose(R_bw, t_bw)), None)
+        target_R_base, target_t_base, cam_R_tcp, cam_t_tcp = cv2.calibrateRobotWorldHandEye(
+            *_r_t(cam_T_target), *_r_t(se3_inv(base_T_tcp)), method=getattr(cv2, f"CALIB_ROBOT_WORLD_HAND_EYE_{flag}"))
+        return MethodResult(se3_inv(_pose(cam_R_tcp, cam_t_tcp)), se3_inv(_pose(target_R_base, target_t_base)), None)
 
     run.__name__ = run.__qualname__ = name
-    run.__doc__ = f""""{name}": ``cv2.calibrateRobotWorldHandEye(..., method=cv2.CALIB_ROBOT_WORLD_HAND_EYE_{flag})``, AX = ZB.
+    run.__doc__ = f""""{name}": ``cv2.calibrateRobotWorldHandEye(..., CALIB_ROBOT_WORLD_HAND_EYE_{flag})``, AX = ZB.
 
     OpenCV's world2cam = ``cam_T_target``, base2gripper = ``inv(base_T_tcp)``; its outputs base2world =
     ``target_T_base`` and gripper2cam = ``cam_T_tcp`` are returned inverted.
@@ -175,25 +193,21 @@ def _robot_world_method(name: str, flag: str) -> Method:
         ValueError: bad input, or a ratio given.
         ImportError: OpenCV is not installed.
     """
-    return run
+    return Method(name, run, "AX=ZB", weighted=False,
+                  reference=f"OpenCV cv2.calibrateRobotWorldHandEye, CALIB_ROBOT_WORLD_HAND_EYE_{flag}")
 
 
-#: OpenCV's seven solvers by name: five AX=XB (``cv2.calibrateHandEye``), then two AX=ZB
-#: (``cv2.calibrateRobotWorldHandEye``).
+#: OpenCV's seven solvers by name, as registry entries (all ``weighted=False``): five AX=XB
+#: (``cv2.calibrateHandEye``), then two AX=ZB (``cv2.calibrateRobotWorldHandEye``).
 OPENCV_METHODS: dict[str, Method] = {
     **{name: _hand_eye_method(name, flag) for name, flag in _HAND_EYE_FLAGS.items()},
     **{name: _robot_world_method(name, flag) for name, flag in _ROBOT_WORLD_FLAGS.items()},
-}
-#: Formulation of each OpenCV method: "AX=XB" (motions) or "AX=ZB" (stations, base_T_target jointly).
-OPENCV_FORMULATION: dict[str, str] = {
-    **{name: "AX=XB" for name in _HAND_EYE_FLAGS},
-    **{name: "AX=ZB" for name in _ROBOT_WORLD_FLAGS},
 }
 
 
 def check_conventions(
     seeds: Sequence[int] = (0, 1, 2),
-    methods: Optional[Mapping[str, Method]] = None,
+    methods: Mapping[str, MethodFunction] | None = None,
     tol: float = SELF_CHECK_TOL,
 ) -> float:
     """Check that every method recovers the truth from noise-free data; return the largest error seen.
@@ -205,8 +219,8 @@ def check_conventions(
 
     Args:
         seeds: simulation seeds.
-        methods: the methods to check, by name, each with the :data:`Method` signature; None for
-            :data:`OPENCV_METHODS`.
+        methods: the methods to check, by name: :class:`Method` entries or plain functions with the
+            :class:`~.methods.common.MethodFunction` signature; None for :data:`OPENCV_METHODS`.
         tol: largest rotation [rad] and translation [m] error allowed.
 
     Returns:
@@ -217,7 +231,7 @@ def check_conventions(
             NaN; the message names the method, the pose, the seed and the errors.
         ImportError: OpenCV is not installed (with the default ``methods``).
     """
-    checked = OPENCV_METHODS if methods is None else methods
+    checked: Mapping[str, MethodFunction] = OPENCV_METHODS if methods is None else methods
     worst = 0.0
     for seed in seeds:
         d = simulation.simulate(seed, 0)
@@ -238,7 +252,6 @@ def check_conventions(
 
 
 __all__ = [
-    "OPENCV_FORMULATION",
     "OPENCV_METHODS",
     "SELF_CHECK_TOL",
     "ConventionCheckError",

@@ -1,18 +1,17 @@
 """Figures of the paper's comparison, drawn from plain result data (matplotlib, written as PNG).
 
-Each function takes the summaries of :mod:`gtsam_handeye.paper` / :func:`gtsam_handeye.montecarlo.summarize`
-and a path, and writes one PNG; nothing here computes results.
+Each function takes the data of :mod:`gtsam_handeye.paper.reproduction` /
+:func:`gtsam_handeye.paper.montecarlo.summarize` and a path, and writes one PNG; nothing here computes
+results. matplotlib (with the non-interactive Agg backend) is imported only when a figure is drawn, so
+importing this module does not need it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
-
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from types import ModuleType
+from typing import Any
 
 #: Matplotlib marker / colour per method, stable across figures.
 _STYLE = {
@@ -24,20 +23,33 @@ _STYLE = {
 
 
 def _style(name: str) -> tuple[str, str]:
+    """(colour, marker) of a method."""
     return _STYLE.get(name, ("0.5", "x"))
 
 
-def weighting_rounds(curves: dict[str, dict], path: Path) -> None:
+def _pyplot() -> ModuleType:
+    """``matplotlib.pyplot`` on the Agg backend (files only, no display), imported on first use."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def weighting_rounds(curves: dict[str, dict[str, list[float]]], path: Path) -> None:
     """Fig. 2: the weighting ratio sigma_tra/sigma_rot over the automatic re-weighting rounds.
 
     Args:
         curves: ``{panel title: {"start ratio": [ratio per round, ...], ...}}`` (ratios in m/rad).
         path: PNG file to write.
     """
+    plt = _pyplot()
     fig, axes = plt.subplots(1, len(curves), figsize=(5.5 * len(curves), 4), squeeze=False)
     for ax, (title, per_start) in zip(axes[0], curves.items()):
         for start, ratios in per_start.items():
-            ax.semilogy(range(len(ratios)), [r * 1e3 for r in ratios], "o-", ms=4, label=f"start {float(start) * 1e3:.3g}")
+            ax.semilogy(range(len(ratios)), [r * 1e3 for r in ratios], "o-", ms=4,
+                        label=f"start {float(start) * 1e3:.3g}")
         ax.set_xlabel("re-weighting round")
         ax.set_ylabel("ratio sigma_tra / sigma_rot [mm/rad]")
         ax.set_title(title)
@@ -50,7 +62,7 @@ def weighting_rounds(curves: dict[str, dict], path: Path) -> None:
 
 
 def sweep_panels(
-    summary: Sequence[dict],
+    summary: Sequence[dict[str, Any]],
     panels: Sequence[tuple[str, str]],
     title: str,
     path: Path,
@@ -61,11 +73,12 @@ def sweep_panels(
     line of the same colour); unweighted ones as dotted horizontal lines.
 
     Args:
-        summary: rows of :func:`gtsam_handeye.montecarlo.summarize` for one noise model.
+        summary: rows of :func:`gtsam_handeye.paper.montecarlo.summarize` for one noise model.
         panels: ``(summary key, axis label)`` per panel, e.g. ``("x_tra_mm", "tcp_T_cam position [mm]")``.
         title: figure title.
         path: PNG file to write.
     """
+    plt = _pyplot()
     fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4.8), squeeze=False)
     names = list(dict.fromkeys(s["method"] for s in summary))
     for ax, (key, label) in zip(axes[0], panels):
@@ -93,7 +106,8 @@ def sweep_panels(
         ax.grid(True, which="both", alpha=0.3)
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 7), fontsize=8)
-    fig.suptitle(title + "\ndashed: default / automatic weighting; dotted: unweighted methods; *: best ratio of the sweep",
+    fig.suptitle(title + "\ndashed: default / automatic weighting; dotted: unweighted methods; "
+                 "*: best ratio of the sweep",
                  fontsize=10)
     fig.tight_layout(rect=(0, 0.12, 1, 1))
     fig.savefig(path, dpi=110)

@@ -13,7 +13,8 @@
 
 "std" of an error that is an angle or a distance is its RMS over the Monte Carlo trials (the second
 moment the paper reports; its Sec. IV-A finds the biases negligible). Ratios are sigma_tra/sigma_rot
-[m/rad] in the methods' own sense (:mod:`gtsam_handeye.methods`).
+[m/rad] in the methods' own sense (:mod:`gtsam_handeye.paper.methods`). X is ``tcp_T_cam``, Z
+``base_T_target``; frames: ``docs/frames.md``.
 """
 
 from __future__ import annotations
@@ -21,44 +22,61 @@ from __future__ import annotations
 import csv
 import json
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Optional, Sequence
+from typing import Any
 
 import numpy as np
 
 from .. import residuals
-
-from . import methods, montecarlo, opencv as opencv_methods, plots, simulation
 from ..calibration import calibrate
 from ..poses import se3_inv
+from . import montecarlo, plots, simulation
+from .methods import METHODS
+from .opencv import OPENCV_METHODS
+from .opencv import available as opencv_available
 
 #: Start ratios [m/rad] of the Fig. 2 curves: four decades around the paper's noise ratio.
 FIG2_START_RATIOS = tuple(montecarlo.PAPER_RATIO * np.logspace(-2, 2, 5))
+#: Table I: calibration set sizes (stations) and the number of verification stations.
 TABLE1_SIZES = (10, 37)
 TABLE1_VERIFICATION = 27
 
 
 def all_method_names(opencv: bool = True) -> list[str]:
-    """The paper's seven methods, then OpenCV's seven when OpenCV is installed (and wanted)."""
-    names = list(methods.METHODS)
-    if opencv and opencv_methods.available():
-        names += list(opencv_methods.OPENCV_METHODS)
+    """Registry names of the methods to compare.
+
+    Args:
+        opencv: also OpenCV's seven (when OpenCV is installed).
+
+    Returns:
+        The paper's seven (:data:`~.methods.METHODS`), then OpenCV's (:data:`~.opencv.OPENCV_METHODS`).
+    """
+    names = list(METHODS)
+    if opencv and opencv_available():
+        names += list(OPENCV_METHODS)
     return names
 
 
-def weighting_curves(seed: int = 0, start_ratios: Sequence[float] = FIG2_START_RATIOS) -> dict[str, dict]:
+def weighting_curves(
+    seed: int = 0, start_ratios: Sequence[float] = FIG2_START_RATIOS
+) -> dict[str, dict[str, list[float]]]:
     """Fig. 2 data: the ratio used in each solve of the automatic weighting, from several start ratios.
 
     Noise #1 with SE (AX=ZB) and noise #2 with se (AX=XB), one simulated data set each.
+
+    Args:
+        seed: simulation seed.
+        start_ratios: start ratios ``sigma_tra / sigma_rot`` [m/rad] (``start_sigmas=(1, ratio)``).
 
     Returns:
         ``{panel: {start ratio (str): [ratio of solve 0, 1, ...]}}`` [m/rad]; the last entry is the final
         tight solve at the settled ratio.
     """
-    out: dict[str, dict] = {}
+    out: dict[str, dict[str, list[float]]] = {}
     for nm, formulation, name in ((1, "AX=ZB", "SE"), (2, "AX=XB", "se")):
         d = simulation.simulate(seed, noise_model=nm)
-        panel = {}
+        panel: dict[str, list[float]] = {}
         for r0 in start_ratios:
             res = calibrate(d.base_T_tcp, d.cam_T_target, formulation, start_sigmas=(1.0, float(r0)))
             panel[f"{r0:.6g}"] = [h.ratio for h in res.weighting_history]
@@ -66,36 +84,55 @@ def weighting_curves(seed: int = 0, start_ratios: Sequence[float] = FIG2_START_R
     return out
 
 
-def table_one_trial(seed: int, names: Sequence[str]) -> list[dict]:
+def table_one_trial(seed: int, names: Sequence[str]) -> list[dict[str, Any]]:
     """One trial of Table I: calibrate on 10 and on 37 stations, predict 27 verification stations.
 
-    The stations are random in the working volume (:func:`simulation.verification_stations`), noise
+    The stations are random in the working volume (:func:`~.simulation.verification_stations`), noise
     model #1 on every robot reading (the paper's real system showed noise model #1, Sec. V-A).
 
+    Args:
+        seed: seed of the trial's random generator (truth, stations, noise).
+        names: registry names of the methods (:func:`~.montecarlo.lookup`).
+
     Returns:
-        Rows ``{seed, method, stations, theta_deg: [27 values], o_tra_mm: [27 values]}``.
+        Rows ``{seed, method, stations, theta_deg: [27 values], o_tra_mm: [27 values]}`` [deg, mm].
+
+    Raises:
+        ValueError: a method that gives no ``base_T_target``.
     """
     rng = np.random.default_rng(seed)
-    X, Z = simulation.random_hand_eye(rng), simulation.random_hand_eye(rng)
-    S_verify = simulation.verification_stations(rng, TABLE1_VERIFICATION)
-    B_verify = simulation.simulate_stations(rng, X, Z, S_verify, 1)
+    tcp_T_cam, base_T_target = simulation.random_hand_eye(rng), simulation.random_hand_eye(rng)
+    target_T_cam_verify = simulation.verification_stations(rng, TABLE1_VERIFICATION)
+    base_T_tcp_verify = simulation.simulate_stations(rng, tcp_T_cam, base_T_target, target_T_cam_verify, 1)
     rows = []
     for n in TABLE1_SIZES:
-        S = simulation.verification_stations(rng, n)
-        B = simulation.simulate_stations(rng, X, Z, S, 1)
+        target_T_cam = simulation.verification_stations(rng, n)
+        base_T_tcp = simulation.simulate_stations(rng, tcp_T_cam, base_T_target, target_T_cam, 1)
         for name in names:
-            est = montecarlo.lookup(name)(B, se3_inv(S))
-            P = residuals.predict_base_T_tcp(est.tcp_T_cam, est.base_T_target, S_verify)
-            e = residuals.metric_errors(P, B_verify)
+            est = montecarlo.lookup(name)(base_T_tcp, se3_inv(target_T_cam))
+            if est.base_T_target is None:
+                raise ValueError(f"{name} gives no base_T_target; Table I predicts the robot readings with it")
+            P = residuals.predict_base_T_tcp(est.tcp_T_cam, est.base_T_target, target_T_cam_verify)
+            e = residuals.metric_errors(P, base_T_tcp_verify)
             rows.append({"seed": seed, "method": name, "stations": n,
                          "theta_deg": np.rad2deg(e[:, 0]).tolist(), "o_tra_mm": (e[:, 1] * 1e3).tolist()})
     return rows
 
 
 def table_one(trials: int, seed: int, names: Sequence[str],
-              progress: Optional[Callable[[int, int], None]] = None) -> list[dict]:
-    """Table I: per method and calibration size, the std (RMS) of theta [deg] and O_tra [mm] over all
-    verification stations of all trials."""
+              progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
+    """Table I: per method and calibration size, the std (RMS) of theta and O_tra over all verification
+    stations of all trials.
+
+    Args:
+        trials: trials (at least 1); trial t uses seed ``seed + 10000 + t``.
+        seed: first seed.
+        names: registry names of the methods.
+        progress: ``f(done, total)`` after each trial; None for quiet.
+
+    Returns:
+        Rows ``{method, stations, sigma_theta_deg, sigma_t_mm}``.
+    """
     rows = []
     for t in range(trials):
         rows += table_one_trial(seed + 10_000 + t, names)
@@ -112,12 +149,12 @@ def table_one(trials: int, seed: int, names: Sequence[str],
     return out
 
 
-def _entry(summary: Sequence[dict], name: str) -> dict:
+def _entry(summary: Sequence[dict[str, Any]], name: str) -> dict[str, Any]:
     """The JSON entry of one method for one noise model: default weighting, plus the sweep's best point."""
     rows = [s for s in summary if s["method"] == name]
     default = next(s for s in rows if s["ratio"] is None)
 
-    def stats(s: dict) -> dict:
+    def stats(s: dict[str, Any]) -> dict[str, Any]:
         return {
             "tcp_T_cam": {"rot_std_deg": s["x_rot_deg"], "tra_std_mm": s["x_tra_mm"]},
             "base_T_target": None if s["z_rot_deg"] is None else {"rot_std_deg": s["z_rot_deg"],
@@ -128,7 +165,8 @@ def _entry(summary: Sequence[dict], name: str) -> dict:
             "motion_o_tra_std_mm": s["o_tra_motion_rms_mm"],
         }
 
-    entry = {**stats(default), "ratio": default.get("mean_ratio"), "weighting": _weighting_label(name)}
+    entry = {**stats(default), "ratio": default.get("mean_ratio"),
+             "weighting": montecarlo.lookup(name).default_weighting}
     if default.get("max_rounds") is not None:
         entry["rounds_max"] = default["max_rounds"]
     sweep = [s for s in rows if s["ratio"] is not None]
@@ -139,14 +177,16 @@ def _entry(summary: Sequence[dict], name: str) -> dict:
     return entry
 
 
-def _weighting_label(name: str) -> str:
-    return {"SE": "automatic", "se": "automatic", "FN": "lambda1 = lambda2 = 1",
-            "nl": "the paper's policy"}.get(name, "none")
+def checks(report: dict[str, Any]) -> dict[str, bool | None]:
+    """The claims the reproduction must show, evaluated on its own numbers.
 
+    Args:
+        report: the report of :func:`run_paper` (its ``noise_model_1`` and ``noise_model_2`` entries).
 
-def checks(report: dict) -> dict:
-    """The claims the reproduction must show, evaluated on its own numbers (True / False / None)."""
-    out = {}
+    Returns:
+        ``{claim: True / False, or None when the data to judge it are missing}``.
+    """
+    out: dict[str, bool | None] = {}
     for nm, champion in (("noise_model_1", "SE"), ("noise_model_2", "se")):
         entries = report[nm]
         best = entries[champion]["tcp_T_cam"]
@@ -165,12 +205,13 @@ def checks(report: dict) -> dict:
     return out
 
 
-def _summarize(rows: Sequence[dict]) -> list[dict]:
+def _summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """montecarlo.summarize plus, for the default weighting, the mean final ratio and the most rounds."""
     summary = montecarlo.summarize(rows)
     for s in summary:
         if s["ratio"] is None:
-            g = [r for r in rows if (r["noise_model"], r["method"], r["ratio"]) == (s["noise_model"], s["method"], None)]
+            key = (s["noise_model"], s["method"], None)
+            g = [r for r in rows if (r["noise_model"], r["method"], r["ratio"]) == key]
             used = [r["ratio_used"] for r in g if r.get("ratio_used") is not None]
             s["mean_ratio"] = float(np.mean(used)) if used else None
             rounds = [r["rounds"] for r in g if r.get("rounds") is not None]
@@ -178,7 +219,8 @@ def _summarize(rows: Sequence[dict]) -> list[dict]:
     return summary
 
 
-def _write_csv(path: Path, rows: Sequence[dict]) -> None:
+def _write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    """Write rows as CSV, the columns in order of first appearance."""
     keys = list(dict.fromkeys(k for r in rows for k in r))
     with path.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys)
@@ -190,17 +232,17 @@ def run_paper(
     trials: int = 100,
     ratios: int = 21,
     out: Path = Path("paper_out"),
-    json_path: Optional[Path] = None,
+    json_path: Path | None = None,
     seed: int = 0,
-    workers: Optional[int] = None,
+    workers: int | None = None,
     opencv: bool = True,
-    progress: Optional[Callable[[int, int], None]] = montecarlo.progress_bar,
+    progress: Callable[[int, int], None] | None = montecarlo.progress_bar,
     log: Callable[[str], None] = print,
-) -> dict:
+) -> dict[str, Any]:
     """Run the whole reproduction and write figures, tables and JSON.
 
     Args:
-        trials: Monte Carlo runs per noise model (the paper: 100), also used for Table I.
+        trials: Monte Carlo runs per noise model (the paper: 100), also used for Table I; at least 1.
         ratios: number of weighting ratios of the weighted methods' sweep (the paper: 21); 0 skips the
             sweeps (the methods at their default or automatic weighting only).
         out: output folder (created).
@@ -215,7 +257,14 @@ def run_paper(
         The JSON report: ``{"noise_model_1": {method: entry}, "noise_model_2": {...}, "table_1": [...],
         "weighting_rounds": {...}, "checks": {...}, "config": {...}, "seconds": ...}`` with entries
         ``{"tcp_T_cam": {"rot_std_deg", "tra_std_mm"}, "base_T_target": {...} or None, "ratio", ...}``.
+
+    Raises:
+        ValueError: ``trials`` below 1 or ``ratios`` below 0.
     """
+    if trials < 1:
+        raise ValueError(f"trials must be at least 1, got {trials!r}")
+    if ratios < 0:
+        raise ValueError(f"ratios must be at least 0, got {ratios!r}")
     start = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -229,7 +278,7 @@ def run_paper(
     log("Fig. 2: automatic weighting from several start ratios")
     curves = weighting_curves(seed)
 
-    report: dict = {}
+    report: dict[str, Any] = {}
     for nm in (1, 2):
         sub = [s for s in summary if s["noise_model"] == nm]
         report[f"noise_model_{nm}"] = {name: _entry(sub, name) for name in names}
@@ -243,8 +292,10 @@ def run_paper(
     plots.weighting_rounds(curves, out / "fig2_weighting.png")
     for nm, (fig_p, fig_m) in {1: ("fig3", "fig5"), 2: ("fig4", "fig6")}.items():
         sub = [s for s in summary if s["noise_model"] == nm]
-        plots.sweep_panels(sub, [("x_tra_mm", "tcp_T_cam position [mm]"), ("x_rot_deg", "tcp_T_cam orientation [deg]"),
-                                 ("z_tra_mm", "base_T_target position [mm]"), ("z_rot_deg", "base_T_target orientation [deg]")],
+        plots.sweep_panels(sub, [("x_tra_mm", "tcp_T_cam position [mm]"),
+                                 ("x_rot_deg", "tcp_T_cam orientation [deg]"),
+                                 ("z_tra_mm", "base_T_target position [mm]"),
+                                 ("z_rot_deg", "base_T_target orientation [deg]")],
                            f"Fig. {fig_p[-1]} analogue: std of the parameter errors, noise model #{nm}",
                            out / f"{fig_p}_parameters_nm{nm}.png")
         plots.sweep_panels(sub, [("theta_rms_deg", "stations (AX=ZB): std of theta [deg]"),
@@ -261,8 +312,15 @@ def run_paper(
     return report
 
 
-def format_report(report: dict) -> str:
-    """The headline numbers as text: the per-method table of both noise models, Table I and the checks."""
+def format_report(report: dict[str, Any]) -> str:
+    """The headline numbers as text: the per-method table of both noise models, Table I and the checks.
+
+    Args:
+        report: the report of :func:`run_paper`.
+
+    Returns:
+        Lines of text (no final newline).
+    """
     lines = []
     for nm in ("noise_model_1", "noise_model_2"):
         lines.append(f"{nm.replace('_', ' ')}: std of the tcp_T_cam / base_T_target errors (default weighting)")
@@ -270,8 +328,9 @@ def format_report(report: dict) -> str:
         for name, e in report[nm].items():
             z = e["base_T_target"]
             ratio = "-" if e["ratio"] is None else f"{e['ratio'] * 1e3:.3g} mm/rad"
+            z_rot, z_tra = (z["rot_std_deg"], z["tra_std_mm"]) if z else (float("nan"), float("nan"))
             lines.append(f"  {name:<14} {e['tcp_T_cam']['rot_std_deg']:9.4f} {e['tcp_T_cam']['tra_std_mm']:9.4f} "
-                         f"{z['rot_std_deg'] if z else float('nan'):9.4f} {z['tra_std_mm'] if z else float('nan'):9.4f}  {ratio}")
+                         f"{z_rot:9.4f} {z_tra:9.4f}  {ratio}")
     lines.append("Table I: std of theta [deg] / O_tra [mm] on 27 verification stations")
     for n in TABLE1_SIZES:
         cells = [f"{r['method']} {r['sigma_theta_deg']:.4f}/{r['sigma_t_mm']:.3f}" for r in report["table_1"]

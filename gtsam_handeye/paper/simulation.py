@@ -1,16 +1,12 @@
 """Synthetic eye-in-hand calibration data after the paper's simulation (Strobl & Hirzinger 2006, Sec. IV).
 
-Frame legend (``a_T_b`` = pose of frame b in frame a, a (4, 4) float array; metres, radians):
-    base    S_B, robot base
-    tcp     S_T, tool centre point / flange (the "hand")
-    cam     S_C, camera (the "eye"), optical axis = its +z axis
-    target  S_0, calibration object (the "world"); stations lie above it, at +z
-
-Eye-in-hand ground truth, for every station i::
+Frames, the ``a_T_b`` convention and the letters: ``docs/frames.md``. Poses are (4, 4) float arrays in
+metres; the camera's optical axis is its +z axis and the stations lie above the target, at its +z.
+Eye-in-hand ground truth, for every station i (A_i X = Z B_i)::
 
     base_T_tcp[i] @ tcp_T_cam = base_T_target @ target_T_cam[i]
 
-Recipe (paper, Sec. IV): camera stations ``target_T_cam`` at 25 and 45 cm above S_0 on the grid
+Recipe (paper, Sec. IV): camera stations ``target_T_cam`` at 25 and 45 cm above the target on the grid
 x, y in {-30, 0, 30} cm, all looking at the target origin (n = 18); a random hand-eye ``tcp_T_cam`` and
 robot-world ``base_T_target`` with |t| = 30 cm; the true robot readings ``base_T_tcp`` follow from the
 loop above and are then perturbed (noise model #1: pose noise, #2: motion noise, see
@@ -24,8 +20,8 @@ Choices the paper leaves open, fixed here:
       looking straight down).
     * Station order: heights outer loop, then x, then y, each in the order given (ascending for the
       defaults); noise model #2 accumulates along this order.
-    * Pose noise is a rigid error in each of S_B and S_T (:func:`perturb_pose`), symmetric under
-      inversion like the paper's metric.
+    * Pose noise is a rigid error in each of the base and the tcp frame (:func:`perturb_pose`),
+      symmetric under inversion like the paper's metric.
 
 All randomness comes from a ``numpy.random.Generator`` (or an int seed for :func:`simulate`), so every
 result is reproducible.
@@ -33,16 +29,16 @@ result is reproducible.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import product
-from typing import Optional, Sequence, Union
 
 import numpy as np
 
 from ..poses import random_rotation, random_unit_vector, se3, se3_inv, so3_exp, to_matrices
 
 PAPER_SIGMA_ROT_RAD: float = float(np.deg2rad(0.15))
-"""Paper's std of the rotation-noise angle, 0.15 deg, in rad (each of the two factors in S_B and S_T)."""
+"""Paper's std of the rotation-noise angle, 0.15 deg, in rad (each of the two factors, in base and in tcp)."""
 PAPER_SIGMA_TRA_M: float = 0.35e-3
 """Paper's std of the translation-noise length, 0.35 mm, in m."""
 PAPER_HEIGHTS_M: tuple[float, ...] = (0.25, 0.45)
@@ -60,7 +56,7 @@ relative rotation clear of pi, where axis-angle based AX = XB methods become ill
 NOISE_MODELS: tuple[int, ...] = (0, 1, 2)
 """0: noise-free readings; 1: independent pose noise per station; 2: noise on each consecutive motion."""
 
-SeedLike = Union[int, np.random.Generator]
+SeedLike = int | np.random.Generator
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,12 +64,12 @@ class SimulatedCalibration:
     """One synthetic eye-in-hand calibration data set (compare fields with ``np.array_equal``).
 
     Attributes:
-        tcp_T_cam: (4, 4) true hand-eye transform, pose of S_C in S_T [m, rad].
-        base_T_target: (4, 4) true robot-world transform, pose of S_0 in S_B.
-        target_T_cam: (N, 4, 4) camera stations, pose of S_C in S_0 (noise-free).
-        cam_T_target: (N, 4, 4) their inverses, pose of S_0 in S_C (what PnP would return; noise-free).
-        base_T_tcp_true: (N, 4, 4) true robot poses, pose of S_T in S_B.
-        base_T_tcp: (N, 4, 4) robot readings, pose of S_T in S_B, perturbed by ``noise_model``.
+        tcp_T_cam: (4, 4) true hand-eye transform, pose of the camera in the tcp [m].
+        base_T_target: (4, 4) true robot-world transform, pose of the target in the base.
+        target_T_cam: (N, 4, 4) camera stations, pose of the camera in the target (noise-free).
+        cam_T_target: (N, 4, 4) their inverses, pose of the target in the camera (what PnP would return; noise-free).
+        base_T_tcp_true: (N, 4, 4) true robot poses, pose of the tcp in the base.
+        base_T_tcp: (N, 4, 4) robot readings, pose of the tcp in the base, perturbed by ``noise_model``.
         noise_model: ``"none"``, ``"pose"`` (paper's #1) or ``"motion"`` (paper's #2).
         sigma_rot_rad: std [rad] of each rotation-noise angle (0 for ``"none"``).
         sigma_tra_m: std [m] of the translation-noise length (0 for ``"none"``).
@@ -89,7 +85,7 @@ class SimulatedCalibration:
     noise_model: str
     sigma_rot_rad: float
     sigma_tra_m: float
-    seed: Optional[int]
+    seed: int | None
 
     @property
     def n(self) -> int:
@@ -110,12 +106,12 @@ def camera_looking_at_origin(position: np.ndarray, roll_rad: float) -> np.ndarra
     """Pose ``target_T_cam`` (4, 4) of a camera at ``position`` whose optical axis (+z) hits the target origin.
 
     Args:
-        position: (3,) camera centre in S_0 [m], not at the origin.
+        position: (3,) camera centre in the target frame [m], not at the origin.
         roll_rad: rotation [rad] about the optical axis, from a reference x axis: the target x axis
             projected onto the image plane (the target y axis if x is nearly along the optical axis).
 
     Returns:
-        (4, 4) pose of S_C in S_0, right-handed, camera z = -position / |position|.
+        (4, 4) pose of the camera in the target, right-handed, camera z = -position / |position|.
     """
     p = np.asarray(position, dtype=float)
     z = -p / np.linalg.norm(p)
@@ -143,12 +139,12 @@ def paper_camera_stations(
 
     Args:
         rng: source of the random rolls.
-        heights: station heights z above S_0 [m], each > 0 (paper: 0.25, 0.45).
-        offsets: lateral positions x and y in S_0 [m] (paper: -0.30, 0, 0.30).
+        heights: station heights z above the target [m], each > 0 (paper: 0.25, 0.45).
+        offsets: lateral positions x and y in the target frame [m] (paper: -0.30, 0, 0.30).
         roll_range_rad: [low, high) of the uniform roll about the optical axis [rad].
 
     Returns:
-        (len(heights) * len(offsets)**2, 4, 4) ``target_T_cam``, pose of S_C in S_0, ordered by height
+        (len(heights) * len(offsets)**2, 4, 4) ``target_T_cam``, pose of the camera in the target, ordered by height
         (outer loop), then x, then y. The camera at x = y = 0 looks straight down (camera z = -target z).
     """
     positions = np.array([(x, y, h) for h, x, y in product(heights, offsets, offsets)], dtype=float)
@@ -167,12 +163,12 @@ def verification_stations(
     Args:
         rng: source of positions and rolls.
         n: number of stations.
-        height_range_m: [low, high) of the uniform height z above S_0 [m] (> 0).
+        height_range_m: [low, high) of the uniform height z above the target [m] (> 0).
         lateral_m: x and y uniform in [-lateral_m, lateral_m) [m].
         roll_range_rad: [low, high) of the uniform roll about the optical axis [rad].
 
     Returns:
-        (n, 4, 4) ``target_T_cam``, pose of S_C in S_0, each looking at the target origin.
+        (n, 4, 4) ``target_T_cam``, pose of the camera in the target, each looking at the target origin.
     """
     xy = rng.uniform(-lateral_m, lateral_m, size=(n, 2))
     z = rng.uniform(height_range_m[0], height_range_m[1], size=(n, 1))
@@ -200,6 +196,13 @@ def random_perturbation_vector(rng: np.random.Generator, sigma: float) -> np.nda
     A negative length flips the direction, so the norm is half-normal with RMS ``sigma`` (the paper's
     sigma_theta or sigma_t); each component has std ``sigma / sqrt(3)``. Used as a rotation vector
     [rad] and as a translation [m].
+
+    Args:
+        rng: source of randomness (draws the length, then the direction).
+        sigma: RMS of the length [rad or m].
+
+    Returns:
+        (3,) vector.
     """
     return rng.normal(0.0, sigma) * random_unit_vector(rng)
 
@@ -207,11 +210,11 @@ def random_perturbation_vector(rng: np.random.Generator, sigma: float) -> np.nda
 def perturb_pose(T: np.ndarray, rng: np.random.Generator, sigma_rot_rad: float, sigma_tra_m: float) -> np.ndarray:
     """The paper's noise model #1 on one robot reading ``a_T_b`` (e.g. ``base_T_tcp``).
 
-    Reading of Sec. IV and footnote 7 ("rotational errors appear both in S_T and S_B"; "the Euclidean
-    residual distances t~t and b~t also present real Gaussian pdfs"): a rigid error in each of the two
-    frames,
+    Reading of Sec. IV and footnote 7 ("rotational errors appear both in S_T and S_B", the tcp and the
+    base frame; "the Euclidean residual distances t~t and b~t also present real Gaussian pdfs"): a rigid
+    error in each of the two frames,
 
-        noisy = E_a @ T @ E_b,     E_x = (Exp(w_x), d_x)                 x = a (S_B), b (S_T)
+        noisy = E_a @ T @ E_b,     E_x = (Exp(w_x), d_x)                 x = a (base), b (tcp)
 
     with rotation vectors ``w_x`` of angle ~ N(0, sigma_rot_rad) about uniform axes and translations
     ``d_x`` of length ~ N(0, sigma_tra_m) in uniform directions (:func:`random_perturbation_vector`),
@@ -239,7 +242,16 @@ def perturb_pose(T: np.ndarray, rng: np.random.Generator, sigma_rot_rad: float, 
 
 
 def true_robot_poses(tcp_T_cam: np.ndarray, base_T_target: np.ndarray, target_T_cam: np.ndarray) -> np.ndarray:
-    """True ``base_T_tcp`` (N, 4, 4) = ``base_T_target @ target_T_cam[i] @ cam_T_tcp`` (eye-in-hand loop)."""
+    """True robot poses from the eye-in-hand loop: ``base_T_tcp[i] = base_T_target @ target_T_cam[i] @ cam_T_tcp``.
+
+    Args:
+        tcp_T_cam: (4, 4) hand-eye X [m].
+        base_T_target: (4, 4) robot-world Z [m].
+        target_T_cam: (N, 4, 4) camera stations B_i [m].
+
+    Returns:
+        (N, 4, 4) ``base_T_tcp`` (A_i = Z B_i X^-1) [m].
+    """
     return base_T_target @ np.asarray(target_T_cam, dtype=float) @ se3_inv(tcp_T_cam)
 
 
@@ -258,23 +270,23 @@ def simulate_stations(
         0: none, the true poses.
         1: pose noise, :func:`perturb_pose` applied to every true ``base_T_tcp[i]`` independently.
         2: motion noise, :func:`perturb_pose` applied to every true consecutive motion
-           ``tcp_i_T_tcp_{i+1} = base_T_tcp[i]^-1 @ base_T_tcp[i+1]`` (rotation noise in S_T_i and
-           S_T_{i+1}, translation noise in S_T_i) and the readings chained:
+           ``tcp_i_T_tcp_{i+1} = base_T_tcp[i]^-1 @ base_T_tcp[i+1]`` (rotation noise in tcp_i and
+           tcp_{i+1}, translation noise in tcp_i) and the readings chained:
            ``noisy[0] = perturb_pose(base_T_tcp[0])`` (one model-#1 error as the starting pose),
            ``noisy[i+1] = noisy[i] @ perturb_pose(tcp_i_T_tcp_{i+1})``. The pose error grows along
            the station order (a random walk), while each measured motion has model-#1 statistics.
 
     Args:
         rng: source of the noise (draws in station order).
-        tcp_T_cam: (4, 4) true hand-eye, pose of S_C in S_T.
-        base_T_target: (4, 4) true robot-world, pose of S_0 in S_B.
-        target_T_cam: (N, 4, 4) camera stations, pose of S_C in S_0.
+        tcp_T_cam: (4, 4) true hand-eye, pose of the camera in the tcp.
+        base_T_target: (4, 4) true robot-world, pose of the target in the base.
+        target_T_cam: (N, 4, 4) camera stations, pose of the camera in the target.
         noise_model: 0, 1 or 2.
         sigma_rot_rad: std of each rotation-noise angle [rad].
         sigma_tra_m: std of the translation-noise length [m].
 
     Returns:
-        (N, 4, 4) robot readings, pose of S_T in S_B.
+        (N, 4, 4) robot readings, pose of the tcp in the base.
 
     Raises:
         ValueError: for an unknown ``noise_model``.
@@ -298,7 +310,7 @@ def simulate(
     offsets: Sequence[float] = PAPER_OFFSETS_M,
     sigma_rot_rad: float = PAPER_SIGMA_ROT_RAD,
     sigma_tra_m: float = PAPER_SIGMA_TRA_M,
-    target_T_cam: Optional[np.ndarray] = None,
+    target_T_cam: np.ndarray | None = None,
     translation_norm: float = PAPER_TRANSLATION_NORM_M,
     roll_range_rad: tuple[float, float] = DEFAULT_ROLL_RANGE_RAD,
 ) -> SimulatedCalibration:
@@ -311,11 +323,11 @@ def simulate(
     Args:
         seed_or_rng: an int seed (``np.random.default_rng(seed)``) or a Generator (advanced in place).
         noise_model: 0 (none), 1 (pose noise, paper's #1) or 2 (motion noise, paper's #2).
-        heights: station heights above S_0 [m] (ignored if ``target_T_cam`` is given).
-        offsets: station x and y in S_0 [m] (ignored if ``target_T_cam`` is given).
+        heights: station heights above the target [m] (ignored if ``target_T_cam`` is given).
+        offsets: station x and y in the target frame [m] (ignored if ``target_T_cam`` is given).
         sigma_rot_rad: std of each rotation-noise angle [rad] (paper: 0.15 deg).
         sigma_tra_m: std of the translation-noise length [m] (paper: 0.35 mm).
-        target_T_cam: optional (N, 4, 4) camera stations, pose of S_C in S_0, used instead of the grid.
+        target_T_cam: optional (N, 4, 4) camera stations, pose of the camera in the target, used instead of the grid.
         translation_norm: |t| of ``tcp_T_cam`` and ``base_T_target`` [m] (paper: 0.30).
         roll_range_rad: [low, high) of the uniform camera roll [rad] (ignored if ``target_T_cam`` is given).
 
@@ -326,8 +338,12 @@ def simulate(
         ValueError: for an unknown ``noise_model``.
     """
     _check_noise_model(noise_model)
-    seed = None if isinstance(seed_or_rng, np.random.Generator) else int(seed_or_rng)
-    rng = np.random.default_rng(seed) if seed is not None else seed_or_rng
+    seed: int | None
+    if isinstance(seed_or_rng, np.random.Generator):
+        seed, rng = None, seed_or_rng
+    else:
+        seed = int(seed_or_rng)
+        rng = np.random.default_rng(seed)
     tcp_T_cam = random_hand_eye(rng, translation_norm)
     base_T_target = random_hand_eye(rng, translation_norm)
     if target_T_cam is None:
