@@ -27,8 +27,8 @@ import numpy as np
 
 import gtsam_handeye as ghe
 from gtsam_handeye.initialization import park_martin
-from gtsam_handeye.poses import pose_difference, to_pose3
 from gtsam_handeye.paper.simulation import SimulatedCalibration, simulate
+from gtsam_handeye.poses import pose_difference, to_pose3
 
 SEED = 3
 

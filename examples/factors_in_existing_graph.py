@@ -26,8 +26,8 @@ from gtsam.symbol_shorthand import X
 
 import gtsam_handeye as ghe
 from gtsam_handeye.initialization import shah
-from gtsam_handeye.poses import pose_difference, to_pose3
 from gtsam_handeye.paper.simulation import SimulatedCalibration, simulate
+from gtsam_handeye.poses import pose_difference, to_pose3
 
 SEED = 11
 HAND_EYE = gtsam.symbol("h", 0)  # tcp_T_cam, the user's key

@@ -35,8 +35,8 @@ import numpy as np
 from gtsam.symbol_shorthand import C
 
 import gtsam_handeye as ghe
-from gtsam_handeye.poses import pose_difference, se3_inv, to_matrix, to_pose3
 from gtsam_handeye.paper.simulation import simulate
+from gtsam_handeye.poses import pose_difference, se3_inv, to_matrix, to_pose3
 
 SEED = 5
 VO_SIGMA_ROT = np.deg2rad(0.05)  # rad per axis and step

@@ -20,8 +20,6 @@ import re
 import sys
 from collections.abc import Sequence
 
-import numpy as np
-
 from .calibration import calibrate
 from .conventions import DEG, MM
 from .paper.sample_data import load_sample

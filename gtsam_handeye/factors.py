@@ -152,8 +152,8 @@ def robot_world_term(
 
     Used to estimate ``base_T_target`` after an AX=XB calibration, from every station.
     """
-    return RobotWorldTerm(robot_world_key, pose_stack(tcp_T_mounted, "tcp_T_mounted"), pose_stack(base_T_tcp, "base_T_tcp"),
-                          fixed_T_mounted(cam_T_target, setup), metric)
+    return RobotWorldTerm(robot_world_key, pose_stack(tcp_T_mounted, "tcp_T_mounted"),
+                          pose_stack(base_T_tcp, "base_T_tcp"), fixed_T_mounted(cam_T_target, setup), metric)
 
 
 def motion_term(
@@ -189,7 +189,8 @@ def motion_camera_term(
     hand_eye_key: int, camera_i_key: int, camera_j_key: int, tcp_i_T_tcp_j: PoseLike, metric: str = "paper"
 ) -> MotionCameraTerm:
     """One AX=XB motion with both sensor poses as variables, as a term; see :func:`motion_camera_factor`."""
-    return MotionCameraTerm(hand_eye_key, camera_i_key, camera_j_key, pose_stack(tcp_i_T_tcp_j, "tcp_i_T_tcp_j"), metric)
+    tcp_motion = pose_stack(tcp_i_T_tcp_j, "tcp_i_T_tcp_j")
+    return MotionCameraTerm(hand_eye_key, camera_i_key, camera_j_key, tcp_motion, metric)
 
 
 def motion_camera_factor(

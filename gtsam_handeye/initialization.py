@@ -179,10 +179,11 @@ def tsai_lenz(tcp_motions: np.ndarray, mounted_motions: np.ndarray) -> np.ndarra
 
     Args:
         tcp_motions: (M, 4, 4) hand motions ``A_k = tcp_i_T_tcp_j`` [m], M >= 2.
-        mounted_motions: (M, 4, 4) sensor motions ``B_k = mounted_i_T_mounted_j`` (eye-in-hand ``cam_i_T_cam_j``) [m], paired with ``tcp_motions``.
+        mounted_motions: (M, 4, 4) sensor motions ``B_k = mounted_i_T_mounted_j`` (eye-in-hand
+            ``cam_i_T_cam_j``) [m], paired with ``tcp_motions``.
 
     Returns:
-        (4, 4) ``tcp_T_cam`` [m].
+        (4, 4) ``tcp_T_mounted`` [m] (eye-in-hand ``tcp_T_cam``).
 
     Raises:
         ValueError: bad shapes, M < 2, or the motions' rotation axes are all parallel.
@@ -212,10 +213,11 @@ def park_martin(tcp_motions: np.ndarray, mounted_motions: np.ndarray) -> np.ndar
 
     Args:
         tcp_motions: (M, 4, 4) hand motions ``A_k = tcp_i_T_tcp_j`` [m], M >= 2.
-        mounted_motions: (M, 4, 4) sensor motions ``B_k = mounted_i_T_mounted_j`` (eye-in-hand ``cam_i_T_cam_j``) [m], paired with ``tcp_motions``.
+        mounted_motions: (M, 4, 4) sensor motions ``B_k = mounted_i_T_mounted_j`` (eye-in-hand
+            ``cam_i_T_cam_j``) [m], paired with ``tcp_motions``.
 
     Returns:
-        (4, 4) ``tcp_T_cam`` [m].
+        (4, 4) ``tcp_T_mounted`` [m] (eye-in-hand ``tcp_T_cam``).
 
     Raises:
         ValueError: bad shapes, M < 2, or the motions' rotation axes are all parallel.
@@ -243,10 +245,11 @@ def daniilidis(tcp_motions: np.ndarray, mounted_motions: np.ndarray) -> np.ndarr
 
     Args:
         tcp_motions: (M, 4, 4) hand motions ``A_k = tcp_i_T_tcp_j`` [m], M >= 2.
-        mounted_motions: (M, 4, 4) sensor motions ``B_k = mounted_i_T_mounted_j`` (eye-in-hand ``cam_i_T_cam_j``) [m], paired with ``tcp_motions``.
+        mounted_motions: (M, 4, 4) sensor motions ``B_k = mounted_i_T_mounted_j`` (eye-in-hand
+            ``cam_i_T_cam_j``) [m], paired with ``tcp_motions``.
 
     Returns:
-        (4, 4) ``tcp_T_cam`` [m].
+        (4, 4) ``tcp_T_mounted`` [m] (eye-in-hand ``tcp_T_cam``).
 
     Raises:
         ValueError: bad shapes, M < 2, or the motions' rotation axes are all parallel.

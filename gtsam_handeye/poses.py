@@ -9,13 +9,13 @@ Everything here is pure numpy (no gtsam state), so it can be used in worker proc
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from typing import Any, Union
+from typing import Any
 
 import gtsam
 import numpy as np
 
-PoseLike = Union[gtsam.Pose3, np.ndarray]
-PoseSequence = Union[Sequence[gtsam.Pose3], np.ndarray]
+PoseLike = gtsam.Pose3 | np.ndarray
+PoseSequence = Sequence[gtsam.Pose3] | np.ndarray
 
 
 def skew(w: np.ndarray) -> np.ndarray:

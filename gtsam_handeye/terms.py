@@ -321,7 +321,7 @@ def _error_function(term: HandEyeTerm) -> Any:
     rows = residuals.RESIDUAL_DIM * term.size
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
-        poses = [values.atPose3(k).matrix() for k in this.keys()]
+        poses = [values.atPose3(k).matrix() for k in this.keys()]  # noqa: SIM118 - a gtsam method
         r, J = term.residual(poses, H is not None)
         r = r.reshape(rows)
         if not np.all(np.isfinite(r)):

@@ -129,7 +129,8 @@ class AutoWeighting:
         sigmas: sigma_rot^2 = E[theta^2] spreads over the 3 axes of the rotation vector, hence
         sigma_rot/sqrt(3) per row (likewise for translation), and a degrees-of-freedom correction
         ``sqrt(m / (m - p))`` for the sigmas estimated from the same residuals (m = 6 per station or
-        motion, p = tangent dimensions of the variables shared by all hand-eye factors). Other factors are shared as they are.
+        motion, p = tangent dimensions of the variables shared by all hand-eye factors). Other factors are
+        shared as they are.
         """
         self._check_indices(graph)
         cov_graph = gtsam.NonlinearFactorGraph()

@@ -149,7 +149,7 @@ def test_terms_are_typed_and_compare_by_identity(data) -> None:
     term = ghe.station_term(X(1), W(2), data.base_T_tcp, data.cam_T_target)
     assert isinstance(term, ghe.StationTerm) and term.keys == (X(1), W(2)) and term.size == 18
     twin = ghe.station_term(X(1), W(2), data.base_T_tcp, data.cam_T_target)
-    assert term == term and term != twin and len({term, twin}) == 2  # neither == nor hash() raises
+    assert term == term and term != twin  # noqa: PLR0124 - and len({term, twin}) == 2  # neither == nor hash() raises
     parts = term.split()
     assert [p.size for p in parts] == [1] * 18 and all(isinstance(p, ghe.StationTerm) for p in parts)
     np.testing.assert_array_equal(parts[4].base_T_tcp[0], data.base_T_tcp[4])

@@ -17,7 +17,7 @@ def test_sweep_is_log_spaced_around_the_papers_ratio() -> None:
 
 def test_runner_rows_workers_and_determinism() -> None:
     ratios = montecarlo.ratio_sweep(3)
-    kwargs = dict(trials=2, noise_models=(1,), ratios=ratios, progress=None)
+    kwargs = {"trials": 2, "noise_models": (1,), "ratios": ratios, "progress": None}
     rows = montecarlo.run_monte_carlo(workers=2, **kwargs)
     weighted = [name for name, method in methods.METHODS.items() if method.weighted]
     per_trial = len(methods.METHODS) + len(weighted) * len(ratios)

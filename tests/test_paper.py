@@ -14,7 +14,8 @@ from gtsam_handeye.paper import reproduction as paper
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    code = cli.main(["paper", "--trials", "3", "--ratios", "3", "--out", str(out), "--seed", "5", "--workers", "2", "-q"])
+    code = cli.main(["paper", "--trials", "3", "--ratios", "3", "--out", str(out), "--seed", "5", "--workers", "2",
+                     "-q"])
     assert code == 0
     return out, json.loads((out / "paper.json").read_text())
 
@@ -40,7 +41,8 @@ def test_json_schema(small_run) -> None:
             assert "ratio" in e
             if name in methods.METHODS and methods.METHODS[name].weighted:
                 assert len(e["sweep"]) == 3 and e["best_sweep"]["ratio"] in [s["ratio"] for s in e["sweep"]]
-    assert {(r["method"], r["stations"]) for r in report["table_1"]} >= {(m, n) for m in methods.METHODS for n in (10, 37)}
+    expected = {(m, n) for m in methods.METHODS for n in (10, 37)}
+    assert {(r["method"], r["stations"]) for r in report["table_1"]} >= expected
     assert report["config"]["trials"] == 3 and len(report["config"]["ratios"]) == 3
     assert all(isinstance(v, bool) for v in report["checks"].values())
 

@@ -55,7 +55,8 @@ def test_motion_jacobian(metric: str, seed: int) -> None:
     X, B = _pose(rng), _pose(rng)
     A = _noisy(residuals.predict_tcp_motion(X.matrix(), B.matrix()), rng, 1e-2).matrix()
     _, H = residuals.motion_residual(X.matrix(), A, B.matrix(), True, metric)
-    numeric = numericalDerivative11(lambda x: residuals.motion_residual(x.matrix(), A, B.matrix(), False, metric)[0], X, 1e-6)
+    numeric = numericalDerivative11(
+        lambda x: residuals.motion_residual(x.matrix(), A, B.matrix(), False, metric)[0], X, 1e-6)
     np.testing.assert_allclose(H[0], numeric, atol=ATOL)
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..calibration import calibrate
+from ..conventions import MM
 from ..poses import se3_inv, so3_log
 
 #: A translation longer than this [m] is unusual for a robot reading or a camera-to-target distance:
@@ -101,11 +102,11 @@ def convention_warnings(
         ("both inverted", "both inverted (`robot_inverse=True`, `camera_inverse=True`)",
          se3_inv(base_T_tcp), se3_inv(cam_T_target)),
     )
-    fits: dict = {"as given": None if given is None else [float(np.rad2deg(given[0])), float(given[1] * 1e3)]}
+    fits: dict = {"as given": None if given is None else [float(np.rad2deg(given[0])), float(given[1] * MM)]}
     better = []
     for key, label, B, C in variants:
         e = fit(B, C)
-        fits[key] = None if e is None else [float(np.rad2deg(e[0])), float(e[1] * 1e3)]
+        fits[key] = None if e is None else [float(np.rad2deg(e[0])), float(e[1] * MM)]
         if e is not None and given is not None and np.all(e * CONVENTION_FACTOR < given):
             better.append((label, e))
     if not better or given is None:
@@ -115,6 +116,6 @@ def convention_warnings(
     note = (" (these fit equally: the data cannot tell them apart, check how each file was written)"
             if len(better) > 1 else "")
     return [
-        f"the data fit much better with the {options}: RMS {np.rad2deg(e[0]):.3f} deg / {e[1] * 1e3:.3f} mm instead of "
-        f"{np.rad2deg(given[0]):.3f} deg / {given[1] * 1e3:.3f} mm as given{note}"
+        f"the data fit much better with the {options}: RMS {np.rad2deg(e[0]):.3f} deg / {e[1] * MM:.3f} mm instead of "
+        f"{np.rad2deg(given[0]):.3f} deg / {given[1] * MM:.3f} mm as given{note}"
     ], fits

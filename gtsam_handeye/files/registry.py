@@ -31,6 +31,7 @@ from typing import Literal
 
 import numpy as np
 
+from ..conventions import MM
 from ..validation import as_pose_stack
 from .atomic import atomic_write_bytes
 from .errors import InputError, OutputError
@@ -42,7 +43,6 @@ __all__ = ["EXTENSIONS", "FORMATS", "PoseFormat", "read_poses", "write_poses"]
 Reader = Callable[[Path, float], PoseTable]
 Writer = Callable[[np.ndarray, "np.ndarray | None"], bytes]
 
-_MM_PER_M = 1000.0
 
 
 @dataclass(frozen=True)
@@ -127,7 +127,7 @@ def read_poses(path: PathLike, units: str = "m") -> PoseTable:
     """
     if units not in ("m", "mm"):
         raise InputError(path, None, f"units must be 'm' or 'mm', got {units!r}: pass `units='m'` or `units='mm'`")
-    divisor = _MM_PER_M if units == "mm" else 1.0  # file translation / divisor = metres
+    divisor = MM if units == "mm" else 1.0  # file translation / divisor = metres
     p = Path(path)
     if not p.exists() and any(c in str(path) for c in "*?["):
         return visp.read_visp_pattern(str(path), divisor)

@@ -28,12 +28,13 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
+from mpl_toolkits.mplot3d import Axes3D
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
 from ..conventions import DEG, MM, OUTLIER_SIGMAS
-from ..results import CalibrationResult
 from ..factors import fixed_T_mounted
 from ..poses import matrix_to_quat_xyzw, se3_inv, to_matrix
+from ..results import CalibrationResult
 from ..validation import as_pose_stack, check_station_pair
 
 #: Residuals beyond this many estimated sigmas are outliers (when no mask is given) and get a line.
@@ -135,7 +136,7 @@ def _residual_panel(
     ax.axhline(limit, color=_OUTLIER_COLOUR, ls=":", lw=1.5, label=f"{OUTLIER_SIGMAS:g} sigma = {limit:.3g}")
     top = max(float(np.max(values, initial=0.0)), limit) * 1.18
     for k in np.flatnonzero(outliers):
-        ax.annotate(labels[k], (x[k], values[k]), xytext=(0, 2), textcoords="offset points", ha="center",
+        ax.annotate(labels[int(k)], (x[k], values[k]), xytext=(0, 2), textcoords="offset points", ha="center",
                     va="bottom", color=_OUTLIER_COLOUR, fontsize=9, fontweight="bold")
     ax.set_ylim(0.0, top)
     ax.set_xlim(-0.6, len(values) - 0.4)
@@ -179,7 +180,7 @@ def _weighting_panel(ax: Axes, result: CalibrationResult) -> None:
     state = "converged" if result.converged else "NOT converged"
     ax.set_title(f"(b) automatic weighting: {len(rounds)} solves, {state}", fontsize=11, loc="left")
     handles = ax.get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
-    ax.legend(handles, [h.get_label() for h in handles], fontsize=8, loc="center", ncol=3, framealpha=0.9)
+    ax.legend(handles, [str(h.get_label()) for h in handles], fontsize=8, loc="center", ncol=3, framealpha=0.9)
 
 
 def _band(values: np.ndarray, low: float, high: float) -> tuple[float, float]:
@@ -190,7 +191,7 @@ def _band(values: np.ndarray, low: float, high: float) -> tuple[float, float]:
     return vmin - low * scale, vmin + (1.0 - low) * scale
 
 
-def _frames_panel(ax: Axes, result: CalibrationResult, base_T_tcp: np.ndarray, cam_T_target: np.ndarray) -> None:
+def _frames_panel(ax: Axes3D, result: CalibrationResult, base_T_tcp: np.ndarray, cam_T_target: np.ndarray) -> None:
     """3D view: base at the origin, tcp and the mounted frame per station, the fixed frame large.
 
     The dotted line of each station runs from its mounted frame to the fixed frame as that station's
@@ -233,20 +234,20 @@ def _frames_panel(ax: Axes, result: CalibrationResult, base_T_tcp: np.ndarray, c
     ax.legend(handles=legend, fontsize=8, loc="upper left", bbox_to_anchor=(-0.08, 1.0), ncol=1, framealpha=0.9)
 
 
-def _draw_triads(ax: Axes, poses: np.ndarray, length: float, lw: float) -> None:
+def _draw_triads(ax: Axes3D, poses: np.ndarray, length: float, lw: float) -> None:
     """Axes triads (x, y, z = red, green, blue) of ``length`` at each pose (n, 4, 4)."""
     origins = poses[:, :3, 3]
     for k, colour in enumerate(_AXIS_COLOURS):
         _draw_segments(ax, origins, origins + length * poses[:, :3, k], color=colour, lw=lw, ls="-")
 
 
-def _draw_segments(ax: Axes, starts: np.ndarray, ends: np.ndarray, color: str, lw: float, ls: str) -> None:
+def _draw_segments(ax: Axes3D, starts: np.ndarray, ends: np.ndarray, color: str, lw: float, ls: str) -> None:
     """Straight 3D segments from ``starts`` (n, 3) to ``ends`` (n, 3)."""
     ax.add_collection3d(Line3DCollection(np.stack([starts, ends], axis=1), colors=color, linewidths=lw,
                                          linestyles=ls))
 
 
-def _set_equal_aspect(ax: Axes, points: np.ndarray, pad: float) -> None:
+def _set_equal_aspect(ax: Axes3D, points: np.ndarray, pad: float) -> None:
     """Cube limits around ``points`` (n, 3) plus ``pad`` and a cubic box: metres look alike on every axis."""
     centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
     half = 0.5 * float(np.ptp(points, axis=0).max()) + pad
@@ -267,7 +268,7 @@ def _text_panel(ax: Axes, result: CalibrationResult, n_stations: int, n_outliers
 
 def _result_text(result: CalibrationResult, n_stations: int, n_outliers: int) -> str:
     """The lines of the result box."""
-    names = ("tcp_T_cam", "base_T_target") if result.setup == "eye_in_hand" else ("tcp_T_target", "base_T_cam")
+    names = result.frame_names
     unit = "station" if result.formulation == "AX=ZB" else "motion"
     lines = [
         f"{result.formulation}, {result.setup}, started from {result.initializer}",
@@ -302,6 +303,6 @@ def _pose_lines(name: str, pose: gtsam.Pose3, std: np.ndarray) -> list[str]:
     ]
 
 
-def _row(values: Sequence[float], fmt: str, width: int = 8) -> str:
+def _row(values: Sequence[float] | Sequence[str] | np.ndarray, fmt: str, width: int = 8) -> str:
     """Numbers formatted with ``fmt``, right-aligned in ``width`` columns, one space apart."""
     return " ".join(f"{v:{width}{fmt}}" for v in values)

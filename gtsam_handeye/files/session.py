@@ -194,7 +194,7 @@ def format_calibration(payload: dict[str, Any], result: CalibrationResult, st: S
            "index": "by order"}.get(pairing.get("mode"), pairing.get("mode"))
     head = (f"{inputs['stations']} stations: {inputs['robot']['path']} ({inputs['robot']['format']}) and "
             f"{inputs['camera']['path']} ({inputs['camera']['format']}), paired {how}"
-            + (f" (max |dt| {pairing['max_dt_s'] * 1e3:.1f} ms)" if pairing.get("max_dt_s") is not None else "")
+            + (f" (max |dt| {pairing['max_dt_s'] * MM:.1f} ms)" if pairing.get("max_dt_s") is not None else "")
             + (f", {len(pairing['unpaired_camera'])} camera poses unpaired" if pairing.get("unpaired_camera") else ""))
     body = format_result(result, station_labels(result, st)).splitlines()
     return "\n".join([head] + [line for line in body if not line.startswith("warning: ")])
@@ -215,11 +215,12 @@ def verify_files(result_path: str, robot_path: str, camera_path: str, units: str
                                    fixed_T_mounted(st.cam_T_target, saved.setup))
     e = metric_errors(predicted, st.base_T_tcp)
     theta, o_tra = e[:, 0] * DEG, e[:, 1] * MM
-    stats = lambda v: {"rms": float(np.sqrt(np.mean(v**2))), "mean": float(np.mean(v)), "max": float(np.max(v))}  # noqa: E731
+    stats = lambda v: {"rms": float(np.sqrt(np.mean(v**2))), "mean": float(np.mean(v)), "max": float(np.max(v))}
     per = [{"station": k, "robot_row": st.robot_rows[k], "camera_row": st.camera_rows[k],
             "theta_deg": float(theta[k]), "o_tra_mm": float(o_tra[k])} for k in range(len(e))]
     score = e[:, 0] / saved.sigma_rot + e[:, 1] / saved.sigma_tra
-    out = {"result": str(result_path), "robot": st.robot.path, "camera": st.camera.path, "stations": len(e),
+    out: dict[str, Any] = {
+           "result": str(result_path), "robot": st.robot.path, "camera": st.camera.path, "stations": len(e),
            "theta_deg": stats(theta), "o_tra_mm": stats(o_tra),
            "worst": [per[k] for k in np.argsort(-score)[:worst]], "per_station": per,
            "calibration_sigmas": {"sigma_rot_deg": saved.sigma_rot * DEG, "sigma_tra_mm": saved.sigma_tra * MM}}
@@ -245,7 +246,7 @@ def load_result(path: str) -> CalibrationResult:
             data = yaml.safe_load(text)
         else:
             data = json.loads(text)
-    except Exception as exc:  # noqa: BLE001 - any unreadable file is the same user error
+    except Exception as exc:
         raise ToolError(f"{p}: not a calibration result ({type(exc).__name__}: {exc})") from None
     try:
         return CalibrationResult.from_dict(data)
@@ -253,11 +254,12 @@ def load_result(path: str) -> CalibrationResult:
         raise ToolError(f"{p}: {exc}") from None
 
 
-def format_verification(v: dict) -> str:
+def format_verification(v: dict[str, Any]) -> str:
     """The human-readable summary printed by ``verify``."""
+    theta, o_tra = v["theta_deg"], v["o_tra_mm"]
     lines = [f"{v['stations']} verification stations ({v['robot']}, {v['camera']}) predicted from {v['result']}:",
-             f"  theta [deg]  rms {v['theta_deg']['rms']:.4f}  mean {v['theta_deg']['mean']:.4f}  max {v['theta_deg']['max']:.4f}",
-             f"  O_tra [mm]   rms {v['o_tra_mm']['rms']:.4f}  mean {v['o_tra_mm']['mean']:.4f}  max {v['o_tra_mm']['max']:.4f}",
+             f"  theta [deg]  rms {theta['rms']:.4f}  mean {theta['mean']:.4f}  max {theta['max']:.4f}",
+             f"  O_tra [mm]   rms {o_tra['rms']:.4f}  mean {o_tra['mean']:.4f}  max {o_tra['max']:.4f}",
              f"  vs the calibration's robot noise ({v['calibration_sigmas']['sigma_rot_deg']:.4f} deg, "
              f"{v['calibration_sigmas']['sigma_tra_mm']:.4f} mm): {v['ratio_to_calibration']['theta']:.2f}x, "
              f"{v['ratio_to_calibration']['o_tra']:.2f}x",

@@ -30,6 +30,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from .. import residuals
+from ..conventions import MM
 from ..factors import fixed_T_mounted, tcp_motion
 from ..poses import pose_difference, se3_inv
 from . import simulation
@@ -76,9 +77,9 @@ def _row(
         "method": name,
         "ratio": ratio,
         "x_rot_deg": float(np.rad2deg(x_rot)),
-        "x_tra_mm": float(x_tra * 1e3),
+        "x_tra_mm": float(x_tra * MM),
         "z_rot_deg": None if z[0] is None else float(np.rad2deg(z[0])),
-        "z_tra_mm": None if z[1] is None else float(z[1] * 1e3),
+        "z_tra_mm": None if z[1] is None else float(z[1] * MM),
         "theta_rms_deg": None,
         "o_tra_rms_mm": None,
         "rounds": est.rounds,
@@ -99,7 +100,7 @@ def _row(
 def _rms_deg_mm(errors: np.ndarray) -> tuple[float, float]:
     """RMS of (n, 2) metric errors [rad, m] as (deg, mm)."""
     rms = np.sqrt(np.mean(errors**2, axis=0))
-    return float(np.rad2deg(rms[0])), float(rms[1] * 1e3)
+    return float(np.rad2deg(rms[0])), float(rms[1] * MM)
 
 
 def run_trial(args: tuple[int, int, Sequence[str], Sequence[float]]) -> list[dict[str, Any]]:

@@ -13,6 +13,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+from ..conventions import MM
+
 #: Matplotlib marker / colour per method, stable across figures.
 _STYLE = {
     "SE": ("C0", "o"), "FN": ("C1", "s"), "LI": ("C2", "^"),
@@ -48,8 +50,8 @@ def weighting_rounds(curves: dict[str, dict[str, list[float]]], path: Path) -> N
     fig, axes = plt.subplots(1, len(curves), figsize=(5.5 * len(curves), 4), squeeze=False)
     for ax, (title, per_start) in zip(axes[0], curves.items()):
         for start, ratios in per_start.items():
-            ax.semilogy(range(len(ratios)), [r * 1e3 for r in ratios], "o-", ms=4,
-                        label=f"start {float(start) * 1e3:.3g}")
+            ax.semilogy(range(len(ratios)), [r * MM for r in ratios], "o-", ms=4,
+                        label=f"start {float(start) * MM:.3g}")
         ax.set_xlabel("re-weighting round")
         ax.set_ylabel("ratio sigma_tra / sigma_rot [mm/rad]")
         ax.set_title(title)
@@ -91,9 +93,9 @@ def sweep_panels(
             default = [s[key] for s in rows if s["ratio"] is None]
             if sweep:
                 x, y = zip(*sweep)
-                ax.loglog([v * 1e3 for v in x], y, "-", color=colour, marker=marker, ms=3, label=name)
+                ax.loglog([v * MM for v in x], y, "-", color=colour, marker=marker, ms=3, label=name)
                 k = min(range(len(y)), key=y.__getitem__)
-                ax.plot(x[k] * 1e3, y[k], "*", color=colour, ms=13, mec="k")
+                ax.plot(x[k] * MM, y[k], "*", color=colour, ms=13, mec="k")
                 if default:
                     ax.axhline(default[0], color=colour, ls="--", lw=1)
             elif default:

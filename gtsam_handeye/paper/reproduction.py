@@ -30,6 +30,7 @@ import numpy as np
 
 from .. import residuals
 from ..calibration import calibrate
+from ..conventions import MM
 from ..poses import se3_inv
 from . import montecarlo, plots, simulation
 from .methods import METHODS
@@ -115,7 +116,7 @@ def table_one_trial(seed: int, names: Sequence[str]) -> list[dict[str, Any]]:
             P = residuals.predict_base_T_tcp(est.tcp_T_cam, est.base_T_target, target_T_cam_verify)
             e = residuals.metric_errors(P, base_T_tcp_verify)
             rows.append({"seed": seed, "method": name, "stations": n,
-                         "theta_deg": np.rad2deg(e[:, 0]).tolist(), "o_tra_mm": (e[:, 1] * 1e3).tolist()})
+                         "theta_deg": np.rad2deg(e[:, 0]).tolist(), "o_tra_mm": (e[:, 1] * MM).tolist()})
     return rows
 
 
@@ -287,7 +288,7 @@ def run_paper(
     report["checks"] = checks(report)
     report["config"] = {"trials": trials, "ratios": [float(r) for r in sweep], "seed": seed,
                         "methods": names, "noise": {"sigma_rot_deg": float(np.rad2deg(simulation.PAPER_SIGMA_ROT_RAD)),
-                                                    "sigma_tra_mm": simulation.PAPER_SIGMA_TRA_M * 1e3}}
+                                                    "sigma_tra_mm": simulation.PAPER_SIGMA_TRA_M * MM}}
 
     plots.weighting_rounds(curves, out / "fig2_weighting.png")
     for nm, (fig_p, fig_m) in {1: ("fig3", "fig5"), 2: ("fig4", "fig6")}.items():
@@ -327,7 +328,7 @@ def format_report(report: dict[str, Any]) -> str:
         lines.append(f"  {'method':<14} {'X rot deg':>9} {'X tra mm':>9} {'Z rot deg':>9} {'Z tra mm':>9}  ratio")
         for name, e in report[nm].items():
             z = e["base_T_target"]
-            ratio = "-" if e["ratio"] is None else f"{e['ratio'] * 1e3:.3g} mm/rad"
+            ratio = "-" if e["ratio"] is None else f"{e['ratio'] * MM:.3g} mm/rad"
             z_rot, z_tra = (z["rot_std_deg"], z["tra_std_mm"]) if z else (float("nan"), float("nan"))
             lines.append(f"  {name:<14} {e['tcp_T_cam']['rot_std_deg']:9.4f} {e['tcp_T_cam']['tra_std_mm']:9.4f} "
                          f"{z_rot:9.4f} {z_tra:9.4f}  {ratio}")
