@@ -67,7 +67,7 @@ def main() -> dict[str, float]:
           f"{np.rad2deg(data.sigma_rot_rad):.2f} deg, {data.sigma_tra_m * 1e3:.2f} mm per motion)")
 
     # 1. calibrate() with AX=XB on consecutive motions (the default pairing).
-    axxb = ghe.calibrate(data.base_T_tcp, data.cam_T_target, formulation="AX=XB")
+    axxb = ghe.calibrate(data.base_T_tcp, data.cam_T_target, formulation="AX=XB", noise="paper")
     print(f"\n[1] calibrate(formulation='AX=XB'): {len(axxb.motion_pairs)} consecutive motions, "
           f"start '{axxb.initializer}', {len(axxb.weighting_history)} weighting rounds")
     for rnd in axxb.weighting_history:
@@ -84,7 +84,7 @@ def main() -> dict[str, float]:
           f"error {np.rad2deg(rw_rot):.4f} deg, {rw_tra * 1e3:.4f} mm")
 
     # 2. The same with every pair (i < j) of stations: N(N-1)/2 motions.
-    all_pairs = ghe.calibrate(data.base_T_tcp, data.cam_T_target, formulation="AX=XB", pairs="all")
+    all_pairs = ghe.calibrate(data.base_T_tcp, data.cam_T_target, formulation="AX=XB", pairs="all", noise="paper")
     print(f"\n[2] calibrate(formulation='AX=XB', pairs='all'): {len(all_pairs.motion_pairs)} motions")
 
     # 3. By hand: motion factors + AutoWeighting + LM.
@@ -96,7 +96,7 @@ def main() -> dict[str, float]:
     print(f"    difference to [1]: {np.rad2deg(diff_rot):.2e} deg, {diff_tra * 1e3:.2e} mm")
 
     # For contrast: AX=ZB treats the drifting absolute poses as independent measurements.
-    axzb = ghe.calibrate(data.base_T_tcp, data.cam_T_target, formulation="AX=ZB")
+    axzb = ghe.calibrate(data.base_T_tcp, data.cam_T_target, formulation="AX=ZB", noise="paper")
 
     results = {
         "AX=XB consecutive": error_vs_truth(axxb.hand_eye, data),

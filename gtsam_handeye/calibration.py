@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 import gtsam
 import numpy as np
 
-from . import initialization
+from . import initialization, variance
 from .factors import (
     check_setup,
     fixed_T_mounted,
@@ -31,9 +31,11 @@ from .poses import PoseLike, PoseSequence, to_matrix, to_pose3
 from .results import CalibrationResult, WeightingRound
 from .terms import HandEyeTerm, MotionTerm
 from .validation import as_pose_stack, check_rotations_determine, check_station_pair
+from .variance import VarianceComponents
 from .weighting import AutoWeighting
 
 FORMULATIONS = ("AX=ZB", "AX=XB")
+NOISE_MODELS = ("auto", "paper", *variance.MODELS)
 # The standalone graph's own keys (a user's graph never sees them).
 HAND_EYE_KEY = gtsam.symbol("x", 0)
 ROBOT_WORLD_KEY = gtsam.symbol("z", 0)
@@ -51,8 +53,9 @@ def calibrate(
     max_rounds: int = 20,
     start_sigmas: tuple[float, float] | None = None,
     progress: Callable[[WeightingRound], None] | None = None,
+    noise: str = "auto",
 ) -> CalibrationResult:
-    """Hand-eye (and robot-world) calibration with the paper's metric and automatic weighting.
+    """Hand-eye (and robot-world) calibration with automatic weighting.
 
     Args:
         base_T_tcp: N robot readings, sequence of ``gtsam.Pose3`` or array (N, 4, 4) [m].
@@ -72,6 +75,12 @@ def calibrate(
         start_sigmas: automatic weighting only: ``(sigma_rot, sigma_tra)`` of the first solve (the paper's
             "arbitrary prior weighting", Fig. 2); default: re-estimated from the residuals at the start.
         progress: called with every :class:`WeightingRound` as it completes.
+        noise: the noise model. "paper": the paper's metric (rotation angle, mean translation in both
+            frames) with its two automatically weighted sigmas, exactly as published. "isotropic" or
+            "anisotropic" (:data:`gtsam_handeye.variance.MODELS`): a Gaussian model whose variance
+            components (the robot's errors in the tcp and base frames; "anisotropic" per axis and with the
+            camera's errors) are re-estimated between solves. "auto" (default): both Gaussian models, the
+            one with the lower Bayesian information criterion ``-2 log L + k log(6 n)`` is kept.
 
     Returns:
         A :class:`CalibrationResult`.
@@ -83,6 +92,8 @@ def calibrate(
     if formulation not in FORMULATIONS:
         raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
     check_setup(setup)
+    if noise not in NOISE_MODELS:
+        raise ValueError(f"noise must be one of {NOISE_MODELS}, got {noise!r}")
     for name, pair in (("sigmas", sigmas), ("start_sigmas", start_sigmas)):
         if pair is not None and (len(pair) != 2 or not all(np.isfinite(s) and s > 0 for s in pair)):
             raise ValueError(f"{name} must be None or (sigma_rot_rad, sigma_tra_m), both > 0, got {pair!r}")
@@ -92,16 +103,17 @@ def calibrate(
     warnings = check_rotations_determine(base_T_tcp)
     mounted = fixed_T_mounted(cam_T_target, setup)  # the loop: base_T_tcp[i] @ X = Z @ mounted[i]
 
+    metric = "paper" if noise == "paper" else "gaussian"
     terms: list[HandEyeTerm]
     if formulation == "AX=ZB":
-        terms = _split(station_term(HAND_EYE_KEY, ROBOT_WORLD_KEY, base_T_tcp, cam_T_target, setup), robust)
+        term: HandEyeTerm = station_term(HAND_EYE_KEY, ROBOT_WORLD_KEY, base_T_tcp, cam_T_target, setup, metric)
         ij: list[tuple[int, int]] = []
     else:
         ij = motion_pairs(len(base_T_tcp), pairs)
         i, j = np.array(ij).T
         term = motion_term(HAND_EYE_KEY, tcp_motion(base_T_tcp[i], base_T_tcp[j]),
-                           mounted_motion(cam_T_target[i], cam_T_target[j], setup))
-        terms = _split(term, robust)
+                           mounted_motion(cam_T_target[i], cam_T_target[j], setup), metric)
+    terms = _split(term, robust)
 
     if initial is not None:
         tcp_T_mounted0 = to_matrix(initial[0])
@@ -110,17 +122,38 @@ def calibrate(
         name, costs = "given", dict[str, float]()
     else:
         name, tcp_T_mounted0, base_T_fixed0, costs = _best_closed_form(formulation, base_T_tcp, mounted, terms, sigmas)
-
-    weighting = AutoWeighting(terms, sigmas=sigmas or start_sigmas or (1e-3, 1e-3), fixed=sigmas is not None,
-                              robust=robust)
-    graph = gtsam.NonlinearFactorGraph()
-    weighting.add_to(graph)
     values = gtsam.Values()
     values.insert(HAND_EYE_KEY, to_pose3(tcp_T_mounted0))
     if formulation == "AX=ZB":
         values.insert(ROBOT_WORLD_KEY, to_pose3(base_T_fixed0))
-    values = weighting.optimize(graph, values, max_rounds=max_rounds, sigmas_from_initial=start_sigmas is None,
-                                progress=progress)
+
+    selection: dict[str, float] = {}
+    if noise == "paper":
+        weighting = AutoWeighting(terms, sigmas=sigmas or start_sigmas or (1e-3, 1e-3), fixed=sigmas is not None,
+                                  robust=robust)
+        graph = gtsam.NonlinearFactorGraph()
+        weighting.add_to(graph)
+        values = weighting.optimize(graph, values, max_rounds=max_rounds, sigmas_from_initial=start_sigmas is None,
+                                    progress=progress)
+        sigma_rot, sigma_tra = weighting.sigmas
+        model, components = "paper", {}
+    else:
+        camera_frame = "mounted" if setup == "eye_in_hand" else "fixed"
+        model = "isotropic" if noise == "auto" else noise
+        weighting, graph, values, bic = _gaussian_fit(terms, model, camera_frame, values, sigmas, robust,
+                                                      max_rounds, progress)
+        if noise == "auto" and sigmas is None:
+            # The richer model is fitted only when its BIC, screened at this solution (its variance
+            # components estimated with the poses held), is lower: the re-solve can only lower it further.
+            selection = {"isotropic": bic, "anisotropic": _screened_bic(terms, "anisotropic", camera_frame,
+                                                                        robust, values)}
+            if selection["anisotropic"] < bic:
+                rich = _gaussian_fit(terms, "anisotropic", camera_frame, values, None, robust, max_rounds, progress)
+                selection["anisotropic"] = rich[3]
+                if rich[3] < bic:
+                    model, (weighting, graph, values, _) = "anisotropic", rich
+        sigma_rot, sigma_tra = weighting.implied_sigmas(values)
+        components = weighting.sigmas_by_component
     marginals = weighting.marginals(graph, values)
     hand_eye = values.atPose3(HAND_EYE_KEY)
 
@@ -134,8 +167,8 @@ def calibrate(
     return CalibrationResult(
         hand_eye=hand_eye,
         robot_world=robot_world,
-        sigma_rot=weighting.sigmas[0],
-        sigma_tra=weighting.sigmas[1],
+        sigma_rot=sigma_rot,
+        sigma_tra=sigma_tra,
         weighting_history=list(weighting.history),
         covariance_hand_eye=np.array(marginals.marginalCovariance(HAND_EYE_KEY)),
         covariance_robot_world=cov_robot_world,
@@ -148,7 +181,45 @@ def calibrate(
         converged=weighting.converged,
         warnings=warnings,
         sigmas_estimated=sigmas is None,
+        noise_model=model,
+        noise_components=components,
+        model_selection=selection,
     )
+
+
+def _gaussian_fit(
+    terms: list[HandEyeTerm],
+    model: str,
+    camera_frame: str,
+    initial: gtsam.Values,
+    sigmas: tuple[float, float] | None,
+    robust: Robust,
+    max_rounds: int,
+    progress: Callable[[WeightingRound], None] | None,
+) -> tuple[VarianceComponents, gtsam.NonlinearFactorGraph, gtsam.Values, float]:
+    """One Gaussian noise model fitted: (weighting, graph, solution, BIC = -2 log L + k log(rows))."""
+    groups = variance.MODELS[model]
+    fixed = None
+    if sigmas is not None:  # the sigmas of theta and O_tra spread over the three axes, in the tcp frame
+        groups = (variance.NoiseGroup("robot_tcp"),)
+        fixed = np.array([sigmas[0] ** 2 / 3.0, sigmas[1] ** 2 / 3.0])
+    weighting = VarianceComponents(terms, groups=groups, camera_frame=camera_frame, robust=robust,
+                                   variances=fixed, fixed=fixed is not None)
+    graph = gtsam.NonlinearFactorGraph()
+    weighting.add_to(graph)
+    values = weighting.optimize(graph, initial, max_rounds=max_rounds, progress=progress)
+    rows = sum(t.rows for t in terms)
+    bic = -2.0 * weighting.log_likelihood(values) + len(weighting.labels) * np.log(rows)
+    return weighting, graph, values, float(bic)
+
+
+def _screened_bic(terms: list[HandEyeTerm], model: str, camera_frame: str, robust: Robust,
+                  values: gtsam.Values) -> float:
+    """BIC of ``model`` with its variance components estimated at ``values`` (the poses held)."""
+    weighting = VarianceComponents(terms, groups=variance.MODELS[model], camera_frame=camera_frame, robust=robust)
+    weighting.reestimate(values)
+    rows = sum(t.rows for t in terms)
+    return float(-2.0 * weighting.log_likelihood(values) + len(weighting.labels) * np.log(rows))
 
 
 def _split(term: HandEyeTerm, robust: Robust) -> list[HandEyeTerm]:

@@ -20,7 +20,7 @@ import re
 import sys
 from collections.abc import Sequence
 
-from .calibration import calibrate
+from .calibration import NOISE_MODELS, calibrate
 from .conventions import DEG, MM
 from .paper.sample_data import load_sample
 from .poses import pose_difference
@@ -30,7 +30,8 @@ from .results import format_result
 def demo(args: argparse.Namespace) -> int:
     """Calibrate the shipped sample and print the report (or JSON with ``--json``)."""
     sample = load_sample()
-    result = calibrate(sample.base_T_tcp, sample.cam_T_target, formulation=args.formulation, robust=args.robust)
+    result = calibrate(sample.base_T_tcp, sample.cam_T_target, formulation=args.formulation, robust=args.robust,
+                       noise=args.noise)
     err_x = pose_difference(result.hand_eye, sample.tcp_T_cam)
     err_z = pose_difference(result.robot_world, sample.base_T_target)
     if args.json:
@@ -85,9 +86,14 @@ file formats: .csv (header), .json/.yaml (list of 4x4), .npy (N,4,4), .tum/.txt 
 exit status: 0 ok, 2 bad input (one line 'error: ...' on stderr, nothing written)."""
 
 
+NOISE_HELP = ("noise model: 'auto' (default: a Gaussian model of the robot's errors in its two frames, per axis "
+              "and with the camera's errors when the data support it), 'paper' (the paper's metric and weighting "
+              "as published), 'isotropic', 'anisotropic'")
+
 #: The flag of each keyword argument that library messages name in backticks (`force=True`, `robust='cauchy'`).
 CLI_FLAGS = {"force": "--force", "robot_inverse": "--robot-inverse", "camera_inverse": "--camera-inverse",
-             "robust": "--robust", "units": "--units", "tolerance_s": "--tolerance", "interpolate": "--interpolate",
+             "robust": "--robust", "noise": "--noise", "units": "--units", "tolerance_s": "--tolerance",
+             "interpolate": "--interpolate",
              "setup": "--setup", "formulation": "--formulation", "pairs": "--pairs"}
 _API_OPTION = re.compile(r"`(\w+)=([^`]*)`")
 
@@ -139,7 +145,7 @@ def calibrate_command(args: argparse.Namespace) -> int:
     progress = None if args.quiet or args.json else tool.Progress()
     payload, result, st = tool.calibrate_files(
         args.robot, args.camera, args.formulation, args.setup, args.units, args.robust, args.robot_inverse,
-        args.camera_inverse, args.tolerance, args.interpolate, args.pairs, progress=progress)
+        args.camera_inverse, args.tolerance, args.interpolate, args.pairs, progress=progress, noise=args.noise)
     if progress:
         progress.done()
     payload["warnings"] = [cli_flags(w) for w in payload["warnings"]]
@@ -191,6 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="calibrate the shipped sample data set and print the result")
     p.add_argument("--formulation", choices=("AX=ZB", "AX=XB"), default="AX=ZB")
     p.add_argument("--robust", choices=("huber", "cauchy"), default=None)
+    p.add_argument("--noise", choices=NOISE_MODELS, default="auto", help=NOISE_HELP)
     p.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     p.set_defaults(func=demo)
     p = sub.add_parser("paper", help="regenerate the paper's Monte Carlo figures and Table I")
@@ -214,6 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--formulation", choices=("AX=ZB", "AX=XB"), default="AX=ZB")
     p.add_argument("--setup", choices=("eye_in_hand", "eye_to_hand"), default="eye_in_hand")
     p.add_argument("--robust", choices=("huber", "cauchy"), default=None, help="robust kernel per station")
+    p.add_argument("--noise", choices=NOISE_MODELS, default="auto", help=NOISE_HELP)
     p.add_argument("--pairs", choices=("consecutive", "all"), default="consecutive", help="AX=XB motions")
     p.add_argument("--report", default=None, help="write a one-page PNG report")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")

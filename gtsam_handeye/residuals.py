@@ -38,7 +38,12 @@ from __future__ import annotations
 import numpy as np
 
 RESIDUAL_DIM = 9
-METRICS = ("paper", "rms")
+#: "paper": the paper's exact metric (9 rows); "rms": its smooth mean of squares (9 rows); "gaussian":
+#: the residual pose's rotation vector and translation in the measured frame's axes (6 rows), the
+#: tangent in which a Gaussian noise model with a per-station covariance is written.
+METRICS = ("paper", "rms", "gaussian")
+#: Rows of one station's or motion's residual per metric.
+METRIC_ROWS = {"paper": 9, "rms": 9, "gaussian": 6}
 
 _I3 = np.eye(3)
 _SQRT_HALF = float(np.sqrt(0.5))
@@ -124,11 +129,12 @@ def metric_residual(
         base_T_tcp_predicted: P (N, 4, 4) or (4, 4), the model's prediction [m].
         base_T_tcp_measured: M, same shape, the measurement [m].
         jacobian: also return d r / d xi_P for P <- P * Exp(xi_P).
-        metric: "paper" (exact O_tra, the default) or "rms" (smooth mean of squares; not the paper's).
+        metric: "paper" (exact O_tra, the default), "rms" (smooth mean of squares; not the paper's) or
+            "gaussian" (``[phi; a]``: the rotation vector and the translation of ``inv(P) @ M``, 6 rows).
 
     Returns:
-        ``(r, J)``: r (N, 9) = [rotation vector (rad); weighted translation residuals (m)];
-        J (N, 9, 6) or None. Shapes lose the leading N when the inputs were single (4, 4) poses.
+        ``(r, J)``: r (N, 9) = [rotation vector (rad); weighted translation residuals (m)] (N, 6 for
+        "gaussian"); J (N, rows, 6) or None. Shapes lose the leading N when the inputs were single poses.
     """
     single = np.ndim(base_T_tcp_predicted) == 2
     P, M = _stack(base_T_tcp_predicted), _stack(base_T_tcp_measured)
@@ -139,6 +145,15 @@ def metric_residual(
     u = (np.swapaxes(RM, 1, 2) @ tM[:, :, None])[:, :, 0]  # -t'^: the base origin seen from measured tcp
     b = tP - (RP @ u[:, :, None])[:, :, 0]  # translation of G = P @ inv(M): R~ (t'^ - t'~)
     n = len(P)
+    if metric == "gaussian":
+        r = np.concatenate((phi, a), axis=1)
+        if not jacobian:
+            return (r[0], None) if single else (r, None)
+        J = np.zeros((n, 6, 6))
+        J[:, :3, :3] = -Jl_inv
+        J[:, 3:, :3] = _skew(a)
+        J[:, 3:, 3:] = -_I3
+        return (r[0], J[0]) if single else (r, J)
     if metric == "rms":
         wa = wb = np.full(n, _SQRT_HALF)
     elif metric == "paper":

@@ -13,7 +13,8 @@ fields are the ones read back, the others are for people)::
     hand_eye, robot_world:  {name, matrix (4x4, m), translation_m, quaternion_xyzw, rpy_deg,
                              rpy_convention, std {rotation_deg, translation_mm}, covariance (6x6,
                              GTSAM tangent [rot; trans], rad and m), covariance_convention}
-    robot_noise:            {sigma_rot_rad, sigma_tra_m, sigma_rot_deg, sigma_tra_mm, estimated}
+    robot_noise:            {sigma_rot_rad, sigma_tra_m, sigma_rot_deg, sigma_tra_mm, estimated, model,
+                             components {name: sigma}, model_selection {model: BIC}}
     residuals:              [{station: k} or {motion: [i, j]}, theta_rad, o_tra_m, theta_deg, o_tra_mm,
                              outlier], one per station (AX=ZB) or motion (AX=XB)
     outlier_rule:           {sigmas, theta_deg, o_tra_mm}
@@ -64,6 +65,8 @@ class WeightingRound:
         rms_tra: the same for O_tra [m]: the next sigma_tra.
         cost: the paper's cost sum_i O_i of the hand-eye factors at the solution, with this round's sigmas.
         iterations: optimizer iterations of this round (None when unknown, e.g. ISAM2).
+        variances: a Gaussian noise model's re-estimated variance components by name (per-axis
+            [rad^2], [m^2]; empty for the paper's metric): see :mod:`gtsam_handeye.variance`.
     """
 
     index: int
@@ -74,6 +77,7 @@ class WeightingRound:
     rms_tra: float
     cost: float
     iterations: int | None
+    variances: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,12 @@ class CalibrationResult:
         converged: whether the automatic weighting settled within its round limit.
         warnings: messages about weakly determined data.
         sigmas_estimated: whether the sigmas were estimated (automatic weighting) or given.
+        noise_model: "paper" (the paper's metric and its two sigmas) or the Gaussian noise model used
+            ("isotropic", "anisotropic", ...; see :mod:`gtsam_handeye.variance`).
+        noise_components: the Gaussian model's sigma per variance component (per axis [rad], [m]; a scale
+            for given camera covariances); empty for "paper".
+        model_selection: the Bayesian information criterion of each candidate noise model tried by
+            ``noise="auto"`` (the lowest was chosen); empty otherwise.
     """
 
     hand_eye: gtsam.Pose3
@@ -117,6 +127,9 @@ class CalibrationResult:
     converged: bool = True
     warnings: list[str] = field(default_factory=list)
     sigmas_estimated: bool = True
+    noise_model: str = "paper"
+    noise_components: dict[str, float] = field(default_factory=dict)
+    model_selection: dict[str, float] = field(default_factory=dict)
 
     @property
     def hand_eye_std(self) -> np.ndarray:
@@ -159,15 +172,17 @@ class CalibrationResult:
             "robot_world": pose_entry(names[1], self.robot_world, self.covariance_robot_world),
             "robot_noise": {"sigma_rot_rad": self.sigma_rot, "sigma_tra_m": self.sigma_tra,
                             "sigma_rot_deg": self.sigma_rot * DEG, "sigma_tra_mm": self.sigma_tra * MM,
-                            "estimated": self.sigmas_estimated},
+                            "estimated": self.sigmas_estimated, "model": self.noise_model,
+                            "components": dict(self.noise_components),
+                            "model_selection": dict(self.model_selection)},
             "residuals": rows,
             "outlier_rule": {"sigmas": OUTLIER_SIGMAS, "theta_deg": OUTLIER_SIGMAS * self.sigma_rot * DEG,
                              "o_tra_mm": OUTLIER_SIGMAS * self.sigma_tra * MM},
             "weighting_history": [
                 {"round": r.index, "sigma_rot_rad": r.sigma_rot, "sigma_tra_m": r.sigma_tra,
                  "ratio_m_per_rad": r.ratio, "rms_theta_rad": r.rms_theta, "rms_tra_m": r.rms_tra, "cost": r.cost,
-                 "iterations": r.iterations, "sigma_rot_deg": r.sigma_rot * DEG, "sigma_tra_mm": r.sigma_tra * MM,
-                 "ratio_mm_per_deg": r.ratio * MM / DEG}
+                 "iterations": r.iterations, "variances": dict(r.variances), "sigma_rot_deg": r.sigma_rot * DEG,
+                 "sigma_tra_mm": r.sigma_tra * MM, "ratio_mm_per_deg": r.ratio * MM / DEG}
                 for r in self.weighting_history
             ],
             "initializer": self.initializer,
@@ -210,7 +225,8 @@ class CalibrationResult:
             history = [
                 WeightingRound(int(r["round"]), float(r["sigma_rot_rad"]), float(r["sigma_tra_m"]),
                                float(r["ratio_m_per_rad"]), float(r["rms_theta_rad"]), float(r["rms_tra_m"]),
-                               float(r["cost"]), None if r["iterations"] is None else int(r["iterations"]))
+                               float(r["cost"]), None if r["iterations"] is None else int(r["iterations"]),
+                               {str(k): float(v) for k, v in r.get("variances", {}).items()})
                 for r in data["weighting_history"]
             ]
             return cls(
@@ -220,7 +236,9 @@ class CalibrationResult:
                 initializer=str(data["initializer"]),
                 initial_costs={str(k): float(v) for k, v in data["initial_costs"].items()},
                 motion_pairs=pairs, converged=bool(data["converged"]), warnings=[str(w) for w in data["warnings"]],
-                sigmas_estimated=bool(noise["estimated"]),
+                sigmas_estimated=bool(noise["estimated"]), noise_model=str(noise.get("model", "paper")),
+                noise_components={str(k): float(v) for k, v in noise.get("components", {}).items()},
+                model_selection={str(k): float(v) for k, v in noise.get("model_selection", {}).items()},
             )
         except KeyError as exc:
             raise ValueError(f"{where}: the field {exc} is missing") from None
@@ -295,8 +313,14 @@ def format_result(result: CalibrationResult, labels: Sequence[str] | None = None
     lines += _pose_lines(f"hand-eye {names[0]}", result.hand_eye, result.hand_eye_std)
     lines += _pose_lines(f"robot-world {names[1]}", result.robot_world, result.robot_world_std)
     how = "estimated" if result.sigmas_estimated else "given"
-    lines.append(f"robot noise ({how}): sigma_rot {result.sigma_rot * DEG:.4f} deg, "
+    lines.append(f"robot noise ({how}, model '{result.noise_model}'): sigma_rot {result.sigma_rot * DEG:.4f} deg, "
                  f"sigma_tra {result.sigma_tra * MM:.4f} mm")
+    if result.model_selection:
+        lines.append("  noise model chosen by BIC: " + ", ".join(
+            f"{name} {bic:.1f}" for name, bic in sorted(result.model_selection.items(), key=lambda kv: kv[1])))
+    for label, sigma in result.noise_components.items():
+        value, unit = (sigma * DEG, "deg") if ".r" in label else (sigma * MM, "mm") if ".t" in label else (sigma, "")
+        lines.append(f"  {label:<20} {value:10.4f} {unit}")
     lines.append("automatic weighting (sigmas of each solve):")
     lines.append("  round  sigma_rot [deg]  sigma_tra [mm]  ratio [mm/deg]  iterations")
     for r in result.weighting_history:

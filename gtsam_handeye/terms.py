@@ -119,15 +119,39 @@ class HandEyeTerm(ABC):
         """The same term with another metric ("paper" or "rms")."""
         return dataclasses.replace(self, metric=metric)  # type: ignore[type-var]
 
-    def factor(self, noise_model: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
-        """A new ``gtsam.CustomFactor`` for this term; ``noise_model`` must have ``9 * size`` rows."""
-        rows = residuals.RESIDUAL_DIM * self.size
+    @property
+    def rows(self) -> int:
+        """Rows of the factor: 9 per station or motion (6 for the "gaussian" metric)."""
+        return residuals.METRIC_ROWS[self.metric] * self.size
+
+    def factor(
+        self, noise_model: gtsam.noiseModel.Base, sqrt_information: np.ndarray | None = None
+    ) -> gtsam.CustomFactor:
+        """A new ``gtsam.CustomFactor`` for this term.
+
+        Args:
+            noise_model: a noise model of :attr:`rows` rows (e.g. ``metric_noise_model(..., n=size)``).
+            sqrt_information: optional (n, k, k) per-station square roots of the information matrix,
+                ``S_i^T S_i = inv(Cov_i)`` with k rows per station: the residual of station i is whitened
+                to ``S_i r_i`` inside the factor (one batched factor whose stations have different
+                covariances); ``noise_model`` is then usually ``noiseModel.Unit.Create(rows)``.
+        """
+        rows = self.rows
         if noise_model.dim() != rows:
             raise ValueError(
                 f"noise model has {noise_model.dim()} rows, the {type(self).__name__} needs {rows}: "
                 f"use metric_noise_model(..., n={self.size})"
             )
-        return gtsam.CustomFactor(noise_model, list(self.keys), _error_function(self))
+        whitening = None
+        if sqrt_information is not None:
+            k = residuals.METRIC_ROWS[self.metric]
+            whitening = np.array(sqrt_information, dtype=float)
+            if whitening.shape != (self.size, k, k) or not np.all(np.isfinite(whitening)):
+                raise ValueError(
+                    f"sqrt_information must be a finite array of shape {(self.size, k, k)}, got {whitening.shape}"
+                )
+            whitening.setflags(write=False)
+        return gtsam.CustomFactor(noise_model, list(self.keys), _error_function(self, whitening))
 
     def predicted_and_measured(self, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray]:
         """The model's predictions and the measurements, (n, 4, 4) each, at ``values``."""
@@ -315,14 +339,21 @@ class MotionCameraTerm(HandEyeTerm):
         return residuals.predict_tcp_motion(tcp_T_mounted, mounted_i_T_mounted_j), self.tcp_i_T_tcp_j
 
 
-def _error_function(term: HandEyeTerm) -> Any:
-    """The CustomFactor callback for ``term``: a closure over immutable data only."""
+def _error_function(term: HandEyeTerm, whitening: np.ndarray | None) -> Any:
+    """The CustomFactor callback for ``term``: a closure over immutable data only.
+
+    ``whitening`` (n, k, k), if given, multiplies each station's residual rows and Jacobian rows.
+    """
     n_keys = len(term.keys)
-    rows = residuals.RESIDUAL_DIM * term.size
+    rows = term.rows
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
         poses = [values.atPose3(k).matrix() for k in this.keys()]  # noqa: SIM118 - a gtsam method
         r, J = term.residual(poses, H is not None)
+        if whitening is not None:
+            r = np.einsum("nij,nj->ni", whitening, r.reshape(term.size, -1))
+            if J is not None:
+                J = [np.einsum("nij,njk->nik", whitening, Ji.reshape(term.size, -1, 6)) for Ji in J]
         r = r.reshape(rows)
         if not np.all(np.isfinite(r)):
             raise ValueError(f"hand-eye factor on keys {list(term.keys)}: non-finite residual")

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import gtsam
 import numpy as np
@@ -165,9 +166,27 @@ class AutoWeighting:
         e2 = self.errors(values) ** 2
         return float(np.sum(e2[:, 0]) / self.sigmas[0] ** 2 + np.sum(e2[:, 1]) / self.sigmas[1] ** 2)
 
-    def _record(self, values: gtsam.Values, iterations: int | None) -> tuple[WeightingRound, tuple[float, float]]:
-        new = self.estimate_sigmas(values)
-        rnd = WeightingRound(
+    # ---- the state the weighting re-estimates (overridden by other noise models) ---------------------
+
+    def _state(self) -> Any:
+        """The current noise parameters: here ``(sigma_rot, sigma_tra)``."""
+        return self.sigmas
+
+    def _estimate(self, values: gtsam.Values) -> Any:
+        """Noise parameters re-estimated from the residuals at ``values``."""
+        return self.estimate_sigmas(values)
+
+    def _set_state(self, state: Any, values: gtsam.Values) -> None:
+        """Adopt re-estimated parameters (``values``: where they were estimated)."""
+        self.sigmas = state
+
+    def _settled(self, old: Any, new: Any, rtol: float) -> bool:
+        """Whether the re-weighting has settled: the ratio sigma_tra / sigma_rot changed by <= rtol."""
+        return abs((new[1] / new[0]) / (old[1] / old[0]) - 1.0) <= rtol
+
+    def _round(self, values: gtsam.Values, iterations: int | None, new: Any) -> WeightingRound:
+        """The record of a solve at ``values`` (before the parameters ``new`` are adopted)."""
+        return WeightingRound(
             index=len(self.history),
             sigma_rot=self.sigmas[0],
             sigma_tra=self.sigmas[1],
@@ -177,12 +196,12 @@ class AutoWeighting:
             cost=self.cost(values),
             iterations=iterations,
         )
+
+    def _record(self, values: gtsam.Values, iterations: int | None) -> tuple[WeightingRound, Any]:
+        new = self._estimate(values)
+        rnd = self._round(values, iterations, new)
         self.history.append(rnd)
         return rnd, new
-
-    @staticmethod
-    def _settled(old: tuple[float, float], new: tuple[float, float], rtol: float) -> bool:
-        return abs((new[1] / new[0]) / (old[1] / old[0]) - 1.0) <= rtol
 
     # ---- batch solving ----------------------------------------------------------------------------
 
@@ -229,7 +248,7 @@ class AutoWeighting:
         values = initial
         if not self.fixed:
             if sigmas_from_initial:
-                self.sigmas = self.estimate_sigmas(initial)
+                self._set_state(self._estimate(initial), initial)
                 self.replace_in(graph)
             if optimizer is None and params is None:
                 loose = default_lm_params()
@@ -243,8 +262,8 @@ class AutoWeighting:
                 rnd, new = self._record(values, iterations)
                 if progress:
                     progress(rnd)
-                self.converged = self._settled(self.sigmas, new, rtol)
-                self.sigmas = new
+                self.converged = self._settled(self._state(), new, rtol)
+                self._set_state(new, values)
                 self.replace_in(graph)
                 if self.converged:
                     break
@@ -284,9 +303,10 @@ class AutoWeighting:
         """
         if len(self.indices) != len(self.terms):
             raise RuntimeError("the hand-eye factors are not in this ISAM2 yet: call update_isam2() first")
-        rnd, new = self._record(isam.calculateEstimate(), None)
+        estimate = isam.calculateEstimate()
+        rnd, new = self._record(estimate, None)
         if not self.fixed:
-            self.sigmas = new
+            self._set_state(new, estimate)
             result = isam.update(self.graph(), gtsam.Values(), gtsam.KeyVector(self.indices))
             self.indices = list(result.getNewFactorsIndices())
         for _ in range(relinearize_steps):

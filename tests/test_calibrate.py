@@ -83,7 +83,7 @@ def test_estimate_is_the_exact_minimum_of_the_papers_cost(seed: int) -> None:
         (the estimate's own uncertainty is ~1e-4: agreement far below any physical meaning).
     """
     d = eye_in_hand(seed, noise_model=1)
-    r = ghe.calibrate(d.base_T_tcp, d.cam_T_target)
+    r = ghe.calibrate(d.base_T_tcp, d.cam_T_target, noise="paper")
     last = r.weighting_history[-1]
     cost = _paper_cost(d.base_T_tcp, d.cam_T_target, last.sigma_rot, last.sigma_tra)
     ours = _params(r.hand_eye.matrix(), r.robot_world.matrix())
@@ -110,7 +110,7 @@ def test_covariance_is_honest_under_the_papers_noise() -> None:
     nees = []
     for seed in range(150):
         d = eye_in_hand(seed, noise_model=1)
-        r = ghe.calibrate(d.base_T_tcp, d.cam_T_target)
+        r = ghe.calibrate(d.base_T_tcp, d.cam_T_target, noise="paper")
         e = r.hand_eye.localCoordinates(to_pose3(d.hand_eye))
         nees.append(e @ np.linalg.solve(r.covariance_hand_eye, e))
     assert abs(np.mean(nees) - 6.0) < 1.2, np.mean(nees)
@@ -119,7 +119,7 @@ def test_covariance_is_honest_under_the_papers_noise() -> None:
 def test_result_fields(setup_name: str) -> None:
     d = make_data(setup_name, 4, noise_model=1)
     r = ghe.calibrate([gtsam.Pose3(T) for T in d.base_T_tcp], [gtsam.Pose3(T) for T in d.cam_T_target],
-                      setup=setup_name)
+                      setup=setup_name, noise="paper")
     assert isinstance(r.hand_eye, gtsam.Pose3) and isinstance(r.robot_world, gtsam.Pose3)
     assert r.covariance_hand_eye.shape == (6, 6) and r.covariance_robot_world.shape == (6, 6)
     assert np.all(np.linalg.eigvalsh(r.covariance_hand_eye) > 0)
@@ -145,7 +145,7 @@ def test_axxb_estimates_robot_world_after_hand_eye() -> None:
 
 def test_fixed_sigmas() -> None:
     d = eye_in_hand(7, noise_model=1)
-    r = ghe.calibrate(d.base_T_tcp, d.cam_T_target, sigmas=(np.deg2rad(0.15), 0.35e-3))
+    r = ghe.calibrate(d.base_T_tcp, d.cam_T_target, sigmas=(np.deg2rad(0.15), 0.35e-3), noise="paper")
     assert (r.sigma_rot, r.sigma_tra) == (np.deg2rad(0.15), 0.35e-3)
     assert len(r.weighting_history) == 1
 

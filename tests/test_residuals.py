@@ -28,7 +28,7 @@ def _noisy(T: np.ndarray, rng: np.random.Generator, size: float) -> gtsam.Pose3:
     return gtsam.Pose3(T).compose(gtsam.Pose3.Expmap(rng.normal(size=6) * size))
 
 
-@pytest.mark.parametrize("metric", residuals.METRICS)
+@pytest.mark.parametrize("metric", ["paper", "rms", "gaussian"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("noise", [1e-2, 1e-4])
 def test_station_jacobians(metric: str, seed: int, noise: float) -> None:
@@ -40,15 +40,15 @@ def test_station_jacobians(metric: str, seed: int, noise: float) -> None:
     def f(x: gtsam.Pose3, z: gtsam.Pose3, s: gtsam.Pose3) -> np.ndarray:
         return residuals.station_residual(x.matrix(), z.matrix(), M, s.matrix(), False, metric)[0]
 
-    assert r.shape == (9,)
+    assert r.shape == (residuals.METRIC_ROWS[metric],)
     # The weights curve on the scale of the residual itself: the step must be well below it.
     delta = min(1e-6, noise * 1e-4)
     for Hk, nd in zip(H, (numericalDerivative31, numericalDerivative32, numericalDerivative33)):
-        assert Hk.shape == (9, 6)
+        assert Hk.shape == (residuals.METRIC_ROWS[metric], 6)
         np.testing.assert_allclose(Hk, nd(f, X, Z, S, delta), atol=ATOL)
 
 
-@pytest.mark.parametrize("metric", residuals.METRICS)
+@pytest.mark.parametrize("metric", ["paper", "rms", "gaussian"])
 @pytest.mark.parametrize("seed", [0, 1])
 def test_motion_jacobian(metric: str, seed: int) -> None:
     rng = np.random.default_rng(seed)
@@ -60,7 +60,7 @@ def test_motion_jacobian(metric: str, seed: int) -> None:
     np.testing.assert_allclose(H[0], numeric, atol=ATOL)
 
 
-@pytest.mark.parametrize("metric", residuals.METRICS)
+@pytest.mark.parametrize("metric", ["paper", "rms", "gaussian"])
 def test_motion_with_cameras_jacobians(metric: str) -> None:
     rng = np.random.default_rng(7)
     X, Si, Sj = _pose(rng), _pose(rng), _pose(rng)
@@ -129,3 +129,14 @@ def test_zero_residual_is_finite() -> None:
 def test_unknown_metric_raises() -> None:
     with pytest.raises(ValueError, match="metric"):
         residuals.metric_residual(np.eye(4), np.eye(4), metric="frobenius")
+
+
+def test_gaussian_residual_is_the_residual_pose_in_the_tangent() -> None:
+    """The "gaussian" rows are [Log(R_P^T R_M); R_P^T (t_M - t_P)]: rotation vector and translation of inv(P) M."""
+    rng = np.random.default_rng(11)
+    P = _pose(rng)
+    M = _noisy(P, rng, 1e-2)
+    r, _ = residuals.metric_residual(P.matrix(), M.matrix(), False, "gaussian")
+    E = P.between(M)
+    np.testing.assert_allclose(r[:3], gtsam.Rot3.Logmap(E.rotation()), atol=1e-12)
+    np.testing.assert_allclose(r[3:], E.translation(), atol=1e-12)

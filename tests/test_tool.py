@@ -98,8 +98,8 @@ def test_yaml_output_and_report_png(files: Path, capsys) -> None:
 
 def test_verify_reports_the_table_one_statistics(files: Path, capsys) -> None:
     out = files / "out/result.json"
-    assert run(["calibrate", str(files / "in/robot.csv"), str(files / "in/camera.csv"), "-o", str(out), "-q"],
-               capsys)[0] == 0
+    assert run(["calibrate", str(files / "in/robot.csv"), str(files / "in/camera.csv"), "-o", str(out), "-q",
+                "--noise", "paper"], capsys)[0] == 0
     code, stdout, _ = run(["verify", str(out), str(files / "in/robot.tum"), str(files / "in/camera.json"), "--json"],
                           capsys)
     v = json.loads(stdout)
@@ -112,7 +112,7 @@ def test_verify_reports_the_table_one_statistics(files: Path, capsys) -> None:
 
 def test_demo_json_is_a_result_file_that_verify_reads(files: Path, capsys) -> None:
     """One result schema: what ``demo --json`` prints, ``verify`` reads (the demo's data are the samples)."""
-    code, stdout, _ = run(["demo", "--json"], capsys)
+    code, stdout, _ = run(["demo", "--json", "--noise", "paper"], capsys)
     assert code == 0
     (files / "out/demo.json").write_text(stdout)
     code, stdout, _ = run(["verify", str(files / "out/demo.json"), str(files / "in/robot.csv"),

@@ -140,11 +140,11 @@ def test_robust_kernel_recovers_from_gross_outliers() -> None:
             B[i] = B[i] @ gtsam.Pose3.Expmap(np.concatenate((rng.normal(size=3) * np.deg2rad(5) / np.sqrt(3),
                                                              rng.normal(size=3) * 0.03 / np.sqrt(3)))).matrix()
         for kernel in ("huber", "cauchy"):
-            c = ghe.calibrate(d.base_T_tcp, d.cam_T_target, robust=kernel)
-            r = ghe.calibrate(B, d.cam_T_target, robust=kernel)
+            c = ghe.calibrate(d.base_T_tcp, d.cam_T_target, robust=kernel, noise="paper")
+            r = ghe.calibrate(B, d.cam_T_target, robust=kernel, noise="paper")
             clean[kernel].append(pose_difference(c.hand_eye, d.tcp_T_cam))
             robust_err[kernel].append(pose_difference(r.hand_eye, d.tcp_T_cam))
-        plain.append(pose_difference(ghe.calibrate(B, d.cam_T_target).hand_eye, d.tcp_T_cam))
+        plain.append(pose_difference(ghe.calibrate(B, d.cam_T_target, noise="paper").hand_eye, d.tcp_T_cam))
     rms = lambda e: np.sqrt(np.mean(np.square(e), axis=0))
     for kernel in ("huber", "cauchy"):
         ratio = rms(robust_err[kernel]) / rms(clean[kernel])

@@ -130,6 +130,7 @@ def calibrate_files(
     interpolate: bool = False,
     pairs: str = "consecutive",
     progress: Callable[[WeightingRound], None] | None = None,
+    noise: str = "auto",
 ) -> tuple[dict[str, Any], CalibrationResult, Stations]:
     """Calibrate from two files; return the result payload (JSON-ready), the result and the stations.
 
@@ -147,7 +148,7 @@ def calibrate_files(
         progress = None  # quick: no display
     try:
         result = calibrate(st.base_T_tcp, st.cam_T_target, formulation=formulation, setup=setup, robust=robust,
-                           pairs=pairs, progress=progress)
+                           pairs=pairs, progress=progress, noise=noise)
     except ValueError as exc:
         raise ToolError(f"{st.robot.path}, {st.camera.path}: {exc}") from None
     rms = np.sqrt(np.mean(result.residuals**2, axis=0))
@@ -168,7 +169,7 @@ def calibrate_files(
             "pairing": {k: v for k, v in st.pairing.items() if k not in ("robot_rows", "camera_rows")},
             "stations": len(st.base_T_tcp),
         },
-        "options": {"formulation": formulation, "setup": setup, "units": units, "robust": robust,
+        "options": {"formulation": formulation, "setup": setup, "noise": noise, "units": units, "robust": robust,
                     "robot_inverse": robot_inverse, "camera_inverse": camera_inverse, "pairs": pairs,
                     "tolerance_s": tolerance_s, "interpolate": interpolate},
         "convention_check": fits,

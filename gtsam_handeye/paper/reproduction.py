@@ -79,7 +79,7 @@ def weighting_curves(
         d = simulation.simulate(seed, noise_model=nm)
         panel: dict[str, list[float]] = {}
         for r0 in start_ratios:
-            res = calibrate(d.base_T_tcp, d.cam_T_target, formulation, start_sigmas=(1.0, float(r0)))
+            res = calibrate(d.base_T_tcp, d.cam_T_target, formulation, start_sigmas=(1.0, float(r0)), noise="paper")
             panel[f"{r0:.6g}"] = [h.ratio for h in res.weighting_history]
         out[f"{name}, noise model #{nm}"] = panel
     return out

@@ -47,7 +47,7 @@ def SE(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: float | None = N
     """
     ratio = check_ratio(ratio, "SE")
     base_T_tcp, cam_T_target = checked_stations(base_T_tcp, cam_T_target)
-    result = calibrate(base_T_tcp, cam_T_target, "AX=ZB", sigmas=_metric_sigmas(ratio))
+    result = calibrate(base_T_tcp, cam_T_target, "AX=ZB", sigmas=_metric_sigmas(ratio), noise="paper")
     return MethodResult(result.hand_eye.matrix(), result.robot_world.matrix(), result.sigma_tra / result.sigma_rot,
                         _rounds(result, ratio))
 
@@ -74,7 +74,7 @@ def se(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: float | None = N
     """
     ratio = check_ratio(ratio, "se")
     base_T_tcp, cam_T_target = checked_stations(base_T_tcp, cam_T_target)
-    result = calibrate(base_T_tcp, cam_T_target, "AX=XB", sigmas=_metric_sigmas(ratio))
+    result = calibrate(base_T_tcp, cam_T_target, "AX=XB", sigmas=_metric_sigmas(ratio), noise="paper")
     return replace(axxb_result(base_T_tcp, cam_T_target, result.hand_eye.matrix(), result.sigma_tra / result.sigma_rot),
                    rounds=_rounds(result, ratio))
 

@@ -1,0 +1,468 @@
+"""Noise groups and their variance components: the paper's automatic weighting generalised.
+
+Frames: see docs/frames.md. The paper re-estimates two sigmas (rotation, translation) from the residuals
+between solves (Sec. III-D). Here every sensor's error is a *noise group* in the sensor's own frame, and
+each group has a few variance components that are re-estimated the same way, between solves:
+
+    group        the error it stands for                                  its map G_i to the residual
+    robot_tcp    robot reading, right perturbation (tcp frame)            I
+    robot_base   robot reading, left perturbation (base frame)            Ad(inv(M_i))
+    camera       camera reading in the camera frame                       Ad(X) (eye-in-hand), Ad(X) Ad(inv(B_i))
+                                                                          (eye-to-hand), Ad(X) for motions
+
+with ``M_i`` the measured robot pose (or motion), ``B_i`` the sensor pose ``fixed_T_mounted[i]`` and X the
+hand-eye. The residual of station (motion) i is the "gaussian" metric ``r_i = [phi; a]`` (6 rows: the
+rotation vector and translation of ``inv(P_i) @ M_i``), and to first order
+
+    Cov_i = sum_k theta_k Q_k,i,      Q_k,i = G_i E_k G_i^T,
+
+with ``E_k`` the component's pattern: "isotropic" has two (the rotation block and the translation block,
+theta = per-axis variance [rad^2], [m^2]), "diagonal" six (one per axis), and a camera group may use the
+caller's per-station covariances (one component, theta a dimensionless scale). The factors are whitened
+by ``Cov_i^(-1/2)``: a proper Gaussian negative log-likelihood, so they weigh right beside any other GTSAM
+factor and ``gtsam.Marginals`` of the graph is the covariance.
+
+Re-estimation (iterative MINQUE, the fixed point of restricted maximum likelihood; Foerstner 1979,
+Koch 1999): with ``W_i = inv(Cov_i)``, the Jacobians J of the residuals with respect to the estimated
+variables and C their covariance (which includes the information of every other factor of the graph),
+
+    theta_k <- theta_k * (sum_i r_i^T W_i Q_k,i W_i r_i) / (sum_i tr(W_i Q_k,i) - tr(C sum_i J_i^T W_i Q_k,i W_i J_i)).
+
+The denominator is the expected value of the numerator (``E[r r^T] = Cov - J C J^T``): the redundancy
+correction, so that sigmas estimated from few stations are not too small. For two isotropic components of
+one group it is the paper's rule ``sigma^2 = mean(e^2)`` with the degrees of freedom of the fit removed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from .noise import robust_estimator
+from .results import WeightingRound
+from .terms import HandEyeTerm, MotionCameraTerm, MotionTerm, RobotWorldTerm, StationCameraTerm, StationTerm
+from .weighting import AutoWeighting
+
+GROUPS = ("robot_tcp", "robot_base", "camera")
+STRUCTURES = ("isotropic", "diagonal", "given")
+#: Smallest variance kept per axis [rad^2 or m^2]: noise-free data must not make a covariance singular.
+VARIANCE_FLOOR = 1e-24
+_AXES = ("rx", "ry", "rz", "tx", "ty", "tz")
+#: Every variance of a covariance is kept at least this fraction of its block's mean (see covariances()).
+RELATIVE_FLOOR = 1e-6
+
+
+@dataclass(frozen=True)
+class NoiseGroup:
+    """One sensor's error and how its covariance is parameterised.
+
+    Attributes:
+        name: "robot_tcp", "robot_base" or "camera" (see the module docstring).
+        structure: "isotropic" (per-axis variance of rotation and of translation: 2 components),
+            "diagonal" (one per axis: 6) or "given" (camera only: the caller's per-station covariances
+            times one scale).
+    """
+
+    name: str
+    structure: str = "isotropic"
+
+    def __post_init__(self) -> None:
+        if self.name not in GROUPS:
+            raise ValueError(f"noise group must be one of {GROUPS}, got {self.name!r}")
+        if self.structure not in STRUCTURES:
+            raise ValueError(f"structure must be one of {STRUCTURES}, got {self.structure!r}")
+        if self.structure == "given" and self.name != "camera":
+            raise ValueError("only the camera group can use given per-station covariances")
+
+    def components(self) -> list[tuple[str, np.ndarray | None]]:
+        """``(label, E)`` per component: E (6, 6) the pattern, None for the given covariances."""
+        if self.structure == "given":
+            return [(f"{self.name}.given", None)]
+        if self.structure == "isotropic":
+            rot, tra = np.zeros((6, 6)), np.zeros((6, 6))
+            rot[:3, :3] = tra[3:, 3:] = np.eye(3)
+            return [(f"{self.name}.rot", rot), (f"{self.name}.tra", tra)]
+        out: list[tuple[str, np.ndarray | None]] = []
+        for j, axis in enumerate(_AXES):
+            E = np.zeros((6, 6))
+            E[j, j] = 1.0
+            out.append((f"{self.name}.{axis}", E))
+        return out
+
+
+#: Named noise models. "isotropic": the robot's errors in both of its frames, as the paper's noise;
+#: "anisotropic": per-axis robot errors in both frames and per-axis camera errors.
+MODELS: dict[str, tuple[NoiseGroup, ...]] = {
+    "isotropic": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base")),
+    "anisotropic": (NoiseGroup("robot_tcp", "diagonal"), NoiseGroup("robot_base", "diagonal"),
+                    NoiseGroup("camera", "diagonal")),
+}
+
+
+def _adjoint(T: np.ndarray) -> np.ndarray:
+    """GTSAM's Pose3 adjoint (..., 6, 6), tangent [omega; v]: [[R, 0], [t^ R, R]]."""
+    R, t = T[..., :3, :3], T[..., :3, 3]
+    A = np.zeros((*T.shape[:-2], 6, 6))
+    A[..., :3, :3] = A[..., 3:, 3:] = R
+    K = np.zeros((*t.shape[:-1], 3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -t[..., 2], t[..., 1], -t[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = t[..., 2], -t[..., 1], t[..., 0]
+    A[..., 3:, :3] = K @ R
+    return A
+
+
+def _inv(T: np.ndarray) -> np.ndarray:
+    R = np.swapaxes(T[..., :3, :3], -1, -2)
+    out = np.zeros(T.shape)
+    out[..., :3, :3] = R
+    out[..., :3, 3] = -(R @ T[..., :3, 3, None])[..., 0]
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def group_maps(term: HandEyeTerm, poses: dict[int, np.ndarray], camera_frame: str) -> dict[str, np.ndarray | None]:
+    """The maps G_i (n, 6, 6) of each noise group onto the residuals of ``term`` (None: not applicable).
+
+    Args:
+        term: the hand-eye term.
+        poses: the current (4, 4) pose of each of the term's keys.
+        camera_frame: "mounted" (eye-in-hand: the camera is the mounted frame) or "fixed" (eye-to-hand).
+    """
+    n = term.size
+    if isinstance(term, (StationTerm, StationCameraTerm, RobotWorldTerm)):
+        measured = term.base_T_tcp
+    elif isinstance(term, (MotionTerm, MotionCameraTerm)):
+        measured = term.tcp_i_T_tcp_j
+    else:
+        raise TypeError(f"no noise groups for {type(term).__name__}")
+    maps: dict[str, np.ndarray | None] = {
+        "robot_tcp": np.broadcast_to(np.eye(6), (n, 6, 6)),
+        "robot_base": _adjoint(_inv(measured)),
+        "camera": None,
+    }
+    if isinstance(term, RobotWorldTerm):
+        tcp_T_mounted = term.tcp_T_mounted[0]
+    elif isinstance(term, (StationTerm, MotionTerm)):
+        tcp_T_mounted = poses[term.hand_eye_key]
+    else:
+        return maps  # the camera pose is a variable: its noise lives in the caller's own factors
+    ad_x = _adjoint(tcp_T_mounted)
+    if isinstance(term, MotionTerm) or camera_frame == "mounted":
+        maps["camera"] = np.broadcast_to(ad_x, (n, 6, 6))
+    else:
+        maps["camera"] = ad_x @ _adjoint(_inv(term.fixed_T_mounted))
+    return maps
+
+
+def component_matrices(
+    term: HandEyeTerm,
+    poses: dict[int, np.ndarray],
+    groups: Sequence[NoiseGroup],
+    camera_frame: str,
+    camera_covariance: np.ndarray | None = None,
+) -> np.ndarray:
+    """``Q_k,i`` of every component k for the stations of ``term``: (K, n, 6, 6).
+
+    Args:
+        camera_covariance: (n, 6, 6) per-station camera covariances in the camera frame ([rad, m],
+            rotation first) for a "given" camera group.
+    """
+    maps = group_maps(term, poses, camera_frame)
+    out = []
+    for group in groups:
+        G = maps[group.name]
+        for _, E in group.components():
+            if G is None:
+                out.append(np.zeros((term.size, 6, 6)))
+            elif E is None:
+                if camera_covariance is None:
+                    raise ValueError("the 'given' camera group needs per-station camera covariances")
+                out.append(G @ camera_covariance @ np.swapaxes(G, -1, -2))
+            else:
+                out.append(G @ E @ np.swapaxes(G, -1, -2))
+    return np.array(out)
+
+
+def covariances(Q: np.ndarray, variances: np.ndarray) -> np.ndarray:
+    """``Cov_i = sum_k theta_k Q_k,i`` (n, 6, 6) from Q (K, n, 6, 6) and theta (K,), kept positive definite.
+
+    A component estimated at zero may leave an axis without variance: every diagonal entry is kept at
+    least :data:`RELATIVE_FLOOR` times the station's mean variance of its block (rotation or translation).
+    """
+    cov = np.einsum("k,knij->nij", variances, Q)
+    diag = np.einsum("nii->ni", cov)
+    floor = np.concatenate([np.repeat(diag[:, :3].mean(axis=1, keepdims=True), 3, axis=1),
+                            np.repeat(diag[:, 3:].mean(axis=1, keepdims=True), 3, axis=1)], axis=1)
+    floor = np.maximum(RELATIVE_FLOOR * floor, VARIANCE_FLOOR)
+    idx = np.arange(6)
+    cov[:, idx, idx] += floor
+    return cov
+
+
+def sqrt_information(cov: np.ndarray) -> np.ndarray:
+    """``S_i`` (n, 6, 6) with ``S_i^T S_i = inv(Cov_i)`` (the inverse of the Cholesky factor)."""
+    L = np.linalg.cholesky(cov)
+    return np.linalg.inv(L)
+
+
+def component_labels(groups: Sequence[NoiseGroup]) -> list[str]:
+    """The labels of the components of ``groups``, in order (e.g. "robot_tcp.rot")."""
+    return [label for group in groups for label, _ in group.components()]
+
+
+@dataclass
+class VarianceComponents(AutoWeighting):
+    """Hand-eye factors with a Gaussian noise model whose variance components are re-estimated.
+
+    A drop-in for :class:`~gtsam_handeye.weighting.AutoWeighting` (same placement in graphs, ISAM2,
+    :meth:`optimize`, history) for terms built with ``metric="gaussian"``.
+
+    Args:
+        terms: hand-eye terms with ``metric="gaussian"``.
+        groups: the noise groups (default :data:`MODELS` ["isotropic"]).
+        variances: start values of the components (K,) [rad^2, m^2 per axis; scale for "given"];
+            default: from the residuals at the values of the first solve.
+        camera_frame: "mounted" (eye-in-hand) or "fixed" (eye-to-hand).
+        camera_covariances: per term, None or (n, 6, 6) camera covariances in the camera frame.
+        fixed: keep the given variances.
+        robust: a robust kernel per factor (terms of one station each).
+    """
+
+    groups: tuple[NoiseGroup, ...] = MODELS["isotropic"]
+    variances: np.ndarray | None = None
+    camera_frame: str = "mounted"
+    camera_covariances: Sequence[np.ndarray | None] | None = None
+    _whitening: list[np.ndarray] = field(default_factory=list, repr=False)
+    _graph: gtsam.NonlinearFactorGraph | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        self.terms = tuple(self.terms)
+        if not self.terms:
+            raise ValueError("VarianceComponents needs at least one term")
+        if any(t.metric != "gaussian" for t in self.terms):
+            raise ValueError("VarianceComponents needs terms built with metric='gaussian'")
+        if self.camera_frame not in ("mounted", "fixed"):
+            raise ValueError(f"camera_frame must be 'mounted' or 'fixed', got {self.camera_frame!r}")
+        self.groups = tuple(self.groups)
+        covs = self.camera_covariances
+        self.camera_covariances = tuple(covs) if covs is not None else (None,) * len(self.terms)
+        if len(self.camera_covariances) != len(self.terms):
+            raise ValueError("camera_covariances needs one entry (None or (n, 6, 6)) per term")
+        if self.variances is not None:
+            self.variances = np.array(self.variances, dtype=float)
+            if self.variances.shape != (len(self.labels),) or not np.all(self.variances >= 0):
+                raise ValueError(f"variances must be {len(self.labels)} non-negative numbers ({self.labels})")
+        elif self.fixed:
+            raise ValueError("fixed=True needs the variances")
+        self.sigmas = (1e-3, 1e-3)
+        if self.robust is not None:
+            robust_estimator(self.robust)
+
+    @property
+    def labels(self) -> list[str]:
+        """The names of the variance components, e.g. ``["robot_tcp.rot", "robot_tcp.tra", ...]``."""
+        return component_labels(self.groups)
+
+    @property
+    def sigmas_by_component(self) -> dict[str, float]:
+        """The current sigma (square root of each variance) per component [rad, m per axis]."""
+        if self.variances is None:
+            return {}
+        return {label: float(np.sqrt(v)) for label, v in zip(self.labels, self.variances)}
+
+    # ---- factors -----------------------------------------------------------------------------------
+
+    def _poses(self, values: gtsam.Values | None) -> dict[int, np.ndarray]:
+        keys = {k for t in self.terms for k in t.keys}
+        if values is None:
+            return {k: np.eye(4) for k in keys}
+        return {k: values.atPose3(k).matrix() for k in keys}
+
+    def covariances(self, values: gtsam.Values) -> list[np.ndarray]:
+        """The current per-station covariances ``Cov_i`` (n, 6, 6) of each term's residuals at ``values``."""
+        return [covariances(Q, self._current()) for Q in self._q(values)]
+
+    def implied_sigmas(self, values: gtsam.Values) -> tuple[float, float]:
+        """The RMS rotation angle [rad] and translation [m] per station that the covariances imply."""
+        covs = np.concatenate(self.covariances(values))
+        return (float(np.sqrt(np.mean(np.trace(covs[:, :3, :3], axis1=1, axis2=2)))),
+                float(np.sqrt(np.mean(np.trace(covs[:, 3:, 3:], axis1=1, axis2=2)))))
+
+    def _current(self) -> np.ndarray:
+        return self.variances if self.variances is not None else self._default_variances()
+
+    def _q(self, values: gtsam.Values | None) -> list[np.ndarray]:
+        poses = self._poses(values)
+        assert self.camera_covariances is not None
+        return [component_matrices(t, poses, self.groups, self.camera_frame, c)
+                for t, c in zip(self.terms, self.camera_covariances)]
+
+    def _factors(self) -> list[gtsam.CustomFactor]:
+        if not self._whitening:
+            variances = self.variances if self.variances is not None else self._default_variances()
+            self._whitening = [sqrt_information(covariances(Q, variances)) for Q in self._q(None)]
+        out = []
+        for term, S in zip(self.terms, self._whitening):
+            unit = gtsam.noiseModel.Unit.Create(term.rows)
+            noise = unit if self.robust is None else gtsam.noiseModel.Robust.Create(robust_estimator(self.robust), unit)
+            out.append(term.factor(noise, S))
+        return out
+
+    def _default_variances(self, r2: np.ndarray | None = None) -> np.ndarray:
+        """Start values: the mean squared residual per axis block, shared by the groups."""
+        rot, tra = (1e-6, 1e-6)
+        if r2 is not None:
+            rot, tra = max(r2[:3].mean(), VARIANCE_FLOOR), max(r2[3:].mean(), VARIANCE_FLOOR)
+        out = []
+        for group in self.groups:
+            for _, E in group.components():
+                if E is None:
+                    out.append(1.0)
+                else:
+                    out.append(rot if np.trace(E[:3, :3]) > 0 else tra)
+        return np.array(out) / len(self.groups)
+
+    # ---- the re-estimation -------------------------------------------------------------------------
+
+    def reestimate(self, values: gtsam.Values) -> None:
+        """Re-estimate the variance components at ``values`` (the poses held) and adopt them."""
+        self._set_state(self._estimate(values), values)
+
+    def _state(self) -> Any:
+        return self.variances
+
+    def _set_state(self, state: Any, values: gtsam.Values) -> None:
+        self.variances = np.array(state, dtype=float)
+        self._whitening = [sqrt_information(covariances(Q, self._current())) for Q in self._q(values)]
+
+    def _settled(self, old: Any, new: Any, rtol: float) -> bool:
+        if old is None:
+            return False
+        old_s, new_s = np.sqrt(np.asarray(old)), np.sqrt(np.asarray(new))
+        live = new_s > 1e-3 * max(float(new_s.max()), 1e-300)  # components that matter
+        return bool(np.all(np.abs(new_s[live] / np.maximum(old_s[live], 1e-300) - 1.0) <= rtol))
+
+    def _residuals(self, values: gtsam.Values) -> tuple[list[np.ndarray], list[np.ndarray], list[int]]:
+        """Unwhitened residuals (n, 6) and Jacobians (n, 6, p) over the union of keys, per term."""
+        keys = sorted({k for t in self.terms for k in t.keys})
+        col = {k: 6 * j for j, k in enumerate(keys)}
+        rs, Js = [], []
+        for term in self.terms:
+            r, H = term.residual([values.atPose3(k).matrix() for k in term.keys], True)
+            assert H is not None
+            r = r.reshape(term.size, 6)
+            J = np.zeros((term.size, 6, 6 * len(keys)))
+            for k, Hk in zip(term.keys, H):
+                J[:, :, col[k]:col[k] + 6] = Hk.reshape(term.size, 6, 6)
+            rs.append(r)
+            Js.append(J)
+        return rs, Js, keys
+
+    def _estimate(self, values: gtsam.Values, inner: int = 30, tol: float = 1e-4) -> Any:
+        """Variance components re-estimated at ``values`` (the fixed point above, iterated at this point)."""
+        rs, Js, keys = self._residuals(values)
+        Qs = self._q(values)
+        if self.variances is None:
+            r2 = np.mean(np.concatenate(rs) ** 2, axis=0)
+            theta = self._default_variances(r2)
+        else:
+            theta = np.maximum(self.variances, VARIANCE_FLOOR)
+        # Information the rest of the graph holds about these keys (0 standalone): C^-1 = N_own + N_other.
+        n_other = self._other_information(values, keys, Qs, Js, theta)
+        for _ in range(inner):
+            W = [np.linalg.inv(covariances(Q, theta)) for Q in Qs]
+            N = n_other + sum(np.sum(np.swapaxes(J, -1, -2) @ Wi @ J, axis=0) for J, Wi in zip(Js, W))
+            C = np.linalg.pinv(N, hermitian=True)
+            num = np.zeros(len(theta))
+            den = np.zeros(len(theta))
+            for r, J, Q, Wi in zip(rs, Js, Qs, W):
+                Wr = (Wi @ r[..., None])[..., 0]  # (n, 6)
+                U = Wi @ J  # (n, 6, p)
+                num += np.sum((Q @ Wr[None, :, :, None])[..., 0] * Wr[None], axis=(1, 2))
+                A = np.sum(np.swapaxes(U, -1, -2)[None] @ (Q @ U[None]), axis=1)  # (K, p, p): sum_i U_i^T Q_k,i U_i
+                den += np.sum(Wi[None] * Q, axis=(1, 2, 3)) - np.sum(C[None] * A, axis=(1, 2))
+            # The multiplicative form keeps every component positive (it cannot overshoot into a
+            # non-covariance, which the Newton / Fisher-scoring form of the same fixed point does when the
+            # components are nearly collinear, e.g. per-axis robot and camera errors).
+            new = np.where(den > 0, theta * num / np.maximum(den, 1e-300), theta)
+            new = np.maximum(new, VARIANCE_FLOOR)
+            done = bool(np.all(np.abs(new - theta) <= tol * np.maximum(new, 1e-300)))
+            theta = new
+            if done:
+                break
+        return theta
+
+    def _other_information(self, values: gtsam.Values, keys: list[int], Qs: list[np.ndarray],
+                           Js: list[np.ndarray], theta: np.ndarray) -> np.ndarray:
+        """The information (6p, 6p) about ``keys`` from the graph's other factors (zero without a graph)."""
+        p = 6 * len(keys)
+        if self._graph is None or len(self.indices) != len(self.terms):
+            return np.zeros((p, p))
+        others = gtsam.NonlinearFactorGraph()
+        own = set(self.indices)
+        for i in range(self._graph.size()):
+            if i not in own and self._graph.at(i) is not None:
+                others.add(self._graph.at(i))
+        if others.size() == 0:
+            return np.zeros((p, p))
+        # Condition the other factors' information on these keys: the joint information of the whole graph
+        # minus this owner's own (at the current whitening).
+        try:
+            C_all = gtsam.Marginals(self._graph, values).jointMarginalCovariance(gtsam.KeyVector(keys)).fullMatrix()
+        except RuntimeError:
+            return np.zeros((p, p))
+        W = [S.swapaxes(-1, -2) @ S for S in self._whitening]
+        n_own = sum(np.sum(np.swapaxes(J, -1, -2) @ Wi @ J, axis=0) for J, Wi in zip(Js, W))
+        other = np.linalg.inv(C_all) - n_own
+        return 0.5 * (other + other.T)
+
+    # ---- records, cost, uncertainty ----------------------------------------------------------------
+
+    def mahalanobis(self, values: gtsam.Values) -> np.ndarray:
+        """Squared whitened residual ``d_i^2 = r_i^T inv(Cov_i) r_i`` per station or motion, (n,)."""
+        rs, _, _ = self._residuals(values)
+        Ws = self._whitening or [sqrt_information(covariances(Q, self._current())) for Q in self._q(values)]
+        return np.concatenate([np.sum(np.einsum("nab,nb->na", S, r) ** 2, axis=1) for r, S in zip(rs, Ws)])
+
+    def cost(self, values: gtsam.Values) -> float:
+        """Sum of the squared whitened residuals (twice the hand-eye factors' GTSAM error)."""
+        return float(np.sum(self.mahalanobis(values)))
+
+    def log_likelihood(self, values: gtsam.Values) -> float:
+        """Gaussian log-likelihood of the residuals at ``values`` with the current covariances."""
+        covs = self.covariances(values)
+        rs, _, _ = self._residuals(values)
+        total = 0.0
+        for r, cov in zip(rs, covs):
+            _, logdet = np.linalg.slogdet(cov)
+            d2 = np.einsum("na,na->n", r, np.linalg.solve(cov, r[..., None])[..., 0])
+            total += float(np.sum(d2 + logdet + 6 * np.log(2 * np.pi)))
+        return -0.5 * total
+
+    def _round(self, values: gtsam.Values, iterations: int | None, new: Any) -> WeightingRound:
+        e = self.errors(values)
+        rms = np.sqrt(np.mean(e**2, axis=0))
+        return WeightingRound(
+            index=len(self.history), sigma_rot=float(rms[0]), sigma_tra=float(rms[1]),
+            ratio=float(rms[1] / max(rms[0], 1e-300)), rms_theta=float(rms[0]), rms_tra=float(rms[1]),
+            cost=self.cost(values) if self._whitening else float("nan"), iterations=iterations,
+            variances=dict(zip(self.labels, (float(v) for v in new))),
+        )
+
+    def marginals(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> gtsam.Marginals:
+        """``gtsam.Marginals`` of ``graph`` at ``values``: the factors are Gaussian, no correction needed."""
+        self._check_indices(graph)
+        return gtsam.Marginals(graph, values)
+
+    def optimize(self, graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, *args: Any,
+                 **kwargs: Any) -> gtsam.Values:
+        """As :meth:`AutoWeighting.optimize`; the graph's other factors enter the redundancy correction."""
+        self._graph = graph
+        try:
+            return super().optimize(graph, initial, *args, **kwargs)
+        finally:
+            self._graph = None
