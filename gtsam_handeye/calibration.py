@@ -217,7 +217,7 @@ def _screened_bic(terms: list[HandEyeTerm], model: str, camera_frame: str, robus
                   values: gtsam.Values) -> float:
     """BIC of ``model`` with its variance components estimated at ``values`` (the poses held)."""
     weighting = VarianceComponents(terms, groups=variance.MODELS[model], camera_frame=camera_frame, robust=robust)
-    weighting.reestimate(values)
+    weighting.reestimate(values, inner=10)  # a screen: the full fit follows when it passes
     rows = sum(t.rows for t in terms)
     return float(-2.0 * weighting.log_likelihood(values) + len(weighting.labels) * np.log(rows))
 

@@ -48,7 +48,7 @@ from .terms import HandEyeTerm, MotionCameraTerm, MotionTerm, RobotWorldTerm, St
 from .weighting import AutoWeighting
 
 GROUPS = ("robot_tcp", "robot_base", "camera")
-STRUCTURES = ("isotropic", "diagonal", "given")
+STRUCTURES = ("isotropic", "rotation", "diagonal", "given")
 #: Smallest variance kept per axis [rad^2 or m^2]: noise-free data must not make a covariance singular.
 VARIANCE_FLOOR = 1e-24
 _AXES = ("rx", "ry", "rz", "tx", "ty", "tz")
@@ -63,8 +63,8 @@ class NoiseGroup:
     Attributes:
         name: "robot_tcp", "robot_base" or "camera" (see the module docstring).
         structure: "isotropic" (per-axis variance of rotation and of translation: 2 components),
-            "diagonal" (one per axis: 6) or "given" (camera only: the caller's per-station covariances
-            times one scale).
+            "rotation" (the rotation block only, isotropic: 1), "diagonal" (one per axis: 6) or "given"
+            (camera only: the caller's per-station covariances times one scale).
     """
 
     name: str
@@ -82,10 +82,11 @@ class NoiseGroup:
         """``(label, E)`` per component: E (6, 6) the pattern, None for the given covariances."""
         if self.structure == "given":
             return [(f"{self.name}.given", None)]
-        if self.structure == "isotropic":
+        if self.structure in ("isotropic", "rotation"):
             rot, tra = np.zeros((6, 6)), np.zeros((6, 6))
             rot[:3, :3] = tra[3:, 3:] = np.eye(3)
-            return [(f"{self.name}.rot", rot), (f"{self.name}.tra", tra)]
+            both = [(f"{self.name}.rot", rot), (f"{self.name}.tra", tra)]
+            return both if self.structure == "isotropic" else both[:1]
         out: list[tuple[str, np.ndarray | None]] = []
         for j, axis in enumerate(_AXES):
             E = np.zeros((6, 6))
@@ -94,10 +95,12 @@ class NoiseGroup:
         return out
 
 
-#: Named noise models. "isotropic": the robot's errors in both of its frames, as the paper's noise;
-#: "anisotropic": per-axis robot errors in both frames and per-axis camera errors.
+#: Named noise models. "isotropic": the robot's errors in both of its frames, as the paper's noise (an
+#: isotropic translation error has the same covariance in every frame, so the base frame adds only its
+#: rotation, whose lever arm moves the tcp); "anisotropic": per-axis robot errors in both frames and
+#: per-axis camera errors.
 MODELS: dict[str, tuple[NoiseGroup, ...]] = {
-    "isotropic": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base")),
+    "isotropic": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation")),
     "anisotropic": (NoiseGroup("robot_tcp", "diagonal"), NoiseGroup("robot_base", "diagonal"),
                     NoiseGroup("camera", "diagonal")),
 }
@@ -207,6 +210,14 @@ def sqrt_information(cov: np.ndarray) -> np.ndarray:
     """``S_i`` (n, 6, 6) with ``S_i^T S_i = inv(Cov_i)`` (the inverse of the Cholesky factor)."""
     L = np.linalg.cholesky(cov)
     return np.linalg.inv(L)
+
+
+def _inverse(N: np.ndarray) -> np.ndarray:
+    """Inverse of an information matrix; the pseudo-inverse when it is singular (an undetermined direction)."""
+    try:
+        return np.linalg.inv(N)
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(N, hermitian=True)
 
 
 def component_labels(groups: Sequence[NoiseGroup]) -> list[str]:
@@ -328,9 +339,14 @@ class VarianceComponents(AutoWeighting):
 
     # ---- the re-estimation -------------------------------------------------------------------------
 
-    def reestimate(self, values: gtsam.Values) -> None:
-        """Re-estimate the variance components at ``values`` (the poses held) and adopt them."""
-        self._set_state(self._estimate(values), values)
+    def reestimate(self, values: gtsam.Values, inner: int = 30) -> None:
+        """Re-estimate the variance components at ``values`` (the poses held) and adopt them.
+
+        Args:
+            values: the poses of the terms' keys.
+            inner: iterations of the fixed point at these poses.
+        """
+        self._set_state(self._estimate(values, inner=inner), values)
 
     def _state(self) -> Any:
         return self.variances
@@ -376,7 +392,7 @@ class VarianceComponents(AutoWeighting):
         for _ in range(inner):
             W = [np.linalg.inv(covariances(Q, theta)) for Q in Qs]
             N = n_other + sum(np.sum(np.swapaxes(J, -1, -2) @ Wi @ J, axis=0) for J, Wi in zip(Js, W))
-            C = np.linalg.pinv(N, hermitian=True)
+            C = _inverse(N)
             num = np.zeros(len(theta))
             den = np.zeros(len(theta))
             for r, J, Q, Wi in zip(rs, Js, Qs, W):

@@ -1,0 +1,183 @@
+"""The Gaussian noise model: whitened factors, variance components re-estimated without bias, the ML estimate.
+
+Simulated data here are exactly the model's: robot readings ``Exp(e_B) @ base_T_tcp @ Exp(e_T)`` with
+Gaussian e_T (tcp frame) and e_B (base frame), the paper's station geometry. Seeds are fixed; the
+margins are stated next to each assertion.
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+import pytest
+from gtsam.symbol_shorthand import W, X
+from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDerivative22
+from helpers import perturbed_values
+
+import gtsam_handeye as ghe
+from gtsam_handeye import variance
+from gtsam_handeye.paper import simulation as sim
+from gtsam_handeye.poses import se3_inv, to_pose3
+
+ROT, TRA = np.deg2rad(0.1), 0.2e-3  # per-axis sigmas of e_T and e_B [rad], [m]
+
+
+def gaussian_stations(seed: int, n: int, sigma_T: np.ndarray, sigma_B: np.ndarray) -> dict[str, np.ndarray]:
+    """Paper-like stations (n of them, random positions around the target) with exactly Gaussian robot noise."""
+    rng = np.random.default_rng(seed)
+    tcp_T_cam, base_T_target = sim.random_hand_eye(rng), sim.random_hand_eye(rng)
+    positions = np.column_stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n), rng.uniform(0.25, 0.45, n)])
+    target_T_cam = np.array([sim.camera_looking_at_origin(p, rng.uniform(-np.pi / 4, np.pi / 4)) for p in positions])
+    truth = base_T_target @ target_T_cam @ se3_inv(tcp_T_cam)
+    noisy = np.array([gtsam.Pose3.Expmap(rng.normal(size=6) * sigma_B).matrix() @ T
+                      @ gtsam.Pose3.Expmap(rng.normal(size=6) * sigma_T).matrix() for T in truth])
+    return {"base_T_tcp": noisy, "cam_T_target": se3_inv(target_T_cam), "tcp_T_cam": tcp_T_cam,
+            "base_T_target": base_T_target}
+
+
+ISO = np.array([ROT] * 3 + [TRA] * 3)
+
+
+def test_whitened_factor_is_a_gaussian_negative_log_likelihood() -> None:
+    """error() is 0.5 sum_i r_i^T inv(Cov_i) r_i, and the whitened Jacobians match numerical derivatives."""
+    d = gaussian_stations(0, 5, ISO, ISO)
+    term = ghe.station_term(X(0), W(0), d["base_T_tcp"], d["cam_T_target"], metric="gaussian")
+    rng = np.random.default_rng(1)
+    A = rng.normal(size=(5, 6, 6))
+    cov = A @ np.swapaxes(A, 1, 2) * 1e-6 + 1e-7 * np.eye(6)
+    S = variance.sqrt_information(cov)
+    factor = term.factor(gtsam.noiseModel.Unit.Create(30), S)
+    v = perturbed_values({X(0): d["tcp_T_cam"], W(0): d["base_T_target"]}, 1e-3, 2)
+    r, _ = term.residual([v.atPose3(X(0)).matrix(), v.atPose3(W(0)).matrix()], False)
+    expected = 0.5 * sum(ri @ np.linalg.solve(ci, ri) for ri, ci in zip(r.reshape(5, 6), cov))
+    assert factor.error(v) == pytest.approx(expected, rel=1e-10)
+
+    def f(x: gtsam.Pose3, z: gtsam.Pose3) -> np.ndarray:
+        vals = gtsam.Values()
+        vals.insert(X(0), x)
+        vals.insert(W(0), z)
+        return factor.unwhitenedError(vals)
+
+    A_lin = factor.linearize(v).jacobian()[0]
+    numeric = np.hstack([numericalDerivative21(f, v.atPose3(X(0)), v.atPose3(W(0)), 1e-6),
+                         numericalDerivative22(f, v.atPose3(X(0)), v.atPose3(W(0)), 1e-6)])
+    np.testing.assert_allclose(A_lin, numeric, atol=1e-5 * np.abs(numeric).max())
+
+
+def test_noise_free_data_give_the_truth() -> None:
+    d = gaussian_stations(3, 12, 0 * ISO, 0 * ISO)
+    for noise in ("isotropic", "anisotropic", "auto"):
+        r = ghe.calibrate(d["base_T_tcp"], d["cam_T_target"], noise=noise)
+        assert r.hand_eye.equals(to_pose3(d["tcp_T_cam"]), 1e-8), noise
+        assert r.robot_world.equals(to_pose3(d["base_T_target"]), 1e-8), noise
+
+
+def test_variance_components_are_recovered() -> None:
+    """200 stations, tcp-frame noise 2x the base-frame noise: each sigma within 10 % of the truth.
+
+    The relative standard error of a variance from ~600 squared residuals is ~6 %, of a sigma ~3 %:
+    10 % is over 3 standard errors. An isotropic translation error looks the same in both frames: the
+    model's one translation component holds both, sqrt(0.4^2 + 0.2^2) mm.
+    """
+    d = gaussian_stations(4, 200, 2 * ISO, ISO)
+    r = ghe.calibrate(d["base_T_tcp"], d["cam_T_target"], noise="isotropic")
+    s = r.noise_components
+    assert set(s) == {"robot_tcp.rot", "robot_tcp.tra", "robot_base.rot"}
+    assert s["robot_tcp.rot"] == pytest.approx(2 * ROT, rel=0.1)
+    assert s["robot_tcp.tra"] == pytest.approx(np.hypot(2 * TRA, TRA), rel=0.1)
+    assert s["robot_base.rot"] == pytest.approx(ROT, rel=0.1)
+
+
+def test_redundancy_correction_removes_the_small_sample_bias() -> None:
+    """8 stations (48 residual rows, 12 fitted parameters): the plain mean of squares is ~25 % low.
+
+    Over 60 runs the mean of the estimated per-axis variances (one tcp-frame group) is within 12 % of
+    the truth (standard error ~ sqrt(2/(60*36)) = 3 %, so 4 standard errors), while the uncorrected
+    mean of squared residuals falls below 0.85x.
+    """
+    ratios, naive = [], []
+    for seed in range(60):
+        d = gaussian_stations(100 + seed, 8, ISO, 0 * ISO)
+        term = ghe.station_term(X(0), W(0), d["base_T_tcp"], d["cam_T_target"], metric="gaussian")
+        weighting = variance.VarianceComponents([term], groups=(variance.NoiseGroup("robot_tcp"),))
+        graph = gtsam.NonlinearFactorGraph()
+        weighting.add_to(graph)
+        initial = perturbed_values({X(0): d["tcp_T_cam"], W(0): d["base_T_target"]}, 1e-3, seed)
+        values = weighting.optimize(graph, initial)
+        assert weighting.variances is not None
+        ratios.append(weighting.variances / np.array([ROT**2, TRA**2]))
+        r, _ = term.residual([values.atPose3(X(0)).matrix(), values.atPose3(W(0)).matrix()], False)
+        r = r.reshape(-1, 6)
+        naive.append(np.array([np.mean(r[:, :3] ** 2), np.mean(r[:, 3:] ** 2)]) / np.array([ROT**2, TRA**2]))
+    assert np.all(np.abs(np.mean(ratios, axis=0) - 1.0) < 0.12), np.mean(ratios, axis=0)
+    assert np.all(np.mean(naive, axis=0) < 0.85), np.mean(naive, axis=0)
+
+
+def test_estimate_is_the_minimum_of_the_gaussian_cost() -> None:
+    """With the final covariances held, no pose nearby has a lower sum of squared whitened residuals."""
+    d = gaussian_stations(5, 18, ISO, ISO)
+    r = ghe.calibrate(d["base_T_tcp"], d["cam_T_target"], noise="isotropic")
+    term = ghe.station_term(X(0), W(0), d["base_T_tcp"], d["cam_T_target"], metric="gaussian")
+    comps = r.noise_components
+    groups = variance.MODELS["isotropic"]
+    theta = np.array([comps[label] ** 2 for label in variance.component_labels(groups)])
+    values = gtsam.Values()
+    values.insert(X(0), r.hand_eye)
+    values.insert(W(0), r.robot_world)
+    poses = {X(0): r.hand_eye.matrix(), W(0): r.robot_world.matrix()}
+    cov = variance.covariances(variance.component_matrices(term, poses, groups, "mounted"), theta)
+    S = variance.sqrt_information(cov)
+
+    def cost(x: gtsam.Pose3, z: gtsam.Pose3) -> float:
+        res, _ = term.residual([x.matrix(), z.matrix()], False)
+        return float(np.sum(np.einsum("nij,nj->ni", S, res.reshape(-1, 6)) ** 2))
+
+    best = cost(r.hand_eye, r.robot_world)
+    rng = np.random.default_rng(6)
+    for _ in range(50):
+        dx, dz = rng.normal(size=6) * 1e-5, rng.normal(size=6) * 1e-5
+        assert cost(r.hand_eye.retract(dx), r.robot_world.retract(dz)) >= best * (1 - 1e-12)
+
+
+def test_covariance_is_honest_on_gaussian_noise() -> None:
+    """Mean NEES of tcp_T_cam over 100 runs of 18 stations is 6 +- 1.0 (standard error 0.35: ~3 s.e.)."""
+    nees = []
+    for seed in range(100):
+        d = gaussian_stations(200 + seed, 18, ISO, ISO)
+        r = ghe.calibrate(d["base_T_tcp"], d["cam_T_target"])
+        e = r.hand_eye.localCoordinates(to_pose3(d["tcp_T_cam"]))
+        nees.append(e @ np.linalg.solve(r.covariance_hand_eye, e))
+    assert abs(np.mean(nees) - 6.0) < 1.0, np.mean(nees)
+
+
+def test_auto_keeps_the_isotropic_model_on_isotropic_data_and_picks_per_axis_when_needed() -> None:
+    d = gaussian_stations(7, 40, ISO, ISO)
+    assert ghe.calibrate(d["base_T_tcp"], d["cam_T_target"]).noise_model == "isotropic"
+    tool_z = ISO.copy()
+    tool_z[[2, 5]] *= 6.0  # rotation about and translation along the tool z axis
+    d = gaussian_stations(8, 40, tool_z, 0.2 * ISO)
+    r = ghe.calibrate(d["base_T_tcp"], d["cam_T_target"])
+    assert r.noise_model == "anisotropic" and r.model_selection["anisotropic"] < r.model_selection["isotropic"]
+
+
+def test_other_factors_enter_the_redundancy_correction() -> None:
+    """A prior on the robot-world in the user's graph: the owner's estimate uses the graph's information."""
+    d = gaussian_stations(9, 6, ISO, 0 * ISO)
+    term = ghe.station_term(X(0), W(0), d["base_T_tcp"], d["cam_T_target"], metric="gaussian")
+    results = []
+    for with_prior in (False, True):
+        weighting = variance.VarianceComponents([term], groups=(variance.NoiseGroup("robot_tcp"),))
+        graph = gtsam.NonlinearFactorGraph()
+        if with_prior:  # the robot-world known to 1e-7: 6 fewer parameters fitted to the residuals
+            graph.add(gtsam.PriorFactorPose3(W(0), to_pose3(d["base_T_target"]),
+                                             gtsam.noiseModel.Isotropic.Sigma(6, 1e-7)))
+        weighting.add_to(graph)
+        initial = perturbed_values({X(0): d["tcp_T_cam"], W(0): d["base_T_target"]}, 1e-3, 9)
+        values = weighting.optimize(graph, initial)
+        r, _ = term.residual([values.atPose3(X(0)).matrix(), values.atPose3(W(0)).matrix()], False)
+        results.append(weighting.cost(values))
+    # At the estimate the sum of squared whitened residuals equals the redundancy (rows minus fitted
+    # parameters): 36 - 12 = 24 free, 36 - 6 = 30 with the robot-world held by the prior (to the settling
+    # tolerance of the weighting, 1e-3 in sigma).
+    assert results[0] == pytest.approx(24.0, rel=0.01)
+    assert results[1] == pytest.approx(30.0, rel=0.01)
