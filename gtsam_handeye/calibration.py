@@ -146,7 +146,7 @@ def calibrate(
             # The richer model is fitted only when its BIC, screened at this solution (its variance
             # components estimated with the poses held), is lower: the re-solve can only lower it further.
             selection = {"isotropic": bic, "anisotropic": _screened_bic(terms, "anisotropic", camera_frame,
-                                                                        robust, values)}
+                                                                        robust, values, weighting)}
             if selection["anisotropic"] < bic:
                 rich = _gaussian_fit(terms, "anisotropic", camera_frame, values, None, robust, max_rounds, progress)
                 selection["anisotropic"] = rich[3]
@@ -214,10 +214,14 @@ def _gaussian_fit(
 
 
 def _screened_bic(terms: list[HandEyeTerm], model: str, camera_frame: str, robust: Robust,
-                  values: gtsam.Values) -> float:
-    """BIC of ``model`` with its variance components estimated at ``values`` (the poses held)."""
-    weighting = VarianceComponents(terms, groups=variance.MODELS[model], camera_frame=camera_frame, robust=robust)
-    weighting.reestimate(values, inner=10)  # a screen: the full fit follows when it passes
+                  values: gtsam.Values, simpler: VarianceComponents) -> float:
+    """BIC of ``model`` with its variance components estimated at ``values`` (the poses held).
+
+    The components start from the ``simpler`` model's fit (:func:`gtsam_handeye.variance.refine`).
+    """
+    weighting = VarianceComponents(terms, groups=variance.MODELS[model], camera_frame=camera_frame, robust=robust,
+                                   variances=variance.refine(simpler.sigmas_by_component, variance.MODELS[model]))
+    weighting.reestimate(values, inner=6)  # a screen: the full fit follows when it passes
     rows = sum(t.rows for t in terms)
     return float(-2.0 * weighting.log_likelihood(values) + len(weighting.labels) * np.log(rows))
 

@@ -35,7 +35,7 @@ one group it is the paper's rule ``sigma^2 = mean(e^2)`` with the degrees of fre
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -45,7 +45,7 @@ import numpy as np
 from .noise import robust_estimator
 from .results import WeightingRound
 from .terms import HandEyeTerm, MotionCameraTerm, MotionTerm, RobotWorldTerm, StationCameraTerm, StationTerm
-from .weighting import AutoWeighting
+from .weighting import AutoWeighting, default_lm_params
 
 GROUPS = ("robot_tcp", "robot_base", "camera")
 STRUCTURES = ("isotropic", "rotation", "diagonal", "given")
@@ -85,7 +85,7 @@ class NoiseGroup:
         if self.structure in ("isotropic", "rotation"):
             rot, tra = np.zeros((6, 6)), np.zeros((6, 6))
             rot[:3, :3] = tra[3:, 3:] = np.eye(3)
-            both = [(f"{self.name}.rot", rot), (f"{self.name}.tra", tra)]
+            both: list[tuple[str, np.ndarray | None]] = [(f"{self.name}.rot", rot), (f"{self.name}.tra", tra)]
             return both if self.structure == "isotropic" else both[:1]
         out: list[tuple[str, np.ndarray | None]] = []
         for j, axis in enumerate(_AXES):
@@ -212,12 +212,52 @@ def sqrt_information(cov: np.ndarray) -> np.ndarray:
     return np.linalg.inv(L)
 
 
+def _scoring_step(theta: np.ndarray, q: np.ndarray, trace: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """One step of the fixed point ``q_k = tr(P Q_k)``: Fisher scoring when it is safe, else multiplicative.
+
+    Fisher scoring (restricted ML's Newton step, ``S theta = q``) converges in a few steps but can
+    overshoot when components are nearly collinear (per-axis robot and camera errors); it is taken only
+    when every component stays within a factor 10 of its current value. The multiplicative step
+    ``theta_k q_k / tr(P Q_k)`` has the same fixed point and always stays positive.
+    """
+    try:
+        newton = np.linalg.solve(S, q)
+    except np.linalg.LinAlgError:
+        newton = np.full_like(theta, np.nan)
+    if np.all(np.isfinite(newton)) and np.all(newton > 0.1 * theta) and np.all(newton < 10.0 * theta):
+        return np.maximum(newton, VARIANCE_FLOOR)
+    step = np.where(trace > 0, theta * q / np.maximum(trace, 1e-300), theta)
+    return np.maximum(step, VARIANCE_FLOOR)
+
+
 def _inverse(N: np.ndarray) -> np.ndarray:
     """Inverse of an information matrix; the pseudo-inverse when it is singular (an undetermined direction)."""
     try:
         return np.linalg.inv(N)
     except np.linalg.LinAlgError:
         return np.linalg.pinv(N, hermitian=True)
+
+
+def refine(sigmas: dict[str, float], groups: Sequence[NoiseGroup], share: float = 0.1) -> np.ndarray:
+    """Start values for ``groups`` from a simpler model's sigmas (e.g. per-axis from isotropic ones).
+
+    Each component takes the variance of the simpler model's component of the same group and block
+    (``robot_tcp.rx`` from ``robot_tcp.rot``); components the simpler model lacks start at ``share``
+    times the largest variance of their block.
+    """
+    block_max = {"r": max([s**2 for k, s in sigmas.items() if ".r" in k], default=1e-6),
+                 "t": max([s**2 for k, s in sigmas.items() if ".t" in k], default=1e-6)}
+    out = []
+    for group in groups:
+        for label, E in group.components():
+            if E is None:
+                out.append(1.0)
+                continue
+            block = "r" if np.trace(E[:3, :3]) > 0 else "t"
+            same = f"{group.name}.rot" if block == "r" else f"{group.name}.tra"
+            out.append(sigmas[same] ** 2 if same in sigmas else (sigmas[label] ** 2 if label in sigmas
+                                                                 else share * block_max[block]))
+    return np.array(out)
 
 
 def component_labels(groups: Sequence[NoiseGroup]) -> list[str]:
@@ -378,7 +418,7 @@ class VarianceComponents(AutoWeighting):
             Js.append(J)
         return rs, Js, keys
 
-    def _estimate(self, values: gtsam.Values, inner: int = 30, tol: float = 1e-4) -> Any:
+    def _estimate(self, values: gtsam.Values, inner: int = 8, tol: float = 1e-4) -> Any:
         """Variance components re-estimated at ``values`` (the fixed point above, iterated at this point)."""
         rs, Js, keys = self._residuals(values)
         Qs = self._q(values)
@@ -393,19 +433,22 @@ class VarianceComponents(AutoWeighting):
             W = [np.linalg.inv(covariances(Q, theta)) for Q in Qs]
             N = n_other + sum(np.sum(np.swapaxes(J, -1, -2) @ Wi @ J, axis=0) for J, Wi in zip(Js, W))
             C = _inverse(N)
-            num = np.zeros(len(theta))
-            den = np.zeros(len(theta))
+            K = len(theta)
+            q, trace, S = np.zeros(K), np.zeros(K), np.zeros((K, K))
             for r, J, Q, Wi in zip(rs, Js, Qs, W):
                 Wr = (Wi @ r[..., None])[..., 0]  # (n, 6)
                 U = Wi @ J  # (n, 6, p)
-                num += np.sum((Q @ Wr[None, :, :, None])[..., 0] * Wr[None], axis=(1, 2))
+                q += np.sum((Q @ Wr[None, :, :, None])[..., 0] * Wr[None], axis=(1, 2))
+                WQ = Wi[None] @ Q  # (K, n, 6, 6)
                 A = np.sum(np.swapaxes(U, -1, -2)[None] @ (Q @ U[None]), axis=1)  # (K, p, p): sum_i U_i^T Q_k,i U_i
-                den += np.sum(Wi[None] * Q, axis=(1, 2, 3)) - np.sum(C[None] * A, axis=(1, 2))
-            # The multiplicative form keeps every component positive (it cannot overshoot into a
-            # non-covariance, which the Newton / Fisher-scoring form of the same fixed point does when the
-            # components are nearly collinear, e.g. per-axis robot and camera errors).
-            new = np.where(den > 0, theta * num / np.maximum(den, 1e-300), theta)
-            new = np.maximum(new, VARIANCE_FLOOR)
+                CA = C[None] @ A
+                trace += np.trace(WQ, axis1=2, axis2=3).sum(axis=1) - np.trace(CA, axis1=1, axis2=2)  # tr(P Q_k)
+                V = U @ C @ np.swapaxes(U, -1, -2)  # (n, 6, 6): the fitted part of W
+                WQt = np.swapaxes(WQ, -1, -2)
+                S += (np.tensordot(WQ, WQt, axes=([1, 2, 3], [1, 2, 3]))  # tr(P Q_k P Q_l), P = W - V
+                      - 2.0 * np.tensordot(V[None] @ Q, WQt, axes=([1, 2, 3], [1, 2, 3]))
+                      + np.tensordot(CA, np.swapaxes(CA, -1, -2), axes=([1, 2], [1, 2])))
+            new = _scoring_step(theta, q, trace, S)
             done = bool(np.all(np.abs(new - theta) <= tol * np.maximum(new, 1e-300)))
             theta = new
             if done:
@@ -474,11 +517,61 @@ class VarianceComponents(AutoWeighting):
         self._check_indices(graph)
         return gtsam.Marginals(graph, values)
 
-    def optimize(self, graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, *args: Any,
-                 **kwargs: Any) -> gtsam.Values:
-        """As :meth:`AutoWeighting.optimize`; the graph's other factors enter the redundancy correction."""
+    def optimize(  # type: ignore[override]
+        self,
+        graph: gtsam.NonlinearFactorGraph,
+        initial: gtsam.Values,
+        params: gtsam.LevenbergMarquardtParams | None = None,
+        max_rounds: int = 20,
+        rtol: float = 1e-2,
+        progress: Callable[[WeightingRound], None] | None = None,
+    ) -> gtsam.Values:
+        """Solve ``graph`` (holding these factors) and re-estimate the variance components between solves.
+
+        Round k: re-estimate the components at the current poses (the graph's other factors enter the
+        redundancy correction), swap the factors, solve. It stops when no component's sigma changed by
+        more than ``rtol`` (default 1e-2: weights within 1 % cost an efficiency of order 1e-4); the last
+        solve's weights are then those of the returned estimate, to that tolerance.
+
+        Args:
+            graph: the user's graph, holding these factors at :attr:`indices` (added if not yet).
+            initial: initial values of every variable of ``graph``; not modified.
+            params: LM parameters (default: :func:`~gtsam_handeye.weighting.default_lm_params` with a
+                relative tolerance of 1e-10).
+            max_rounds: maximum number of solves.
+            rtol: relative change of every component's sigma at which the weighting counts as settled.
+            progress: called with each recorded round.
+
+        Returns:
+            The solution of the last solve.
+        """
+        if len(self.indices) != len(self.terms):
+            self.add_to(graph)
+        if params is None:
+            params = default_lm_params()
+            params.setRelativeErrorTol(1e-10)
         self._graph = graph
         try:
-            return super().optimize(graph, initial, *args, **kwargs)
+            values = initial
+            if not self.fixed:
+                self._set_state(self._estimate(values), values)
+                self.replace_in(graph)
+            self.converged = self.fixed
+            for _ in range(1 if self.fixed else max_rounds):
+                optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+                values = optimizer.optimize()
+                new = self._state() if self.fixed else self._estimate(values)
+                rnd = self._round(values, int(optimizer.iterations()), new)
+                self.history.append(rnd)
+                if progress:
+                    progress(rnd)
+                if self.fixed:
+                    break
+                self.converged = self._settled(self._state(), new, rtol)
+                self._set_state(new, values)
+                self.replace_in(graph)
+                if self.converged:
+                    break
+            return values
         finally:
             self._graph = None
