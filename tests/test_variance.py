@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 from gtsam.symbol_shorthand import W, X
 from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDerivative22
-from helpers import perturbed_values
 
 import gtsam_handeye as ghe
 from gtsam_handeye import variance
 from gtsam_handeye.paper import simulation as sim
 from gtsam_handeye.poses import se3_inv, to_pose3
+from helpers import perturbed_values
 
 ROT, TRA = np.deg2rad(0.1), 0.2e-3  # per-axis sigmas of e_T and e_B [rad], [m]
 
