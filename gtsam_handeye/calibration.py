@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 import gtsam
 import numpy as np
 
-from . import initialization, variance
+from . import fitting, initialization, variance
 from .factors import (
     check_setup,
     fixed_T_mounted,
@@ -31,7 +31,6 @@ from .poses import PoseLike, PoseSequence, to_matrix, to_pose3
 from .results import CalibrationResult, WeightingRound
 from .terms import HandEyeTerm, MotionTerm
 from .validation import as_pose_stack, check_rotations_determine, check_station_pair
-from .variance import VarianceComponents
 from .weighting import AutoWeighting
 
 FORMULATIONS = ("AX=ZB", "AX=XB")
@@ -47,13 +46,14 @@ def calibrate(
     formulation: str = "AX=ZB",
     setup: str = "eye_in_hand",
     sigmas: tuple[float, float] | None = None,
-    robust: Robust = None,
+    robust: Robust | str = "auto",
     pairs: str | Sequence[tuple[int, int]] = "consecutive",
     initial: tuple[PoseLike, PoseLike | None] | None = None,
     max_rounds: int = 20,
     start_sigmas: tuple[float, float] | None = None,
     progress: Callable[[WeightingRound], None] | None = None,
     noise: str = "auto",
+    camera_covariances: np.ndarray | None = None,
 ) -> CalibrationResult:
     """Hand-eye (and robot-world) calibration with automatic weighting.
 
@@ -66,8 +66,12 @@ def calibrate(
         setup: "eye_in_hand" (camera on the tcp) or "eye_to_hand" (camera fixed, target on the tcp).
         sigmas: None for the automatic weighting (Sec. III-D), or ``(sigma_rot [rad], sigma_tra [m])`` to
             fix them.
-        robust: None, "huber", "cauchy" or a ``gtsam.noiseModel.mEstimator``: a robust kernel per station
-            (motion); the sigmas are then re-estimated from medians.
+        robust: "auto" (default): a sample consensus start that survives up to half the stations being
+            gross outliers, outliers rejected at the 99.9 % chi-square level of the fitted noise model and
+            a final maximum-likelihood solve on the inliers (:mod:`gtsam_handeye.fitting`); when the
+            consensus finds no outlier this is the plain solve. None: no outlier handling. "huber",
+            "cauchy" or a ``gtsam.noiseModel.mEstimator``: a robust kernel per station (motion). With
+            ``noise="paper"``, "auto" means None (the paper's estimator as published).
         pairs: AX=XB only: "consecutive", "all" or a list of station pairs (i, j).
         initial: optional start ``(hand_eye, robot_world or None)``; default: the closed-form solution
             with the lowest cost among Tsai-Lenz, Park-Martin, Daniilidis (AX=XB) / Shah, linear (AX=ZB).
@@ -81,6 +85,9 @@ def calibrate(
             components (the robot's errors in the tcp and base frames; "anisotropic" per axis and with the
             camera's errors) are re-estimated between solves. "auto" (default): both Gaussian models, the
             one with the lower Bayesian information criterion ``-2 log L + k log(6 n)`` is kept.
+        camera_covariances: optional (N, 6, 6) covariances of the camera's poses ``cam_T_target[i]`` in
+            the camera frame (GTSAM tangent, rotation first, [rad^2, m^2]), e.g. from PnP; their common
+            scale is estimated with the robot's noise (AX=ZB, Gaussian models).
 
     Returns:
         A :class:`CalibrationResult`.
@@ -100,6 +107,9 @@ def calibrate(
     base_T_tcp = as_pose_stack(base_T_tcp, "base_T_tcp")
     cam_T_target = as_pose_stack(cam_T_target, "cam_T_target")
     check_station_pair(base_T_tcp, cam_T_target)
+    cov_cam = _camera_covariances(camera_covariances, len(base_T_tcp), formulation, noise)
+    if noise == "paper" and robust == "auto":
+        robust = None
     warnings = check_rotations_determine(base_T_tcp)
     mounted = fixed_T_mounted(cam_T_target, setup)  # the loop: base_T_tcp[i] @ X = Z @ mounted[i]
 
@@ -113,7 +123,7 @@ def calibrate(
         i, j = np.array(ij).T
         term = motion_term(HAND_EYE_KEY, tcp_motion(base_T_tcp[i], base_T_tcp[j]),
                            mounted_motion(cam_T_target[i], cam_T_target[j], setup), metric)
-    terms = _split(term, robust)
+    terms = _split(term, None if robust == "auto" else robust)
 
     if initial is not None:
         tcp_T_mounted0 = to_matrix(initial[0])
@@ -128,6 +138,8 @@ def calibrate(
         values.insert(ROBOT_WORLD_KEY, to_pose3(base_T_fixed0))
 
     selection: dict[str, float] = {}
+    inliers = np.zeros(0, dtype=bool)
+    all_terms = [term]
     if noise == "paper":
         weighting = AutoWeighting(terms, sigmas=sigmas or start_sigmas or (1e-3, 1e-3), fixed=sigmas is not None,
                                   robust=robust)
@@ -138,20 +150,17 @@ def calibrate(
         sigma_rot, sigma_tra = weighting.sigmas
         model, components = "paper", {}
     else:
-        camera_frame = "mounted" if setup == "eye_in_hand" else "fixed"
-        model = "isotropic" if noise == "auto" else noise
-        weighting, graph, values, bic = _gaussian_fit(terms, model, camera_frame, values, sigmas, robust,
-                                                      max_rounds, progress)
-        if noise == "auto" and sigmas is None:
-            # The richer model is fitted only when its BIC, screened at this solution (its variance
-            # components estimated with the poses held), is lower: the re-solve can only lower it further.
-            selection = {"isotropic": bic, "anisotropic": _screened_bic(terms, "anisotropic", camera_frame,
-                                                                        robust, values, weighting)}
-            if selection["anisotropic"] < bic:
-                rich = _gaussian_fit(terms, "anisotropic", camera_frame, values, None, robust, max_rounds, progress)
-                selection["anisotropic"] = rich[3]
-                if rich[3] < bic:
-                    model, (weighting, graph, values, _) = "anisotropic", rich
+        options = fitting.Options("mounted" if setup == "eye_in_hand" else "fixed", cov_cam, sigmas,
+                                  None if robust == "auto" else robust, max_rounds, progress)
+        if robust == "auto":
+            fitted = fitting.fit_robust(term, noise, values, options, mounted, base_T_tcp, ij,
+                                        (HAND_EYE_KEY, ROBOT_WORLD_KEY))
+        elif noise == "auto":
+            fitted = fitting.fit_auto(term, values, options)
+        else:
+            fitted = fitting.fit(term, noise, values, options)
+        weighting, graph, values, model = fitted.weighting, fitted.graph, fitted.values, fitted.model
+        selection, inliers = fitted.selection, fitted.inliers
         sigma_rot, sigma_tra = weighting.implied_sigmas(values)
         components = weighting.sigmas_by_component
     marginals = weighting.marginals(graph, values)
@@ -162,7 +171,8 @@ def calibrate(
         cov_robot_world = np.array(marginals.marginalCovariance(ROBOT_WORLD_KEY))
     else:
         robot_world, cov_robot_world = _robot_world_after_hand_eye(
-            hand_eye.matrix(), base_T_tcp, cam_T_target, setup, weighting.sigmas if sigmas else None, robust)
+            hand_eye.matrix(), base_T_tcp, cam_T_target, setup, weighting.sigmas if sigmas else None,
+            "cauchy" if robust == "auto" else robust)
 
     return CalibrationResult(
         hand_eye=hand_eye,
@@ -172,7 +182,7 @@ def calibrate(
         weighting_history=list(weighting.history),
         covariance_hand_eye=np.array(marginals.marginalCovariance(HAND_EYE_KEY)),
         covariance_robot_world=cov_robot_world,
-        residuals=weighting.errors(values),
+        residuals=np.concatenate([t.errors(values) for t in all_terms]),
         formulation=formulation,
         setup=setup,
         initializer=name,
@@ -184,46 +194,27 @@ def calibrate(
         noise_model=model,
         noise_components=components,
         model_selection=selection,
+        inliers=inliers if inliers.size else np.ones(term.size, dtype=bool),
     )
 
 
-def _gaussian_fit(
-    terms: list[HandEyeTerm],
-    model: str,
-    camera_frame: str,
-    initial: gtsam.Values,
-    sigmas: tuple[float, float] | None,
-    robust: Robust,
-    max_rounds: int,
-    progress: Callable[[WeightingRound], None] | None,
-) -> tuple[VarianceComponents, gtsam.NonlinearFactorGraph, gtsam.Values, float]:
-    """One Gaussian noise model fitted: (weighting, graph, solution, BIC = -2 log L + k log(rows))."""
-    groups = variance.MODELS[model]
-    fixed = None
-    if sigmas is not None:  # the sigmas of theta and O_tra spread over the three axes, in the tcp frame
-        groups = (variance.NoiseGroup("robot_tcp"),)
-        fixed = np.array([sigmas[0] ** 2 / 3.0, sigmas[1] ** 2 / 3.0])
-    weighting = VarianceComponents(terms, groups=groups, camera_frame=camera_frame, robust=robust,
-                                   variances=fixed, fixed=fixed is not None)
-    graph = gtsam.NonlinearFactorGraph()
-    weighting.add_to(graph)
-    values = weighting.optimize(graph, initial, max_rounds=max_rounds, progress=progress)
-    rows = sum(t.rows for t in terms)
-    bic = -2.0 * weighting.log_likelihood(values) + len(weighting.labels) * np.log(rows)
-    return weighting, graph, values, float(bic)
-
-
-def _screened_bic(terms: list[HandEyeTerm], model: str, camera_frame: str, robust: Robust,
-                  values: gtsam.Values, simpler: VarianceComponents) -> float:
-    """BIC of ``model`` with its variance components estimated at ``values`` (the poses held).
-
-    The components start from the ``simpler`` model's fit (:func:`gtsam_handeye.variance.refine`).
-    """
-    weighting = VarianceComponents(terms, groups=variance.MODELS[model], camera_frame=camera_frame, robust=robust,
-                                   variances=variance.refine(simpler.sigmas_by_component, variance.MODELS[model]))
-    weighting.reestimate(values, inner=6)  # a screen: the full fit follows when it passes
-    rows = sum(t.rows for t in terms)
-    return float(-2.0 * weighting.log_likelihood(values) + len(weighting.labels) * np.log(rows))
+def _camera_covariances(covariances: np.ndarray | None, n: int, formulation: str, noise: str) -> np.ndarray | None:
+    """Checked (n, 6, 6) camera covariances (a new array), or None."""
+    if covariances is None:
+        return None
+    if formulation != "AX=ZB" or noise == "paper":
+        raise ValueError("camera_covariances are used by the Gaussian noise models in AX=ZB: pass "
+                         "formulation='AX=ZB' and a noise other than 'paper', or leave them out")
+    cov = np.array(covariances, dtype=float)
+    if cov.shape != (n, 6, 6) or not np.all(np.isfinite(cov)):
+        raise ValueError(f"camera_covariances must be finite, one 6x6 per station: shape ({n}, 6, 6), got {cov.shape}")
+    if np.abs(cov - np.swapaxes(cov, 1, 2)).max() > 1e-9 * max(np.abs(cov).max(), 1e-300):
+        raise ValueError("camera_covariances must be symmetric")
+    bad = np.flatnonzero(np.linalg.eigvalsh(cov)[:, 0] <= 0)
+    if bad.size:
+        raise ValueError(f"camera_covariances of station {int(bad[0])} is not positive definite: give a covariance "
+                         "(rotation first, rad^2 and m^2) with positive variances")
+    return cov
 
 
 def _split(term: HandEyeTerm, robust: Robust) -> list[HandEyeTerm]:

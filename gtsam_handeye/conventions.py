@@ -16,6 +16,9 @@ FRAME_NAMES = {"eye_in_hand": ("tcp_T_cam", "base_T_target"), "eye_to_hand": ("t
 
 #: A station (motion) is flagged as an outlier when theta or O_tra exceeds this many estimated sigmas.
 OUTLIER_SIGMAS = 3.0
+#: The Gaussian models' outlier rule: a station (motion) whose squared Mahalanobis distance
+#: ``r_i^T inv(Cov_i) r_i`` exceeds the 99.9 % quantile of chi-square with 6 degrees of freedom.
+OUTLIER_CHI2 = 22.457744484825323
 
 #: The pose convention, as written into result files.
 CONVENTION = (

@@ -109,6 +109,8 @@ class CalibrationResult:
             for given camera covariances); empty for "paper".
         model_selection: the Bayesian information criterion of each candidate noise model tried by
             ``noise="auto"`` (the lowest was chosen); empty otherwise.
+        inliers: (n,) bool per row of :attr:`residuals`: the stations (motions) the final solve used
+            (all true unless the robust pipeline rejected some).
     """
 
     hand_eye: gtsam.Pose3
@@ -130,6 +132,7 @@ class CalibrationResult:
     noise_model: str = "paper"
     noise_components: dict[str, float] = field(default_factory=dict)
     model_selection: dict[str, float] = field(default_factory=dict)
+    inliers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
     @property
     def hand_eye_std(self) -> np.ndarray:
@@ -148,7 +151,10 @@ class CalibrationResult:
 
     @property
     def outliers(self) -> np.ndarray:
-        """(n,) bool: rows of :attr:`residuals` above :data:`~gtsam_handeye.conventions.OUTLIER_SIGMAS` sigmas."""
+        """(n,) bool: rows of :attr:`residuals` left out as outliers by the robust pipeline, or, when none
+        was left out, above :data:`~gtsam_handeye.conventions.OUTLIER_SIGMAS` sigmas (to check by hand)."""
+        if self.inliers.size == len(self.residuals) and not self.inliers.all():
+            return ~self.inliers
         return outlier_mask(self.residuals, self.sigma_rot, self.sigma_tra)
 
     # ---- the file schema ----------------------------------------------------------------------------
@@ -159,8 +165,9 @@ class CalibrationResult:
         rows = []
         for k, ((theta, o_tra), bad) in enumerate(zip(self.residuals, self.outliers)):
             where: dict[str, Any] = {"motion": list(self.motion_pairs[k])} if self.motion_pairs else {"station": k}
+            used = bool(self.inliers[k]) if self.inliers.size == len(self.residuals) else True
             rows.append({**where, "theta_rad": float(theta), "o_tra_m": float(o_tra), "theta_deg": float(theta * DEG),
-                         "o_tra_mm": float(o_tra * MM), "outlier": bool(bad)})
+                         "o_tra_mm": float(o_tra * MM), "outlier": bool(bad), "inlier": used})
         return {
             "schema": SCHEMA,
             "schema_version": SCHEMA_VERSION,
@@ -237,6 +244,7 @@ class CalibrationResult:
                 initial_costs={str(k): float(v) for k, v in data["initial_costs"].items()},
                 motion_pairs=pairs, converged=bool(data["converged"]), warnings=[str(w) for w in data["warnings"]],
                 sigmas_estimated=bool(noise["estimated"]), noise_model=str(noise.get("model", "paper")),
+                inliers=np.array([bool(r.get("inlier", True)) for r in rows], dtype=bool),
                 noise_components={str(k): float(v) for k, v in noise.get("components", {}).items()},
                 model_selection={str(k): float(v) for k, v in noise.get("model_selection", {}).items()},
             )

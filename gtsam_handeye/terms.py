@@ -115,6 +115,13 @@ class HandEyeTerm(ABC):
             for k in range(self.size)
         ]
 
+    def select(self: TermT, mask: np.ndarray) -> TermT:
+        """The same term with only the stations or motions where the (n,) bool ``mask`` is true."""
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != (self.size,) or not mask.any():
+            raise ValueError(f"mask must be (n,) = ({self.size},) booleans with at least one true, got {mask.shape}")
+        return dataclasses.replace(self, **{name: getattr(self, name)[mask] for name in self._BATCHED})  # type: ignore[type-var]
+
     def with_metric(self: TermT, metric: str) -> TermT:
         """The same term with another metric ("paper" or "rms")."""
         return dataclasses.replace(self, metric=metric)  # type: ignore[type-var]

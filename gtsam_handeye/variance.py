@@ -379,6 +379,10 @@ class VarianceComponents(AutoWeighting):
 
     # ---- the re-estimation -------------------------------------------------------------------------
 
+    def set_point(self, values: gtsam.Values) -> None:
+        """Recompute the covariances (and the factors' whitening) at ``values`` with the current components."""
+        self._set_state(self._current(), values)
+
     def reestimate(self, values: gtsam.Values, inner: int = 30) -> None:
         """Re-estimate the variance components at ``values`` (the poses held) and adopt them.
 

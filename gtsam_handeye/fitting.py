@@ -1,0 +1,235 @@
+"""Fitting the Gaussian noise models: one model, the choice between models, and the robust pipeline.
+
+Frames: see docs/frames.md. :func:`fit` solves one calibration graph with a
+:class:`~gtsam_handeye.variance.VarianceComponents` weighting; :func:`fit_auto` also tries the per-axis
+model and keeps the one with the lower Bayesian information criterion; :func:`fit_robust` is
+``robust="auto"``:
+
+0. the plain fit on all stations is screened: when no station's squared Mahalanobis distance exceeds
+   the outlier bound and their lower quartile is not below half of what the fit's redundancy predicts
+   (outliers inflate the fitted variances and make the inliers' distances small: masking), it is the
+   result;
+1. otherwise a sample consensus over minimal station (motion) sets (:mod:`gtsam_handeye.consensus`) gives a start
+   that survives up to half the data being gross outliers, and a first inlier set;
+2. the Gaussian model is fitted on the inliers, every station's squared Mahalanobis distance
+   ``d_i^2 = r_i^T inv(Cov_i) r_i`` is evaluated with the fitted covariances, and the inliers become the
+   stations with ``d_i^2 <= chi2_6(0.999)`` (:data:`~gtsam_handeye.conventions.OUTLIER_CHI2`): an
+   M-estimator with a hard-redescending weight whose scale (the variance components) is re-estimated
+   from the inliers, repeated until the inlier set repeats;
+3. the final fit is the maximum-likelihood solve on the inliers (with the model choice of ``noise``).
+
+On clean data the result is the plain fit on all stations: clean data lose nothing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from . import consensus, variance
+from .conventions import OUTLIER_CHI2
+from .noise import Robust
+from .poses import to_pose3
+from .results import WeightingRound
+from .terms import HandEyeTerm, MotionTerm, StationTerm
+from .variance import VarianceComponents
+
+#: Rounds of the inlier / fit fixed point of the robust pipeline.
+MAX_ROBUST_ROUNDS = 6
+#: Lower quartile of chi-square with 6 degrees of freedom: that of d_i^2 under a correct model (before
+#: the redundancy of the fit is removed).
+CHI2_6_QUARTILE = 3.4546013089
+#: The screen calls for the consensus when the lower quartile of d_i^2 is below this fraction of its
+#: expected value (on clean data of 18 stations that happens about 5 % of the time, and the consensus
+#: then finds the same stations).
+MASKING_RATIO = 0.5
+
+
+@dataclass
+class Fit:
+    """One fitted calibration graph.
+
+    Attributes:
+        weighting: the fitted weighting (its variance components, history, factors).
+        graph: the graph holding its factors.
+        values: the solution.
+        model: the noise model's name.
+        selection: BIC per candidate model when a choice was made.
+        inliers: (n,) bool per station or motion of the full data: used in the fit.
+    """
+
+    weighting: VarianceComponents
+    graph: gtsam.NonlinearFactorGraph
+    values: gtsam.Values
+    model: str
+    selection: dict[str, float] = field(default_factory=dict)
+    inliers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+
+@dataclass(frozen=True)
+class Options:
+    """What every fit of one calibration shares.
+
+    Attributes:
+        camera_frame: "mounted" (eye-in-hand) or "fixed" (eye-to-hand).
+        camera_covariance: optional (n, 6, 6) per-station camera covariances (camera frame, [rad, m]).
+        sigmas: optional fixed ``(sigma_rot, sigma_tra)`` of theta and O_tra (one tcp-frame group).
+        robust: a robust kernel per station (terms split), or None.
+        max_rounds: maximum solves of a weighting.
+        progress: called with each weighting round.
+    """
+
+    camera_frame: str = "mounted"
+    camera_covariance: np.ndarray | None = None
+    sigmas: tuple[float, float] | None = None
+    robust: Robust = None
+    max_rounds: int = 20
+    progress: Callable[[WeightingRound], None] | None = None
+
+
+def groups_of(model: str, options: Options) -> tuple[variance.NoiseGroup, ...]:
+    """The noise groups of ``model``, with a given-covariance camera group when the caller has them."""
+    groups = variance.MODELS[model]
+    if options.camera_covariance is not None:
+        groups = tuple(g for g in groups if g.name != "camera") + (variance.NoiseGroup("camera", "given"),)
+    return groups
+
+
+def _split(term: HandEyeTerm, options: Options) -> tuple[list[HandEyeTerm], list[np.ndarray | None]]:
+    """The terms of one fit (one batched term, or one per station with a robust kernel) and their camera
+    covariances."""
+    cov = options.camera_covariance
+    if options.robust is None:
+        return [term], [cov]
+    parts = term.split()
+    return list(parts), [None if cov is None else cov[k : k + 1] for k in range(len(parts))]
+
+
+def fit(term: HandEyeTerm, model: str, initial: gtsam.Values, options: Options,
+        start: np.ndarray | None = None) -> Fit:
+    """Fit the Gaussian ``model`` to ``term`` (all its stations) from ``initial``.
+
+    Args:
+        term: the stations or motions, ``metric="gaussian"``.
+        model: a name of :data:`gtsam_handeye.variance.MODELS`.
+        initial: start values of the term's keys.
+        options: the calibration's shared options.
+        start: optional start values of the variance components.
+    """
+    groups, fixed = groups_of(model, options), None
+    if options.sigmas is not None:  # theta's and O_tra's sigmas spread over the three axes, tcp frame
+        groups = (variance.NoiseGroup("robot_tcp"),)
+        fixed = np.array([options.sigmas[0] ** 2 / 3.0, options.sigmas[1] ** 2 / 3.0])
+    terms, covs = _split(term, options)
+    weighting = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.robust,
+                                   variances=fixed if fixed is not None else start, fixed=fixed is not None,
+                                   camera_covariances=covs)
+    graph = gtsam.NonlinearFactorGraph()
+    weighting.add_to(graph)
+    values = weighting.optimize(graph, initial, max_rounds=options.max_rounds, progress=options.progress)
+    return Fit(weighting, graph, values, model, {}, np.ones(term.size, dtype=bool))
+
+
+def bic(weighting: VarianceComponents, values: gtsam.Values) -> float:
+    """Bayesian information criterion ``-2 log L + k log(rows)`` of a fitted weighting."""
+    rows = sum(t.rows for t in weighting.terms)
+    return float(-2.0 * weighting.log_likelihood(values) + len(weighting.labels) * np.log(rows))
+
+
+def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: Options) -> Fit:
+    """The isotropic model, or the per-axis one when its BIC is lower.
+
+    The per-axis model is fitted only when its BIC, screened at the isotropic solution (its components
+    estimated with the poses held, from the isotropic fit), is lower: the re-solve can only lower it.
+    """
+    simple = fit(term, "isotropic", initial, options)
+    if options.sigmas is not None:
+        return simple
+    bic_simple = bic(simple.weighting, simple.values)
+    groups = groups_of("anisotropic", options)
+    terms, covs = _split(term, options)
+    screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.robust,
+                                camera_covariances=covs,
+                                variances=variance.refine(simple.weighting.sigmas_by_component, groups))
+    screen.reestimate(simple.values, inner=6)
+    selection = {"isotropic": bic_simple, "anisotropic": bic(screen, simple.values)}
+    best = simple
+    if selection["anisotropic"] < bic_simple:
+        rich = fit(term, "anisotropic", simple.values, options, start=screen.variances)
+        selection["anisotropic"] = bic(rich.weighting, rich.values)
+        if selection["anisotropic"] < bic_simple:
+            best = rich
+    best.selection = selection
+    return best
+
+
+def mahalanobis(term: HandEyeTerm, fitted: Fit, options: Options) -> np.ndarray:
+    """``d_i^2`` (n,) of every station of ``term`` with ``fitted``'s covariances at its solution."""
+    check = VarianceComponents([term], groups=fitted.weighting.groups, camera_frame=options.camera_frame,
+                               variances=fitted.weighting.variances, fixed=True,
+                               camera_covariances=[options.camera_covariance])
+    check.set_point(fitted.values)
+    return check.mahalanobis(fitted.values)
+
+
+def fit_robust(term: HandEyeTerm, noise: str, initial: gtsam.Values, options: Options, fixed_T_mounted: np.ndarray,
+               base_T_tcp: np.ndarray, pairs: list[tuple[int, int]], keys: tuple[int, int]) -> Fit:
+    """``robust="auto"``: consensus start, hard-redescending M-estimation, ML on the inliers (module doc).
+
+    Args:
+        term: all stations (or motions), ``metric="gaussian"``.
+        noise: "auto" or a model name.
+        initial: the closed-form start, for the plain fit that is screened first.
+        options: shared options (``robust`` must be None: the pipeline rejects instead of down-weighting).
+        fixed_T_mounted: (N, 4, 4) sensor poses; base_T_tcp: (N, 4, 4) robot readings.
+        pairs: the motions' station pairs (AX=XB), empty for stations.
+        keys: the (hand-eye, robot-world) keys of ``term``.
+    """
+    plain = _solve(term, noise, initial, options)
+    d2 = plain.weighting.mahalanobis(plain.values)
+    redundancy = 1.0 - 12.0 / max(len(d2) * 6.0, 13.0)  # the fitted hand-eye and robot-world's share
+    if d2.max() <= OUTLIER_CHI2 and np.quantile(d2, 0.25) >= MASKING_RATIO * CHI2_6_QUARTILE * redundancy:
+        return plain
+    if isinstance(term, StationTerm):
+        found = consensus.consensus_axzb(base_T_tcp, fixed_T_mounted)
+    elif isinstance(term, MotionTerm):
+        found = consensus.consensus_axxb(base_T_tcp, fixed_T_mounted, pairs)
+    else:
+        raise TypeError(f"the robust pipeline takes station or motion terms, not {type(term).__name__}")
+    values = gtsam.Values()
+    values.insert(keys[0], to_pose3(found.tcp_T_mounted))
+    if isinstance(term, StationTerm):
+        values.insert(keys[1], to_pose3(found.base_T_fixed))
+    inliers = np.asarray(found.inliers, dtype=bool)
+    if inliers.all():
+        return _solve(term, noise, values, options)
+    for _ in range(MAX_ROBUST_ROUNDS):
+        fitted = fit(term.select(inliers), "isotropic" if noise == "auto" else noise, values,
+                     _with_covariance(options, inliers))
+        values = fitted.values
+        new = mahalanobis(term, fitted, options) <= OUTLIER_CHI2
+        if np.array_equal(new, inliers) or new.sum() < 3:
+            break
+        inliers = new
+    if inliers.all():
+        final = _solve(term, noise, values, options)
+    else:
+        final = _solve(term.select(inliers), noise, values, _with_covariance(options, inliers))
+    final.inliers = inliers
+    return final
+
+
+def _solve(term: HandEyeTerm, noise: str, initial: gtsam.Values, options: Options) -> Fit:
+    """The fit of ``noise`` ("auto": with the model choice)."""
+    return fit_auto(term, initial, options) if noise == "auto" else fit(term, noise, initial, options)
+
+
+def _with_covariance(options: Options, inliers: np.ndarray) -> Options:
+    """``options`` with the camera covariances of the inliers only."""
+    if options.camera_covariance is None:
+        return options
+    return Options(options.camera_frame, options.camera_covariance[inliers], options.sigmas, options.robust,
+                   options.max_rounds, options.progress)
