@@ -16,7 +16,7 @@ from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDer
 import gtsam_handeye as ghe
 from gtsam_handeye import variance
 from gtsam_handeye.paper import simulation as sim
-from gtsam_handeye.poses import se3_inv, to_pose3
+from gtsam_handeye.poses import pose_difference, se3_inv, to_pose3
 from helpers import perturbed_values
 
 ROT, TRA = np.deg2rad(0.1), 0.2e-3  # per-axis sigmas of e_T and e_B [rad], [m]
@@ -181,3 +181,69 @@ def test_other_factors_enter_the_redundancy_correction() -> None:
     # tolerance of the weighting, 1e-3 in sigma).
     assert results[0] == pytest.approx(24.0, rel=0.01)
     assert results[1] == pytest.approx(30.0, rel=0.01)
+
+
+def _gross(cam_T_target: np.ndarray, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Camera poses with ``fraction`` of them replaced by gross errors (0.5 rad, 50 mm per axis)."""
+    rng = np.random.default_rng(seed)
+    bad = rng.choice(len(cam_T_target), size=round(fraction * len(cam_T_target)), replace=False)
+    out = cam_T_target.copy()
+    for i in bad:
+        out[i] = gtsam.Pose3.Expmap(np.concatenate((rng.normal(size=3) * 0.5, rng.normal(size=3) * 0.05))).matrix() @ out[i]
+    return out, bad
+
+
+def test_robust_default_rejects_gross_outliers_and_leaves_clean_data_alone() -> None:
+    """10 runs of the paper's set-up: with 40 % gross camera outliers every bad station is left out and the
+    error is within 1.2x that of the same solve on the clean stations alone; on clean data the default
+    equals robust=None exactly (measured: 1.00x / 1.00x; 0.087 deg / 0.59 mm vs 0.055 / 0.44 on 18 clean)."""
+    with_outliers, clean_only = [], []
+    for seed in range(10):
+        d = sim.simulate(seed, noise_model=1)
+        plain = ghe.calibrate(d.base_T_tcp, d.cam_T_target, robust=None)
+        default = ghe.calibrate(d.base_T_tcp, d.cam_T_target)
+        assert default.hand_eye.equals(plain.hand_eye, 1e-12) and default.inliers.all()
+        C, bad = _gross(d.cam_T_target, 0.4, seed)
+        r = ghe.calibrate(d.base_T_tcp, C)
+        assert set(np.flatnonzero(~r.inliers)) == set(bad)
+        assert np.all(r.outliers[bad]) and r.to_dict()["residuals"][bad[0]]["inlier"] is False
+        good = np.setdiff1d(np.arange(d.n), bad)
+        ref = ghe.calibrate(d.base_T_tcp[good], d.cam_T_target[good], robust=None)
+        with_outliers.append(pose_difference(r.hand_eye, d.tcp_T_cam))
+        clean_only.append(pose_difference(ref.hand_eye, d.tcp_T_cam))
+    rms = lambda e: np.sqrt(np.mean(np.square(e), axis=0))
+    assert np.all(rms(with_outliers) <= 1.2 * rms(clean_only)), (rms(with_outliers), rms(clean_only))
+
+
+def test_given_camera_covariances_are_scaled_and_used() -> None:
+    """Camera-dominated noise with known per-station covariances (PnP-like, 4x larger along the optical
+    axis, growing with distance): the common scale is recovered within 15 % (100 stations), and on 18
+    stations over 30 runs the hand-eye error is smaller than without them (measured: 0.128 deg / 0.69 mm
+    with, 0.171 deg / 1.26 mm without)."""
+    rng = np.random.default_rng(12)
+    d = gaussian_stations(12, 100, 0.05 * ISO, 0 * ISO)
+    depth = np.linalg.norm(se3_inv(d["cam_T_target"])[:, :3, 3], axis=1)
+    base = np.diag([ROT, ROT, ROT, TRA, TRA, 4 * TRA]) ** 2
+    covs = np.array([base * (z / 0.3) ** 2 for z in depth])
+    noisy = np.array([gtsam.Pose3.Expmap(rng.multivariate_normal(np.zeros(6), 4.0 * c)).matrix() @ C
+                      for c, C in zip(covs, d["cam_T_target"])])
+    r = ghe.calibrate(d["base_T_tcp"], noisy, camera_covariances=covs)
+    assert r.noise_components["camera.given"] == pytest.approx(2.0, rel=0.15)
+    with pytest.raises(ValueError, match="positive definite"):
+        ghe.calibrate(d["base_T_tcp"], noisy, camera_covariances=-covs)
+    with pytest.raises(ValueError, match="one 6x6 per station"):
+        ghe.calibrate(d["base_T_tcp"], noisy, camera_covariances=covs[:5])
+
+    with_cov, without = [], []
+    for seed in range(30):
+        rng = np.random.default_rng(seed)
+        d = gaussian_stations(300 + seed, 18, 0.05 * ISO, 0 * ISO)
+        depth = np.linalg.norm(se3_inv(d["cam_T_target"])[:, :3, 3], axis=1)
+        covs = np.array([base * (z / 0.3) ** 2 for z in depth])
+        noisy = np.array([gtsam.Pose3.Expmap(rng.multivariate_normal(np.zeros(6), 4.0 * c)).matrix() @ C
+                          for c, C in zip(covs, d["cam_T_target"])])
+        with_cov.append(pose_difference(ghe.calibrate(d["base_T_tcp"], noisy, camera_covariances=covs).hand_eye,
+                                        d["tcp_T_cam"]))
+        without.append(pose_difference(ghe.calibrate(d["base_T_tcp"], noisy).hand_eye, d["tcp_T_cam"]))
+    rms = lambda e: np.sqrt(np.mean(np.square(e), axis=0))
+    assert np.all(rms(with_cov) < rms(without)), (rms(with_cov), rms(without))
