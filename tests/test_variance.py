@@ -189,7 +189,8 @@ def _gross(cam_T_target: np.ndarray, fraction: float, seed: int) -> tuple[np.nda
     bad = rng.choice(len(cam_T_target), size=round(fraction * len(cam_T_target)), replace=False)
     out = cam_T_target.copy()
     for i in bad:
-        out[i] = gtsam.Pose3.Expmap(np.concatenate((rng.normal(size=3) * 0.5, rng.normal(size=3) * 0.05))).matrix() @ out[i]
+        error = np.concatenate((rng.normal(size=3) * 0.5, rng.normal(size=3) * 0.05))
+        out[i] = gtsam.Pose3.Expmap(error).matrix() @ out[i]
     return out, bad
 
 
