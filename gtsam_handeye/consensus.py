@@ -17,8 +17,8 @@ use: calibrate on the inlier stations from the consensus pose::
 
 The algorithm (n items: stations or motions; m: the minimal set size):
 
-1. **Minimal sets.** AX=ZB: 3 stations, fitted by Shah's closed form (:func:`_shah`, the same solution as
-   :func:`gtsam_handeye.initialization.shah`). AX=XB: 2 motions, fitted by
+1. **Minimal sets.** AX=ZB: 3 stations, fitted by Shah's closed form
+   (:func:`gtsam_handeye.initialization.shah`). AX=XB: 2 motions, fitted by
    :func:`gtsam_handeye.initialization.park_martin`. A set is skipped when its relative robot rotations
    (AX=ZB: ``R_A0^T R_A1``, ``R_A0^T R_A2``; AX=XB: the two tcp motions) are nearly about one axis, i.e.
    ``sigma_min / sigma_max`` of the stacked ``R_k - I`` is below ``sin(MIN_AXIS_SPREAD_RAD / 2)`` (for two
@@ -87,7 +87,7 @@ import numpy as np
 from . import initialization
 from .conventions import OUTLIER_SIGMAS
 from .factors import motion_pairs
-from .poses import se3, se3_inv
+from .poses import se3_inv
 from .residuals import metric_errors, predict_base_T_tcp, predict_tcp_motion
 from .validation import as_pose_stack
 
@@ -198,7 +198,7 @@ def consensus_axzb(
     R_A = A[:, :3, :3]
 
     def fit(idx: np.ndarray) -> Hypothesis:
-        return _shah(A[idx], B[idx])
+        return initialization.shah(A[idx], B[idx])
 
     def errors(hyp: Hypothesis, idx: np.ndarray | None) -> np.ndarray:
         a, b = (A, B) if idx is None else (A[idx], B[idx])
@@ -534,44 +534,3 @@ def _project_to_so3(M: np.ndarray) -> np.ndarray:
     return U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
 
 
-def _shah(A: np.ndarray, B: np.ndarray) -> Hypothesis:
-    """:func:`gtsam_handeye.initialization.shah` from the (18, 18) normal matrix of its Kronecker system.
-
-    Shah's rotations are the least-squares null vector of the stacked ``K_i = [I (x) R_A, -(R_B^T (x) I)]``,
-    i.e. the eigenvector of the smallest eigenvalue of ``G = sum_i K_i^T K_i``, which has the closed form
-    ``[[I (x) sum R_A^T R_A, -sum R_B^T (x) R_A^T], [., sum R_B R_B^T (x) I]]``. Summing it takes one
-    ``einsum`` instead of a (9N, 18) matrix and its SVD (~0.4 s for 10,000 stations in the reference). The
-    eigenvector's rounding error is ``eps |G| / (lambda_2 - lambda_1)``, the same gap that limits the SVD.
-    Then the same sign rule, projection and translation least squares as the reference.
-
-    Args:
-        A: (N, 4, 4) ``base_T_tcp`` [m], N >= 3.
-        B: (N, 4, 4) ``fixed_T_mounted`` [m].
-
-    Returns:
-        ``(tcp_T_mounted, base_T_fixed)``, each (4, 4) [m].
-
-    Raises:
-        ValueError: the rotation or translation system is rank deficient.
-    """
-    R_A, R_B = A[:, :3, :3], B[:, :3, :3]
-    G = np.empty((18, 18))
-    G[:9, :9] = np.kron(_I3, np.einsum("nji,njk->ik", R_A, R_A))
-    G[9:, 9:] = np.kron(np.einsum("nij,nkj->ik", R_B, R_B), _I3)
-    # (R_B^T (x) R_A^T)[3a + b, 3c + d] = R_B[c, a] R_A[d, b]
-    G[:9, 9:] = -np.einsum("nca,ndb->abcd", R_B, R_A).reshape(9, 9)
-    G[9:, :9] = G[:9, 9:].T
-    lam, V = np.linalg.eigh(G)
-    if lam[-1] <= 0 or max(lam[1], 0.0) / lam[-1] <= initialization.RANK_RTOL**2:
-        raise ValueError("consensus: Kronecker rotation system is degenerate (rotations are all about one axis)")
-    v = V[:, 0]
-    V_x, V_z = v[:9].reshape(3, 3, order="F"), v[9:].reshape(3, 3, order="F")
-    sign = 1.0 if np.linalg.det(V_x) + np.linalg.det(V_z) >= 0 else -1.0
-    R_X, R_Z = _project_to_so3(sign * V_x), _project_to_so3(sign * V_z)
-    # R_A t_X - t_Z = R_Z t_B - t_A, stacked (3N, 6).
-    C = np.concatenate([R_A, np.broadcast_to(-_I3, R_A.shape)], axis=2).reshape(-1, 6)
-    rhs = (B[:, :3, 3] @ R_Z.T - A[:, :3, 3]).reshape(-1)
-    t, _, rank, sv = np.linalg.lstsq(C, rhs, rcond=None)
-    if rank < 6 or sv[-1] / sv[0] <= initialization.RANK_RTOL:
-        raise ValueError("consensus: translation system is degenerate (rotations are all about one axis)")
-    return se3(R_X, t[:3]), se3(R_Z, t[3:])

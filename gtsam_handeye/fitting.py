@@ -37,6 +37,8 @@ from .results import WeightingRound
 from .terms import HandEyeTerm, MotionTerm, StationTerm
 from .variance import VarianceComponents
 
+#: The per-axis model is screened on at most this many stations (evenly spread over the data).
+SCREEN_SUBSET = 1000
 #: Rounds of the inlier / fit fixed point of the robust pipeline.
 MAX_ROBUST_ROUNDS = 6
 #: Lower quartile of chi-square with 6 degrees of freedom: that of d_i^2 under a correct model (before
@@ -143,21 +145,40 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: Options) -> Fit:
     """The isotropic model, or the per-axis one when its BIC is lower.
 
     The per-axis model is fitted only when its BIC, screened at the isotropic solution (its components
-    estimated with the poses held, from the isotropic fit), is lower: the re-solve can only lower it.
+    estimated with the poses held, from the isotropic fit; on :data:`SCREEN_SUBSET` stations at most),
+    is lower: the re-solve can only lower it. ``selection`` holds each model's BIC on all stations (the
+    screen's upper bound for a model that was not fitted; absent when the screen used a subset).
     """
     simple = fit(term, "isotropic", initial, options)
     if options.sigmas is not None:
         return simple
     bic_simple = bic(simple.weighting, simple.values)
+    selection = {"isotropic": bic_simple}
+    # The screen: on all stations, or on an evenly spread subset of SCREEN_SUBSET of them (both models'
+    # BIC on that subset: which model the data support shows long before every station is used).
+    sub = None if term.size <= SCREEN_SUBSET else np.linspace(0, term.size - 1, SCREEN_SUBSET).astype(int)
+    mask = np.zeros(term.size, dtype=bool)
+    if sub is not None:
+        mask[sub] = True
+    screen_term = term if sub is None else term.select(mask)
+    sub_options = options if sub is None else _with_covariance(options, mask)
+    terms, covs = _split(screen_term, sub_options)
     groups = groups_of("anisotropic", options)
-    terms, covs = _split(term, options)
     screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.robust,
                                 camera_covariances=covs,
                                 variances=variance.refine(simple.weighting.sigmas_by_component, groups))
     screen.reestimate(simple.values, inner=6)
-    selection = {"isotropic": bic_simple, "anisotropic": bic(screen, simple.values)}
+    base = simple.weighting
+    if sub is not None:
+        base = VarianceComponents(terms, groups=simple.weighting.groups, camera_frame=options.camera_frame,
+                                  variances=simple.weighting.variances, fixed=True, camera_covariances=covs)
+        base.set_point(simple.values)
+    screened = bic(screen, simple.values)
+    passes = screened < bic(base, simple.values)
+    if sub is None:
+        selection["anisotropic"] = screened  # an upper bound: the poses held
     best = simple
-    if selection["anisotropic"] < bic_simple:
+    if passes:
         rich = fit(term, "anisotropic", simple.values, options, start=screen.variances)
         selection["anisotropic"] = bic(rich.weighting, rich.values)
         if selection["anisotropic"] < bic_simple:

@@ -26,7 +26,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from gtsam_handeye.poses import matrix_to_quat_xyzw, quat_xyzw_to_matrix, se3, skew, so3_log
+from gtsam_handeye.poses import quat_xyzw_to_matrix, se3, skew, so3_log
 
 #: A singular value below this fraction of the largest one counts as zero (rank deficiency).
 RANK_RTOL = 1e-6
@@ -88,8 +88,31 @@ def _project_to_so3(M: np.ndarray) -> np.ndarray:
 
 
 def _quaternions(T: np.ndarray) -> np.ndarray:
-    """Unit quaternions (N, 4), ``[x, y, z, w]`` with ``w >= 0``, of the rotations of a stack (N, 4, 4)."""
-    return np.array([matrix_to_quat_xyzw(R) for R in T[:, :3, :3]])
+    """Unit quaternions (N, 4), ``[x, y, z, w]`` with ``w >= 0``, of the rotations of a stack (N, 4, 4).
+
+    Vectorised Shepperd's method: each quaternion is computed from the largest of ``1 + tr R``,
+    ``1 + 2 R_kk - tr R`` (the numerically safe branch), then signed so that ``w >= 0``.
+    """
+    R = T[:, :3, :3]
+    tr = np.trace(R, axis1=1, axis2=2)
+    d = np.stack((R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]), axis=1)
+    cand = np.column_stack((1.0 + 2.0 * d - tr[:, None], 1.0 + tr))  # 4 |x|^2, 4 |y|^2, 4 |z|^2, 4 w^2
+    k = np.argmax(cand, axis=1)
+    s = 2.0 * np.sqrt(np.maximum(cand[np.arange(len(R)), k], 1e-300))  # 4 |q_k|
+    q = np.empty((len(R), 4))
+    sx, sy, sz = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
+    px, py, pz = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
+    rows = {
+        0: (0.25 * s, px / s, py / s, sx / s),
+        1: (px / s, 0.25 * s, pz / s, sy / s),
+        2: (py / s, pz / s, 0.25 * s, sz / s),
+        3: (sx / s, sy / s, sz / s, 0.25 * s),
+    }
+    for branch, parts in rows.items():
+        m = k == branch
+        q[m] = np.column_stack([p[m] for p in parts])
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    return np.where(q[:, 3:] < 0, -q, q)
 
 
 def _relative_signs(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
@@ -135,6 +158,28 @@ def _quat_right(q: np.ndarray) -> np.ndarray:
     """(4, 4) matrix ``R(q)`` with ``p * q = R(q) @ p`` (Hamilton product, ``[x, y, z, w]``)."""
     R = _quat_left(q)
     R[:3, :3] -= 2.0 * skew(q[:3])
+    return R
+
+
+def _quat_left_stack(q: np.ndarray) -> np.ndarray:
+    """``L(q)`` (N, 4, 4) of quaternions (N, 4), as :func:`_quat_left`."""
+    L = np.zeros((len(q), 4, 4))
+    x, y, z, w = q.T
+    L[:, 0] = np.column_stack((w, -z, y, x))
+    L[:, 1] = np.column_stack((z, w, -x, y))
+    L[:, 2] = np.column_stack((-y, x, w, z))
+    L[:, 3] = np.column_stack((-x, -y, -z, w))
+    return L
+
+
+def _quat_right_stack(q: np.ndarray) -> np.ndarray:
+    """``R(q)`` (N, 4, 4) of quaternions (N, 4), as :func:`_quat_right`."""
+    R = np.zeros((len(q), 4, 4))
+    x, y, z, w = q.T
+    R[:, 0] = np.column_stack((w, z, -y, x))
+    R[:, 1] = np.column_stack((-z, w, x, y))
+    R[:, 2] = np.column_stack((y, -x, w, z))
+    R[:, 3] = np.column_stack((-x, -y, -z, w))
     return R
 
 
@@ -306,11 +351,18 @@ def shah(base_T_tcp: np.ndarray, fixed_T_mounted: np.ndarray) -> tuple[np.ndarra
         ValueError: bad shapes, N < 3, or the relative rotations are all about one axis.
     """
     A, B = _check_inputs(base_T_tcp, fixed_T_mounted, ("base_T_tcp", "fixed_T_mounted"), 3, "stations")
-    eye = np.eye(3)
-    K = np.vstack(
-        [np.hstack([np.kron(eye, R_a), -np.kron(R_b.T, eye)]) for R_a, R_b in zip(A[:, :3, :3], B[:, :3, :3])]
-    )
-    v = _null_space(K, 1, "shah: Kronecker rotation system")[:, 0]
+    # The null vector of the stacked (9N, 18) K is the eigenvector of the smallest eigenvalue of
+    # G = sum_i K_i^T K_i (18, 18), summed in closed form: O(N) and one small eigen-decomposition.
+    R_A, R_B = A[:, :3, :3], B[:, :3, :3]
+    G = np.empty((18, 18))
+    G[:9, :9] = np.kron(np.eye(3), np.einsum("nji,njk->ik", R_A, R_A))
+    G[9:, 9:] = np.kron(np.einsum("nij,nkj->ik", R_B, R_B), np.eye(3))
+    G[:9, 9:] = -np.einsum("nca,ndb->abcd", R_B, R_A).reshape(9, 9)  # -(R_B^T (x) R_A^T) summed
+    G[9:, :9] = G[:9, 9:].T
+    lam, vectors = np.linalg.eigh(G)
+    if lam[-1] <= 0 or max(lam[1], 0.0) / lam[-1] <= RANK_RTOL**2:
+        raise ValueError(f"shah: Kronecker rotation system is rank deficient: {_DEGENERATE_HINT}")
+    v = vectors[:, 0]
     V_x, V_z = v[:9].reshape(3, 3, order="F"), v[9:].reshape(3, 3, order="F")
     sign = 1.0 if np.linalg.det(V_x) + np.linalg.det(V_z) >= 0 else -1.0
     R_X, R_Z = _project_to_so3(sign * V_x), _project_to_so3(sign * V_z)
@@ -348,7 +400,7 @@ def linear_axzb(base_T_tcp: np.ndarray, fixed_T_mounted: np.ndarray) -> tuple[np
     A, B = _check_inputs(base_T_tcp, fixed_T_mounted, ("base_T_tcp", "fixed_T_mounted"), 3, "stations")
     q_a, q_b = _quaternions(A), _quaternions(B)
     signs = _relative_signs(q_a, q_b)  # q_A = s q_Z q_B q_X^*; the global sign is absorbed by q_Z
-    K = np.vstack([np.hstack([_quat_left(a), -s * _quat_right(b)]) for a, b, s in zip(q_a, q_b, signs)])
+    K = np.concatenate([_quat_left_stack(q_a), -signs[:, None, None] * _quat_right_stack(q_b)], axis=2).reshape(-1, 8)
     v = _null_space(K, 1, "linear_axzb: quaternion rotation system")[:, 0]
     R_X, R_Z = _project_to_so3(quat_xyzw_to_matrix(v[:4])), _project_to_so3(quat_xyzw_to_matrix(v[4:]))
     t_X, t_Z = _axzb_translations(A, B, R_X, R_Z, "linear_axzb: translation system")

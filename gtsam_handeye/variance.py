@@ -52,6 +52,9 @@ STRUCTURES = ("isotropic", "rotation", "diagonal", "given")
 #: Smallest variance kept per axis [rad^2 or m^2]: noise-free data must not make a covariance singular.
 VARIANCE_FLOOR = 1e-24
 _AXES = ("rx", "ry", "rz", "tx", "ty", "tz")
+#: Fisher scoring (its K x K matrix costs K^2 n) is used up to this many components x stations; above,
+#: the multiplicative step alone (many stations make the estimate precise in few steps anyway).
+FISHER_SCORING_LIMIT = 20_000
 #: Every variance of a covariance is kept at least this fraction of its block's mean (see covariances()).
 RELATIVE_FLOOR = 1e-6
 
@@ -212,7 +215,7 @@ def sqrt_information(cov: np.ndarray) -> np.ndarray:
     return np.linalg.inv(L)
 
 
-def _scoring_step(theta: np.ndarray, q: np.ndarray, trace: np.ndarray, S: np.ndarray) -> np.ndarray:
+def _scoring_step(theta: np.ndarray, q: np.ndarray, trace: np.ndarray, S: np.ndarray | None) -> np.ndarray:
     """One step of the fixed point ``q_k = tr(P Q_k)``: Fisher scoring when it is safe, else multiplicative.
 
     Fisher scoring (restricted ML's Newton step, ``S theta = q``) converges in a few steps but can
@@ -221,7 +224,7 @@ def _scoring_step(theta: np.ndarray, q: np.ndarray, trace: np.ndarray, S: np.nda
     ``theta_k q_k / tr(P Q_k)`` has the same fixed point and always stays positive.
     """
     try:
-        newton = np.linalg.solve(S, q)
+        newton = np.linalg.solve(S, q) if S is not None else np.full_like(theta, np.nan)
     except np.linalg.LinAlgError:
         newton = np.full_like(theta, np.nan)
     if np.all(np.isfinite(newton)) and np.all(newton > 0.1 * theta) and np.all(newton < 10.0 * theta):
@@ -433,26 +436,30 @@ class VarianceComponents(AutoWeighting):
             theta = np.maximum(self.variances, VARIANCE_FLOOR)
         # Information the rest of the graph holds about these keys (0 standalone): C^-1 = N_own + N_other.
         n_other = self._other_information(values, keys, Qs, Js, theta)
+        K = len(theta)
+        scoring = K * sum(len(r) for r in rs) <= FISHER_SCORING_LIMIT
         for _ in range(inner):
             W = [np.linalg.inv(covariances(Q, theta)) for Q in Qs]
-            N = n_other + sum(np.sum(np.swapaxes(J, -1, -2) @ Wi @ J, axis=0) for J, Wi in zip(Js, W))
+            Us = [Wi @ J for Wi, J in zip(W, Js)]  # (n, 6, p)
+            N = n_other + sum(np.tensordot(J, U, axes=([0, 1], [0, 1])) for J, U in zip(Js, Us))
             C = _inverse(N)
-            K = len(theta)
             q, trace, S = np.zeros(K), np.zeros(K), np.zeros((K, K))
-            for r, J, Q, Wi in zip(rs, Js, Qs, W):
+            for r, Q, Wi, U in zip(rs, Qs, W, Us):
+                n = len(r)
                 Wr = (Wi @ r[..., None])[..., 0]  # (n, 6)
-                U = Wi @ J  # (n, 6, p)
-                q += np.sum((Q @ Wr[None, :, :, None])[..., 0] * Wr[None], axis=(1, 2))
-                WQ = Wi[None] @ Q  # (K, n, 6, 6)
-                A = np.sum(np.swapaxes(U, -1, -2)[None] @ (Q @ U[None]), axis=1)  # (K, p, p): sum_i U_i^T Q_k,i U_i
-                CA = C[None] @ A
-                trace += np.trace(WQ, axis1=2, axis2=3).sum(axis=1) - np.trace(CA, axis1=1, axis2=2)  # tr(P Q_k)
-                V = U @ C @ np.swapaxes(U, -1, -2)  # (n, 6, 6): the fitted part of W
-                WQt = np.swapaxes(WQ, -1, -2)
-                S += (np.tensordot(WQ, WQt, axes=([1, 2, 3], [1, 2, 3]))  # tr(P Q_k P Q_l), P = W - V
-                      - 2.0 * np.tensordot(V[None] @ Q, WQt, axes=([1, 2, 3], [1, 2, 3]))
-                      + np.tensordot(CA, np.swapaxes(CA, -1, -2), axes=([1, 2], [1, 2])))
-            new = _scoring_step(theta, q, trace, S)
+                V = (U @ C) @ np.swapaxes(U, -1, -2)  # (n, 6, 6): the fitted part of W
+                Qf = Q.reshape(K, n * 36)
+                q += Qf @ (Wr[:, :, None] * Wr[:, None, :]).reshape(n * 36)
+                trace += Qf @ np.swapaxes(Wi - V, -1, -2).reshape(n * 36)  # tr(P Q_k), P_i = W_i - V_i
+                if scoring:
+                    WQ = Wi[None] @ Q  # (K, n, 6, 6)
+                    WQt = np.swapaxes(WQ, -1, -2).reshape(K, n * 36)
+                    A = np.sum(np.swapaxes(U, -1, -2)[None] @ (Q @ U[None]), axis=1)  # sum_i U_i^T Q_k,i U_i
+                    CA = C[None] @ A
+                    S += (WQ.reshape(K, n * 36) @ WQt.T  # tr(P Q_k P Q_l), P = W - U C U^T
+                          - 2.0 * (V[None] @ Q).reshape(K, n * 36) @ WQt.T
+                          + np.tensordot(CA, np.swapaxes(CA, -1, -2), axes=([1, 2], [1, 2])))
+            new = _scoring_step(theta, q, trace, S if scoring else None)
             done = bool(np.all(np.abs(new - theta) <= tol * np.maximum(new, 1e-300)))
             theta = new
             if done:
@@ -512,9 +519,15 @@ class VarianceComponents(AutoWeighting):
         return WeightingRound(
             index=len(self.history), sigma_rot=float(rms[0]), sigma_tra=float(rms[1]),
             ratio=float(rms[1] / max(rms[0], 1e-300)), rms_theta=float(rms[0]), rms_tra=float(rms[1]),
-            cost=self.cost(values) if self._whitening else float("nan"), iterations=iterations,
+            cost=self._graph_cost(values), iterations=iterations,
             variances=dict(zip(self.labels, (float(v) for v in new))),
         )
+
+    def _graph_cost(self, values: gtsam.Values) -> float:
+        """Sum of squared whitened residuals of these factors: twice their error in the graph being solved."""
+        if self._graph is None or len(self.indices) != len(self.terms):
+            return self.cost(values)
+        return 2.0 * float(sum(self._graph.at(i).error(values) for i in self.indices))
 
     def marginals(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> gtsam.Marginals:
         """``gtsam.Marginals`` of ``graph`` at ``values``: the factors are Gaussian, no correction needed."""
