@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 import gtsam
 import numpy as np
 
-from . import fitting, initialization, variance
+from . import fitting, initialization, overlap, uncertainty, variance
 from .factors import (
     check_setup,
     fixed_T_mounted,
@@ -31,6 +31,7 @@ from .poses import PoseLike, PoseSequence, to_matrix, to_pose3
 from .results import CalibrationResult, WeightingRound
 from .terms import HandEyeTerm, MotionTerm
 from .validation import as_pose_stack, check_rotations_determine, check_station_pair
+from .variance import VarianceComponents
 from .weighting import AutoWeighting
 
 FORMULATIONS = ("AX=ZB", "AX=XB")
@@ -165,14 +166,19 @@ def calibrate(
         components = weighting.sigmas_by_component
     marginals = weighting.marginals(graph, values)
     hand_eye = values.atPose3(HAND_EYE_KEY)
+    cov_hand_eye = np.array(marginals.marginalCovariance(HAND_EYE_KEY))
 
     if formulation == "AX=ZB":
         robot_world = values.atPose3(ROBOT_WORLD_KEY)
         cov_robot_world = np.array(marginals.marginalCovariance(ROBOT_WORLD_KEY))
-    else:
+    elif noise == "paper":
         robot_world, cov_robot_world = _robot_world_after_hand_eye(
-            hand_eye.matrix(), base_T_tcp, cam_T_target, setup, weighting.sigmas if sigmas else None,
-            "cauchy" if robust == "auto" else robust)
+            hand_eye.matrix(), base_T_tcp, cam_T_target, setup, weighting.sigmas if sigmas else None, robust)
+    else:
+        assert isinstance(weighting, VarianceComponents)
+        used = [p for p, ok in zip(ij, inliers if inliers.size else np.ones(len(ij), dtype=bool)) if ok]
+        cov_hand_eye, robot_world, cov_robot_world = _axxb_uncertainty(
+            hand_eye, base_T_tcp, cam_T_target, setup, used, np.concatenate(weighting.covariances(values)))
 
     return CalibrationResult(
         hand_eye=hand_eye,
@@ -180,7 +186,7 @@ def calibrate(
         sigma_rot=sigma_rot,
         sigma_tra=sigma_tra,
         weighting_history=list(weighting.history),
-        covariance_hand_eye=np.array(marginals.marginalCovariance(HAND_EYE_KEY)),
+        covariance_hand_eye=cov_hand_eye,
         covariance_robot_world=cov_robot_world,
         residuals=np.concatenate([t.errors(values) for t in all_terms]),
         formulation=formulation,
@@ -196,6 +202,43 @@ def calibrate(
         model_selection=selection,
         inliers=inliers if inliers.size else np.ones(term.size, dtype=bool),
     )
+
+
+def _axxb_uncertainty(
+    hand_eye: gtsam.Pose3,
+    base_T_tcp: np.ndarray,
+    cam_T_target: np.ndarray,
+    setup: str,
+    pairs: list[tuple[int, int]],
+    motion_covariances: np.ndarray,
+) -> tuple[np.ndarray, gtsam.Pose3, np.ndarray]:
+    """Honest AX=XB covariances: (hand-eye covariance, robot-world, robot-world covariance).
+
+    Motions that share stations are correlated: the hand-eye's covariance is propagated from per-station
+    errors (:func:`gtsam_handeye.overlap.motion_uncertainty`) instead of counting the motions as
+    independent. The robot-world is then estimated from the stations of the used motions with the
+    hand-eye held, and its covariance includes the hand-eye's (and their correlation through the shared
+    stations: :func:`gtsam_handeye.uncertainty.robot_world_after_hand_eye_covariance`).
+    """
+    mu = overlap.motion_uncertainty(base_T_tcp, cam_T_target, hand_eye, pairs, motion_covariances, setup)
+    stations = np.array(sorted({i for pair in pairs for i in pair}))
+    B, C = base_T_tcp[stations], cam_T_target[stations]
+    term = robot_world_term(ROBOT_WORLD_KEY, hand_eye.matrix(), B, C, setup, "gaussian")
+    weighting = VarianceComponents([term], groups=variance.MODELS["isotropic"],
+                                   camera_frame="mounted" if setup == "eye_in_hand" else "fixed")
+    graph = gtsam.NonlinearFactorGraph()
+    weighting.add_to(graph)
+    values = gtsam.Values()
+    values.insert(ROBOT_WORLD_KEY, to_pose3(initialization.robot_world_from_stations(
+        hand_eye.matrix(), B, term.fixed_T_mounted)))
+    values = weighting.optimize(graph, values)
+    robot_world = values.atPose3(ROBOT_WORLD_KEY)
+    covs = weighting.covariances(values)[0]
+    J_X, J_Z, _ = uncertainty.station_jacobians(hand_eye, robot_world, B, C, covs, setup)
+    cross = uncertainty.hand_eye_station_cross_covariance(mu.sensitivity[:, stations], mu.station_covariances[stations],
+                                                          covs)
+    cov_robot_world, _ = uncertainty.robot_world_after_hand_eye_covariance(J_X, J_Z, mu.hand_eye, cross)
+    return mu.hand_eye, robot_world, cov_robot_world
 
 
 def _camera_covariances(covariances: np.ndarray | None, n: int, formulation: str, noise: str) -> np.ndarray | None:
