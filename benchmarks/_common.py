@@ -23,18 +23,20 @@ T = TypeVar("T")
 PAPER_NAMES: dict[str, str] = {"AX=ZB": "SE", "AX=XB": "se"}
 
 
-def run_calibrate(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, formulation: str) -> ghe.CalibrationResult:
-    """``ghe.calibrate`` eye-in-hand with the automatic weighting (the configuration every benchmark measures).
+def run_calibrate(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, formulation: str,
+                  noise: str = "auto") -> ghe.CalibrationResult:
+    """``ghe.calibrate`` eye-in-hand with automatic weighting.
 
     Args:
         base_T_tcp: (N, 4, 4) robot readings [m].
         cam_T_target: (N, 4, 4) camera poses of the target [m].
         formulation: "AX=ZB" or "AX=XB".
+        noise: "auto" (the default estimator: Gaussian noise model, robust) or "paper" (the published one).
 
     Returns:
         The calibration result.
     """
-    return ghe.calibrate(base_T_tcp, cam_T_target, formulation=formulation, setup="eye_in_hand")
+    return ghe.calibrate(base_T_tcp, cam_T_target, formulation=formulation, setup="eye_in_hand", noise=noise)
 
 
 def timed(fn: Callable[[], T]) -> tuple[T, float]:
@@ -72,3 +74,18 @@ def write_json(path: str, payload: dict[str, Any]) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(payload, indent=2) + "\n")
     print(f"wrote {out}")
+
+
+def parallel_map(fn: Callable[[Any], T], jobs: Sequence[Any], workers: int) -> list[T]:
+    """``[fn(job) for job in jobs]``, in ``workers`` processes (``concurrent.futures.ProcessPoolExecutor``).
+
+    ``workers <= 1`` runs in this process (no pickling, easier debugging). ``fn`` must be a module-level
+    function and the jobs and results picklable. Results keep the order of ``jobs``; an exception in a job
+    propagates.
+    """
+    if workers <= 1 or len(jobs) <= 1:
+        return [fn(job) for job in jobs]
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(fn, jobs))

@@ -7,8 +7,10 @@ per station) or #2 (noise on each consecutive motion, the pose error accumulates
 
 Methods, all eye-in-hand, every one run on both noise models:
 
-* ``SE``: ``ghe.calibrate(..., formulation="AX=ZB")``, the paper's metric with automatic weighting;
-* ``se``: ``ghe.calibrate(..., formulation="AX=XB")`` (consecutive motions), likewise;
+* ``SE``: ``ghe.calibrate(..., formulation="AX=ZB", noise="paper")``, the paper's metric with automatic weighting;
+* ``se``: ``ghe.calibrate(..., formulation="AX=XB", noise="paper")`` (consecutive motions), likewise;
+* ``SE+``, ``se+``: the same formulations with the package's default (``noise="auto"``: the Gaussian noise
+  model with re-estimated variance components, ``robust="auto"``);
 * ``cv2.calibrateHandEye`` (AX=XB): TSAI, PARK, HORAUD, ANDREFF, DANIILIDIS;
 * ``cv2.calibrateRobotWorldHandEye`` (AX=ZB): SHAH, LI.
 
@@ -54,14 +56,14 @@ NOISE_MODELS = {1: "noise #1 (pose)", 2: "noise #2 (motion)"}
 CHAMPION = {1: "SE", 2: "se"}
 
 
-def ghe_method(formulation: str) -> MethodFunction:
+def ghe_method(formulation: str, noise: str = "paper") -> MethodFunction:
     """``ghe.calibrate`` with automatic weighting in ``formulation``, as a method function (``ratio`` ignored).
 
     ``base_T_target`` is the one ``calibrate`` returns (for AX=XB refined with the paper's metric).
     """
 
     def run(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: float | None = None) -> MethodResult:
-        r = run_calibrate(base_T_tcp, cam_T_target, formulation)
+        r = run_calibrate(base_T_tcp, cam_T_target, formulation, noise)
         return MethodResult(r.hand_eye.matrix(), r.robot_world.matrix(), r.sigma_tra / r.sigma_rot)
 
     return run
@@ -70,14 +72,15 @@ def ghe_method(formulation: str) -> MethodFunction:
 def methods() -> dict[str, MethodFunction]:
     """Every compared method by name: the package's two, then OpenCV's seven (registry entries)."""
     out: dict[str, MethodFunction] = {PAPER_NAMES[f]: ghe_method(f) for f in ("AX=ZB", "AX=XB")}
+    out.update({PAPER_NAMES[f] + "+": ghe_method(f, "auto") for f in ("AX=ZB", "AX=XB")})
     out.update({short: OPENCV_METHODS[name] for short, name in OPENCV_NAMES.items()})
     return out
 
 
 def kind(name: str) -> str:
     """Short description of a method: its formulation and source."""
-    if name in ("SE", "se"):
-        return ("AX=ZB" if name == "SE" else "AX=XB") + " ghe"
+    if name.rstrip("+") in ("SE", "se"):
+        return ("AX=ZB" if name.startswith("SE") else "AX=XB") + " ghe" + (" default" if name.endswith("+") else "")
     return OPENCV_METHODS[OPENCV_NAMES[name]].formulation + " cv2"
 
 
@@ -135,7 +138,7 @@ def run_trials(all_methods: dict[str, MethodFunction], noise_model: int, seed: i
 
 def compare(stats: dict[str, Stats], champion: str) -> tuple[bool, str]:
     """Whether ``champion`` beats the best OpenCV method in RMS rotation and in RMS translation, and a summary."""
-    opencv = {name: s.rms() for name, s in stats.items() if name not in PAPER_NAMES.values()}
+    opencv = {name: s.rms() for name, s in stats.items() if name.rstrip("+") not in PAPER_NAMES.values()}
     best_rot = min(opencv, key=lambda n: opencv[n][0])
     best_tra = min(opencv, key=lambda n: opencv[n][1])
     rot, tra = stats[champion].rms()
@@ -191,6 +194,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"  {name} failed: {failure}")
         passed, text = compare(stats, CHAMPION[noise_model])
         ok &= passed
+        print(text)
+        passed_default, text = compare(stats, CHAMPION[noise_model] + "+")
+        ok &= passed_default
         print(text)
         payload["noise_models"][str(noise_model)] = {
             "champion": CHAMPION[noise_model], "passed": passed,

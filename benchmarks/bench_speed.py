@@ -2,11 +2,13 @@
 
 Measured, eye-in-hand, noise model #1 (pose noise on ``base_T_tcp``, the paper's 0.15 deg / 0.35 mm):
 
-* AX=ZB on the paper's 18 stations (Sec. IV, ``simulate(seed, 1)``): median over ``--repeats`` calls,
-  cycling over ``--seeds`` data sets. Target: <= 25 ms.
-* AX=XB on the same 18 stations (consecutive motions): median likewise; reported, no target.
-* AX=ZB on 1000 random stations (``verification_stations``, true robot poses, ``perturb_pose``):
-  median over ``--repeats-large`` calls, one data set per call. Target: <= 3 s.
+* the default ``calibrate()`` (Gaussian noise model, model choice, robust pipeline), AX=ZB on the paper's
+  18 stations (Sec. IV, ``simulate(seed, 1)``): median over ``--repeats`` calls, cycling over ``--seeds``
+  data sets. Target: <= 15 ms.
+* the paper's estimator (``noise="paper"``) on the same stations. Target: <= 25 ms.
+* AX=XB on the same 18 stations (consecutive motions), default: median likewise; reported, no target.
+* the default, AX=ZB on 10,000 random stations (``verification_stations``, true robot poses,
+  ``perturb_pose``): median over ``--repeats-large`` calls, one data set per call. Target: <= 1 s.
 
 One untimed warm-up call per formulation comes first. The data are built before timing starts.
 Exit code 1 when a target fails.
@@ -31,8 +33,9 @@ from _common import format_table, run_calibrate, timed, verdict, write_json
 from gtsam_handeye.paper import simulation
 from gtsam_handeye.poses import se3_inv
 
-TARGET_18_S = 0.025
-TARGET_1000_S = 3.0
+TARGET_18_S = 0.015
+TARGET_18_PAPER_S = 0.025
+TARGET_LARGE_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -44,6 +47,7 @@ class Case:
     data: list[tuple[np.ndarray, np.ndarray]]
     calls: int
     target_s: float | None
+    noise: str = "auto"
 
 
 def paper_data(seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -67,7 +71,7 @@ def many_stations_data(seed: int, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 def median_time(case: Case) -> tuple[float, list[float]]:
     """Median and all wall times [s] of ``case.calls`` calls, cycling over the case's data sets."""
-    times = [timed(functools.partial(run_calibrate, *case.data[k % len(case.data)], case.formulation))[1]
+    times = [timed(functools.partial(run_calibrate, *case.data[k % len(case.data)], case.formulation, case.noise))[1]
              for k in range(case.calls)]
     return statistics.median(times), times
 
@@ -77,20 +81,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=50, help="calls per 18-station case (default 50)")
     parser.add_argument("--seeds", type=int, default=10, help="18-station data sets, seeds 0..N-1 (default 10)")
-    parser.add_argument("--repeats-large", type=int, default=5, help="calls on 1000 stations (default 5)")
-    parser.add_argument("--stations-large", type=int, default=1000, help="size of the large case (default 1000)")
+    parser.add_argument("--repeats-large", type=int, default=3, help="calls on the large case (default 3)")
+    parser.add_argument("--stations-large", type=int, default=10000, help="size of the large case (default 10000)")
     parser.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = parser.parse_args(argv)
 
     small = [paper_data(seed) for seed in range(args.seeds)]
     large = [many_stations_data(1000 + k, args.stations_large) for k in range(args.repeats_large)]
     cases = [
-        Case("AX=ZB, 18 stations", "AX=ZB", small, args.repeats, TARGET_18_S),
-        Case("AX=XB, 18 stations", "AX=XB", small, args.repeats, None),
-        Case(f"AX=ZB, {args.stations_large} stations", "AX=ZB", large, args.repeats_large, TARGET_1000_S),
+        Case("default, AX=ZB, 18 stations", "AX=ZB", small, args.repeats, TARGET_18_S),
+        Case("noise='paper', AX=ZB, 18 stations", "AX=ZB", small, args.repeats, TARGET_18_PAPER_S, "paper"),
+        Case("default, AX=XB, 18 stations", "AX=XB", small, args.repeats, None),
+        Case(f"default, AX=ZB, {args.stations_large} stations", "AX=ZB", large, args.repeats_large, TARGET_LARGE_S),
     ]
     for formulation in ("AX=ZB", "AX=XB"):
-        run_calibrate(*small[0], formulation)  # warm-up, untimed
+        for noise in ("auto", "paper"):
+            run_calibrate(*small[0], formulation, noise)  # warm-up, untimed
 
     rows, results, ok = [], [], True
     for case in cases:

@@ -39,6 +39,11 @@ from .variance import VarianceComponents
 
 #: The per-axis model is screened on at most this many stations (evenly spread over the data).
 SCREEN_SUBSET = 1000
+#: The chance of a clean station to exceed :data:`~gtsam_handeye.conventions.OUTLIER_CHI2`.
+OUTLIER_RATE = 0.001
+#: Up to this fraction of stations above the bound (with a fit that is not masked) the rejection
+#: starts from the plain fit; above it, from the sample consensus.
+FEW_OUTLIERS = 0.1
 #: Rounds of the inlier / fit fixed point of the robust pipeline.
 MAX_ROBUST_ROUNDS = 6
 #: Lower quartile of chi-square with 6 degrees of freedom: that of d_i^2 under a correct model (before
@@ -212,8 +217,14 @@ def fit_robust(term: HandEyeTerm, noise: str, initial: gtsam.Values, options: Op
     plain = _solve(term, noise, initial, options)
     d2 = plain.weighting.mahalanobis(plain.values)
     redundancy = 1.0 - 12.0 / max(len(d2) * 6.0, 13.0)  # the fitted hand-eye and robot-world's share
-    if d2.max() <= OUTLIER_CHI2 and np.quantile(d2, 0.25) >= MASKING_RATIO * CHI2_6_QUARTILE * redundancy:
+    masked = np.quantile(d2, 0.25) < MASKING_RATIO * CHI2_6_QUARTILE * redundancy
+    exceed = d2 > OUTLIER_CHI2
+    # 0.1 % of clean stations exceed the bound: allow that many (and three binomial standard deviations).
+    if not masked and exceed.sum() <= OUTLIER_RATE * len(d2) + 3.0 * np.sqrt(OUTLIER_RATE * len(d2)):
         return plain
+    if not masked and exceed.mean() <= FEW_OUTLIERS:
+        # A sane fit with a few stations off: reject from it directly (no consensus needed).
+        return _reject(term, noise, plain.values, options, ~exceed, plain.weighting.variances)
     if isinstance(term, StationTerm):
         found = consensus.consensus_axzb(base_T_tcp, fixed_T_mounted)
     elif isinstance(term, MotionTerm):
@@ -227,10 +238,20 @@ def fit_robust(term: HandEyeTerm, noise: str, initial: gtsam.Values, options: Op
     inliers = np.asarray(found.inliers, dtype=bool)
     if inliers.all():
         return _solve(term, noise, values, options)
+    return _reject(term, noise, values, options, inliers, None)
+
+
+def _reject(term: HandEyeTerm, noise: str, values: gtsam.Values, options: Options, inliers: np.ndarray,
+            start: np.ndarray | None) -> Fit:
+    """Fit on the inliers, re-test every station at chi2_6(0.999), until the inlier set repeats; ML fit last."""
+    sub = _with_covariance(options, inliers)
+    quick = Options(sub.camera_frame, sub.camera_covariance, sub.sigmas, sub.robust, 2, None)  # warm: 2 solves
     for _ in range(MAX_ROBUST_ROUNDS):
+        quick = quick if quick.camera_covariance is None else _with_covariance(options, inliers)
         fitted = fit(term.select(inliers), "isotropic" if noise == "auto" else noise, values,
-                     _with_covariance(options, inliers))
-        values = fitted.values
+                     Options(quick.camera_frame, quick.camera_covariance, quick.sigmas, quick.robust, 2, None),
+                     start=start)
+        values, start = fitted.values, fitted.weighting.variances
         new = mahalanobis(term, fitted, options) <= OUTLIER_CHI2
         if np.array_equal(new, inliers) or new.sum() < 3:
             break
