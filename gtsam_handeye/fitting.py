@@ -41,9 +41,6 @@ from .variance import VarianceComponents
 SCREEN_SUBSET = 1000
 #: The chance of a clean station to exceed :data:`~gtsam_handeye.conventions.OUTLIER_CHI2`.
 OUTLIER_RATE = 0.001
-#: Up to this fraction of stations above the bound (with a fit that is not masked) the rejection
-#: starts from the plain fit; above it, from the sample consensus.
-FEW_OUTLIERS = 0.1
 #: Rounds of the inlier / fit fixed point of the robust pipeline.
 MAX_ROBUST_ROUNDS = 6
 #: Lower quartile of chi-square with 6 degrees of freedom: that of d_i^2 under a correct model (before
@@ -222,9 +219,6 @@ def fit_robust(term: HandEyeTerm, noise: str, initial: gtsam.Values, options: Op
     # 0.1 % of clean stations exceed the bound: allow that many (and three binomial standard deviations).
     if not masked and exceed.sum() <= OUTLIER_RATE * len(d2) + 3.0 * np.sqrt(OUTLIER_RATE * len(d2)):
         return plain
-    if not masked and exceed.mean() <= FEW_OUTLIERS:
-        # A sane fit with a few stations off: reject from it directly (no consensus needed).
-        return _reject(term, noise, plain.values, options, ~exceed, plain.weighting.variances)
     if isinstance(term, StationTerm):
         found = consensus.consensus_axzb(base_T_tcp, fixed_T_mounted)
     elif isinstance(term, MotionTerm):
