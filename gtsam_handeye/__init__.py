@@ -33,6 +33,7 @@ from .factors import (
 from .noise import metric_noise_model
 from .results import CalibrationResult, WeightingRound, format_result
 from .terms import HandEyeTerm, MotionCameraTerm, MotionTerm, RobotWorldTerm, StationCameraTerm, StationTerm
+from .variance import NoiseGroup, VarianceComponents
 from .weighting import AutoWeighting, default_lm_params
 
 try:
@@ -46,9 +47,11 @@ __all__ = [
     "HandEyeTerm",
     "MotionCameraTerm",
     "MotionTerm",
+    "NoiseGroup",
     "RobotWorldTerm",
     "StationCameraTerm",
     "StationTerm",
+    "VarianceComponents",
     "WeightingRound",
     "__version__",
     "calibrate",
