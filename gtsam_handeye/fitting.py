@@ -5,11 +5,10 @@ Frames: see docs/frames.md. :func:`fit` solves one calibration graph with a
 model and keeps the one with the lower Bayesian information criterion; :func:`fit_robust` is
 ``robust="auto"``:
 
-0. the plain fit on all stations is screened: when no station's squared Mahalanobis distance exceeds
-   the outlier bound and their lower quartile is not below half of what the fit's redundancy predicts
-   (outliers inflate the fitted variances and make the inliers' distances small: masking), it is the
-   result;
-1. otherwise a sample consensus over minimal station (motion) sets (:mod:`gtsam_handeye.consensus`) gives a start
+0. the plain fit on all stations is screened: no station's squared Mahalanobis distance above the
+   outlier bound (more than the clean rate allows) and their lower quartile not below half of what the
+   fit's redundancy predicts (outliers inflate the fitted variances: masking);
+1. a sample consensus over minimal station (motion) sets (:mod:`gtsam_handeye.consensus`) gives a start
    that survives up to half the data being gross outliers, and a first inlier set;
 2. the Gaussian model is fitted on the inliers, every station's squared Mahalanobis distance
    ``d_i^2 = r_i^T inv(Cov_i) r_i`` is evaluated with the fitted covariances, and the inliers become the
@@ -18,7 +17,9 @@ model and keeps the one with the lower Bayesian information criterion; :func:`fi
    from the inliers, repeated until the inlier set repeats;
 3. the final fit is the maximum-likelihood solve on the inliers (with the model choice of ``noise``).
 
-On clean data the result is the plain fit on all stations: clean data lose nothing.
+When the screen passes and the consensus keeps every station, the result is the plain fit on all
+stations: clean data lose nothing. (The screen alone is not enough: outliers can pull the plain fit so
+far that its own residuals do not show them.)
 """
 
 from __future__ import annotations
@@ -217,8 +218,9 @@ def fit_robust(term: HandEyeTerm, noise: str, initial: gtsam.Values, options: Op
     masked = np.quantile(d2, 0.25) < MASKING_RATIO * CHI2_6_QUARTILE * redundancy
     exceed = d2 > OUTLIER_CHI2
     # 0.1 % of clean stations exceed the bound: allow that many (and three binomial standard deviations).
-    if not masked and exceed.sum() <= OUTLIER_RATE * len(d2) + 3.0 * np.sqrt(OUTLIER_RATE * len(d2)):
-        return plain
+    sane = not masked and exceed.sum() <= OUTLIER_RATE * len(d2) + 3.0 * np.sqrt(OUTLIER_RATE * len(d2))
+    # The consensus runs in every case: outliers can pull the plain fit and inflate its variances so that
+    # no statistic of its own residuals shows them (measured: 2 of 40 data sets with 20 % gross errors).
     if isinstance(term, StationTerm):
         found = consensus.consensus_axzb(base_T_tcp, fixed_T_mounted)
     elif isinstance(term, MotionTerm):
@@ -231,7 +233,9 @@ def fit_robust(term: HandEyeTerm, noise: str, initial: gtsam.Values, options: Op
         values.insert(keys[1], to_pose3(found.base_T_fixed))
     inliers = np.asarray(found.inliers, dtype=bool)
     if inliers.all():
-        return _solve(term, noise, values, options)
+        if sane:
+            return plain
+        return _reject(term, noise, plain.values, options, ~exceed, None)
     return _reject(term, noise, values, options, inliers, None)
 
 
