@@ -12,6 +12,9 @@ OpenCV):
     montecarlo    the Monte Carlo comparison of every method on the same data
     reproduction  ``run_paper``: Figs. 2-6 and Table I, as PNG, CSV and JSON (``gtsam-handeye paper``)
     plots         the figures (matplotlib imported on use)
+    noise_cases   realistic noise beyond the paper's (exactly Gaussian robot and camera errors, heavy tails,
+                  planar-target flips, gross poses), two geometries and the Cramer-Rao bound
+                  (``benchmarks/bench_noise.py``)
 
 Frames and letters: ``docs/frames.md`` (and :mod:`gtsam_handeye.paper.methods` for how the paper's
 letters map onto the package's). This package uses the core of :mod:`gtsam_handeye` only, never its
