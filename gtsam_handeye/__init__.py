@@ -15,6 +15,7 @@ reproduction (:mod:`gtsam_handeye.paper`) are subpackages loaded on demand.
 from importlib import metadata as _metadata
 
 from .calibration import calibrate
+from .components import VarianceComponents
 from .factors import (
     fixed_T_mounted,
     motion_camera_factor,
@@ -33,7 +34,7 @@ from .factors import (
 from .noise import metric_noise_model
 from .results import CalibrationResult, WeightingRound, format_result
 from .terms import HandEyeTerm, MotionCameraTerm, MotionTerm, RobotWorldTerm, StationCameraTerm, StationTerm
-from .variance import NoiseGroup, VarianceComponents
+from .variance import NoiseGroup
 from .weighting import AutoWeighting, default_lm_params
 
 try:

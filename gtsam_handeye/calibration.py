@@ -16,6 +16,7 @@ import gtsam
 import numpy as np
 
 from . import fitting, initialization, overlap, uncertainty, variance
+from .components import VarianceComponents
 from .factors import (
     check_setup,
     fixed_T_mounted,
@@ -31,7 +32,6 @@ from .poses import PoseLike, PoseSequence, to_matrix, to_pose3
 from .results import CalibrationResult, WeightingRound
 from .terms import HandEyeTerm, MotionTerm
 from .validation import as_pose_stack, check_rotations_determine, check_station_pair
-from .variance import VarianceComponents
 from .weighting import AutoWeighting
 
 FORMULATIONS = ("AX=ZB", "AX=XB")

@@ -1,7 +1,7 @@
 """Fitting the Gaussian noise models: one model, the choice between models, and the robust pipeline.
 
 Frames: see docs/frames.md. :func:`fit` solves one calibration graph with a
-:class:`~gtsam_handeye.variance.VarianceComponents` weighting; :func:`fit_auto` also tries the per-axis
+:class:`~gtsam_handeye.components.VarianceComponents` weighting; :func:`fit_auto` also tries the per-axis
 model and keeps the one with the lower Bayesian information criterion; :func:`fit_robust` is
 ``robust="auto"``:
 
@@ -31,12 +31,12 @@ import gtsam
 import numpy as np
 
 from . import consensus, variance
+from .components import VarianceComponents
 from .conventions import OUTLIER_CHI2
 from .noise import Robust
 from .poses import to_pose3
 from .results import WeightingRound
 from .terms import HandEyeTerm, MotionTerm, StationTerm
-from .variance import VarianceComponents
 
 #: The per-axis model is screened on at most this many stations (evenly spread over the data).
 SCREEN_SUBSET = 1000

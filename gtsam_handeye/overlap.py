@@ -20,8 +20,8 @@ import numpy as np
 
 from . import variance
 from .factors import check_setup, motion_pairs, motion_term, mounted_motion, station_term, tcp_motion
-from .poses import PoseLike, se3_inv, to_matrix
-from .uncertainty import adjoint, inverse_information, symmetric
+from .poses import PoseLike, adjoint, se3_inv, to_matrix
+from .uncertainty import inverse_information, symmetric
 
 # Keys of the temporary terms built here (never seen by a user's graph).
 _HAND_EYE_KEY, _ROBOT_WORLD_KEY = 0, 1

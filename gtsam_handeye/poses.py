@@ -59,6 +59,22 @@ def se3_inv(T: np.ndarray) -> np.ndarray:
     return out
 
 
+def adjoint(T: np.ndarray) -> np.ndarray:
+    """GTSAM's Pose3 adjoint ``Ad(T)`` (..., 6, 6) of poses (..., 4, 4), tangent ``[omega; v]``.
+
+    ``T Exp(xi) = Exp(Ad(T) xi) T``; ``Ad(T) = [[R, 0], [[t]x R, R]]``.
+    """
+    T = np.asarray(T, dtype=float)
+    R, t = T[..., :3, :3], T[..., :3, 3]
+    A = np.zeros((*T.shape[:-2], 6, 6))
+    A[..., :3, :3] = A[..., 3:, 3:] = R
+    K = np.zeros((*t.shape[:-1], 3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -t[..., 2], t[..., 1], -t[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = t[..., 2], -t[..., 1], t[..., 0]
+    A[..., 3:, :3] = K @ R
+    return A
+
+
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
     """Uniformly distributed (Haar) random rotation matrix (3, 3)."""
     q = rng.normal(size=4)

@@ -37,6 +37,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .poses import adjoint
+
 RESIDUAL_DIM = 9
 #: "paper": the paper's exact metric (9 rows); "rms": its smooth mean of squares (9 rows); "gaussian":
 #: the residual pose's rotation vector and translation in the measured frame's axes (6 rows), the
@@ -72,16 +74,6 @@ def _skew(w: np.ndarray) -> np.ndarray:
     K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
     K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
     return K
-
-
-def _adjoint(T: np.ndarray) -> np.ndarray:
-    """GTSAM's Pose3 adjoint (..., 6, 6) for tangent order [omega; v]: [[R, 0], [t^ R, R]]."""
-    R = T[..., :3, :3]
-    A = np.zeros(T.shape[:-2] + (6, 6))
-    A[..., :3, :3] = R
-    A[..., 3:, 3:] = R
-    A[..., 3:, :3] = _skew(T[..., :3, 3]) @ R
-    return A
 
 
 def _so3_log_and_left_inverse_jacobian(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -260,8 +252,8 @@ def station_residual(
     if J is None:
         return r, None
     # P = Z B inv(X):  xi_P = Ad(X inv(B)) xi_Z - Ad(X) xi_X + Ad(X) xi_B.
-    J_mounted = J @ _adjoint(tcp_T_mounted)
-    J_fixed = J @ _adjoint(tcp_T_mounted @ _inv(np.asarray(fixed_T_mounted, dtype=float)))
+    J_mounted = J @ adjoint(tcp_T_mounted)
+    J_fixed = J @ adjoint(tcp_T_mounted @ _inv(np.asarray(fixed_T_mounted, dtype=float)))
     return r, [-J_mounted, J_fixed, J_mounted]
 
 
@@ -302,7 +294,7 @@ def motion_residual(
     if J is None:
         return r, None
     # P = X B inv(X):  xi_P = (Ad(X inv(B)) - Ad(X)) xi_X.
-    return r, [J @ (_adjoint(tcp_T_mounted @ _inv(mounted_i_T_mounted_j)) - _adjoint(tcp_T_mounted))]
+    return r, [J @ (adjoint(tcp_T_mounted @ _inv(mounted_i_T_mounted_j)) - adjoint(tcp_T_mounted))]
 
 
 def motion_residual_with_cameras(
@@ -329,6 +321,6 @@ def motion_residual_with_cameras(
     if J is None:
         return r, None
     # xi_P = (Ad(X inv(B)) - Ad(X)) xi_X - Ad(X inv(B)) xi_i + Ad(X) xi_j.
-    J_i = J @ _adjoint(tcp_T_mounted @ _inv(mounted_i_T_mounted_j))
-    J_j = J @ _adjoint(tcp_T_mounted)
+    J_i = J @ adjoint(tcp_T_mounted @ _inv(mounted_i_T_mounted_j))
+    J_j = J @ adjoint(tcp_T_mounted)
     return r, [J_i - J_j, -J_i, J_j]

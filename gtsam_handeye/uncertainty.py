@@ -65,22 +65,6 @@ _ROBOT_WORLD_KEY = gtsam.symbol("z", 0)
 # Small helpers.
 
 
-def adjoint(T: np.ndarray) -> np.ndarray:
-    """GTSAM's Pose3 adjoint ``Ad(T)`` (..., 6, 6) of poses (..., 4, 4), tangent ``[omega; v]``.
-
-    ``T Exp(xi) = Exp(Ad(T) xi) T``; ``Ad(T) = [[R, 0], [[t]x R, R]]``.
-    """
-    T = np.asarray(T, dtype=float)
-    R, t = T[..., :3, :3], T[..., :3, 3]
-    A = np.zeros((*T.shape[:-2], 6, 6))
-    A[..., :3, :3] = A[..., 3:, 3:] = R
-    K = np.zeros((*t.shape[:-1], 3, 3))
-    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -t[..., 2], t[..., 1], -t[..., 0]
-    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = t[..., 2], -t[..., 1], t[..., 0]
-    A[..., 3:, :3] = K @ R
-    return A
-
-
 def inverse_information(N: np.ndarray) -> np.ndarray:
     """Inverse of a symmetric information matrix; the pseudo-inverse when it is singular."""
     try:
@@ -389,7 +373,6 @@ def nees(estimate: gtsam.Pose3, truth: gtsam.Pose3, covariance: np.ndarray) -> f
 
 __all__ = [
     "SMALL_SAMPLE",
-    "adjoint",
     "hand_eye_station_cross_covariance",
     "inverse_information",
     "jackknife_covariance",

@@ -15,7 +15,7 @@ import pytest
 from test_variance import ISO, ROT, TRA, gaussian_stations
 
 import gtsam_handeye as ghe
-from gtsam_handeye import overlap, variance
+from gtsam_handeye import components, overlap, variance
 from gtsam_handeye import uncertainty as unc
 from gtsam_handeye.paper.simulation import simulate
 from gtsam_handeye.poses import to_pose3
@@ -243,7 +243,7 @@ def _monte_carlo(pairs: str, runs: int) -> dict[str, np.ndarray]:
         out["aware"].append(unc.nees(X, X_true, mu.hand_eye))
 
         term = ghe.robot_world_term(ROBOT_WORLD, X, B, C, "eye_in_hand", "gaussian")
-        weighting = variance.VarianceComponents([term], groups=variance.MODELS["isotropic"])
+        weighting = components.VarianceComponents([term], groups=variance.MODELS["isotropic"])
         graph = gtsam.NonlinearFactorGraph()
         weighting.add_to(graph)
         values = gtsam.Values()

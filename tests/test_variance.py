@@ -14,7 +14,7 @@ from gtsam.symbol_shorthand import W, X
 from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDerivative22
 
 import gtsam_handeye as ghe
-from gtsam_handeye import variance
+from gtsam_handeye import components, variance
 from gtsam_handeye.paper import simulation as sim
 from gtsam_handeye.poses import pose_difference, se3_inv, to_pose3
 from helpers import perturbed_values
@@ -99,7 +99,7 @@ def test_redundancy_correction_removes_the_small_sample_bias() -> None:
     for seed in range(60):
         d = gaussian_stations(100 + seed, 8, ISO, 0 * ISO)
         term = ghe.station_term(X(0), W(0), d["base_T_tcp"], d["cam_T_target"], metric="gaussian")
-        weighting = variance.VarianceComponents([term], groups=(variance.NoiseGroup("robot_tcp"),))
+        weighting = components.VarianceComponents([term], groups=(variance.NoiseGroup("robot_tcp"),))
         graph = gtsam.NonlinearFactorGraph()
         weighting.add_to(graph)
         initial = perturbed_values({X(0): d["tcp_T_cam"], W(0): d["base_T_target"]}, 1e-3, seed)
@@ -166,7 +166,7 @@ def test_other_factors_enter_the_redundancy_correction() -> None:
     term = ghe.station_term(X(0), W(0), d["base_T_tcp"], d["cam_T_target"], metric="gaussian")
     results = []
     for with_prior in (False, True):
-        weighting = variance.VarianceComponents([term], groups=(variance.NoiseGroup("robot_tcp"),))
+        weighting = components.VarianceComponents([term], groups=(variance.NoiseGroup("robot_tcp"),))
         graph = gtsam.NonlinearFactorGraph()
         if with_prior:  # the robot-world known to 1e-7: 6 fewer parameters fitted to the residuals
             graph.add(gtsam.PriorFactorPose3(W(0), to_pose3(d["base_T_target"]),
