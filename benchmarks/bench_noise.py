@@ -1,9 +1,10 @@
 """``gtsam_handeye.calibrate()`` and OpenCV against the Cramer-Rao bound (CRB) on realistic noise.
 
-Noise, geometries, the CRB and the oracle: :mod:`gtsam_handeye.paper.noise_cases` (robot readings
-``Exp(e_B) base_T_tcp Exp(e_T)``, camera readings ``Exp(e_C) cam_T_target``, each error Gaussian in the
-SE(3) tangent; the CRB from the numerically differentiated loop residuals). Everything is eye-in-hand; the
-error of an estimate is that of ``tcp_T_cam``: rotation angle [deg] and translation distance [mm]
+Noise: :mod:`gtsam_handeye.paper.noise_cases` (robot readings ``Exp(e_B) base_T_tcp Exp(e_T)``, camera
+readings ``Exp(e_C) cam_T_target``, each error Gaussian in the SE(3) tangent); geometries:
+:mod:`gtsam_handeye.paper.geometries`; the CRB (from the numerically differentiated loop residuals) and the
+oracle: :mod:`gtsam_handeye.paper.crb`. Everything is eye-in-hand; the error of an estimate is that of
+``tcp_T_cam``: rotation angle [deg] and translation distance [mm]
 (``poses.pose_difference``), RMS over the trials. "x CRB" is ``RMS(error) / sqrt(mean(CRB trace))`` over
 the same trials (rotation and translation blocks of the CRB's hand-eye marginal, rad^2 and m^2); an
 efficient estimator has 1. Each ratio is printed with its Monte-Carlo standard error (delta method; about
@@ -78,6 +79,8 @@ import numpy as np
 import gtsam_handeye as ghe
 from _common import format_table, parallel_map, verdict, write_json
 from gtsam_handeye import initialization
+from gtsam_handeye.paper import crb as cramer_rao
+from gtsam_handeye.paper import geometries as geo
 from gtsam_handeye.paper import noise_cases as nc
 from gtsam_handeye.paper import opencv as opencv_methods
 from gtsam_handeye.paper import simulation
@@ -256,12 +259,12 @@ def _record(out: dict[str, Any], name: str, fn: Callable[[], tuple[np.ndarray, n
         return
     out["rot"][name], out["tra"][name] = rot, tra
     if covariance is not None:
-        out["nees"][name] = nc.nees(estimate, truth, covariance)
+        out["nees"][name] = cramer_rao.nees(estimate, truth, covariance)
 
 
 def run_trial(job: Job, k: int) -> dict[str, Any]:
     """One trial of ``job``: its CRB and every method's errors (plain, picklable values)."""
-    truth = nc.GEOMETRIES[job.geometry](np.random.default_rng([job.seed, k]))
+    truth = geo.GEOMETRIES[job.geometry](np.random.default_rng([job.seed, k]))
     case = nc.CASES[job.case]
     if job.part == "heavy":
         case = nc.heavy_tailed(case)
@@ -283,8 +286,8 @@ def run_trial(job: Job, k: int) -> dict[str, Any]:
         _record(out, RANSAC, lambda: (ransac_park_martin(A, C, rng)[0], None), X_true)
         out["seconds"] = time.perf_counter() - start
         return out
-    covs = nc.residual_covariances(truth, case)
-    crb = nc.cramer_rao_bound(truth, covs)
+    covs = cramer_rao.residual_covariances(truth, case)
+    crb = cramer_rao.cramer_rao_bound(truth, covs)
     out["crb_rot"], out["crb_tra"] = crb.rot_rms_rad, crb.tra_rms_m
     if job.opencv:
         for name, method in OPENCV_METHODS.items():
@@ -294,7 +297,7 @@ def run_trial(job: Job, k: int) -> dict[str, Any]:
             _record(out, name, solved, X_true)
 
     def oracle() -> tuple[np.ndarray, np.ndarray]:
-        o = nc.oracle_ml(A, C, covs)
+        o = cramer_rao.oracle_ml(A, C, covs)
         return o.tcp_T_mounted, o.covariance[:6, :6]
 
     _record(out, ORACLE, oracle, X_true)
@@ -555,7 +558,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="trials per outlier fraction and kind (default: trials / 6)")
     parser.add_argument("--heavy-trials", type=int, default=None,
                         help="trials per geometry of the heavy-tailed part (default: trials / 3)")
-    parser.add_argument("--outlier-geometry", choices=list(nc.GEOMETRIES), default="paper",
+    parser.add_argument("--outlier-geometry", choices=list(geo.GEOMETRIES), default="paper",
                         help="geometry of the outlier sweep (default paper)")
     parser.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 1 = in this process)")
@@ -586,7 +589,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     # Every job of all three parts in one pool.
     configs: list[tuple[str, tuple[Any, ...], list[Job]]] = []
-    for geometry in nc.GEOMETRIES:
+    for geometry in geo.GEOMETRIES:
         for case in nc.GAUSSIAN_CASES:
             configs.append(("gaussian", (geometry, case),
                             jobs_for("gaussian", geometry, case, args.seed, trials, paper_noise, opencv)))
@@ -597,7 +600,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             configs.append(("outliers", (kind, fraction),
                             jobs_for("outliers", args.outlier_geometry, OUTLIER_CASE, args.seed, outlier_trials,
                                      paper_noise, opencv, fraction, kind if fraction else None)))
-    for geometry in nc.GEOMETRIES:
+    for geometry in geo.GEOMETRIES:
         configs.append(("heavy", (geometry,), jobs_for("heavy", geometry, HEAVY_CASE, args.seed, heavy_trials,
                                                        paper_noise, opencv)))
     all_jobs = [job for _, _, jobs in configs for job in jobs]
@@ -615,7 +618,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     print("\n== Part 1: Gaussian noise, error of tcp_T_cam against the CRB ==")
     gaussian: dict[tuple[str, str], dict[str, Stats]] = {}
-    for geometry in nc.GEOMETRIES:
+    for geometry in geo.GEOMETRIES:
         for i, case in enumerate(nc.GAUSSIAN_CASES):
             trial_records = records[("gaussian", (geometry, case))]
             stats = gaussian[(geometry, case)] = collect(trial_records)
@@ -627,7 +630,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             payload["gaussian"][f"{geometry}/{case}"] = {
                 "crb_rms_rot_deg": math.degrees(crb_rot), "crb_rms_tra_mm": 1e3 * crb_tra,
                 "methods": {n: s.summary() for n, s in stats.items()}}
-    for geometry in nc.GEOMETRIES:
+    for geometry in geo.GEOMETRIES:
         print(f"\n{geometry} geometry, ratio to the CRB (rotation / translation):")
         print(ratio_summary(gaussian, geometry, nc.GAUSSIAN_CASES))
 
@@ -646,7 +649,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                      for f, st in sweep.items()}
 
     print(f"\n== Part 3: heavy tails, {HEAVY_CASE} with Student-t noise (nu = {nc.DEFAULT_NU:g}) ==")
-    for geometry in nc.GEOMETRIES:
+    for geometry in geo.GEOMETRIES:
         trial_records = records[("heavy", (geometry,))]
         stats = collect(trial_records)
         crb_rot, crb_tra = crb_rms(trial_records)

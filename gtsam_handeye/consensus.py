@@ -205,19 +205,10 @@ def consensus_axzb(
         return metric_errors(predict_base_T_tcp(hyp[0], hyp[1], b), a)
 
     def degenerate(idx: np.ndarray) -> bool:
-        R0 = R_A[idx[0]]
-        return _nearly_one_axis(R0.T @ R_A[idx[1:]])
+        return _nearly_one_axis(R_A[idx[0]].T @ R_A[idx[1:]])
 
-    problem = _Problem(
-        n=len(A),
-        m=3,
-        n_params=12,
-        quantile=_clean_stations(len(A)) / len(A),
-        lever_arm=_lever_arm(A, B),
-        fit=fit,
-        errors=errors,
-        degenerate=degenerate,
-    )
+    problem = _Problem(n=len(A), m=3, n_params=12, quantile=_clean_stations(len(A)) / len(A),
+                       lever_arm=_lever_arm(A, B), fit=fit, errors=errors, degenerate=degenerate)
     hyp, inliers, scale, trials = _consensus(problem, rng, max_trials, min_trials, confidence)
     return Consensus(hyp[0], hyp[1], inliers, inliers.copy(), scale, trials)
 
@@ -244,11 +235,7 @@ def consensus_axxb(
         fixed_T_mounted: (N, 4, 4) sensor poses [m] (eye-in-hand ``inv(cam_T_target)``; see
             :func:`gtsam_handeye.fixed_T_mounted`).
         pairs: "consecutive", "all" or a list of station pairs ``(i, j)`` (:func:`gtsam_handeye.motion_pairs`).
-        rng: seed or generator of the minimal sets (the default 0 makes the result reproducible).
-        max_trials: hard cap on the number of minimal sets fitted.
-        min_trials: fit at least this many minimal sets (fewer only if there are fewer distinct sets);
-            default: the number ``confidence`` needs at the design inlier fraction (module rule 3).
-        confidence: stop once an all-inlier minimal set has been drawn with this probability, in (0, 1).
+        rng, max_trials, min_trials, confidence: as for :func:`consensus_axzb`.
 
     Returns:
         The :class:`Consensus`; ``inliers`` is per motion (in the order of ``pairs``), ``station_inliers``
@@ -280,16 +267,8 @@ def consensus_axxb(
     def degenerate(idx: np.ndarray) -> bool:
         return _nearly_one_axis(A[idx, :3, :3])
 
-    problem = _Problem(
-        n=len(A),
-        m=2,
-        n_params=6,
-        quantile=_clean_motion_fraction(len(A_st)),
-        lever_arm=_lever_arm(A, B),
-        fit=fit,
-        errors=errors,
-        degenerate=degenerate,
-    )
+    problem = _Problem(n=len(A), m=2, n_params=6, quantile=_clean_motion_fraction(len(A_st)),
+                       lever_arm=_lever_arm(A, B), fit=fit, errors=errors, degenerate=degenerate)
     hyp, inliers, scale, trials = _consensus(problem, rng, max_trials, min_trials, confidence)
     stations = np.zeros(len(A_st), dtype=bool)
     stations[ij[inliers].ravel()] = True
@@ -371,11 +350,7 @@ def _consensus(
 
 
 def _msac_cost(e: np.ndarray, scale: np.ndarray, fitted: np.ndarray) -> float:
-    """The paper's cost ``sum theta^2 / s_rot^2 + O_tra^2 / s_tra^2`` with outliers counted at the bound.
-
-    An item outside the inlier bound (``theta > 3 s_rot`` or ``O_tra > 3 s_tra``) costs ``2 * 3^2``, the
-    most an inlier can cost; the members of the minimal set (``fitted``) cost 0.
-    """
+    """The paper's cost truncated at the inlier bound (module rule 4); the ``fitted`` minimal set costs 0."""
     cost = np.sum((e / scale) ** 2, axis=1)
     outlier = np.any(e > OUTLIER_SIGMAS * scale, axis=1)
     cost[outlier] = 2.0 * OUTLIER_SIGMAS**2
@@ -401,11 +376,7 @@ def _clean_stations(n_stations: int) -> int:
 
 
 def _clean_motion_fraction(n_stations: int) -> float:
-    """Expected fraction of clean motions then: both stations clean, ``c (c - 1) / (n (n - 1))``.
-
-    A motion (i, j) is clean only if both of its stations are; with the corrupted stations at random,
-    this is the fraction for any set of pairs (consecutive, all, or a list).
-    """
+    """Expected fraction of clean motions then, ``c (c - 1) / (n (n - 1))``, for any pairs (module rule 2)."""
     c = _clean_stations(n_stations)
     return c * (c - 1) / (n_stations * (n_stations - 1))
 
@@ -416,11 +387,7 @@ def _order(n: int, quantile: float, m: int) -> int:
 
 
 def _distance(e: np.ndarray, lever_arm: float, fitted: np.ndarray) -> np.ndarray:
-    """One length per item [m]: ``O_tra + L theta`` from ``e`` (n, 2) ``[theta, O_tra]``, 0 where ``fitted``.
-
-    The members of the minimal set are counted as inliers without looking at their errors, which the
-    hypothesis was fitted to (so the score is the (k - m)-th smallest error of the other items).
-    """
+    """One length per item [m]: ``O_tra + L theta`` from ``e`` (n, 2) ``[theta, O_tra]``, 0 where ``fitted``."""
     d = e[:, 1] + lever_arm * e[:, 0]
     d[fitted] = 0.0
     return d
@@ -526,11 +493,5 @@ def _check_options(max_trials: int, min_trials: int | None, confidence: float) -
         raise ValueError(f"min_trials must be at least 0, got {min_trials}")
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
-
-
-def _project_to_so3(M: np.ndarray) -> np.ndarray:
-    """Nearest rotation (Frobenius norm) to a (3, 3) matrix."""
-    U, _, Vt = np.linalg.svd(M)
-    return U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
 
 

@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 from scipy import optimize, stats
 
+from gtsam_handeye.paper import crb as cramer_rao
+from gtsam_handeye.paper import geometries as geo
 from gtsam_handeye.paper import noise_cases as nc
 from gtsam_handeye.poses import pose_difference, random_rotation, random_unit_vector, se3, se3_inv
 
@@ -26,9 +28,9 @@ def _adjoint(T: np.ndarray) -> np.ndarray:
     return np.asarray(gtsam.Pose3(T).AdjointMap())
 
 
-def _truth(setup: str, seed: int) -> nc.Truth:
+def _truth(setup: str, seed: int) -> geo.Truth:
     rng = np.random.default_rng(seed)
-    return nc.paper_geometry(rng) if setup == "eye_in_hand" else nc.paper_geometry_eye_to_hand(rng)
+    return geo.paper_geometry(rng) if setup == "eye_in_hand" else geo.paper_geometry_eye_to_hand(rng)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -137,9 +139,9 @@ def test_flips_of_stations_aimed_at_the_target_origin_are_one_consistent_wrong_s
     Rz = se3(np.diag([-1.0, -1.0, 1.0]), np.zeros(3))
     flipped = np.array([nc.planar_flip(C) for C in truth.cam_T_target])
     np.testing.assert_allclose(se3_inv(flipped), Rz @ se3_inv(truth.cam_T_target) @ Rz, atol=1e-12)
-    r = nc.loop_residuals(truth.tcp_T_mounted @ Rz, truth.base_T_fixed @ Rz, truth.base_T_tcp, flipped)
+    r = cramer_rao.loop_residuals(truth.tcp_T_mounted @ Rz, truth.base_T_fixed @ Rz, truth.base_T_tcp, flipped)
     assert np.abs(r).max() < 1e-12
-    cap = nc.cap_geometry(np.random.default_rng(8))  # aim points off the origin break it
+    cap = geo.cap_geometry(np.random.default_rng(8))  # aim points off the origin break it
     cap_flipped = np.array([nc.planar_flip(C) for C in cap.cam_T_target])
     assert np.abs(se3_inv(cap_flipped) - Rz @ se3_inv(cap.cam_T_target) @ Rz).max() > 1e-3
 
@@ -182,11 +184,11 @@ def test_outliers_replace_only_the_chosen_camera_readings(kind: str) -> None:
 # Residual covariance
 
 
-@pytest.mark.parametrize("setup", nc.SETUPS)
+@pytest.mark.parametrize("setup", geo.SETUPS)
 def test_noise_jacobians_agree_with_the_first_order_algebra(setup: str) -> None:
     """Numerical ``d r / d e`` against ``D_T = I``, ``D_B = Ad(inv(A))`` and ``D_C = Ad(X)`` / ``-Ad(X inv(C))``."""
     truth = _truth(setup, 2)
-    D_B, D_T, D_C = nc.residual_noise_jacobians(truth)
+    D_B, D_T, D_C = cramer_rao.residual_noise_jacobians(truth)
     np.testing.assert_allclose(D_T, np.broadcast_to(np.eye(6), D_T.shape), atol=1e-8)
     np.testing.assert_allclose(D_B, [_adjoint(se3_inv(A)) for A in truth.base_T_tcp], atol=1e-8)
     X = truth.tcp_T_mounted
@@ -195,7 +197,7 @@ def test_noise_jacobians_agree_with_the_first_order_algebra(setup: str) -> None:
     np.testing.assert_allclose(D_C, expected_C, atol=1e-8)
 
 
-@pytest.mark.parametrize("setup", nc.SETUPS)
+@pytest.mark.parametrize("setup", geo.SETUPS)
 def test_residual_covariance_matches_monte_carlo(setup: str) -> None:
     """4000 simulated residuals per station: whitened sample covariance within 0.1 of the identity.
 
@@ -209,12 +211,12 @@ def test_residual_covariance_matches_monte_carlo(setup: str) -> None:
     case = nc.NoiseCase("mc", "", _random_spd(rng, 2e-3, 1e-3), _random_spd(rng, 2e-3, 1e-3),
                         nc.DistanceScaledCovariance(_random_spd(rng, 1e-3, 1e-3)))
     stations, samples = 3, 4000
-    tiled = nc.truth_from_stations("mc", setup, base.tcp_T_mounted, base.base_T_fixed,
+    tiled = geo.truth_from_stations("mc", setup, base.tcp_T_mounted, base.base_T_fixed,
                                    np.tile(base.cam_T_target[:stations], (samples, 1, 1)))
     data = nc.simulate_measurements(tiled, case, rng)
-    r = nc.loop_residuals(tiled.tcp_T_mounted, tiled.base_T_fixed, data.base_T_tcp, data.cam_T_target, setup)
-    small = nc.truth_from_stations("mc", setup, base.tcp_T_mounted, base.base_T_fixed, base.cam_T_target[:stations])
-    predicted = nc.residual_covariances(small, case)
+    r = cramer_rao.loop_residuals(tiled.tcp_T_mounted, tiled.base_T_fixed, data.base_T_tcp, data.cam_T_target, setup)
+    small = geo.truth_from_stations("mc", setup, base.tcp_T_mounted, base.base_T_fixed, base.cam_T_target[:stations])
+    predicted = cramer_rao.residual_covariances(small, case)
     for i in range(stations):
         ri = r[i::stations]
         S = ri.T @ ri / samples
@@ -230,9 +232,9 @@ def test_residual_covariance_matches_monte_carlo(setup: str) -> None:
 def test_crb_scales_with_the_noise() -> None:
     truth = _truth("eye_in_hand", 5)
     case = nc.CASES["robot_camera"]
-    crb = nc.crb_of_case(truth, case)
+    crb = cramer_rao.crb_of_case(truth, case)
     half = nc.NoiseCase("half", "", case.cov_base / 4, case.cov_tcp / 4, np.asarray(case.cov_cam) / 4)
-    crb_half = nc.crb_of_case(truth, half)
+    crb_half = cramer_rao.crb_of_case(truth, half)
     assert crb_half.rot_rms_rad == pytest.approx(crb.rot_rms_rad / 2, rel=1e-6)
     assert crb_half.tra_rms_m == pytest.approx(crb.tra_rms_m / 2, rel=1e-6)
     np.testing.assert_allclose(crb.covariance @ crb.information, np.eye(12), atol=1e-6)
@@ -244,18 +246,18 @@ def test_oracle_is_the_minimum_scipy_finds() -> None:
     truth = _truth("eye_in_hand", 6)
     case = nc.CASES["robot_anisotropic"]
     data = nc.simulate_measurements(truth, case, np.random.default_rng(6))
-    covs = nc.residual_covariances(truth, case)
-    oracle = nc.oracle_ml(data.base_T_tcp, data.cam_T_target, covs)
+    covs = cramer_rao.residual_covariances(truth, case)
+    oracle = cramer_rao.oracle_ml(data.base_T_tcp, data.cam_T_target, covs)
     assert oracle.converged
     L = np.linalg.cholesky(covs)
 
     def whitened(d: np.ndarray) -> np.ndarray:
-        r = nc.loop_residuals(truth.tcp_T_mounted @ nc.se3_exp(d[:6]), truth.base_T_fixed @ nc.se3_exp(d[6:]),
-                              data.base_T_tcp, data.cam_T_target)
+        r = cramer_rao.loop_residuals(truth.tcp_T_mounted @ geo.se3_exp(d[:6]), truth.base_T_fixed @ geo.se3_exp(d[6:]),
+                                      data.base_T_tcp, data.cam_T_target)
         return np.linalg.solve(L, r[..., None]).reshape(-1)
 
     sol = optimize.least_squares(whitened, np.zeros(12), x_scale=1e-3, xtol=1e-15, ftol=1e-15, gtol=1e-15)
-    X = truth.tcp_T_mounted @ nc.se3_exp(sol.x[:6])
+    X = truth.tcp_T_mounted @ geo.se3_exp(sol.x[:6])
     assert oracle.cost <= 2 * sol.cost * (1 + 1e-9)
     rot, tra = pose_difference(oracle.tcp_T_mounted, X)
     assert rot < 1e-8 and tra < 1e-9
@@ -277,15 +279,15 @@ def test_oracle_error_is_the_crb(geometry: str, case: str, trials: int) -> None:
     nees = []
     for k in range(trials):
         rng = np.random.default_rng([2024, k])
-        truth = nc.GEOMETRIES[geometry](rng)
-        covs = nc.residual_covariances(truth, nc.CASES[case])
-        crb = nc.cramer_rao_bound(truth, covs)
+        truth = geo.GEOMETRIES[geometry](rng)
+        covs = cramer_rao.residual_covariances(truth, nc.CASES[case])
+        crb = cramer_rao.cramer_rao_bound(truth, covs)
         data = nc.simulate_measurements(truth, nc.CASES[case], rng)
-        oracle = nc.oracle_ml(data.base_T_tcp, data.cam_T_target, covs)
+        oracle = cramer_rao.oracle_ml(data.base_T_tcp, data.cam_T_target, covs)
         rot, tra = pose_difference(oracle.tcp_T_mounted, truth.tcp_T_mounted)
         sq += [rot**2, tra**2, crb.rot_rms_rad**2, crb.tra_rms_m**2]
-        xi = np.concatenate([nc.tangent_error(oracle.tcp_T_mounted, truth.tcp_T_mounted),
-                             nc.tangent_error(oracle.base_T_fixed, truth.base_T_fixed)])
+        xi = np.concatenate([cramer_rao.tangent_error(oracle.tcp_T_mounted, truth.tcp_T_mounted),
+                             cramer_rao.tangent_error(oracle.base_T_fixed, truth.base_T_fixed)])
         nees.append(xi @ crb.information @ xi)
     ratio_rot, ratio_tra = np.sqrt(sq[0] / sq[2]), np.sqrt(sq[1] / sq[3])
     assert 0.9 <= ratio_rot <= 1.1, ratio_rot
@@ -298,13 +300,13 @@ def test_oracle_eye_to_hand_is_consistent_with_the_crb() -> None:
     nees = []
     for k in range(60):
         rng = np.random.default_rng([77, k])
-        truth = nc.paper_geometry_eye_to_hand(rng)
-        covs = nc.residual_covariances(truth, nc.CASES["robot_camera"])
-        crb = nc.cramer_rao_bound(truth, covs)
+        truth = geo.paper_geometry_eye_to_hand(rng)
+        covs = cramer_rao.residual_covariances(truth, nc.CASES["robot_camera"])
+        crb = cramer_rao.cramer_rao_bound(truth, covs)
         data = nc.simulate_measurements(truth, nc.CASES["robot_camera"], rng)
-        oracle = nc.oracle_ml(data.base_T_tcp, data.cam_T_target, covs, setup="eye_to_hand")
-        xi = np.concatenate([nc.tangent_error(oracle.tcp_T_mounted, truth.tcp_T_mounted),
-                             nc.tangent_error(oracle.base_T_fixed, truth.base_T_fixed)])
+        oracle = cramer_rao.oracle_ml(data.base_T_tcp, data.cam_T_target, covs, setup="eye_to_hand")
+        xi = np.concatenate([cramer_rao.tangent_error(oracle.tcp_T_mounted, truth.tcp_T_mounted),
+                             cramer_rao.tangent_error(oracle.base_T_fixed, truth.base_T_fixed)])
         nees.append(xi @ crb.information @ xi)
     assert abs(np.mean(nees) / 12 - 1) < 0.15, np.mean(nees)
 
@@ -315,36 +317,36 @@ def test_log_is_gtsams() -> None:
     angles = np.concatenate([[0.0, 1e-9, 1e-6, 1e-4 * (1 - 1e-9), 1e-4 * (1 + 1e-9), 1e-2, 1.0, 3.0, np.pi - 1e-2,
                               np.pi - 1e-3, np.pi], rng.uniform(0, np.pi, 200)])
     xi = np.array([np.concatenate([a * random_unit_vector(rng), rng.normal(size=3)]) for a in angles])
-    T = nc.se3_exp_stack(xi)
+    T = geo.se3_exp_stack(xi)
     expected = np.array([gtsam.Pose3.Logmap(gtsam.Pose3(t)) for t in T])
-    got = nc.se3_log_stack(T)
+    got = cramer_rao.se3_log_stack(T)
     np.testing.assert_allclose(got, expected, atol=1e-9)
     ok = angles < np.pi - 1e-6  # at pi the sign of the axis is arbitrary
     np.testing.assert_allclose(got[ok], xi[ok], atol=1e-9)
-    np.testing.assert_allclose(nc.se3_exp_stack(got), T, atol=1e-12)
+    np.testing.assert_allclose(geo.se3_exp_stack(got), T, atol=1e-12)
 
 
 def test_nees_and_tangent_error_conventions() -> None:
     rng = np.random.default_rng(9)
     truth = se3(random_rotation(rng), rng.normal(size=3))
     xi = np.array([1e-3, -2e-3, 5e-4, 1e-3, 2e-3, -3e-3])
-    estimate = truth @ se3_inv(nc.se3_exp(xi))  # truth = estimate Exp(xi)
-    np.testing.assert_allclose(nc.tangent_error(estimate, truth), xi, atol=1e-12)
-    np.testing.assert_allclose(nc.tangent_error(estimate, truth),
+    estimate = truth @ se3_inv(geo.se3_exp(xi))  # truth = estimate Exp(xi)
+    np.testing.assert_allclose(cramer_rao.tangent_error(estimate, truth), xi, atol=1e-12)
+    np.testing.assert_allclose(cramer_rao.tangent_error(estimate, truth),
                                gtsam.Pose3(estimate).localCoordinates(gtsam.Pose3(truth)), atol=1e-12)
     cov = np.diag([1e-6] * 3 + [4e-6] * 3)
-    assert nc.nees(estimate, truth, cov) == pytest.approx(float(xi @ np.linalg.solve(cov, xi)))
+    assert cramer_rao.nees(estimate, truth, cov) == pytest.approx(float(xi @ np.linalg.solve(cov, xi)))
 
 
 def test_geometries() -> None:
     rng = np.random.default_rng(0)
-    paper, cap = nc.paper_geometry(rng), nc.cap_geometry(rng)
+    paper, cap = geo.paper_geometry(rng), geo.cap_geometry(rng)
     assert (paper.n, cap.n) == (18, 30) and paper.setup == cap.setup == "eye_in_hand"
     for truth in (paper, cap):
-        r = nc.loop_residuals(truth.tcp_T_mounted, truth.base_T_fixed, truth.base_T_tcp, truth.cam_T_target)
+        r = cramer_rao.loop_residuals(truth.tcp_T_mounted, truth.base_T_fixed, truth.base_T_tcp, truth.cam_T_target)
         assert np.abs(r).max() < 1e-12
     target_T_cam = se3_inv(cap.cam_T_target)
     distance_to_origin = np.linalg.norm(target_T_cam[:, :3, 3], axis=1)
     assert distance_to_origin.min() > 0.25 and distance_to_origin.max() < 0.75
     assert np.all(target_T_cam[:, 2, 3] > 0)  # all above the board
-    assert np.linalg.norm(cap.tcp_T_mounted[:3, 3]) == pytest.approx(nc.CAP_HAND_EYE_NORM_M)
+    assert np.linalg.norm(cap.tcp_T_mounted[:3, 3]) == pytest.approx(geo.CAP_HAND_EYE_NORM_M)

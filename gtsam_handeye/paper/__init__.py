@@ -12,9 +12,11 @@ OpenCV):
     montecarlo    the Monte Carlo comparison of every method on the same data
     reproduction  ``run_paper``: Figs. 2-6 and Table I, as PNG, CSV and JSON (``gtsam-handeye paper``)
     plots         the figures (matplotlib imported on use)
+    geometries    the noise benchmark's truth: noise-free stations (``Truth``), the paper's and a cap geometry
     noise_cases   realistic noise beyond the paper's (exactly Gaussian robot and camera errors, heavy tails,
-                  planar-target flips, gross poses), two geometries and the Cramer-Rao bound
-                  (``benchmarks/bench_noise.py``)
+                  planar-target flips, gross poses) on those stations (``benchmarks/bench_noise.py``)
+    crb           the Cramer-Rao bound under that noise (loop residuals, their covariances), its oracle ML
+                  estimator and the error measures ``tangent_error`` and ``nees``
 
 Frames and letters: ``docs/frames.md`` (and :mod:`gtsam_handeye.paper.methods` for how the paper's
 letters map onto the package's). This package uses the core of :mod:`gtsam_handeye` only, never its
