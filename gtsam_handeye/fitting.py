@@ -24,6 +24,7 @@ far that its own residuals do not show them.)
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -242,13 +243,10 @@ def fit_robust(term: HandEyeTerm, noise: str, initial: gtsam.Values, options: Op
 def _reject(term: HandEyeTerm, noise: str, values: gtsam.Values, options: Options, inliers: np.ndarray,
             start: np.ndarray | None) -> Fit:
     """Fit on the inliers, re-test every station at chi2_6(0.999), until the inlier set repeats; ML fit last."""
-    sub = _with_covariance(options, inliers)
-    quick = Options(sub.camera_frame, sub.camera_covariance, sub.sigmas, sub.robust, 2, None)  # warm: 2 solves
     for _ in range(MAX_ROBUST_ROUNDS):
-        quick = quick if quick.camera_covariance is None else _with_covariance(options, inliers)
-        fitted = fit(term.select(inliers), "isotropic" if noise == "auto" else noise, values,
-                     Options(quick.camera_frame, quick.camera_covariance, quick.sigmas, quick.robust, 2, None),
-                     start=start)
+        # Two solves per round suffice: each round starts from the last one's poses and components.
+        quick = dataclasses.replace(_with_covariance(options, inliers), max_rounds=2, progress=None)
+        fitted = fit(term.select(inliers), "isotropic" if noise == "auto" else noise, values, quick, start=start)
         values, start = fitted.values, fitted.weighting.variances
         new = mahalanobis(term, fitted, options) <= OUTLIER_CHI2
         if np.array_equal(new, inliers) or new.sum() < 3:
@@ -271,5 +269,4 @@ def _with_covariance(options: Options, inliers: np.ndarray) -> Options:
     """``options`` with the camera covariances of the inliers only."""
     if options.camera_covariance is None:
         return options
-    return Options(options.camera_frame, options.camera_covariance[inliers], options.sigmas, options.robust,
-                   options.max_rounds, options.progress)
+    return dataclasses.replace(options, camera_covariance=options.camera_covariance[inliers])
