@@ -104,6 +104,8 @@ PAPER_NOISE = "calibrate(noise=paper)"
 CAUCHY = "calibrate(cauchy)"
 ORACLE = "oracle"
 RANSAC = "ransac+park"
+#: The outlier sweep's reference: the default on the good stations alone (the outliers known and removed).
+INLIERS_ONLY = "calibrate(good stations only)"
 #: The keyword of the variant PAPER_NOISE (passed as a dict: it type-checks whether or not calibrate has it).
 PAPER_NOISE_KWARGS: dict[str, Any] = {"noise": "paper"}
 
@@ -282,6 +284,13 @@ def run_trial(job: Job, k: int) -> dict[str, Any]:
 
         _record(out, name, calibrated, X_true)
     if job.part == "outliers":
+        good = ~data.outliers
+
+        def inliers_only() -> tuple[np.ndarray, np.ndarray]:
+            r = ghe.calibrate(A[good], C[good])
+            return r.hand_eye.matrix(), np.asarray(r.covariance_hand_eye)
+
+        _record(out, INLIERS_ONLY, inliers_only, X_true)
         rng = np.random.default_rng([job.seed, k, 300])
         _record(out, RANSAC, lambda: (ransac_park_martin(A, C, rng)[0], None), X_true)
         out["seconds"] = time.perf_counter() - start
@@ -447,7 +456,7 @@ def ratio_summary(results: dict[tuple[str, str], dict[str, Stats]], geometry: st
 
 def outlier_table(sweep: dict[float, dict[str, Stats]]) -> str:
     """Rows per fraction, per method ``median / RMS`` rotation [deg] and translation [mm]."""
-    names = [n for n in (DEFAULT, CAUCHY, RANSAC) if any(n in s for s in sweep.values())]
+    names = [n for n in (DEFAULT, INLIERS_ONLY, CAUCHY, RANSAC) if any(n in s for s in sweep.values())]
     headers = ["outliers"] + [f"{n} {q}" for n in names for q in ("rot deg med/RMS", "tra mm med/RMS")]
     rows = []
     for fraction, stats in sweep.items():
@@ -525,6 +534,15 @@ def outlier_verdicts(v: Verdicts, kind: str, sweep: dict[float, dict[str, Stats]
         ok = not dirty.failures and dr <= TARGET_OUTLIER_RATIO * cr and dt <= TARGET_OUTLIER_RATIO * ct
         v.add(ok, f"{kind}, {round(100 * TARGET_OUTLIER_FRACTION)} % outliers: {name} RMS <= {TARGET_OUTLIER_RATIO} x "
                   f"clean: rot {_f(dr / cr, 2)} x, tra {_f(dt / ct, 2)} x", name == DEFAULT)
+    # The clean error is of all stations; at 40 % outliers only 60 % of them carry information, so the
+    # bound itself grows by about 1/sqrt(0.6) = 1.29: the achievable reference is the good stations alone.
+    dirty, good = sweep[TARGET_OUTLIER_FRACTION].get(DEFAULT), sweep[TARGET_OUTLIER_FRACTION].get(INLIERS_ONLY)
+    if dirty is not None and good is not None:
+        (gr, gt), (dr, dt) = good.rms(), dirty.rms()
+        ok = not dirty.failures and dr <= TARGET_OUTLIER_RATIO * gr and dt <= TARGET_OUTLIER_RATIO * gt
+        v.add(ok, f"{kind}, {round(100 * TARGET_OUTLIER_FRACTION)} % outliers: {DEFAULT} RMS <= "
+                  f"{TARGET_OUTLIER_RATIO} x the same on the good stations alone: rot {_f(dr / gr, 2)} x, "
+                  f"tra {_f(dt / gt, 2)} x", False)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -81,11 +81,14 @@ def calibrate(
             "arbitrary prior weighting", Fig. 2); default: re-estimated from the residuals at the start.
         progress: called with every :class:`WeightingRound` as it completes.
         noise: the noise model. "paper": the paper's metric (rotation angle, mean translation in both
-            frames) with its two automatically weighted sigmas, exactly as published. "isotropic" or
-            "anisotropic" (:data:`gtsam_handeye.variance.MODELS`): a Gaussian model whose variance
-            components (the robot's errors in the tcp and base frames; "anisotropic" per axis and with the
-            camera's errors) are re-estimated between solves. "auto" (default): both Gaussian models, the
-            one with the lower Bayesian information criterion ``-2 log L + k log(6 n)`` is kept.
+            frames) with its two automatically weighted sigmas, exactly as published. "isotropic", "tool",
+            "camera", "axial" or "anisotropic" (:data:`gtsam_handeye.variance.MODELS`): a Gaussian model
+            whose variance components (the robot's errors in the tcp and base frames, isotropic, symmetric
+            about the tool axis or per axis, and the camera's errors in the camera frame) are re-estimated
+            between solves. "auto" (default): the model with the lowest Bayesian information criterion
+            ``-2 log L + k log(6 n)`` (:func:`gtsam_handeye.fitting.fit_auto`). The reported covariances of
+            the Gaussian models include the uncertainty of the estimated components (AX=ZB:
+            :func:`gtsam_handeye.uncertainty.kenward_roger`).
         camera_covariances: optional (N, 6, 6) covariances of the camera's poses ``cam_T_target[i]`` in
             the camera frame (GTSAM tangent, rotation first, [rad^2, m^2]), e.g. from PnP; their common
             scale is estimated with the robot's noise (AX=ZB, Gaussian models).
@@ -171,6 +174,9 @@ def calibrate(
     if formulation == "AX=ZB":
         robot_world = values.atPose3(ROBOT_WORLD_KEY)
         cov_robot_world = np.array(marginals.marginalCovariance(ROBOT_WORLD_KEY))
+        if (isinstance(weighting, VarianceComponents) and sigmas is None and (robust is None or robust == "auto")
+                and sum(t.size for t in weighting.terms) <= uncertainty.KR_MAX_STATIONS):
+            cov_hand_eye, cov_robot_world = _with_component_uncertainty(weighting, values)
     elif noise == "paper":
         robot_world, cov_robot_world = _robot_world_after_hand_eye(
             hand_eye.matrix(), base_T_tcp, cam_T_target, setup, weighting.sigmas if sigmas else None, robust)
@@ -239,6 +245,13 @@ def _axxb_uncertainty(
                                                           covs)
     cov_robot_world, _ = uncertainty.robot_world_after_hand_eye_covariance(J_X, J_Z, mu.hand_eye, cross)
     return mu.hand_eye, robot_world, cov_robot_world
+
+
+def _with_component_uncertainty(weighting: VarianceComponents, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray]:
+    """(hand-eye, robot-world) (6, 6) covariances with the estimated components' uncertainty."""
+    keys, cov = weighting.corrected_covariance(values)
+    x, z = 6 * keys.index(HAND_EYE_KEY), 6 * keys.index(ROBOT_WORLD_KEY)
+    return cov[x:x + 6, x:x + 6], cov[z:z + 6, z:z + 6]
 
 
 def _camera_covariances(covariances: np.ndarray | None, n: int, formulation: str, noise: str) -> np.ndarray | None:

@@ -3,7 +3,8 @@
     gtsam-handeye demo [--formulation AX=ZB|AX=XB] [--robust huber|cauchy] [--json]
     gtsam-handeye paper [--trials N] [--ratios K] [--out DIR] [--json FILE] [--seed S] [--workers W]
     gtsam-handeye calibrate ROBOT CAMERA [-o OUT.json] [--formulation ...] [--setup ...] [--units m|mm]
-                            [--robust huber|cauchy] [--report REPORT.png] [--force] [--json] [-q]
+                            [--robust huber|cauchy] [--camera-covariances COV] [--report REPORT.png]
+                            [--force] [--json] [-q]
     gtsam-handeye verify RESULT.json ROBOT CAMERA [--json]
 
 ``paper`` regenerates the paper's figures and tables (:mod:`gtsam_handeye.paper.reproduction`).
@@ -85,16 +86,26 @@ file formats: .csv (header), .json/.yaml (list of 4x4), .npy (N,4,4), .tum/.txt 
   (a folder or a glob). Time-stamped files are paired by stamp (nearest within --tolerance, or --interpolate).
 exit status: 0 ok, 2 bad input (one line 'error: ...' on stderr, nothing written)."""
 
+COVARIANCES_HELP = """\
+camera covariances (--camera-covariances COV; AX=ZB, not --noise paper): one 6x6 covariance per CAMERA pose
+  (matched by stamp if COV has a stamp column, else in order), of cam_T_target_meas = Exp(e) @ cam_T_target,
+  e in the camera axes, rotation first [rad; m, or mm with --units mm]:
+  .csv with std_rx,std_ry,std_rz,std_tx,std_ty,std_tz (diagonal) or c11,c12,...,c66 (upper triangle), optional
+  stamp; .npy (N,6,6); .json/.yaml {"covariances": [6x6, ...]}. With --camera-inverse COV refers to the file's
+  target_T_cam (e in the target axes) and is transformed: Ad(inv(P)) C Ad(inv(P))^T."""
 
-NOISE_HELP = ("noise model: 'auto' (default: a Gaussian model of the robot's errors in its two frames, per axis "
-              "and with the camera's errors when the data support it), 'paper' (the paper's metric and weighting "
-              "as published), 'isotropic', 'anisotropic'")
+
+NOISE_HELP = ("noise model: 'auto' (default: a Gaussian model of the robot's errors in its two frames, with the "
+              "camera's errors, symmetric about the tool or optical axis or per axis when the data support it: "
+              "the lowest BIC), 'paper' (the paper's metric and weighting as published), or one model by name: "
+              "'isotropic', 'tool', 'camera', 'axial', 'anisotropic'")
 
 #: The flag of each keyword argument that library messages name in backticks (`force=True`, `robust='cauchy'`).
 CLI_FLAGS = {"force": "--force", "robot_inverse": "--robot-inverse", "camera_inverse": "--camera-inverse",
              "robust": "--robust", "noise": "--noise", "units": "--units", "tolerance_s": "--tolerance",
              "interpolate": "--interpolate",
-             "setup": "--setup", "formulation": "--formulation", "pairs": "--pairs"}
+             "setup": "--setup", "formulation": "--formulation", "pairs": "--pairs",
+             "camera_covariances_path": "--camera-covariances"}
 _API_OPTION = re.compile(r"`(\w+)=([^`]*)`")
 
 
@@ -145,7 +156,8 @@ def calibrate_command(args: argparse.Namespace) -> int:
     progress = None if args.quiet or args.json else tool.Progress()
     payload, result, st = tool.calibrate_files(
         args.robot, args.camera, args.formulation, args.setup, args.units, args.robust, args.robot_inverse,
-        args.camera_inverse, args.tolerance, args.interpolate, args.pairs, progress=progress, noise=args.noise)
+        args.camera_inverse, args.tolerance, args.interpolate, args.pairs, progress=progress, noise=args.noise,
+        camera_covariances_path=args.camera_covariances)
     if progress:
         progress.done()
     payload["warnings"] = [cli_flags(w) for w in payload["warnings"]]
@@ -214,7 +226,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("calibrate", help="calibrate from a robot pose file and a camera pose file",
                        description="Hand-eye calibration from files (Strobl & Hirzinger 2006, automatic weighting).",
-                       epilog=CONVENTIONS_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       epilog=CONVENTIONS_HELP + "\n" + COVARIANCES_HELP,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("robot", metavar="ROBOT", help="robot poses base_T_tcp per station")
     p.add_argument("camera", metavar="CAMERA", help="camera poses cam_T_target per station")
     p.add_argument("-o", "--output", default=None, help="result file (.json or .yaml)")
@@ -223,6 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robust", choices=("huber", "cauchy"), default=None, help="robust kernel per station")
     p.add_argument("--noise", choices=NOISE_MODELS, default="auto", help=NOISE_HELP)
     p.add_argument("--pairs", choices=("consecutive", "all"), default="consecutive", help="AX=XB motions")
+    p.add_argument("--camera-covariances", metavar="COV", default=None,
+                   help="camera pose covariances, one 6x6 per CAMERA pose (.csv, .npy, .json, .yaml; AX=ZB)")
     p.add_argument("--report", default=None, help="write a one-page PNG report")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress display")

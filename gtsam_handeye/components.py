@@ -2,6 +2,14 @@
 
 Frames: see docs/frames.md; the model and the re-estimation: :mod:`gtsam_handeye.variance` and
 docs/noise.md.
+
+Speed: every linearisation point is evaluated once. The terms remember the residuals and Jacobians of
+their last points (:meth:`~gtsam_handeye.terms.HandEyeTerm.evaluate`: LM's ``error()`` at an accepted step,
+its ``linearize()``, the re-estimation and the cost of a round share one evaluation); a weighting
+remembers, per point, the stations of all its terms stacked (residuals, Jacobians, component matrices and
+the re-estimation's :class:`~gtsam_handeye.variance.RemlSums`), so that the fixed point's iterations are a
+few batched numpy products over all stations; the component matrices of the robot's groups, which do not
+depend on the poses, are computed once per term.
 """
 
 from __future__ import annotations
@@ -15,19 +23,122 @@ import numpy as np
 
 from .noise import robust_estimator
 from .results import WeightingRound
+from .terms import HandEyeTerm, point_key
 from .variance import (
     FISHER_SCORING_LIMIT,
     MODELS,
+    POSE_FREE_GROUPS,
     VARIANCE_FLOOR,
     NoiseGroup,
+    RemlSums,
     component_labels,
     component_matrices,
     covariances,
-    inverse_information,
     scoring_step,
     sqrt_information,
 )
 from .weighting import AutoWeighting, default_lm_params
+
+#: Linearisation points whose residuals and component matrices a weighting remembers.
+_REMEMBERED_POINTS = 2
+#: Fixed-point iterations of the components per solve: the rounds iterate the fixed point anyway, and at
+#: the poses of one round a few steps are as good as many (measured: 3 vs 8 changes no result beyond the
+#: rounds' tolerance, at half the time).
+INNER_PER_ROUND = 3
+
+
+class _Point:
+    """Everything the re-estimation needs at one linearisation point, over the stations of all terms.
+
+    N is the number of stations (or motions) of all terms, in term order; K the number of components.
+
+    Attributes:
+        keys: the terms' keys, sorted: the columns of ``J`` are 6 per key in this order.
+        r: (N, 6) unwhitened residuals ``[phi; a]`` [rad, m] (read-only).
+        J: (N, 6, 6 len(keys)) their Jacobians with respect to the keys (GTSAM's right tangent).
+        Q: (K, N, 6, 6) the component matrices ``Q_k,i`` (:func:`~gtsam_handeye.variance.component_matrices`).
+    """
+
+    def __init__(self, terms: Sequence[HandEyeTerm], poses: dict[int, np.ndarray], groups: Sequence[NoiseGroup],
+                 camera_frame: str, camera_covariances: Sequence[np.ndarray | None], offsets: list[int]) -> None:
+        self.keys = sorted(poses)
+        self._terms, self._poses, self._offsets = terms, poses, offsets
+        self._groups, self._camera_frame, self._camera_covariances = groups, camera_frame, camera_covariances
+        self._r: np.ndarray | None = None
+        self._J: np.ndarray | None = None
+        self._Q: np.ndarray | None = None
+        self._sums: RemlSums | None = None
+
+    @property
+    def r(self) -> np.ndarray:
+        if self._r is None:
+            self._evaluate()
+        assert self._r is not None
+        return self._r
+
+    @property
+    def J(self) -> np.ndarray:
+        if self._J is None:
+            self._evaluate()
+        assert self._J is not None
+        return self._J
+
+    @property
+    def Q(self) -> np.ndarray:
+        if self._Q is None:
+            Qs = [self._blocks(t, c) for t, c in zip(self._terms, self._camera_covariances)]
+            self._Q = Qs[0] if len(Qs) == 1 else np.concatenate(Qs, axis=1)
+        return self._Q
+
+    def _blocks(self, term: HandEyeTerm, camera_covariance: np.ndarray | None) -> np.ndarray:
+        """:func:`~gtsam_handeye.variance.component_matrices` of one term, the pose-free groups' once per term."""
+        blocks = []
+        for group in self._groups:
+            if group.name in POSE_FREE_GROUPS:
+                key = ("component_matrices", group, self._camera_frame)
+                blocks.append(term.remember(key, _PoseFreeBlocks(term, group, self._camera_frame)))
+            else:
+                blocks.append(component_matrices(term, self._poses, [group], self._camera_frame, camera_covariance))
+        return blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
+
+    @property
+    def sums(self) -> RemlSums:
+        """The re-estimation's sums at this point (:class:`~gtsam_handeye.variance.RemlSums`)."""
+        if self._sums is None:
+            self._sums = RemlSums(self.r, self.J, self.Q, self._offsets)
+        return self._sums
+
+    def _evaluate(self) -> None:
+        col = {k: 6 * j for j, k in enumerate(self.keys)}
+        n = sum(t.size for t in self._terms)
+        r = np.empty((n, 6))
+        J = np.zeros((n, 6, 6 * len(self.keys)))
+        start = 0
+        for term in self._terms:
+            rt, H = term.evaluate([self._poses[k] for k in term.keys])
+            stop = start + term.size
+            r[start:stop] = rt.reshape(term.size, 6)
+            for k, Hk in zip(term.keys, H):
+                J[start:stop, :, col[k]:col[k] + 6] = Hk.reshape(term.size, 6, 6)
+            start = stop
+        r.setflags(write=False)
+        J.setflags(write=False)
+        self._r, self._J = r, J
+
+
+@dataclass(frozen=True)
+class _PoseFreeBlocks:
+    """``component_matrices`` (read-only) of a group whose maps do not depend on the poses."""
+
+    term: HandEyeTerm
+    group: NoiseGroup
+    camera_frame: str
+
+    def __call__(self) -> np.ndarray:
+        poses = {k: np.eye(4) for k in self.term.keys}  # unused by these groups' maps
+        Q = component_matrices(self.term, poses, [self.group], self.camera_frame)
+        Q.setflags(write=False)
+        return Q
 
 
 @dataclass
@@ -52,8 +163,12 @@ class VarianceComponents(AutoWeighting):
     variances: np.ndarray | None = None
     camera_frame: str = "mounted"
     camera_covariances: Sequence[np.ndarray | None] | None = None
-    _whitening: list[np.ndarray] = field(default_factory=list, repr=False)
+    #: (N, 6, 6) ``S_i`` of every station of every term (``S_i^T S_i = inv(Cov_i)``): the factors' whitening.
+    _sqrt_information: np.ndarray | None = field(default=None, repr=False)
     _graph: gtsam.NonlinearFactorGraph | None = field(default=None, repr=False)
+    _points: dict[Any, _Point] = field(default_factory=dict, repr=False)
+    _keys: list[int] = field(default_factory=list, repr=False)
+    _offsets: list[int] = field(default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
         self.terms = tuple(self.terms)
@@ -64,6 +179,8 @@ class VarianceComponents(AutoWeighting):
         if self.camera_frame not in ("mounted", "fixed"):
             raise ValueError(f"camera_frame must be 'mounted' or 'fixed', got {self.camera_frame!r}")
         self.groups = tuple(self.groups)
+        self._keys = sorted({k for t in self.terms for k in t.keys})
+        self._offsets = [int(i) for i in np.cumsum([t.size for t in self.terms])[:-1]]  # each term's first station
         covs = self.camera_covariances
         self.camera_covariances = tuple(covs) if covs is not None else (None,) * len(self.terms)
         if len(self.camera_covariances) != len(self.terms):
@@ -90,39 +207,51 @@ class VarianceComponents(AutoWeighting):
             return {}
         return {label: float(np.sqrt(v)) for label, v in zip(self.labels, self.variances)}
 
-    # ---- factors -----------------------------------------------------------------------------------
+    # ---- the linearisation points ------------------------------------------------------------------
 
     def _poses(self, values: gtsam.Values | None) -> dict[int, np.ndarray]:
-        keys = {k for t in self.terms for k in t.keys}
         if values is None:
-            return {k: np.eye(4) for k in keys}
-        return {k: values.atPose3(k).matrix() for k in keys}
+            return {k: np.eye(4) for k in self._keys}
+        return {k: values.atPose3(k).matrix() for k in self._keys}
+
+    def _point(self, values: gtsam.Values | None) -> _Point:
+        """The residuals and component matrices at ``values`` (identity poses for None), remembered."""
+        poses = self._poses(values)
+        key = (point_key(list(poses.values())), self.groups, self.camera_frame, id(self.camera_covariances))
+        point = self._points.pop(key, None)  # re-inserted below: the most recently used point comes last
+        if point is None:
+            assert self.camera_covariances is not None
+            point = _Point(self.terms, poses, self.groups, self.camera_frame, self.camera_covariances,
+                           self._offsets)
+            while len(self._points) >= _REMEMBERED_POINTS:
+                self._points.pop(next(iter(self._points)))
+        self._points[key] = point
+        return point
+
+    def _split(self, stacked: np.ndarray) -> list[np.ndarray]:
+        """Per-term views of an array over all stations (axis 0), in the order of :attr:`terms`."""
+        return np.split(stacked, self._offsets) if self._offsets else [stacked]
+
+    # ---- factors -----------------------------------------------------------------------------------
 
     def covariances(self, values: gtsam.Values) -> list[np.ndarray]:
         """The current per-station covariances ``Cov_i`` (n, 6, 6) of each term's residuals at ``values``."""
-        return [covariances(Q, self._current()) for Q in self._q(values)]
+        return self._split(covariances(self._point(values).Q, self._current()))
 
     def implied_sigmas(self, values: gtsam.Values) -> tuple[float, float]:
         """The RMS rotation angle [rad] and translation [m] per station that the covariances imply."""
-        covs = np.concatenate(self.covariances(values))
+        covs = covariances(self._point(values).Q, self._current())
         return (float(np.sqrt(np.mean(np.trace(covs[:, :3, :3], axis1=1, axis2=2)))),
                 float(np.sqrt(np.mean(np.trace(covs[:, 3:, 3:], axis1=1, axis2=2)))))
 
     def _current(self) -> np.ndarray:
         return self.variances if self.variances is not None else self._default_variances()
 
-    def _q(self, values: gtsam.Values | None) -> list[np.ndarray]:
-        poses = self._poses(values)
-        assert self.camera_covariances is not None
-        return [component_matrices(t, poses, self.groups, self.camera_frame, c)
-                for t, c in zip(self.terms, self.camera_covariances)]
-
     def _factors(self) -> list[gtsam.CustomFactor]:
-        if not self._whitening:
-            variances = self.variances if self.variances is not None else self._default_variances()
-            self._whitening = [sqrt_information(covariances(Q, variances)) for Q in self._q(None)]
+        if self._sqrt_information is None:
+            self._sqrt_information = sqrt_information(covariances(self._point(None).Q, self._current()))
         out = []
-        for term, S in zip(self.terms, self._whitening):
+        for term, S in zip(self.terms, self._split(self._sqrt_information)):
             unit = gtsam.noiseModel.Unit.Create(term.rows)
             noise = unit if self.robust is None else gtsam.noiseModel.Robust.Create(robust_estimator(self.robust), unit)
             out.append(term.factor(noise, S))
@@ -162,7 +291,7 @@ class VarianceComponents(AutoWeighting):
 
     def _set_state(self, state: Any, values: gtsam.Values) -> None:
         self.variances = np.array(state, dtype=float)
-        self._whitening = [sqrt_information(covariances(Q, self._current())) for Q in self._q(values)]
+        self._sqrt_information = sqrt_information(covariances(self._point(values).Q, self._current()))
 
     def _settled(self, old: Any, new: Any, rtol: float) -> bool:
         if old is None:
@@ -171,84 +300,50 @@ class VarianceComponents(AutoWeighting):
         live = new_s > 1e-3 * max(float(new_s.max()), 1e-300)  # components that matter
         return bool(np.all(np.abs(new_s[live] / np.maximum(old_s[live], 1e-300) - 1.0) <= rtol))
 
-    def _residuals(self, values: gtsam.Values) -> tuple[list[np.ndarray], list[np.ndarray], list[int]]:
-        """Unwhitened residuals (n, 6) and Jacobians (n, 6, p) over the union of keys, per term."""
-        keys = sorted({k for t in self.terms for k in t.keys})
-        col = {k: 6 * j for j, k in enumerate(keys)}
-        rs, Js = [], []
-        for term in self.terms:
-            r, H = term.residual([values.atPose3(k).matrix() for k in term.keys], True)
-            assert H is not None
-            r = r.reshape(term.size, 6)
-            J = np.zeros((term.size, 6, 6 * len(keys)))
-            for k, Hk in zip(term.keys, H):
-                J[:, :, col[k]:col[k] + 6] = Hk.reshape(term.size, 6, 6)
-            rs.append(r)
-            Js.append(J)
-        return rs, Js, keys
-
     def _estimate(self, values: gtsam.Values, inner: int = 8, tol: float = 1e-4) -> Any:
         """Variance components re-estimated at ``values`` (the fixed point above, iterated at this point)."""
-        rs, Js, keys = self._residuals(values)
-        Qs = self._q(values)
+        point = self._point(values)
+        r, Q = point.r, point.Q
         if self.variances is None:
-            r2 = np.mean(np.concatenate(rs) ** 2, axis=0)
-            theta = self._default_variances(r2)
+            theta = self._default_variances(np.mean(r**2, axis=0))
         else:
             theta = np.maximum(self.variances, VARIANCE_FLOOR)
         # Information the rest of the graph holds about these keys (0 standalone): C^-1 = N_own + N_other.
-        n_other = self._other_information(values, keys, Qs, Js, theta)
-        K = len(theta)
-        scoring = K * sum(len(r) for r in rs) <= FISHER_SCORING_LIMIT
+        n_other = self._other_information(values, point)
+        scoring = len(theta) * len(r) <= FISHER_SCORING_LIMIT
+        sums = point.sums
         for _ in range(inner):
-            W = [np.linalg.inv(covariances(Q, theta)) for Q in Qs]
-            Us = [Wi @ J for Wi, J in zip(W, Js)]  # (n, 6, p)
-            N = n_other + sum(np.tensordot(J, U, axes=([0, 1], [0, 1])) for J, U in zip(Js, Us))
-            C = inverse_information(N)
-            q, trace, S = np.zeros(K), np.zeros(K), np.zeros((K, K))
-            for r, Q, Wi, U in zip(rs, Qs, W, Us):
-                n = len(r)
-                Wr = (Wi @ r[..., None])[..., 0]  # (n, 6)
-                V = (U @ C) @ np.swapaxes(U, -1, -2)  # (n, 6, 6): the fitted part of W
-                Qf = Q.reshape(K, n * 36)
-                q += Qf @ (Wr[:, :, None] * Wr[:, None, :]).reshape(n * 36)
-                trace += Qf @ np.swapaxes(Wi - V, -1, -2).reshape(n * 36)  # tr(P Q_k), P_i = W_i - V_i
-                if scoring:
-                    WQ = Wi[None] @ Q  # (K, n, 6, 6)
-                    WQt = np.swapaxes(WQ, -1, -2).reshape(K, n * 36)
-                    A = np.sum(np.swapaxes(U, -1, -2)[None] @ (Q @ U[None]), axis=1)  # sum_i U_i^T Q_k,i U_i
-                    CA = C[None] @ A
-                    S += (WQ.reshape(K, n * 36) @ WQt.T  # tr(P Q_k P Q_l), P = W - U C U^T
-                          - 2.0 * (V[None] @ Q).reshape(K, n * 36) @ WQt.T
-                          + np.tensordot(CA, np.swapaxes(CA, -1, -2), axes=([1, 2], [1, 2])))
-            new = scoring_step(theta, q, trace, S if scoring else None)
-            done = bool(np.all(np.abs(new - theta) <= tol * np.maximum(new, 1e-300)))
+            q, trace, S = sums(covariances(Q, theta), n_other, scoring)
+            new = scoring_step(theta, q, trace, S)
+            done = bool((np.abs(new - theta) <= tol * np.maximum(new, 1e-300)).all())
             theta = new
             if done:
                 break
         return theta
 
-    def _other_information(self, values: gtsam.Values, keys: list[int], Qs: list[np.ndarray],
-                           Js: list[np.ndarray], theta: np.ndarray) -> np.ndarray:
-        """The information (6p, 6p) about ``keys`` from the graph's other factors (zero without a graph)."""
-        p = 6 * len(keys)
-        if self._graph is None or len(self.indices) != len(self.terms):
+    def _other_information(self, values: gtsam.Values, point: _Point) -> np.ndarray:
+        """The information (6p, 6p) about the point's keys from the graph's other factors (zero without)."""
+        p = point.J.shape[2]
+        graph = self._graph
+        if graph is None or len(self.indices) != len(self.terms) or graph.size() == len(self.indices):
             return np.zeros((p, p))
         others = gtsam.NonlinearFactorGraph()
         own = set(self.indices)
-        for i in range(self._graph.size()):
-            if i not in own and self._graph.at(i) is not None:
-                others.add(self._graph.at(i))
+        for i in range(graph.size()):
+            if i not in own and graph.at(i) is not None:
+                others.add(graph.at(i))
         if others.size() == 0:
             return np.zeros((p, p))
         # Condition the other factors' information on these keys: the joint information of the whole graph
         # minus this owner's own (at the current whitening).
         try:
-            C_all = gtsam.Marginals(self._graph, values).jointMarginalCovariance(gtsam.KeyVector(keys)).fullMatrix()
+            C_all = gtsam.Marginals(graph, values).jointMarginalCovariance(gtsam.KeyVector(point.keys)).fullMatrix()
         except RuntimeError:
             return np.zeros((p, p))
-        W = [S.swapaxes(-1, -2) @ S for S in self._whitening]
-        n_own = sum(np.sum(np.swapaxes(J, -1, -2) @ Wi @ J, axis=0) for J, Wi in zip(Js, W))
+        S = self._sqrt_information
+        assert S is not None
+        SJ = S @ point.J
+        n_own = np.tensordot(SJ, SJ, axes=([0, 1], [0, 1]))
         other = np.linalg.inv(C_all) - n_own
         return 0.5 * (other + other.T)
 
@@ -256,9 +351,11 @@ class VarianceComponents(AutoWeighting):
 
     def mahalanobis(self, values: gtsam.Values) -> np.ndarray:
         """Squared whitened residual ``d_i^2 = r_i^T inv(Cov_i) r_i`` per station or motion, (n,)."""
-        rs, _, _ = self._residuals(values)
-        Ws = self._whitening or [sqrt_information(covariances(Q, self._current())) for Q in self._q(values)]
-        return np.concatenate([np.sum(np.einsum("nab,nb->na", S, r) ** 2, axis=1) for r, S in zip(rs, Ws)])
+        point = self._point(values)
+        S = self._sqrt_information
+        if S is None:
+            S = sqrt_information(covariances(point.Q, self._current()))
+        return np.sum(np.einsum("nab,nb->na", S, point.r) ** 2, axis=1)
 
     def cost(self, values: gtsam.Values) -> float:
         """Sum of the squared whitened residuals (twice the hand-eye factors' GTSAM error)."""
@@ -266,14 +363,11 @@ class VarianceComponents(AutoWeighting):
 
     def log_likelihood(self, values: gtsam.Values) -> float:
         """Gaussian log-likelihood of the residuals at ``values`` with the current covariances."""
-        covs = self.covariances(values)
-        rs, _, _ = self._residuals(values)
-        total = 0.0
-        for r, cov in zip(rs, covs):
-            _, logdet = np.linalg.slogdet(cov)
-            d2 = np.einsum("na,na->n", r, np.linalg.solve(cov, r[..., None])[..., 0])
-            total += float(np.sum(d2 + logdet + 6 * np.log(2 * np.pi)))
-        return -0.5 * total
+        point = self._point(values)
+        cov = covariances(point.Q, self._current())
+        _, logdet = np.linalg.slogdet(cov)
+        d2 = np.einsum("na,na->n", point.r, np.linalg.solve(cov, point.r[..., None])[..., 0])
+        return -0.5 * float(np.sum(d2 + logdet + 6 * np.log(2 * np.pi)))
 
     def _round(self, values: gtsam.Values, iterations: int | None, new: Any) -> WeightingRound:
         e = self.errors(values)
@@ -290,6 +384,28 @@ class VarianceComponents(AutoWeighting):
         if self._graph is None or len(self.indices) != len(self.terms):
             return self.cost(values)
         return 2.0 * float(sum(self._graph.at(i).error(values) for i in self.indices))
+
+    def corrected_covariance(self, values: gtsam.Values) -> tuple[list[int], np.ndarray]:
+        """The joint covariance of the terms' keys including the estimated components' uncertainty.
+
+        ``gtsam.Marginals`` at the estimated components, grown by
+        :func:`gtsam_handeye.uncertainty.kenward_roger`; the information of the graph's other factors is
+        included while :meth:`optimize` runs, or when the graph is passed through :meth:`marginals` first.
+
+        Args:
+            values: the solution (the poses of every key of the terms).
+
+        Returns:
+            ``(keys, covariance)``: the keys, sorted, and the (6 len(keys), 6 len(keys)) covariance [rad, m]
+            with the block of ``keys[q]`` at ``6q:6q+6``.
+        """
+        from .uncertainty import inverse_information, kenward_roger  # uncertainty builds terms: no cycle
+
+        point = self._point(values)
+        theta = self._current()
+        W = np.linalg.inv(covariances(point.Q, theta))
+        N = np.einsum("nai,nab,nbj->ij", point.J, W, point.J) + self._other_information(values, point)
+        return list(point.keys), kenward_roger(point.J, point.Q, theta, inverse_information(N))
 
     def marginals(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> gtsam.Marginals:
         """``gtsam.Marginals`` of ``graph`` at ``values``: the factors are Gaussian, no correction needed."""
@@ -333,13 +449,13 @@ class VarianceComponents(AutoWeighting):
         try:
             values = initial
             if not self.fixed:
-                self._set_state(self._estimate(values), values)
+                self._set_state(self._estimate(values, inner=INNER_PER_ROUND), values)
                 self.replace_in(graph)
             self.converged = self.fixed
             for _ in range(1 if self.fixed else max_rounds):
                 optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
                 values = optimizer.optimize()
-                new = self._state() if self.fixed else self._estimate(values)
+                new = self._state() if self.fixed else self._estimate(values, inner=INNER_PER_ROUND)
                 rnd = self._round(values, int(optimizer.iterations()), new)
                 self.history.append(rnd)
                 if progress:

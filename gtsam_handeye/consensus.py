@@ -1,14 +1,14 @@
 """Consensus starting values that survive gross outliers: a scale-free sample consensus on the paper's metric.
 
-Frames and letters: see docs/frames.md. A is the robot side, B the sensor side, X the hand-eye
-``tcp_T_mounted``, Z the robot-world ``base_T_fixed``. Eye-in-hand (mounted = cam, fixed = target) and
-eye-to-hand (mounted = target, fixed = cam) are the same code once the camera readings are turned into
-``fixed_T_mounted`` with :func:`gtsam_handeye.fixed_T_mounted`.
+Frames and letters: see docs/frames.md. A is the robot side, B the sensor side, X the hand-eye ``tcp_T_mounted``, Z
+the robot-world ``base_T_fixed``. Eye-in-hand (mounted = cam, fixed = target) and eye-to-hand (mounted = target,
+fixed = cam) are the same code once the camera readings are turned into ``fixed_T_mounted`` with
+:func:`gtsam_handeye.fixed_T_mounted`.
 
-:func:`consensus_axzb` works on stations (``A X = Z B``), :func:`consensus_axxb` on motions between
-stations (``A X = X B``). Both return a :class:`Consensus`: the closed form refit on the inliers, which
-stations (motions) are inliers, and the robust scale of their errors. No noise level is needed. Typical
-use: calibrate on the inlier stations from the consensus pose::
+:func:`consensus_axzb` works on stations (``A X = Z B``), :func:`consensus_axxb` on motions between stations
+(``A X = X B``). Both return a :class:`Consensus`: the closed form refit on the inliers, which stations (motions) are
+inliers, and the robust scale of their errors. No noise level is needed. Typical use: calibrate on the inlier stations
+from the consensus pose::
 
     c = consensus_axzb(base_T_tcp, ghe.fixed_T_mounted(cam_T_target, setup))
     keep = c.station_inliers
@@ -17,78 +17,78 @@ use: calibrate on the inlier stations from the consensus pose::
 
 The algorithm (n items: stations or motions; m: the minimal set size):
 
-1. **Minimal sets.** AX=ZB: 3 stations, fitted by Shah's closed form
-   (:func:`gtsam_handeye.initialization.shah`). AX=XB: 2 motions, fitted by
-   :func:`gtsam_handeye.initialization.park_martin`. A set is skipped when its relative robot rotations
-   (AX=ZB: ``R_A0^T R_A1``, ``R_A0^T R_A2``; AX=XB: the two tcp motions) are nearly about one axis, i.e.
-   ``sigma_min / sigma_max`` of the stacked ``R_k - I`` is below ``sin(MIN_AXIS_SPREAD_RAD / 2)`` (for two
-   rotations of equal angle: axes less than 10 deg apart), or when the closed form raises ``ValueError``.
-   When there are at most :data:`EXHAUSTIVE_LIMIT` distinct sets they are drawn without repetition.
+1. **Minimal sets.** AX=ZB: 3 stations, fitted by Shah's closed form (:func:`gtsam_handeye.initialization.shah`).
+   AX=XB: 2 motions, fitted by :func:`gtsam_handeye.initialization.park_martin`. A set is skipped when its relative
+   robot rotations (AX=ZB: ``R_A0^T R_A1``, ``R_A0^T R_A2``; AX=XB: the two tcp motions) are nearly about one axis,
+   i.e. ``sigma_min / sigma_max`` of the stacked ``R_k - I`` is below ``sin(MIN_AXIS_SPREAD_RAD / 2)`` (for two
+   rotations of equal angle: axes less than 10 deg apart), or when the closed form raises ``ValueError``. When there
+   are at most :data:`EXHAUSTIVE_LIMIT` distinct sets they are drawn without repetition. Sets are drawn, fitted (the
+   closed forms batched, to rounding) and scored in blocks, then taken in draw order: the trials, the stop and the
+   generator's state are those of one set at a time.
 
-2. **Score: least k-th order statistic of one scale-free length.** Each hypothesis predicts the robot
-   side as the paper's metric does (``Z B X^-1`` per station, ``X B X^-1`` per motion) and gets
-   ``[theta, O_tra]`` per item from :func:`gtsam_handeye.residuals.metric_errors`, all items at once. The
-   two are put in one unit by a conversion length taken from the data, ``d = O_tra + L theta`` [m], with
-   ``L`` the median lever arm ``(|t_A| + |t_B|) / 2`` of the items: a rotation error ``theta`` of the
-   prediction moves the far frame's origin by about ``L theta``, so the two terms are displacements of
-   comparable size, and the ranking does not depend on the units or on the noise level. The members of
-   the minimal set count as fitted (``d = 0``: their errors say nothing about the hypothesis). The score
-   is the k-th smallest ``d``, ``k = ceil(q n)`` with ``q`` the fraction of items that are clean when the
-   largest tolerated number of stations, ``floor(BREAKDOWN N)`` of N, is corrupted: ``q = c / N``
-   (stations; LMedS) and ``q = c (c - 1) / (N (N - 1))`` (motions, ``c`` clean stations: a motion is clean
-   only if both of its stations are; 0.235 for N = 18). This order statistic is the error of the worst
-   clean item as long as the corruption stays within the breakdown, and gross outliers cannot lower it.
-   Above :data:`SCORE_SUBSET` items, every hypothesis is scored on one fixed random subset of that size.
+2. **Score: least k-th order statistic of one scale-free length.** Each hypothesis predicts the robot side as the
+   paper's metric does (``Z B X^-1`` per station, ``X B X^-1`` per motion) and gets ``[theta, O_tra]`` per item
+   (:func:`gtsam_handeye.residuals.metric_errors`; all hypotheses and items at once). The two are put in one unit by a
+   length taken from the data, ``d = O_tra + L theta`` [m], with ``L`` the median lever arm ``(|t_A| + |t_B|) / 2`` of
+   the items: a rotation error ``theta`` of the prediction moves the far frame's origin by about ``L theta``, so the
+   two terms are displacements of comparable size, and the ranking does not depend on the units or on the noise level.
+   The members of the minimal set count as fitted (``d = 0``: their errors say nothing about the hypothesis). The
+   score is the k-th smallest ``d``, ``k = ceil(q n)`` with ``q`` the fraction of items that are clean when the
+   largest tolerated number of stations, ``floor(BREAKDOWN N)`` of N, is corrupted: ``q = c / N`` (stations; LMedS)
+   and ``q = c (c - 1) / (N (N - 1))`` (motions, ``c`` clean stations: a motion is clean only if both of its stations
+   are; 0.235 for N = 18). This order statistic is the error of the worst clean item as long as the corruption stays
+   within the breakdown, and gross outliers cannot lower it. Above :data:`SCORE_SUBSET` items, every hypothesis is
+   scored on one fixed random subset of that size.
 
-3. **Trials.** Each new best score's inlier fraction ``w`` (rule 5, on the scored items) sets the trials
-   needed for ``confidence``, ``log(1 - confidence) / log(1 - w^m)``, never fewer than that number at the
-   design fraction ``w = q`` (52 for AX=ZB, 122 for AX=XB from 18 stations: a hypothesis from a
-   contaminated set can look consistent with all items until a clean set has been drawn, since its own
-   scale is large) and never more than ``max_trials``. Deterministic for a given ``rng`` seed.
+3. **Trials.** Each new best score's inlier fraction ``w`` (rule 5, on the scored items) sets the trials needed for
+   ``confidence``, ``log(1 - confidence) / log(1 - w^m)``, never fewer than that number at the design fraction
+   ``w = q`` (52 for AX=ZB, 122 for AX=XB from 18 stations: a hypothesis from a contaminated set can look consistent
+   with all items until a clean set has been drawn, since its own scale is large) and never more than ``max_trials``.
+   Deterministic for a given ``rng`` seed.
 
-4. **Selection (MSAC with the adaptive threshold).** The best-scored hypothesis fixes the scales
-   ``(s_rot, s_tra)`` (rule 5); every hypothesis is then ranked by the paper's cost with these sigmas,
-   ``sum_i theta_i^2 / s_rot^2 + O_tra_i^2 / s_tra^2``, an outlier counting as ``2 * 3^2`` (the most an
-   inlier can cost). The k-th order statistic finds the noise level, the truncated cost then prefers the
-   hypothesis that explains the most items at that level (for AX=XB, where k can be as small as 4, a few
-   mutually consistent corrupted motions could otherwise win on the order statistic alone).
+4. **Selection (MSAC with the adaptive threshold).** The best-scored hypothesis fixes the scales ``(s_rot, s_tra)``
+   (rule 5); every hypothesis is then ranked by the paper's cost with these sigmas,
+   ``sum_i theta_i^2 / s_rot^2 + O_tra_i^2 / s_tra^2``, an outlier counting as ``2 * 3^2`` (the most an inlier can
+   cost). The k-th order statistic finds the noise level, the truncated cost then prefers the hypothesis that explains
+   the most items at that level (for AX=XB, where k can be as small as 4, a few mutually consistent corrupted motions
+   could otherwise win on the order statistic alone).
 
-5. **Inliers: robust scale, 3 sigmas.** Per error, ``s = 1.4826 median(e) sqrt(6 n / (6 n - p))`` over
-   the current inliers (n of them, the minimal set left out): the median turned into an RMS-equivalent
-   sigma, the quantity the paper's automatic weighting estimates as ``sigma^2 = mean(e^2)``. The factor
-   :data:`RMS_PER_MEDIAN` = 1.4826 is exact for a half-normal error (a Gaussian rotation angle or
-   length, as in the paper's simulation) and overestimates for 3-D Gaussian vectors (1.126 would be
-   exact), so it errs towards keeping clean items. ``sqrt(6 n / (6 n - p))`` corrects the residuals of
-   a fit of ``p`` parameters (12 for (X, Z), 6 for X; 0 for a minimal-set hypothesis) on 6 equations
-   per item. An item is an inlier when ``theta <= 3 s_rot`` **and** ``O_tra <= 3 s_tra``
-   (:data:`gtsam_handeye.conventions.OUTLIER_SIGMAS`, the rule of the result's outlier flags). From the
-   k items of smallest ``d``, scale and inliers are iterated to a fixed point.
+5. **Inliers: robust scale, 3 sigmas.** Per error, ``s = 1.4826 median(e) sqrt(6 n / (6 n - p))`` over the current
+   inliers (n of them, the minimal set left out): the median turned into an RMS-equivalent sigma, the quantity the
+   paper's automatic weighting estimates as ``sigma^2 = mean(e^2)``. The factor :data:`RMS_PER_MEDIAN` = 1.4826 is
+   exact for a half-normal error (a Gaussian rotation angle or length, as in the paper's simulation) and overestimates
+   for 3-D Gaussian vectors (1.126 would be exact), so it errs towards keeping clean items. ``sqrt(6 n / (6 n - p))``
+   corrects the residuals of a fit of ``p`` parameters (12 for (X, Z), 6 for X; 0 for a minimal-set hypothesis) on 6
+   equations per item. An item is an inlier when ``theta <= 3 s_rot`` **and** ``O_tra <= 3 s_tra``
+   (:data:`gtsam_handeye.conventions.OUTLIER_SIGMAS`, the rule of the result's outlier flags). From the k items of
+   smallest ``d``, scale and inliers are iterated to a fixed point.
 
-6. **Refit.** The closed form is refit on all inliers and the inliers recomputed (rule 5 with the
-   refit's errors), repeated until the inlier set repeats (at most :data:`_MAX_REFITS` times), so the
-   returned pose is the closed form on the returned inliers. With no outliers that is the closed form
-   on all data.
+6. **Refit.** The closed form is refit on all inliers and the inliers recomputed (rule 5 with the refit's errors),
+   repeated until the inlier set repeats (at most :data:`_MAX_REFITS` times), so the returned pose is the closed form
+   on the returned inliers. With no outliers that is the closed form on all data.
 
-Breakdown: up to half of the stations for AX=ZB. For AX=XB with consecutive pairs the clean fraction of
-motions depends on where the bad stations fall (7 of 18 bad stations leave 3 to 10 of 17 motions
-clean); fewer than ``k`` clean motions is beyond the breakdown. ``pairs="all"`` makes it
-``c (c - 1) / (N (N - 1))`` exactly, so AX=XB then also tolerates half of the stations.
+Breakdown: up to half of the stations for AX=ZB. For AX=XB with consecutive pairs the clean fraction of motions
+depends on where the bad stations fall (7 of 18 bad stations leave 3 to 10 of 17 motions clean); fewer than ``k``
+clean motions is beyond the breakdown. ``pairs="all"`` makes it ``c (c - 1) / (N (N - 1))`` exactly, so AX=XB then
+also tolerates half of the stations.
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from . import initialization
 from .conventions import OUTLIER_SIGMAS
 from .factors import motion_pairs
-from .poses import se3_inv
-from .residuals import metric_errors, predict_base_T_tcp, predict_tcp_motion
+from .poses import se3_inv, so3_log
+from .residuals import metric_errors, predict_base_T_tcp
 from .validation import as_pose_stack
 
 #: A seed (int), a ``numpy.random.Generator``, or None for fresh OS entropy.
@@ -114,10 +114,12 @@ _MAX_REFITS = 5
 _UNBOUNDED = 2**62
 #: Draws per requested trial before giving up on finding non-degenerate minimal sets.
 _DRAWS_PER_TRIAL = 10
+#: Minimal sets fitted and scored together at most (bounds a block's memory: ~0.1 MB per set and 500 scored items).
+_BLOCK = 256
 
 _I3 = np.eye(3)
 
-Hypothesis = tuple[np.ndarray, np.ndarray]  # (tcp_T_mounted, base_T_fixed); AX=XB: (X, identity)
+SetFit = tuple[np.ndarray, np.ndarray, np.ndarray]  # X (T, 4, 4), L (T, 4, 4), ok (T,): predictions L B X^-1
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,14 +127,13 @@ class Consensus:
     """Result of :func:`consensus_axzb` / :func:`consensus_axxb` (compare fields with numpy).
 
     Attributes:
-        tcp_T_mounted: (4, 4) hand-eye [m] (eye-in-hand ``tcp_T_cam``), refit on the inliers by the closed
-            form (Shah for AX=ZB, Park-Martin for AX=XB).
-        base_T_fixed: (4, 4) robot-world [m] (eye-in-hand ``base_T_target``). AX=ZB: from the same refit;
-            AX=XB: the chordal mean over the inlier stations
-            (:func:`gtsam_handeye.initialization.robot_world_from_stations`).
+        tcp_T_mounted: (4, 4) hand-eye [m] (eye-in-hand ``tcp_T_cam``), refit on the inliers by the closed form (Shah
+            for AX=ZB, Park-Martin for AX=XB).
+        base_T_fixed: (4, 4) robot-world [m] (eye-in-hand ``base_T_target``). AX=ZB: from the same refit; AX=XB: the
+            chordal mean over the inlier stations (:func:`gtsam_handeye.initialization.robot_world_from_stations`).
         inliers: (n,) bool, per station (AX=ZB) or per motion in the order of ``pairs`` (AX=XB).
-        station_inliers: (N,) bool per station. AX=ZB: ``inliers``; AX=XB: the stations in at least one
-            inlier motion (an outlier station spoils every motion it is part of).
+        station_inliers: (N,) bool per station. AX=ZB: ``inliers``; AX=XB: the stations in at least one inlier motion
+            (an outlier station spoils every motion it is part of).
         scale: robust RMS-equivalent scale ``(theta [rad], O_tra [m])`` of the errors on the inliers.
         trials: number of non-degenerate minimal sets fitted and scored.
     """
@@ -147,20 +148,18 @@ class Consensus:
 
 @dataclass(frozen=True)
 class _Problem:
-    """One consensus problem: n items, minimal sets of m, a closed form and the per-item errors."""
+    """Items ``A_i`` (n, 4, 4) predicted as ``L B_i X^-1``; minimal sets of m with the rotations of rule 1
+    (``spread``); the closed form on some items (``fit``, raises ValueError) and on T minimal sets (``solve``)."""
 
-    n: int
+    A: np.ndarray
+    B: np.ndarray
     m: int
     n_params: int
     quantile: float
     lever_arm: float
-    fit: Callable[[np.ndarray], Hypothesis]
-    errors: Callable[[Hypothesis, np.ndarray | None], np.ndarray]
-    degenerate: Callable[[np.ndarray], bool]
-
-
-# --------------------------------------------------------------------------------------------------
-# Public API.
+    fit: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+    spread: Callable[[np.ndarray], np.ndarray]
+    solve: Callable[[np.ndarray], SetFit]
 
 
 def consensus_axzb(
@@ -180,35 +179,26 @@ def consensus_axzb(
             eye-to-hand ``cam_T_target``; see :func:`gtsam_handeye.fixed_T_mounted`).
         rng: seed or generator of the minimal sets (the default 0 makes the result reproducible).
         max_trials: hard cap on the number of minimal sets fitted.
-        min_trials: fit at least this many minimal sets (fewer only if there are fewer distinct sets);
-            default: the number ``confidence`` needs at the design inlier fraction (module rule 3).
+        min_trials: fit at least this many minimal sets (fewer only if there are fewer distinct sets); default: the
+            number ``confidence`` needs at the design inlier fraction (module rule 3).
         confidence: stop once an all-inlier minimal set has been drawn with this probability, in (0, 1).
 
     Returns:
         The :class:`Consensus`; ``inliers`` and ``station_inliers`` are per station.
 
     Raises:
-        ValueError: bad poses or lengths, fewer than 3 stations, bad options, or no minimal set whose
-            rotations are not (nearly) about one axis.
+        ValueError: bad poses or lengths, fewer than 3 stations, bad options, or no minimal set whose rotations are
+            not (nearly) about one axis.
     """
     A, B = _station_stacks(base_T_tcp, fixed_T_mounted)
     if len(A) < 3:
         raise ValueError(f"a consensus needs at least 3 stations (one minimal set), got {len(A)}")
     _check_options(max_trials, min_trials, confidence)
     R_A = A[:, :3, :3]
-
-    def fit(idx: np.ndarray) -> Hypothesis:
-        return initialization.shah(A[idx], B[idx])
-
-    def errors(hyp: Hypothesis, idx: np.ndarray | None) -> np.ndarray:
-        a, b = (A, B) if idx is None else (A[idx], B[idx])
-        return metric_errors(predict_base_T_tcp(hyp[0], hyp[1], b), a)
-
-    def degenerate(idx: np.ndarray) -> bool:
-        return _nearly_one_axis(R_A[idx[0]].T @ R_A[idx[1:]])
-
-    problem = _Problem(n=len(A), m=3, n_params=12, quantile=_clean_stations(len(A)) / len(A),
-                       lever_arm=_lever_arm(A, B), fit=fit, errors=errors, degenerate=degenerate)
+    problem = _Problem(A, B, 3, 12, _clean_stations(len(A)) / len(A), _lever_arm(A, B),
+                       lambda idx: initialization.shah(A[idx], B[idx]),
+                       lambda sets: np.swapaxes(R_A[sets[:, :1]], 2, 3) @ R_A[sets[:, 1:]],  # R_A0^T R_Ak
+                       lambda sets: initialization.shah_batch(A[sets], B[sets]))
     hyp, inliers, scale, trials = _consensus(problem, rng, max_trials, min_trials, confidence)
     return Consensus(hyp[0], hyp[1], inliers, inliers.copy(), scale, trials)
 
@@ -227,8 +217,8 @@ def consensus_axxb(
 
     The motions are ``A_k = inv(base_T_tcp[i]) @ base_T_tcp[j]`` and
     ``B_k = inv(fixed_T_mounted[i]) @ fixed_T_mounted[j]`` for the pairs ``(i, j)`` (as
-    :func:`gtsam_handeye.tcp_motion` and :func:`gtsam_handeye.mounted_motion`). The robot-world pose is
-    the chordal mean over the stations of the inlier motions.
+    :func:`gtsam_handeye.tcp_motion` and :func:`gtsam_handeye.mounted_motion`). The robot-world pose is the chordal
+    mean over the stations of the inlier motions.
 
     Args:
         base_T_tcp: (N, 4, 4) robot readings [m].
@@ -238,12 +228,12 @@ def consensus_axxb(
         rng, max_trials, min_trials, confidence: as for :func:`consensus_axzb`.
 
     Returns:
-        The :class:`Consensus`; ``inliers`` is per motion (in the order of ``pairs``), ``station_inliers``
-        per station.
+        The :class:`Consensus`; ``inliers`` is per motion (in the order of ``pairs``), ``station_inliers`` per
+        station.
 
     Raises:
-        ValueError: bad poses, lengths or pairs, fewer than 2 motions, bad options, or no pair of motions
-            whose rotation axes are not (nearly) parallel.
+        ValueError: bad poses, lengths or pairs, fewer than 2 motions, bad options, or no pair of motions whose
+            rotation axes are not (nearly) parallel.
     """
     A_st, B_st = _station_stacks(base_T_tcp, fixed_T_mounted)
     ij = np.array(motion_pairs(len(A_st), pairs), dtype=int).reshape(-1, 2)
@@ -253,22 +243,19 @@ def consensus_axxb(
             "add stations or pass more pairs"
         )
     _check_options(max_trials, min_trials, confidence)
-    A = se3_inv(A_st[ij[:, 0]]) @ A_st[ij[:, 1]]
-    B = se3_inv(B_st[ij[:, 0]]) @ B_st[ij[:, 1]]
-    identity = np.eye(4)
+    A, B = se3_inv(A_st[ij[:, 0]]) @ A_st[ij[:, 1]], se3_inv(B_st[ij[:, 0]]) @ B_st[ij[:, 1]]
+    rotvecs, logged = np.zeros((2, len(A), 3)), np.zeros(len(A), dtype=bool)  # so3_log, as park_martin, on demand
 
-    def fit(idx: np.ndarray) -> Hypothesis:
-        return initialization.park_martin(A[idx], B[idx]), identity
+    def solve(sets: np.ndarray) -> SetFit:
+        for k in np.unique(sets[~logged[sets]]):
+            rotvecs[:, k] = so3_log(A[k, :3, :3]), so3_log(B[k, :3, :3])
+        logged[sets] = True
+        X, ok = _park_martin_sets(A[sets], B[sets], rotvecs[0][sets], rotvecs[1][sets])
+        return X, X, ok
 
-    def errors(hyp: Hypothesis, idx: np.ndarray | None) -> np.ndarray:
-        a, b = (A, B) if idx is None else (A[idx], B[idx])
-        return metric_errors(predict_tcp_motion(hyp[0], b), a)
-
-    def degenerate(idx: np.ndarray) -> bool:
-        return _nearly_one_axis(A[idx, :3, :3])
-
-    problem = _Problem(n=len(A), m=2, n_params=6, quantile=_clean_motion_fraction(len(A_st)),
-                       lever_arm=_lever_arm(A, B), fit=fit, errors=errors, degenerate=degenerate)
+    problem = _Problem(A, B, 2, 6, _clean_motion_fraction(len(A_st)), _lever_arm(A, B),
+                       lambda idx: (initialization.park_martin(A[idx], B[idx]),) * 2, lambda sets: A[sets][..., :3, :3],
+                       solve)
     hyp, inliers, scale, trials = _consensus(problem, rng, max_trials, min_trials, confidence)
     stations = np.zeros(len(A_st), dtype=bool)
     stations[ij[inliers].ravel()] = True
@@ -276,98 +263,146 @@ def consensus_axxb(
     return Consensus(hyp[0], base_T_fixed, inliers, stations, scale, trials)
 
 
-# --------------------------------------------------------------------------------------------------
-# The consensus loop, shared by both formulations.
-
-
 def _consensus(
     problem: _Problem, rng: SeedLike, max_trials: int, min_trials: int | None, confidence: float
-) -> tuple[Hypothesis, np.ndarray, tuple[float, float], int]:
-    """Module rules 1-6: the refit hypothesis, its inliers (n,) bool, their scale (rad, m) and the trials."""
+) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray, tuple[float, float], int]:
+    """Module rules 1-6: the refit ``(X, L)``, its inliers (n,) bool, their scale (rad, m) and the trials."""
     gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-    n, m = problem.n, problem.m
-    scored = np.sort(gen.choice(n, SCORE_SUBSET, replace=False)) if n > SCORE_SUBSET else None
-    n_scored = n if scored is None else SCORE_SUBSET
-    k_scored = _order(n_scored, problem.quantile, m)
+    n, m, L, max_draws = len(problem.A), problem.m, problem.lever_arm, _DRAWS_PER_TRIAL * max_trials
+    scored = np.sort(gen.choice(n, SCORE_SUBSET, replace=False)) if n > SCORE_SUBSET else np.arange(n)
+    A_s, B_s = problem.A[scored], problem.B[scored]
+    k_scored = _order(len(A_s), problem.quantile, m)
+    least = _trials_needed(problem.quantile, m, confidence) if min_trials is None else min_trials
+    needed = floor = max(1, min(least, max_trials))  # the trials needed never drop below the floor
+    sets, rows, state = _draw_order(n, m, gen, max_draws + 1)
 
-    if min_trials is None:
-        min_trials = _trials_needed(problem.quantile, m, confidence)
-    hypotheses: list[tuple[Hypothesis, np.ndarray, np.ndarray]] = []  # (hypothesis, set, errors on scored)
-    best_score, best_scale = np.inf, np.zeros(2)
-    needed = max(1, min(min_trials, max_trials))
-    trials = draws = 0
-    for idx in _minimal_sets(n, m, gen):
-        if trials >= needed or draws >= _DRAWS_PER_TRIAL * max_trials:
-            break
-        draws += 1
-        if problem.degenerate(idx):
-            continue
-        try:
-            hyp = problem.fit(idx)
-        except ValueError:
-            continue
-        trials += 1
-        e = problem.errors(hyp, scored)
-        hypotheses.append((hyp, idx, e))
-        fitted = _members(idx, n, scored)
-        d = _distance(e, problem.lever_arm, fitted)
-        score = float(np.partition(d, k_scored - 1)[k_scored - 1])
-        if score < best_score:  # NaN never wins
-            best_score = score
-            inliers, scale = _inliers(e, _smallest(d, k_scored), 0, problem.lever_arm, m, fitted)
-            best_scale = np.array(scale)
-            needed = max(min_trials, _trials_needed(float(inliers.mean()), m, confidence))
-            needed = min(needed, max_trials)
-    if not hypotheses:
+    def rule_3(e: np.ndarray, d: np.ndarray, fitted: np.ndarray) -> tuple[int, np.ndarray]:
+        """Trials needed and scale after a new best score (rules 3 and 5), from its errors, d and fitted set."""
+        inliers, scale = _inliers(e, _smallest(d, k_scored), 0, L, m, fitted)
+        return min(max(least, _trials_needed(float(inliers.mean()), m, confidence)), max_trials), np.array(scale)
+
+    kept: list[tuple[np.ndarray, ...]] = []  # per block, its trials: X, L, set, errors, fitted
+    best_score, best_scale, trials, draws = np.inf, np.zeros(2), 0, 0
+    pending: tuple[np.ndarray, ...] | None = None  # a new best whose rule 3 cannot matter before the floor
+    while draws < min(len(sets), max_draws) and trials < needed:
+        # The trials still needed, scaled by the skipped fraction so far, and a margin: usually one block.
+        size = (needed - trials) * max(draws, 1) // max(trials, 1) * 17 // 16 + 4
+        block = sets[draws : draws + min(size, _BLOCK)]
+        ok = ~_nearly_one_axis(problem.spread(block))  # rule 1, then the closed form's refusals
+        X, X_left, solved = problem.solve(block[ok])
+        ok[ok], X, X_left = solved, X[solved], X_left[solved]
+        valid = np.flatnonzero(ok)
+        e, fitted = _errors(X, X_left, A_s, B_s), np.any(scored[:, None] == block[valid][:, None, :], axis=2)
+        d = np.where(fitted, 0.0, e[..., 1] + L * e[..., 0])
+        scores = np.partition(d, k_scored - 1, axis=1)[:, k_scored - 1]
+        used = 0
+        for good in ok:  # the sequential loop, in draw order
+            if trials >= needed or draws >= max_draws:
+                break
+            draws, trials, used = draws + 1, trials + good, used + good
+            if good and scores[used - 1] < best_score:  # NaN never wins
+                best_score, pending = scores[used - 1], (e[used - 1], d[used - 1], fitted[used - 1])
+            if pending is not None and trials >= floor:
+                (needed, best_scale), pending = rule_3(*pending), None
+        kept.append((X[:used], X_left[:used], block[valid[:used]], e[:used], fitted[:used]))
+    if rows is not None:  # leave gen as drawing one set at a time (one more than used, as the loop did) would
+        gen.bit_generator.state = state
+        gen.integers(0, n, size=(int(rows[draws]) + 1, m))
+    if not trials:
         raise ValueError(
             f"no non-degenerate minimal set of {m} among {draws} drawn: the robot's rotations are (nearly) all "
             "about one axis; add stations that rotate the tool about a different axis"
         )
+    if pending is not None:
+        best_scale = rule_3(*pending)[1]
 
     # MSAC with the scale of the LkOS winner: the paper's cost, truncated at the inlier bound.
-    costs = [_msac_cost(e, best_scale, _members(idx, n, scored)) for _, idx, e in hypotheses]
-    best, best_idx, _ = hypotheses[int(np.argmin(costs))]
+    X_all, L_all, S_all, E_all, F_all = (np.concatenate(parts) for parts in zip(*kept))
+    cost = np.where(np.any(E_all > OUTLIER_SIGMAS * best_scale, axis=2), 2.0 * OUTLIER_SIGMAS**2,
+                    np.sum((E_all / best_scale) ** 2, axis=2))
+    b = int(np.argmin(np.where(F_all, 0.0, cost).sum(axis=1)))
 
     # The best on all items, then the closed form on its inliers until the inlier set repeats.
-    e = problem.errors(best, None)
-    fitted = _members(best_idx, n, None)
-    d = _distance(e, problem.lever_arm, fitted)
-    start = _smallest(d, _order(n, problem.quantile, m))
-    inliers, scale = _inliers(e, start, 0, problem.lever_arm, m, fitted)
-    hyp, seen = best, [inliers]
-    no_fit = np.zeros(n, dtype=bool)
+    hyp = X_all[b], L_all[b]
+    e = metric_errors(predict_base_T_tcp(hyp[0], hyp[1], problem.B), problem.A)
+    fitted = np.any(np.arange(n)[:, None] == S_all[b], axis=1)
+    start = _smallest(np.where(fitted, 0.0, e[:, 1] + L * e[:, 0]), _order(n, problem.quantile, m))
+    inliers, scale = _inliers(e, start, 0, L, m, fitted)
+    seen, no_fit = [inliers], np.zeros(n, dtype=bool)
     for _ in range(_MAX_REFITS):
         try:
             hyp = problem.fit(np.flatnonzero(inliers))
         except ValueError:  # the inliers alone are degenerate: keep the previous hypothesis
             break
-        e = problem.errors(hyp, None)
-        inliers, scale = _inliers(e, inliers, problem.n_params, problem.lever_arm, m, no_fit)
+        e = metric_errors(predict_base_T_tcp(hyp[0], hyp[1], problem.B), problem.A)
+        inliers, scale = _inliers(e, inliers, problem.n_params, L, m, no_fit)
         if any(np.array_equal(inliers, s) for s in seen):
             break
         seen.append(inliers)
     return hyp, inliers, scale, trials
 
 
-def _msac_cost(e: np.ndarray, scale: np.ndarray, fitted: np.ndarray) -> float:
-    """The paper's cost truncated at the inlier bound (module rule 4); the ``fitted`` minimal set costs 0."""
-    cost = np.sum((e / scale) ** 2, axis=1)
-    outlier = np.any(e > OUTLIER_SIGMAS * scale, axis=1)
-    cost[outlier] = 2.0 * OUTLIER_SIGMAS**2
-    cost[fitted] = 0.0
-    return float(cost.sum())
-
-
-def _minimal_sets(n: int, m: int, gen: np.random.Generator) -> Iterator[np.ndarray]:
-    """Index sets (m,) of distinct items: every set once in random order when there are few, else random draws."""
+def _draw_order(n: int, m: int, gen: np.random.Generator, count: int) -> tuple[np.ndarray, np.ndarray | None, Any]:
+    """The minimal sets (., m) in draw order: all, or at least ``count`` random ones, the rows of
+    ``gen.integers(0, n, (r, m))`` without a repeated item; then their rows and ``gen``'s state before (else None)."""
     if math.comb(n, m) <= EXHAUSTIVE_LIMIT:
-        combos = np.array(list(itertools.combinations(range(n), m)), dtype=int)
-        yield from combos[gen.permutation(len(combos))]
-        return
-    while True:
-        idx = gen.integers(0, n, size=m)
-        if len(np.unique(idx)) == m:
-            yield idx
+        return _combinations(n, m)[gen.permutation(math.comb(n, m))], None, {}
+    state, raw, rows = gen.bit_generator.state, np.zeros((0, m), dtype=int), np.zeros(0, dtype=int)
+    while len(rows) < count:
+        raw = np.concatenate([raw, gen.integers(0, n, size=(count + count // 8 + 16, m))])  # the stream of row draws
+        rows = np.flatnonzero(np.all([raw[:, i] != raw[:, j] for i, j in itertools.combinations(range(m), 2)], 0))
+    return raw[rows], rows, state
+
+
+@functools.lru_cache(maxsize=8)
+def _combinations(n: int, m: int) -> np.ndarray:
+    """All index sets (C(n, m), m) in the order of ``itertools.combinations`` (read only: cached)."""
+    out = np.fromiter(itertools.chain.from_iterable(itertools.combinations(range(n), m)), int, math.comb(n, m) * m)
+    out.flags.writeable = False
+    return out.reshape(-1, m)
+
+
+def _park_martin_sets(A: np.ndarray, B: np.ndarray, alpha: np.ndarray, beta: np.ndarray) -> tuple[np.ndarray, ...]:
+    """:func:`~gtsam_handeye.initialization.park_martin` on T sets of motions (T, k, 4, 4): X (T, 4, 4), ok (T,).
+
+    ``alpha``, ``beta`` (T, k, 3): the ``so3_log``. Near park_martin's rank tests (``|cof M|^2 <= 3e-9 |M|^4``, as
+    ``e_0 e_1 >= |cof M|^2 / 3`` for the eigenvalues of ``M^T M``; ill-conditioned translations) park_martin decides.
+    """
+    M_t = np.einsum("tki,tkj->tij", alpha, beta)  # M^T = sum alpha beta^T
+    cof = np.cross(M_t[:, :, [0, 1, 2]], M_t[:, :, [1, 2, 0]], axis=1)
+    U, _, Vt = np.linalg.svd(M_t)  # R_X: the nearest rotation to M^T
+    U[..., :, 2] *= np.sign(np.linalg.det(U @ Vt))[..., None]
+    X, ok = np.tile(np.eye(4), (len(A), 1, 1)), np.ones(len(A), dtype=bool)
+    X[:, :3, :3], C = U @ Vt, (A[..., :3, :3] - _I3).reshape(len(A), 3 * A.shape[1], 3)
+    d = (B[..., :3, 3] @ X[:, :3, :3].transpose(0, 2, 1) - A[..., :3, 3]).reshape(len(A), 3 * A.shape[1])
+    X[:, :3, 3], well = initialization._lstsq_stack(C, d)
+    for i in np.flatnonzero(~well | (np.sum(cof**2, axis=(1, 2)) <= 3e-9 * np.sum(M_t**2, axis=(1, 2)) ** 2)):
+        try:
+            X[i] = initialization.park_martin(A[i], B[i])
+        except ValueError:
+            X[i], ok[i] = np.eye(4), False
+    return X, ok
+
+
+def _errors(X: np.ndarray, L: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """:func:`~gtsam_handeye.residuals.metric_errors` (T, n, 2) of ``P = L_t B_i X_t^-1`` against ``A_i``, all pairs.
+
+    X, L (T, 4, 4) (AX=ZB: L = Z; AX=XB: L = X), A, B (n, 4, 4). Each term is bilinear in a hypothesis and an item:
+    theta is the angle of ``(R_L R_B)^T R_A R_X`` (conjugate to ``E = P^-1 A``), ``t_E``, ``t_G`` rotated by R_L, R_X.
+    """
+    T, n = len(X), len(A)
+    R_X, R_L, R_A, R_B = X[:, :3, :3], L[:, :3, :3], A[:, :3, :3], B[:, :3, :3]
+    y, w = np.einsum("tji,tj->ti", R_X, X[:, :3, 3]), np.einsum("tji,tj->ti", R_L, L[:, :3, 3])  # R^T t
+    hyp, items = np.einsum("tjl,tmq->tqjlm", R_L, R_X), np.einsum("ijm,ilp->jlmpi", R_A, R_B)
+    W = (hyp.reshape(T, 3, 27) @ items.reshape(27, 3 * n)).reshape(T, 3, 3, n)  # [t, q, p, i] = W_pq
+    sin = 0.5 * np.sqrt((W[:, 1, 2] - W[:, 2, 1]) ** 2 + (W[:, 2, 0] - W[:, 0, 2]) ** 2 + (W[:, 0, 1] - W[:, 1, 0])**2)
+    theta = np.arctan2(sin, 0.5 * (W[:, 0, 0] + W[:, 1, 1] + W[:, 2, 2] - 1.0))
+    t_E = (R_L.transpose(0, 2, 1) @ A[:, :3, 3].T - B[:, :3, 3].T - w[:, :, None]  # R_L^T (t_A - t_P), (T, 3, n)
+           + (y @ R_B.transpose(2, 1, 0).reshape(3, 3 * n)).reshape(T, 3, n))
+    t_G = (np.einsum("ilp,il->pi", R_B, B[:, :3, 3]) - y[:, :, None] - R_X.transpose(0, 2, 1) @ np.einsum(
+        "ijm,ij->mi", R_A, A[:, :3, 3]) + (w @ R_B.transpose(1, 2, 0).reshape(3, 3 * n)).reshape(T, 3, n))  # R_X^T
+    o_tra = 0.5 * (np.sqrt(np.einsum("tci,tci->ti", t_E, t_E)) + np.sqrt(np.einsum("tci,tci->ti", t_G, t_G)))
+    return np.stack((theta, o_tra), axis=-1)
 
 
 def _clean_stations(n_stations: int) -> int:
@@ -384,22 +419,6 @@ def _clean_motion_fraction(n_stations: int) -> float:
 def _order(n: int, quantile: float, m: int) -> int:
     """The order statistic k (1-based) of the score: ``ceil(quantile n)``, at least m + 1, at most n."""
     return min(n, max(m + 1, math.ceil(quantile * n)))
-
-
-def _distance(e: np.ndarray, lever_arm: float, fitted: np.ndarray) -> np.ndarray:
-    """One length per item [m]: ``O_tra + L theta`` from ``e`` (n, 2) ``[theta, O_tra]``, 0 where ``fitted``."""
-    d = e[:, 1] + lever_arm * e[:, 0]
-    d[fitted] = 0.0
-    return d
-
-
-def _members(idx: np.ndarray, n: int, scored: np.ndarray | None) -> np.ndarray:
-    """Mask of the minimal set ``idx`` among all n items, or among the ``scored`` ones (sorted indices)."""
-    if scored is None:
-        mask = np.zeros(n, dtype=bool)
-        mask[idx] = True
-        return mask
-    return np.isin(scored, idx)
 
 
 def _smallest(d: np.ndarray, k: int) -> np.ndarray:
@@ -419,34 +438,20 @@ def _trials_needed(inlier_fraction: float, m: int, confidence: float) -> int:
     return max(1, math.ceil(math.log(1.0 - confidence) / math.log1p(-p_good)))
 
 
-def _robust_scale(e: np.ndarray, n_params: int, lever_arm: float) -> np.ndarray:
-    """RMS-equivalent sigmas (2,) ``[rad, m]`` of errors ``e`` (k, 2) from their medians (module rule 5)."""
-    dof = 6 * len(e)
-    correction = math.sqrt(dof / max(dof - n_params, 1)) if n_params else 1.0
-    s = RMS_PER_MEDIAN * np.median(e, axis=0) * correction
-    return np.maximum(s, _SCALE_FLOOR * np.array([1.0, lever_arm]))
-
-
-def _inliers(
-    e: np.ndarray, start: np.ndarray, n_params: int, lever_arm: float, m: int, fitted: np.ndarray
-) -> tuple[np.ndarray, tuple[float, float]]:
-    """Fixed point of (scale from the inliers, inliers within OUTLIER_SIGMAS scales), from ``start`` (n,).
-
-    Args:
-        e: (n, 2) errors ``[theta (rad), O_tra (m)]``.
-        start: (n,) bool, the first inlier set.
-        n_params: parameters fitted to the inliers (0 for a minimal-set hypothesis), see :func:`_robust_scale`.
-        lever_arm: the conversion length [m] (only for the numerical floor of the scale).
-        m: minimal set size; the iteration stops before the set shrinks below it.
-        fitted: (n,) bool, the minimal set the hypothesis was fitted to: inliers, but left out of the scale.
-
-    Returns:
-        ``(inliers (n,) bool, (s_rot [rad], s_tra [m]))``.
-    """
+def _inliers(e: np.ndarray, start: np.ndarray, n_params: int, lever_arm: float, m: int,
+             fitted: np.ndarray) -> tuple[np.ndarray, tuple[float, float]]:
+    """``(inliers (n,) bool, (s_rot [rad], s_tra [m]))``: the fixed point of (scale from the inliers, inliers within
+    OUTLIER_SIGMAS scales) from ``start`` (n,) for errors ``e`` (n, 2) ``[theta, O_tra]`` (rule 5). ``n_params``: of
+    the fit (0 for a minimal set), ``lever_arm``: for the scale's floor, ``m``: the inliers never drop below m,
+    ``fitted`` (n,): the minimal set, an inlier but left out of the scale."""
 
     def scale(mask: np.ndarray) -> np.ndarray:
-        free = mask & ~fitted
-        return _robust_scale(e[free] if free.any() else e[mask], n_params, lever_arm)
+        """RMS-equivalent sigmas (2,) ``[rad, m]`` from the medians of the inliers' errors (module rule 5)."""
+        free = e[mask & ~fitted] if np.any(mask & ~fitted) else e[mask]
+        dof = 6 * len(free)
+        median = np.sort(free, axis=0)[[(len(free) - 1) // 2, len(free) // 2]].mean(axis=0)  # as np.median, faster
+        s = RMS_PER_MEDIAN * median * (math.sqrt(dof / max(dof - n_params, 1)) if n_params else 1.0)
+        return np.maximum(s, _SCALE_FLOOR * np.array([1.0, lever_arm]))
 
     mask, s = start, scale(start)
     for _ in range(_MAX_SCALE_ITERATIONS):
@@ -457,14 +462,10 @@ def _inliers(
     return mask, (float(s[0]), float(s[1]))
 
 
-# --------------------------------------------------------------------------------------------------
-# Geometry helpers.
-
-
-def _nearly_one_axis(R: np.ndarray) -> bool:
-    """Whether rotations (k, 3, 3) are (nearly) about one axis: sigma_min / sigma_max of stacked ``R - I``."""
-    s = np.linalg.svd((R - _I3).reshape(-1, 3), compute_uv=False)
-    return bool(s[2] < math.sin(MIN_AXIS_SPREAD_RAD / 2.0) * s[0])
+def _nearly_one_axis(R: np.ndarray) -> np.ndarray:
+    """Whether rotations (T, j, 3, 3) are (nearly) about one axis, per stack: sigma_min / sigma_max of ``R - I``."""
+    s = np.linalg.svd((R - _I3).reshape(len(R), -1, 3), compute_uv=False)
+    return s[:, 2] < math.sin(MIN_AXIS_SPREAD_RAD / 2.0) * s[:, 0]
 
 
 def _lever_arm(A: np.ndarray, B: np.ndarray) -> float:

@@ -1,8 +1,9 @@
 """Fitting the Gaussian noise models: one model, the choice between models, and the robust pipeline.
 
 Frames: see docs/frames.md. :func:`fit` solves one calibration graph with a
-:class:`~gtsam_handeye.components.VarianceComponents` weighting; :func:`fit_auto` also tries the per-axis
-model and keeps the one with the lower Bayesian information criterion; :func:`fit_robust` is
+:class:`~gtsam_handeye.components.VarianceComponents` weighting; :func:`fit_auto` also tries the richer
+models (per-axis camera errors, then per-axis errors of every sensor) and keeps the one with the lowest
+Bayesian information criterion; :func:`fit_robust` is
 ``robust="auto"``:
 
 0. the plain fit on all stations is screened: no station's squared Mahalanobis distance above the
@@ -41,6 +42,8 @@ from .terms import HandEyeTerm, MotionTerm, StationTerm
 
 #: The per-axis model is screened on at most this many stations (evenly spread over the data).
 SCREEN_SUBSET = 1000
+#: Fixed-point iterations of a richer model's components in the screen (fewer only loosen its upper bound).
+SCREEN_INNER = 6
 #: The chance of a clean station to exceed :data:`~gtsam_handeye.conventions.OUTLIER_CHI2`.
 OUTLIER_RATE = 0.001
 #: Rounds of the inlier / fit fixed point of the robust pipeline.
@@ -145,20 +148,22 @@ def bic(weighting: VarianceComponents, values: gtsam.Values) -> float:
     return float(-2.0 * weighting.log_likelihood(values) + len(weighting.labels) * np.log(rows))
 
 
-def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: Options) -> Fit:
-    """The isotropic model, or the per-axis one when its BIC is lower.
+def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: Options, start: np.ndarray | None = None) -> Fit:
+    """The model of :data:`gtsam_handeye.variance.MODELS` with the lowest BIC, the isotropic one first.
 
-    The per-axis model is fitted only when its BIC, screened at the isotropic solution (its components
-    estimated with the poses held, from the isotropic fit; on :data:`SCREEN_SUBSET` stations at most),
-    is lower: the re-solve can only lower it. ``selection`` holds each model's BIC on all stations (the
-    screen's upper bound for a model that was not fitted; absent when the screen used a subset).
+    The rule: every richer model is screened at the isotropic solution (its components estimated with the
+    poses held, from the isotropic fit; on :data:`SCREEN_SUBSET` stations at most) and fitted only when
+    its screened BIC is below the isotropic model's (the re-solve can only lower it); of the fitted models
+    the one with the lowest BIC ``-2 log L + k log(6 n)`` is kept. ``selection`` holds each model's BIC on
+    all stations (the screen's upper bound for a model that was not fitted; absent when the screen used a
+    subset). ``start``: optional start values of the isotropic model's components.
     """
-    simple = fit(term, "isotropic", initial, options)
+    simple = fit(term, "isotropic", initial, options, start=start)
     if options.sigmas is not None:
         return simple
     bic_simple = bic(simple.weighting, simple.values)
     selection = {"isotropic": bic_simple}
-    # The screen: on all stations, or on an evenly spread subset of SCREEN_SUBSET of them (both models'
+    # The screen: on all stations, or on an evenly spread subset of SCREEN_SUBSET of them (the models'
     # BIC on that subset: which model the data support shows long before every station is used).
     sub = None if term.size <= SCREEN_SUBSET else np.linspace(0, term.size - 1, SCREEN_SUBSET).astype(int)
     mask = np.zeros(term.size, dtype=bool)
@@ -167,26 +172,33 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: Options) -> Fit:
     screen_term = term if sub is None else term.select(mask)
     sub_options = options if sub is None else _with_covariance(options, mask)
     terms, covs = _split(screen_term, sub_options)
-    groups = groups_of("anisotropic", options)
-    screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.robust,
-                                camera_covariances=covs,
-                                variances=variance.refine(simple.weighting.sigmas_by_component, groups))
-    screen.reestimate(simple.values, inner=6)
     base = simple.weighting
     if sub is not None:
         base = VarianceComponents(terms, groups=simple.weighting.groups, camera_frame=options.camera_frame,
                                   variances=simple.weighting.variances, fixed=True, camera_covariances=covs)
         base.set_point(simple.values)
-    screened = bic(screen, simple.values)
-    passes = screened < bic(base, simple.values)
-    if sub is None:
-        selection["anisotropic"] = screened  # an upper bound: the poses held
-    best = simple
-    if passes:
-        rich = fit(term, "anisotropic", simple.values, options, start=screen.variances)
-        selection["anisotropic"] = bic(rich.weighting, rich.values)
-        if selection["anisotropic"] < bic_simple:
-            best = rich
+    bic_base = bic(base, simple.values)
+    best, best_bic, tried = simple, bic_simple, [groups_of("isotropic", options)]
+    known = dict(simple.weighting.sigmas_by_component)
+    for model in variance.MODELS:
+        groups = groups_of(model, options)
+        if groups in tried:  # e.g. "camera" with the caller's camera covariances is the isotropic model
+            continue
+        tried.append(groups)
+        screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.robust,
+                                    camera_covariances=covs,
+                                    variances=variance.refine(known, groups))
+        screen.reestimate(simple.values, inner=SCREEN_INNER)
+        screened = bic(screen, simple.values)
+        known = {**known, **screen.sigmas_by_component}  # warm starts for the richer models that follow
+        if sub is None:
+            selection[model] = screened  # an upper bound: the poses held
+        if screened >= bic_base:
+            continue
+        rich = fit(term, model, simple.values, options, start=screen.variances)
+        selection[model] = bic(rich.weighting, rich.values)
+        if selection[model] < best_bic:
+            best, best_bic = rich, selection[model]
     best.selection = selection
     return best
 
@@ -236,33 +248,45 @@ def fit_robust(term: HandEyeTerm, noise: str, initial: gtsam.Values, options: Op
     if inliers.all():
         if sane:
             return plain
-        return _reject(term, noise, plain.values, options, ~exceed, None)
-    return _reject(term, noise, values, options, inliers, None)
+        same = plain.model == ("isotropic" if noise == "auto" else noise)
+        return _reject(term, noise, plain.values, options, ~exceed, plain.weighting.variances if same else None)
+    same = plain.model == ("isotropic" if noise == "auto" else noise)
+    return _reject(term, noise, values, options, inliers, plain.weighting.variances if same else None)
 
 
 def _reject(term: HandEyeTerm, noise: str, values: gtsam.Values, options: Options, inliers: np.ndarray,
             start: np.ndarray | None) -> Fit:
-    """Fit on the inliers, re-test every station at chi2_6(0.999), until the inlier set repeats; ML fit last."""
+    """Fit on the inliers, re-test every station at chi2_6(0.999), until the inlier set repeats (up to
+    :data:`OUTLIER_RATE` of the stations: on 10,000 stations the last few of 200 outliers would take a
+    fit each); the ML fit last."""
     for _ in range(MAX_ROBUST_ROUNDS):
         # Two solves per round suffice: each round starts from the last one's poses and components.
         quick = dataclasses.replace(_with_covariance(options, inliers), max_rounds=2, progress=None)
         fitted = fit(term.select(inliers), "isotropic" if noise == "auto" else noise, values, quick, start=start)
         values, start = fitted.values, fitted.weighting.variances
         new = mahalanobis(term, fitted, options) <= OUTLIER_CHI2
-        if np.array_equal(new, inliers) or new.sum() < 3:
+        # Settled when at most the clean stations' share of exceedances changed side (0 on few stations).
+        settled = np.count_nonzero(new != inliers) <= int(OUTLIER_RATE * len(new))
+        if new.sum() < 3:
             break
         inliers = new
+        if settled:
+            break
     if inliers.all():
-        final = _solve(term, noise, values, options)
+        final = _solve(term, noise, values, options, start)
     else:
-        final = _solve(term.select(inliers), noise, values, _with_covariance(options, inliers))
+        final = _solve(term.select(inliers), noise, values, _with_covariance(options, inliers), start)
     final.inliers = inliers
     return final
 
 
-def _solve(term: HandEyeTerm, noise: str, initial: gtsam.Values, options: Options) -> Fit:
-    """The fit of ``noise`` ("auto": with the model choice)."""
-    return fit_auto(term, initial, options) if noise == "auto" else fit(term, noise, initial, options)
+def _solve(term: HandEyeTerm, noise: str, initial: gtsam.Values, options: Options,
+           start: np.ndarray | None = None) -> Fit:
+    """The fit of ``noise`` ("auto": with the model choice); ``start``: components of the isotropic model
+    ("auto") or of ``noise`` to start from."""
+    if noise == "auto":
+        return fit_auto(term, initial, options, start)
+    return fit(term, noise, initial, options, start=start)
 
 
 def _with_covariance(options: Options, inliers: np.ndarray) -> Options:

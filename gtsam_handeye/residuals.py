@@ -68,12 +68,17 @@ def _inv(T: np.ndarray) -> np.ndarray:
     return out
 
 
+# Rows of the skew matrix [w]x of w = (w0, w1, w2), flattened: [[0, -w2, w1], [w2, 0, -w0], [-w1, w0, 0]].
+_SKEW_BASIS = np.zeros((3, 9))
+_SKEW_BASIS[2, 1] = _SKEW_BASIS[0, 5] = _SKEW_BASIS[1, 6] = -1.0
+_SKEW_BASIS[1, 2] = _SKEW_BASIS[2, 3] = _SKEW_BASIS[0, 7] = 1.0
+# (row, column) of the entries of R - R^T that hold the rotation axis (times 2 sin theta).
+_AXIS_A, _AXIS_B = (2, 0, 1), (1, 2, 0)
+
+
 def _skew(w: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) skew matrices of (..., 3) vectors."""
-    K = np.zeros(w.shape[:-1] + (3, 3))
-    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
-    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
-    return K
+    """(..., 3, 3) skew matrices of (..., 3) vectors (exact: a product with a matrix of 0 and +-1)."""
+    return (w @ _SKEW_BASIS).reshape(w.shape[:-1] + (3, 3))
 
 
 def _so3_log_and_left_inverse_jacobian(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -81,13 +86,18 @@ def _so3_log_and_left_inverse_jacobian(R: np.ndarray) -> tuple[np.ndarray, np.nd
 
     ``Log(Exp(d) R) ~= phi + Jl^-1(phi) d`` for small d.
     """
-    cos_theta = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) * 0.5, -1.0, 1.0)
+    cos_theta = np.minimum(np.maximum((R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2] - 1.0) * 0.5, -1.0), 1.0)
     theta = np.arccos(cos_theta)
-    w = np.stack((R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]), axis=1)
+    w = R[:, _AXIS_A, _AXIS_B] - R[:, _AXIS_B, _AXIS_A]  # (R21 - R12, R02 - R20, R10 - R01)
+    sin_theta = np.sin(theta)
+    if theta.min() >= 1e-4 and np.pi - theta.max() >= 1e-3:  # the usual case: the closed forms everywhere
+        phi = w * (theta / (2.0 * sin_theta))[:, None]
+        c = 1.0 / theta**2 - (1.0 + cos_theta) / (2.0 * theta * sin_theta)
+        K = _skew(phi)
+        return phi, _I3 - 0.5 * K + c[:, None, None] * (K @ K)
     small = theta < 1e-4
     near_pi = np.pi - theta < 1e-3
     regular = ~(small | near_pi)
-    sin_theta = np.sin(theta)
     scale = np.empty_like(theta)
     scale[small] = 0.5 * (1.0 + theta[small] ** 2 / 6.0)
     scale[~small] = theta[~small] / (2.0 * np.where(near_pi[~small], 1.0, sin_theta[~small]))
@@ -134,8 +144,6 @@ def metric_residual(
     RPt = np.swapaxes(RP, 1, 2)
     phi, Jl_inv = _so3_log_and_left_inverse_jacobian(RPt @ RM)  # rotation of E = inv(P) @ M
     a = (RPt @ (tM - tP)[:, :, None])[:, :, 0]  # translation of E: |a| = |t^ - t~|
-    u = (np.swapaxes(RM, 1, 2) @ tM[:, :, None])[:, :, 0]  # -t'^: the base origin seen from measured tcp
-    b = tP - (RP @ u[:, :, None])[:, :, 0]  # translation of G = P @ inv(M): R~ (t'^ - t'~)
     n = len(P)
     if metric == "gaussian":
         r = np.concatenate((phi, a), axis=1)
@@ -146,6 +154,8 @@ def metric_residual(
         J[:, 3:, :3] = _skew(a)
         J[:, 3:, 3:] = -_I3
         return (r[0], J[0]) if single else (r, J)
+    u = (np.swapaxes(RM, 1, 2) @ tM[:, :, None])[:, :, 0]  # -t'^: the base origin seen from measured tcp
+    b = tP - (RP @ u[:, :, None])[:, :, 0]  # translation of G = P @ inv(M): R~ (t'^ - t'~)
     if metric == "rms":
         wa = wb = np.full(n, _SQRT_HALF)
     elif metric == "paper":

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
 
@@ -31,6 +31,14 @@ from .poses import PoseLike, se3_inv, to_matrices, to_matrix
 
 TermT = TypeVar("TermT", bound="HandEyeTerm")
 Jacobians = list[np.ndarray] | None
+#: Linearisation points whose residuals and Jacobians a term remembers (:meth:`HandEyeTerm.evaluate`): the
+#: current LM point and its trial steps.
+_REMEMBERED_POINTS = 3
+
+
+def point_key(poses: Sequence[np.ndarray]) -> bytes:
+    """The exact bytes of the (4, 4) float poses: equal keys mean equal residuals (a cache key)."""
+    return b"".join(np.ascontiguousarray(p, dtype=float).tobytes() for p in poses)
 
 
 def pose_stack(poses: PoseLike | Sequence[PoseLike], name: str) -> np.ndarray:
@@ -102,6 +110,51 @@ class HandEyeTerm(ABC):
     @abstractmethod
     def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """The model's predictions and the measured robot poses, (n, 4, 4) each, at the keys' poses."""
+
+    def evaluate(self, poses: list[np.ndarray], point: bytes | None = None) -> tuple[np.ndarray, list[np.ndarray]]:
+        """:meth:`residual` with the Jacobians at the keys' poses (4, 4), remembered for the last points.
+
+        One linearisation point is evaluated once for all its users: a factor's ``error()`` (which keeps
+        the Jacobians for the ``linearize()`` that usually follows at an accepted step), the re-estimation
+        of a noise model and its whitening. The residuals are those of :meth:`residual` to the bit.
+
+        Args:
+            poses: the (4, 4) pose of each key, in the order of :attr:`keys` [m].
+            point: ``point_key(poses)`` if the caller has it already.
+
+        Returns:
+            ``(r, J)``: the residuals (n, k) and one Jacobian (n, k, 6) per key (k rows per station), read-only.
+        """
+        point = point_key(poses) if point is None else point
+        cache = self.__dict__.setdefault("_evaluated", {})
+        hit = cache.pop(point, None)  # re-inserted below: the most recently used point comes last
+        if hit is None:
+            r, J = self.residual(poses, True)
+            if J is None:
+                raise RuntimeError(f"{type(self).__name__}.residual gave no Jacobians")
+            hit = (r, list(J))
+            for a in (hit[0], *hit[1]):
+                if isinstance(a, np.ndarray):
+                    a.setflags(write=False)
+            while len(cache) >= _REMEMBERED_POINTS:
+                cache.pop(next(iter(cache)))
+        cache[point] = hit
+        return hit
+
+    def remember(self, key: Hashable, compute: Callable[[], Any]) -> Any:
+        """``compute()``, computed once per term and ``key``: for what depends on the measurements alone
+        (e.g. the noise model's pose-free component matrices). Not pickled."""
+        memo = self.__dict__.setdefault("_remembered", {})
+        if key not in memo:
+            memo[key] = compute()
+        return memo[key]
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The term's data without its remembered evaluations (pickles stay small)."""
+        return {k: v for k, v in self.__dict__.items() if k not in ("_evaluated", "_remembered")}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
 
     @property
     def size(self) -> int:
@@ -347,34 +400,59 @@ class MotionCameraTerm(HandEyeTerm):
 
 
 def _error_function(term: HandEyeTerm, whitening: np.ndarray | None) -> Any:
-    """The CustomFactor callback for ``term``: a closure over immutable data only.
+    """The CustomFactor callback for ``term``: a closure over immutable data (and its own small cache).
 
-    ``whitening`` (n, k, k), if given, multiplies each station's residual rows and Jacobian rows.
+    ``whitening`` (n, k, k), if given, multiplies each station's residual rows and Jacobian rows. The
+    residuals and Jacobians come from :meth:`HandEyeTerm.evaluate`; the whitened ones of the last point
+    are kept, so that ``linearize()`` after ``error()`` at the same values (an accepted LM step) and
+    ``error()`` again (the cost of a round) cost a key comparison.
     """
     n_keys = len(term.keys)
     rows = term.rows
+    n = term.size
+    last: dict[bytes, list[Any]] = {}
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
         poses = [values.atPose3(k).matrix() for k in this.keys()]  # noqa: SIM118 - a gtsam method
-        r, J = term.residual(poses, H is not None)
-        if whitening is not None:
-            r = np.einsum("nij,nj->ni", whitening, r.reshape(term.size, -1))
-            if J is not None:
-                J = [np.einsum("nij,njk->nik", whitening, Ji.reshape(term.size, -1, 6)) for Ji in J]
-        r = r.reshape(rows)
-        if not np.all(np.isfinite(r)):
-            raise ValueError(f"hand-eye factor on keys {list(term.keys)}: non-finite residual")
+        point = point_key(poses)
+        entry = last.get(point)
+        if entry is None:
+            r, J = term.evaluate(poses, point)
+            if whitening is not None:
+                r = np.einsum("nij,nj->ni", whitening, r.reshape(n, -1))
+            r = r.reshape(rows)
+            if not np.all(np.isfinite(r)):
+                raise ValueError(f"hand-eye factor on keys {list(term.keys)}: non-finite residual")
+            entry = [r, J, None]
+            last.clear()
+            last[point] = entry
         if H is not None:
-            # GTSAM segfaults on a wrong-shaped or unassigned Jacobian: check everything before assigning.
-            if J is None or len(H) != n_keys or len(J) != n_keys:
-                raise RuntimeError(f"hand-eye factor: {0 if J is None else len(J)} Jacobians for {len(H)} keys")
-            for i, Ji in enumerate(J):
-                Ji = np.asarray(Ji)
-                if Ji.shape[-1:] != (6,) or Ji.size != rows * 6 or Ji.dtype != np.float64:
-                    raise RuntimeError(
-                        f"hand-eye factor: Jacobian {i} has shape {Ji.shape} ({Ji.dtype}), expected {(rows, 6)}"
-                    )
-                H[i] = np.ascontiguousarray(Ji.reshape(rows, 6))
-        return r
+            if len(H) != n_keys:
+                raise RuntimeError(f"hand-eye factor: {len(H)} Jacobian slots for {n_keys} keys")
+            if entry[2] is None:
+                entry[2] = _whitened_jacobians(entry[1], whitening, n_keys, rows, n)
+            for i, Ji in enumerate(entry[2]):
+                H[i] = Ji
+        return entry[0]
 
     return error
+
+
+def _whitened_jacobians(J: Sequence[np.ndarray] | None, whitening: np.ndarray | None, n_keys: int, rows: int,
+                        n: int) -> list[np.ndarray]:
+    """The (rows, 6) float64 Jacobian per key, whitened; checked, since GTSAM segfaults on a wrong one."""
+    if J is None or len(J) != n_keys:
+        raise RuntimeError(f"hand-eye factor: {0 if J is None else len(J)} Jacobians for {n_keys} keys")
+    out = []
+    for i, Ji in enumerate(J):
+        Ji = np.asarray(Ji)
+        if Ji.shape[-1:] != (6,) or Ji.size != rows * 6 or Ji.dtype != np.float64:
+            raise RuntimeError(
+                f"hand-eye factor: Jacobian {i} has shape {Ji.shape} ({Ji.dtype}), expected {(rows, 6)}"
+            )
+        out.append(Ji)
+    if whitening is not None:
+        stacked = np.concatenate([Ji.reshape(n, -1, 6) for Ji in out], axis=2)  # (n, k, 6 n_keys)
+        white = np.einsum("nij,njk->nik", whitening, stacked)
+        out = [white[:, :, 6 * i:6 * i + 6] for i in range(n_keys)]
+    return [np.ascontiguousarray(Ji.reshape(rows, 6)) for Ji in out]

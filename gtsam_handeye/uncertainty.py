@@ -384,3 +384,59 @@ __all__ = [
     "symmetric",
     "whiten",
 ]
+
+
+#: Above this many stations ``calibrate()`` does not apply :func:`kenward_roger`: the correction is of order
+#: (components / stations), below 0.2 % there.
+KR_MAX_STATIONS = 2000
+#: Directions of the variance components (in log theta) whose relative standard deviation is above this
+#: are left out of :func:`kenward_roger`: the second-order expansion does not hold for them.
+KR_MAX_RELATIVE_SD = 1.0
+
+
+def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.ndarray,
+                  covariance: np.ndarray) -> np.ndarray:
+    """The covariance of the estimated variables with the uncertainty of estimated variance components.
+
+    ``gtsam.Marginals`` of a graph whitened with *estimated* variance components is ``Phi = (J^T W J)^-1``
+    at those components; the estimator's covariance is larger, because the weights are themselves noisy
+    (with few stations, a NEES about 10-20 % above its dimension). The Kackar-Harville / Kenward-Roger
+    (1997) second-order correction:
+
+        Phi_A = Phi + 2 Phi [sum_kl Cov(theta)_kl (Q_kl - P_k Phi P_l)] Phi,
+        P_k  = sum_i U_i^T Q_k,i U_i,   Q_kl = sum_i U_i^T Q_k,i W_i Q_l,i U_i,   U_i = W_i J_i,
+
+    with ``Cov(theta) = 2 S^-1`` (``S_kl = tr(P Q_k P Q_l)``, the restricted-likelihood information,
+    ``P = W - W J Phi J^T W``). Directions of the components that the data hardly determine (relative
+    standard deviation above :data:`KR_MAX_RELATIVE_SD`, e.g. two nearly collinear groups) are left out.
+
+    Args:
+        jacobians: (n, 6, p) residual Jacobians of the stations (motions), unwhitened.
+        components: (K, n, 6, 6) the component matrices ``Q_k,i`` (:func:`gtsam_handeye.variance.component_matrices`).
+        variances: (K,) the estimated components theta.
+        covariance: (p, p) ``Phi``, the covariance at the estimated components (it may include the
+            information of other factors of the graph).
+
+    Returns:
+        (p, p) the corrected covariance.
+    """
+    J, Q = np.asarray(jacobians, dtype=float), np.asarray(components, dtype=float)
+    theta, Phi = np.asarray(variances, dtype=float), np.asarray(covariance, dtype=float)
+    W = np.linalg.inv(variance.covariances(Q, theta))  # (n, 6, 6)
+    U = W @ J  # (n, 6, p)
+    B = Q @ U[None]  # (K, n, 6, p): Q_k,i U_i
+    WQ = W[None] @ Q
+    V = U @ Phi @ np.swapaxes(U, -1, -2)  # (n, 6, 6)
+    A = np.einsum("nai,knaj->kij", U, B)  # P_k (K, p, p)
+    PhiA = Phi[None] @ A
+    S = (np.einsum("knab,lnba->kl", WQ, WQ) - 2.0 * np.einsum("knab,lnba->kl", V[None] @ Q, WQ)
+         + np.einsum("kij,lji->kl", PhiA, PhiA))
+    D = np.diag(theta)
+    ev, E = np.linalg.eigh(symmetric(D @ S @ D))  # information of log theta
+    keep = ev > 2.0 / KR_MAX_RELATIVE_SD**2
+    if not keep.any():
+        return Phi.copy()
+    cov_theta = D @ (E[:, keep] / ev[keep]) @ E[:, keep].T @ D * 2.0
+    G = np.tensordot(cov_theta, B, axes=(1, 0))  # sum_l Cov_kl Q_l,i U_i (K, n, 6, p)
+    M = np.einsum("knai,nab,knbj->ij", B, W, G) - np.einsum("kl,kij,jm,lmq->iq", cov_theta, A, Phi, A)
+    return symmetric(Phi + 2.0 * Phi @ M @ Phi)

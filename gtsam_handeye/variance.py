@@ -46,7 +46,7 @@ from .poses import adjoint, se3_inv
 from .terms import HandEyeTerm, MotionCameraTerm, MotionTerm, RobotWorldTerm, StationCameraTerm, StationTerm
 
 GROUPS = ("robot_tcp", "robot_base", "camera")
-STRUCTURES = ("isotropic", "rotation", "diagonal", "given")
+STRUCTURES = ("isotropic", "rotation", "axial", "diagonal", "given")
 #: Smallest variance kept per axis [rad^2 or m^2]: noise-free data must not make a covariance singular.
 VARIANCE_FLOOR = 1e-24
 _AXES = ("rx", "ry", "rz", "tx", "ty", "tz")
@@ -64,7 +64,9 @@ class NoiseGroup:
     Attributes:
         name: "robot_tcp", "robot_base" or "camera" (see the module docstring).
         structure: "isotropic" (per-axis variance of rotation and of translation: 2 components),
-            "rotation" (the rotation block only, isotropic: 1), "diagonal" (one per axis: 6) or "given"
+            "rotation" (the rotation block only, isotropic: 1), "axial" (symmetric about the frame's z axis,
+            e.g. a camera's optical axis: rotation about x/y and about z, translation along x/y and along z:
+            4), "diagonal" (one per axis: 6) or "given"
             (camera only: the caller's per-station covariances times one scale).
     """
 
@@ -89,6 +91,12 @@ class NoiseGroup:
             both: list[tuple[str, np.ndarray | None]] = [(f"{self.name}.rot", rot), (f"{self.name}.tra", tra)]
             return both if self.structure == "isotropic" else both[:1]
         out: list[tuple[str, np.ndarray | None]] = []
+        if self.structure == "axial":  # symmetric about the sensor's z axis (a camera's optical axis)
+            for name, axes in (("rxy", (0, 1)), ("rz", (2,)), ("txy", (3, 4)), ("tz", (5,))):
+                E = np.zeros((6, 6))
+                E[axes, axes] = 1.0
+                out.append((f"{self.name}.{name}", E))
+            return out
         for j, axis in enumerate(_AXES):
             E = np.zeros((6, 6))
             E[j, j] = 1.0
@@ -96,15 +104,24 @@ class NoiseGroup:
         return out
 
 
-#: Named noise models. "isotropic": the robot's errors in both of its frames, as the paper's noise (an
-#: isotropic translation error has the same covariance in every frame, so the base frame adds only its
-#: rotation, whose lever arm moves the tcp); "anisotropic": per-axis robot errors in both frames and
-#: per-axis camera errors.
+#: Named noise models, from the simplest. "isotropic": the robot's errors in both of its frames, as the
+#: paper's noise (an isotropic translation error has the same covariance in every frame, so the base frame
+#: adds only its rotation, whose lever arm moves the tcp); "tool": the tcp frame's errors symmetric about
+#: the tool (flange) z axis, which the last joint turns about; "camera": the isotropic robot and camera
+#: errors symmetric about the optical axis (a PnP pose is typically several times worse along it);
+#: "axial": both; "anisotropic": per-axis errors of every sensor in its frame.
 MODELS: dict[str, tuple[NoiseGroup, ...]] = {
     "isotropic": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation")),
+    "tool": (NoiseGroup("robot_tcp", "axial"), NoiseGroup("robot_base", "rotation")),
+    "camera": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation"), NoiseGroup("camera", "axial")),
+    "axial": (NoiseGroup("robot_tcp", "axial"), NoiseGroup("robot_base", "rotation"), NoiseGroup("camera", "axial")),
     "anisotropic": (NoiseGroup("robot_tcp", "diagonal"), NoiseGroup("robot_base", "diagonal"),
                     NoiseGroup("camera", "diagonal")),
 }
+
+
+#: The groups whose maps G_i depend on the measurements only, never on the poses of the keys.
+POSE_FREE_GROUPS = ("robot_tcp", "robot_base")
 
 
 def group_maps(term: HandEyeTerm, poses: dict[int, np.ndarray], camera_frame: str) -> dict[str, np.ndarray | None]:
@@ -176,14 +193,12 @@ def covariances(Q: np.ndarray, variances: np.ndarray) -> np.ndarray:
     A component estimated at zero may leave an axis without variance: every diagonal entry is kept at
     least :data:`RELATIVE_FLOOR` times the station's mean variance of its block (rotation or translation).
     """
-    cov = np.einsum("k,knij->nij", variances, Q)
-    diag = np.einsum("nii->ni", cov)
-    floor = np.concatenate([np.repeat(diag[:, :3].mean(axis=1, keepdims=True), 3, axis=1),
-                            np.repeat(diag[:, 3:].mean(axis=1, keepdims=True), 3, axis=1)], axis=1)
-    floor = np.maximum(RELATIVE_FLOOR * floor, VARIANCE_FLOOR)
-    idx = np.arange(6)
-    cov[:, idx, idx] += floor
-    return cov
+    n = Q.shape[1]
+    cov = np.einsum("k,knij->nij", variances, Q).reshape(n, 36)
+    diag = cov[:, ::7]  # a view: the (n, 6) diagonals
+    block_mean = np.add.reduce(diag.reshape(n, 2, 3), axis=2) / 3.0  # (n, 2): rotation, translation
+    diag += np.repeat(np.maximum(RELATIVE_FLOOR * block_mean, VARIANCE_FLOOR), 3, axis=1)
+    return cov.reshape(n, 6, 6)
 
 
 def sqrt_information(cov: np.ndarray) -> np.ndarray:
@@ -200,11 +215,14 @@ def scoring_step(theta: np.ndarray, q: np.ndarray, trace: np.ndarray, S: np.ndar
     when every component stays within a factor 10 of its current value. The multiplicative step
     ``theta_k q_k / tr(P Q_k)`` has the same fixed point and always stays positive.
     """
-    try:
-        newton = np.linalg.solve(S, q) if S is not None else np.full_like(theta, np.nan)
-    except np.linalg.LinAlgError:
-        newton = np.full_like(theta, np.nan)
-    if np.all(np.isfinite(newton)) and np.all(newton > 0.1 * theta) and np.all(newton < 10.0 * theta):
+    newton = None
+    if S is not None:
+        try:
+            newton = np.linalg.solve(S, q)
+        except np.linalg.LinAlgError:
+            newton = None
+    if (newton is not None and np.isfinite(newton).all() and (newton > 0.1 * theta).all()
+            and (newton < 10.0 * theta).all()):
         return np.maximum(newton, VARIANCE_FLOOR)
     step = np.where(trace > 0, theta * q / np.maximum(trace, 1e-300), theta)
     return np.maximum(step, VARIANCE_FLOOR)
@@ -218,11 +236,81 @@ def inverse_information(N: np.ndarray) -> np.ndarray:
         return np.linalg.pinv(N, hermitian=True)
 
 
+class RemlSums:
+    """The sums of one step of the variance-component fixed point (module docstring) at one point.
+
+    With ``W_i = inv(Cov_i)``, ``C = inv(n_other + sum_i J_i^T W_i J_i)`` and ``P = W - W J C J^T W`` (the
+    projected weight, 6N x 6N; only its diagonal blocks ``P_i = W_i - V_i``, ``V_i = U_i C U_i^T``,
+    ``U_i = W_i J_i``, are formed):
+
+        q_k = sum_i r_i^T W_i Q_k,i W_i r_i,      trace_k = tr(P Q_k) = sum_i tr(P_i Q_k,i),
+        S_kl = tr(P Q_k P Q_l) = sum_i tr((W_i - 2 V_i) Q_k,i W_i Q_l,i) + tr(C A_k C A_l),
+
+    ``A_k = sum_i U_i^T Q_k,i U_i``: the Fisher information of the components is S/2 (restricted ML).
+    The residuals, Jacobians and component matrices are fixed at construction (one linearisation point);
+    each call takes the covariances of the current components. Work per call: N 6x6 inverses and a few
+    batched products over all N stations at once (none per station or per term): O(K N p^2), with S
+    O(K^2 N) more.
+
+    Args:
+        r: (N, 6) residuals [rad, m].
+        J: (N, 6, p) their Jacobians with respect to the p estimated tangent coordinates.
+        Q: (K, N, 6, 6) component matrices (:func:`component_matrices`), symmetric.
+        factors: the first station of each factor (term) after the first, when the stations come from
+            several factors: ``tr(C A_k C A_l)`` is then summed per factor (``A_k`` of each factor's own
+            stations), as the per-term loop this class replaced did. NOTE: that leaves out the pairs of
+            stations of different factors, so with one factor per station (a robust kernel) S is not
+            ``tr(P Q_k P Q_l)`` and the Fisher step's fixed point is not exactly q = trace; kept so that
+            results did not change with the vectorisation.
+    """
+
+    def __init__(self, r: np.ndarray, J: np.ndarray, Q: np.ndarray, factors: Sequence[int] = ()) -> None:
+        self.K, self.n, self.p = Q.shape[0], Q.shape[1], J.shape[2]
+        self.Q = Q
+        self.Qf_t = Q.reshape(self.K, self.n * 36).T
+        self.factors = [0, *factors] if len(factors) else None
+        self.cols = np.concatenate((J, r[:, :, None]), axis=2)  # [J | r]: W [J | r] = [U | W r]
+        self.J_t = self.cols.reshape(self.n * 6, self.p + 1)[:, :self.p].T  # (p, 6N)
+
+    def __call__(self, cov: np.ndarray, n_other: np.ndarray, scoring: bool
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """``(q, trace, S)``: (K,), (K,) and (K, K) (None unless ``scoring``) at the covariances ``cov``.
+
+        Args:
+            cov: (N, 6, 6) the covariances at the current components (:func:`covariances`).
+            n_other: (p, p) information about the same coordinates from other factors (zeros if none).
+            scoring: also form S.
+        """
+        K, n, p, Q = self.K, self.n, self.p, self.Q
+        W = np.linalg.inv(cov)
+        WC = W @ self.cols  # (n, 6, p + 1): [U | W r]
+        U_flat = WC.reshape(n * 6, p + 1)[:, :p]
+        C = inverse_information(n_other + self.J_t @ U_flat)
+        U = WC[:, :, :p]
+        Wr = WC[:, :, p]
+        V = (U @ C) @ np.swapaxes(U, -1, -2)  # (n, 6, 6): the fitted part of W
+        Y = np.empty((2, n, 6, 6))
+        np.multiply(Wr[:, :, None], Wr[:, None, :], out=Y[0])
+        np.subtract(W, V, out=Y[1])  # P_i = W_i - V_i
+        q, trace = Y.reshape(2, n * 36) @ self.Qf_t  # (K,) each: <Q_k, Wr Wr^T>, <Q_k, P> = tr(P Q_k)
+        if not scoring:
+            return q, trace, None
+        # sum_i tr((W - 2V) Q_k W Q_l) = <(W - 2V) Q_k, (W Q_l)^T> and (W Q_l)^T = Q_l W (both symmetric).
+        S = (np.subtract(Y[1], V)[None] @ Q).reshape(K, n * 36) @ (Q @ W[None]).reshape(K, n * 36).T
+        QU = Q @ U[None]  # (K, n, 6, p)
+        if self.factors is None:
+            CA = C @ (U_flat.T @ QU.reshape(K, n * 6, p))  # (K, p, p): C A_k
+        else:
+            CA = C @ np.add.reduceat(np.swapaxes(U, -1, -2)[None] @ QU, self.factors, axis=1)  # (K, F, p, p)
+        return q, trace, S + CA.reshape(K, -1) @ np.swapaxes(CA, -1, -2).reshape(K, -1).T
+
+
 def refine(sigmas: dict[str, float], groups: Sequence[NoiseGroup], share: float = 0.1) -> np.ndarray:
     """Start values for ``groups`` from a simpler model's sigmas (e.g. per-axis from isotropic ones).
 
-    Each component takes the variance of the simpler model's component of the same group and block
-    (``robot_tcp.rx`` from ``robot_tcp.rot``); components the simpler model lacks start at ``share``
+    Each component takes the variance of the closest component of the same group in ``sigmas``: the same
+    label, else the axial one that contains it (``robot_tcp.rx`` from ``robot_tcp.rxy``), else the block
+    (``robot_tcp.rx`` from ``robot_tcp.rot``); components of a group ``sigmas`` lacks start at ``share``
     times the largest variance of their block.
     """
     block_max = {"r": max([s**2 for k, s in sigmas.items() if ".r" in k], default=1e-6),
@@ -234,9 +322,11 @@ def refine(sigmas: dict[str, float], groups: Sequence[NoiseGroup], share: float 
                 out.append(1.0)
                 continue
             block = "r" if np.trace(E[:3, :3]) > 0 else "t"
-            same = f"{group.name}.rot" if block == "r" else f"{group.name}.tra"
-            out.append(sigmas[same] ** 2 if same in sigmas else (sigmas[label] ** 2 if label in sigmas
-                                                                 else share * block_max[block]))
+            axis = label.split(".", 1)[1]
+            candidates = [label, f"{group.name}.{axis[0]}xy" if axis[1:] in ("x", "y") else label,
+                          f"{group.name}.rot" if block == "r" else f"{group.name}.tra"]
+            found = [sigmas[c] ** 2 for c in candidates if c in sigmas]
+            out.append(found[0] if found else share * block_max[block])
     return np.array(out)
 
 

@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 import gtsam_handeye as ghe
-from gtsam_handeye import initialization
+from gtsam_handeye import consensus, initialization
 from gtsam_handeye.consensus import Consensus, consensus_axxb, consensus_axzb
 from gtsam_handeye.paper import simulation as sim
-from gtsam_handeye.poses import pose_difference, random_rotation, se3, se3_inv, so3_exp
-from gtsam_handeye.residuals import metric_errors, predict_base_T_tcp
+from gtsam_handeye.poses import pose_difference, random_rotation, se3, se3_inv, so3_exp, so3_log
+from gtsam_handeye.residuals import metric_errors, predict_base_T_tcp, predict_tcp_motion
 from helpers import Data, make_data
 
 SEEDS = range(5)
@@ -207,6 +207,103 @@ def test_axzb_tolerates_half_of_the_stations() -> None:
 
 
 # --------------------------------------------------------------------------------------------------
+# The batched minimal solves and errors are the per-set closed forms and metric.
+
+
+def random_sets(rng: np.random.Generator, count: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` sets of k stations ``(A, B)``, each (count, k, 4, 4): a third consistent with a random (X, Z) up to
+    0.2 deg / 1 mm of noise, a third with unrelated sensor poses, a third consistent but with rotations off
+    orthonormal by ~1e-9 (shah_batch hands those to shah)."""
+    A = np.array([[random_pose(rng, 0.5) for _ in range(k)] for _ in range(count)])
+    X, Z = random_pose(rng, 0.3), random_pose(rng, 0.6)
+    B = se3_inv(Z) @ A @ X
+    for i, j in np.ndindex(count, k):
+        noise = se3(so3_exp(rng.normal(0.0, np.deg2rad(0.2), 3)), rng.normal(0.0, 1e-3, 3))
+        B[i, j] = random_pose(rng, 0.5) if i % 3 == 1 else B[i, j] @ noise
+        if i % 3 == 2:
+            B[i, j, :3, :3] += rng.normal(0.0, 1e-9, (3, 3))
+    return A, B
+
+
+@pytest.mark.parametrize("k", [3, 5])
+def test_shah_batch_is_shah_on_every_set(k: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = np.random.default_rng(40 + k)
+    A, B = random_sets(rng, 90, k)
+    about_z = np.array([se3(so3_exp(np.array([0.0, 0.0, a])), rng.uniform(-0.3, 0.3, 3)) for a in np.linspace(0, 3, k)])
+    A[-1], B[-1] = A[-1, 0] @ about_z, about_z  # all about one axis: shah refuses
+    A[0, :, :3, :3], B[0, :, :3, :3] = A[0, 0, :3, :3], B[0, 0, :3, :3]  # one orientation, moved: shah refuses
+    calls: list[int] = []
+    with monkeypatch.context() as patch:
+        shah = initialization.shah
+        patch.setattr(initialization, "shah", lambda a, b: calls.append(1) or shah(a, b))
+        X, Z, ok = initialization.shah_batch(A, B)
+    assert len(calls) == 31  # only the rotations off orthonormal and the refused sets are left to shah itself
+    for i in range(len(A)):
+        try:
+            X_i, Z_i = initialization.shah(A[i], B[i])
+        except ValueError:
+            assert not ok[i] and np.array_equal(X[i], np.eye(4)), i
+            continue
+        assert ok[i], i
+        np.testing.assert_allclose(X[i], X_i, rtol=0, atol=1e-9, err_msg=str(i))
+        np.testing.assert_allclose(Z[i], Z_i, rtol=0, atol=1e-9, err_msg=str(i))
+    assert not ok[0] and not ok[-1] and ok[1:-1].all()
+
+
+def test_park_martin_sets_are_park_martin_on_every_pair_of_motions(monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = np.random.default_rng(41)
+    A_st, B_st = random_sets(rng, 120, 3)
+    A, B = se3_inv(A_st[:, :1]) @ A_st[:, 1:], se3_inv(B_st[:, :1]) @ B_st[:, 1:]  # 2 motions per set
+    B[0, 1] = B[0, 0]  # the same sensor motion twice: M of rank 1, park_martin refuses
+    A[1, :, :3, :3] = B[1, :, :3, :3] = np.eye(3)  # pure translations: no rotation, park_martin refuses
+    spread = ~consensus._nearly_one_axis(A[..., :3, :3])  # module rule 1, which the batch relies on
+    A, B = A[spread], B[spread]
+    log = np.vectorize(so3_log, signature="(3,3)->(3)")
+    calls: list[int] = []
+    with monkeypatch.context() as patch:
+        park_martin = initialization.park_martin
+        patch.setattr(initialization, "park_martin", lambda a, b: calls.append(1) or park_martin(a, b))
+        X, ok = consensus._park_martin_sets(A, B, log(A[..., :3, :3]), log(B[..., :3, :3]))
+    assert len(calls) == 2  # the refused sets
+    for i in range(len(A)):
+        try:
+            X_i = initialization.park_martin(A[i], B[i])
+        except ValueError:
+            assert not ok[i], i
+            continue
+        assert ok[i], i
+        np.testing.assert_allclose(X[i], X_i, rtol=0, atol=1e-9, err_msg=str(i))
+    assert not ok[:2].any() and ok[2:].all()
+
+
+def test_batched_errors_are_the_papers_metric() -> None:
+    rng = np.random.default_rng(42)
+    A, B = random_sets(rng, 1, 30)
+    X, L = random_sets(rng, 1, 7)
+    e = consensus._errors(X[0], L[0], A[0], B[0])
+    for t in range(7):
+        np.testing.assert_allclose(e[t], metric_errors(predict_base_T_tcp(X[0, t], L[0, t], B[0]), A[0]), atol=1e-12)
+        np.testing.assert_allclose(consensus._errors(X[0, t:t + 1], X[0, t:t + 1], A[0], B[0])[0],
+                                   metric_errors(predict_tcp_motion(X[0, t], B[0]), A[0]), atol=1e-12)
+
+
+@pytest.mark.parametrize(("n", "m"), [(40, 3), (150, 2)])
+def test_random_sets_are_drawn_as_one_at_a_time(n: int, m: int) -> None:
+    """Blocks of rows are the stream of one row per draw; the generator is left where one-by-one drawing leaves it."""
+    gen, ref = np.random.default_rng(7), np.random.default_rng(7)
+    sets, rows, state = consensus._draw_order(n, m, gen, 300)
+    one_by_one = []
+    while len(one_by_one) < 300:
+        idx = ref.integers(0, n, size=m)
+        if len(np.unique(idx)) == m:
+            one_by_one.append(idx)
+    np.testing.assert_array_equal(sets[:300], one_by_one)
+    gen.bit_generator.state = state
+    gen.integers(0, n, size=(rows[299] + 1, m))
+    assert gen.bit_generator.state == ref.bit_generator.state
+
+
+# --------------------------------------------------------------------------------------------------
 # Determinism, trials, speed.
 
 
@@ -259,7 +356,7 @@ def test_ten_thousand_stations_well_under_a_second(formulation: str) -> None:
     start = time.perf_counter()
     c = run(formulation, base_T_tcp, target_T_cam)
     elapsed = time.perf_counter() - start
-    assert elapsed < 1.0  # typically 0.1-0.2 s
+    assert elapsed < 1.0  # typically 0.04-0.1 s
     rot, tra = pose_difference(c.tcp_T_mounted, tcp_T_cam)
     assert rot < np.deg2rad(0.05) and tra < 0.5e-3  # 6,000 clean stations average the noise down
     truth = bad if formulation == "AX=ZB" else bad[:-1] | bad[1:]
@@ -269,6 +366,15 @@ def test_ten_thousand_stations_well_under_a_second(formulation: str) -> None:
 
 # --------------------------------------------------------------------------------------------------
 # Refusals.
+
+
+@pytest.mark.parametrize("formulation", ["AX=ZB", "AX=XB"])
+def test_refuses_stations_of_a_single_orientation(formulation: str) -> None:
+    """Translations only: rule 1 cannot see it (no rotation at all), every closed form refuses its minimal set."""
+    rng = np.random.default_rng(3)
+    base_T_tcp = np.array([se3(np.eye(3), rng.uniform(-0.5, 0.5, 3)) for _ in range(8)])
+    with pytest.raises(ValueError, match="about one axis"):
+        run(formulation, base_T_tcp, base_T_tcp @ random_pose(rng, 0.3))
 
 
 def test_refuses_too_little_or_degenerate_data() -> None:

@@ -96,7 +96,8 @@ def test_sandwich_equals_the_inverse_information_when_the_model_is_right() -> No
     """600 Gaussian stations, noise="isotropic": the sandwich's hand-eye block within [0.8, 1.25] of Marginals.
 
     Measured: 0.86 to 1.14 per direction (the sampling error of a covariance from 600 clusters, ~6 %
-    per direction, over 6 directions). Also: calibrate's Marginals equal (J^T W J)^-1 rebuilt here to 1e-10.
+    per direction, over 6 directions). Also: calibrate's covariance is (J^T W J)^-1 rebuilt here, grown
+    by less than 1 %.
     """
     d = gaussian_stations(11, 600, ISO, ISO)
     r = ghe.calibrate(d["base_T_tcp"], d["cam_T_target"], noise="isotropic", robust=None)
@@ -104,7 +105,9 @@ def test_sandwich_equals_the_inverse_information_when_the_model_is_right() -> No
     theta = np.array([r.noise_components[label] ** 2 for label in variance.component_labels(groups)])
     Jw, rw = _station_system(d, r, groups, theta)
     A_inv = np.linalg.inv(np.einsum("nki,nkj->ij", Jw, Jw))
-    np.testing.assert_allclose(A_inv[:6, :6], r.covariance_hand_eye, rtol=0, atol=1e-10 * np.abs(A_inv).max())
+    # calibrate() adds the estimated components' uncertainty (kenward_roger): below 1 % at 600 stations.
+    growth = _generalised_eigenvalues(A_inv[:6, :6], r.covariance_hand_eye)
+    assert np.all((growth > 1.0 - 1e-9) & (growth < 1.01)), growth
     ratio = _generalised_eigenvalues(r.covariance_hand_eye, unc.sandwich_covariance(Jw, rw)[:6, :6])
     assert np.all((ratio > 0.8) & (ratio < 1.25)), ratio
 
@@ -386,3 +389,26 @@ def test_calibrate_reports_honest_axxb_covariances() -> None:
         nz.append(unc.nees(r.robot_world, to_pose3(d.base_T_target), r.covariance_robot_world))
     assert abs(np.mean(nx) - 6.0) < 1.6, np.mean(nx)
     assert abs(np.mean(nz) - 6.0) < 1.6, np.mean(nz)
+
+
+def test_kenward_roger_leaves_one_scale_component_alone_and_inflates_weights_estimated_in_two_groups() -> None:
+    """One component scaling every covariance: the correction is exactly zero (P_1 Phi P_1 = Q_11). Two
+    groups whose ratio is estimated from few stations: the covariance grows, and stays symmetric."""
+    rng = np.random.default_rng(0)
+    n, p = 8, 12
+    J = rng.normal(size=(n, 6, p))
+    one = np.broadcast_to(np.eye(6), (1, n, 6, 6)).copy()
+    theta = np.array([2.5e-6])
+    W1 = np.linalg.inv(variance.covariances(one, theta))  # the covariances the function whitens with
+    phi = np.linalg.inv(np.einsum("nai,nab,nbj->ij", J, W1, J))
+    assert np.allclose(unc.kenward_roger(J, one, theta, phi), phi, rtol=1e-10, atol=0)
+    two = np.zeros((2, n, 6, 6))
+    two[0, :, :3, :3] = two[1, :, 3:, 3:] = np.eye(3)
+    theta2 = np.array([1e-6, 4e-6])
+    W = np.linalg.inv(variance.covariances(two, theta2))
+    phi2 = np.linalg.inv(np.einsum("nai,nab,nbj->ij", J, W, J))
+    corrected = unc.kenward_roger(J, two, theta2, phi2)
+    assert np.allclose(corrected, corrected.T)
+    growth = np.linalg.eigvalsh(np.linalg.solve(np.linalg.cholesky(phi2), np.linalg.solve(
+        np.linalg.cholesky(phi2), corrected).T))
+    assert growth.min() > 1.0 - 1e-9 and growth.max() > 1.01

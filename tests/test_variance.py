@@ -15,6 +15,8 @@ from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDer
 
 import gtsam_handeye as ghe
 from gtsam_handeye import components, variance
+from gtsam_handeye.paper import geometries as geo
+from gtsam_handeye.paper import noise_cases as nc
 from gtsam_handeye.paper import simulation as sim
 from gtsam_handeye.poses import pose_difference, se3_inv, to_pose3
 from helpers import perturbed_values
@@ -150,14 +152,25 @@ def test_covariance_is_honest_on_gaussian_noise() -> None:
     assert abs(np.mean(nees) - 6.0) < 1.0, np.mean(nees)
 
 
-def test_auto_keeps_the_isotropic_model_on_isotropic_data_and_picks_per_axis_when_needed() -> None:
+def test_auto_climbs_the_model_ladder_only_as_far_as_the_data_need() -> None:
+    """isotropic data keep "isotropic"; the tool z axis 6x -> "tool"; tcp x only 6x -> "anisotropic";
+    a camera 4x worse in depth with a precise robot -> "camera" (40 stations each, fixed seeds)."""
     d = gaussian_stations(7, 40, ISO, ISO)
     assert ghe.calibrate(d["base_T_tcp"], d["cam_T_target"]).noise_model == "isotropic"
     tool_z = ISO.copy()
     tool_z[[2, 5]] *= 6.0  # rotation about and translation along the tool z axis
     d = gaussian_stations(8, 40, tool_z, 0.2 * ISO)
     r = ghe.calibrate(d["base_T_tcp"], d["cam_T_target"])
-    assert r.noise_model == "anisotropic" and r.model_selection["anisotropic"] < r.model_selection["isotropic"]
+    assert r.noise_model == "tool" and r.model_selection["tool"] < r.model_selection["isotropic"]
+    tool_x = ISO.copy()
+    tool_x[[0, 3]] *= 6.0  # not symmetric about the tool axis
+    d = gaussian_stations(8, 40, tool_x, 0.2 * ISO)
+    r = ghe.calibrate(d["base_T_tcp"], d["cam_T_target"])
+    assert r.noise_model == "anisotropic" and r.model_selection["anisotropic"] < r.model_selection["tool"]
+    data = nc.simulate_measurements(geo.cap_geometry(np.random.default_rng(3), 40), nc.CASES["camera_dominant"],
+                                    np.random.default_rng(4))
+    r = ghe.calibrate(data.base_T_tcp, data.cam_T_target)
+    assert r.noise_model == "camera" and r.model_selection["camera"] < r.model_selection["isotropic"]
 
 
 def test_other_factors_enter_the_redundancy_correction() -> None:

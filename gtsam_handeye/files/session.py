@@ -4,7 +4,8 @@
     verify RESULT ROBOT CAMERA -> prediction errors of further stations (the paper's Table I check)
 
 ROBOT holds ``base_T_tcp`` per station (the robot's tool flange in its base), CAMERA ``cam_T_target``
-per station (the target in the camera, what PnP returns), in any format of :mod:`gtsam_handeye.files.registry`.
+per station (the target in the camera, what PnP returns), in any format of :mod:`gtsam_handeye.files.registry`;
+optionally a camera covariance file with one 6x6 covariance per camera pose (:mod:`gtsam_handeye.files.covariances`).
 Bad input raises :class:`ToolError` with one line naming the file, the row and what to do; the command
 layer turns it into ``error: ...`` on stderr and exit status 2. Nothing is written unless everything
 succeeded, and nothing existing is overwritten without ``force``.
@@ -30,6 +31,7 @@ from ..results import CalibrationResult, WeightingRound, format_result
 from ..validation import as_pose_stack, check_station_pair
 from . import diagnostics
 from .atomic import atomic_write_with
+from .covariances import CovarianceTable, covariances_per_pose, read_covariances, station_covariances
 from .errors import InputError, OutputError, ToolError
 from .pairing import pair_by_stamp
 from .registry import read_poses
@@ -41,23 +43,48 @@ PROGRESS_FROM = 200
 
 @dataclass(frozen=True)
 class Stations:
-    """Paired, checked stations read from two files."""
+    """Paired, checked stations read from two files (and, optionally, the camera covariance file).
 
-    base_T_tcp: np.ndarray  # (N, 4, 4) in the library's convention (after `robot_inverse` / `camera_inverse`)
-    cam_T_target: np.ndarray  # (N, 4, 4)
+    Attributes:
+        base_T_tcp: (N, 4, 4) robot poses in the library's convention (after ``robot_inverse``) [m].
+        cam_T_target: (N, 4, 4) camera poses in the library's convention (after ``camera_inverse``) [m].
+        robot: the robot file as read.
+        camera: the camera file as read.
+        robot_rows: source row of each station's robot pose ([before, after] when interpolated).
+        camera_rows: source row of each station's camera pose.
+        pairing: the pairing report (:func:`~gtsam_handeye.files.pairing.pair_by_stamp`).
+        covariances: the camera covariance file as read, or None.
+        camera_covariances: (N, 6, 6) covariance of each station's ``cam_T_target``, camera axes, rotation
+            first [rad^2, m^2] (transformed when ``camera_inverse``), or None.
+    """
+
+    base_T_tcp: np.ndarray
+    cam_T_target: np.ndarray
     robot: PoseTable
     camera: PoseTable
     robot_rows: list[int]
     camera_rows: list[int]
     pairing: dict
+    covariances: CovarianceTable | None = None
+    camera_covariances: np.ndarray | None = None
 
 
 def load_stations(robot_path: str, camera_path: str, units: str = "m", robot_inverse: bool = False,
-                  camera_inverse: bool = False, tolerance_s: float = 0.01, interpolate: bool = False) -> Stations:
-    """Read, pair and check the two files (see the module docstring); raise :class:`ToolError`."""
+                  camera_inverse: bool = False, tolerance_s: float = 0.01, interpolate: bool = False,
+                  camera_covariances_path: str | None = None) -> Stations:
+    """Read, pair and check the files (see the module docstring); raise :class:`ToolError`.
+
+    The camera covariance file (``camera_covariances_path``) gives one covariance per camera-file pose
+    (by stamp or by order, :func:`~gtsam_handeye.files.covariances.covariances_per_pose`); each paired
+    station takes that of its camera row, transformed to ``cam_T_target`` when ``camera_inverse``.
+    """
     try:
         robot = read_poses(robot_path, units)
         camera = read_poses(camera_path, units)
+        table, per_pose = None, None
+        if camera_covariances_path is not None:
+            table = read_covariances(camera_covariances_path, units)
+            per_pose = covariances_per_pose(table, camera)
         B, C, pairing = pair_by_stamp(robot, camera, tolerance_s, interpolate)
     except (InputError, OutputError) as exc:
         raise ToolError(str(exc)) from None
@@ -72,7 +99,8 @@ def load_stations(robot_path: str, camera_path: str, units: str = "m", robot_inv
         B = se3_inv(B)
     if camera_inverse:
         C = se3_inv(C)
-    return Stations(B, C, robot, camera, robot_rows, camera_rows, pairing)
+    cov = None if per_pose is None else station_covariances(per_pose, camera, camera_rows, camera_inverse)
+    return Stations(B, C, robot, camera, robot_rows, camera_rows, pairing, table, cov)
 
 
 def _paired_rows(robot: PoseTable, camera: PoseTable, pairing: dict, n: int) -> tuple[list, list]:
@@ -131,6 +159,7 @@ def calibrate_files(
     pairs: str = "consecutive",
     progress: Callable[[WeightingRound], None] | None = None,
     noise: str = "auto",
+    camera_covariances_path: str | None = None,
 ) -> tuple[dict[str, Any], CalibrationResult, Stations]:
     """Calibrate from two files; return the result payload (JSON-ready), the result and the stations.
 
@@ -138,17 +167,34 @@ def calibrate_files(
     the source rows of every residual and the file tool's ``inputs``, ``options`` and
     ``convention_check``; its ``warnings`` hold the data's and the tool's warnings.
 
+    The other arguments are those of :func:`~gtsam_handeye.calibration.calibrate` and :func:`load_stations`.
+
+    Args:
+        camera_covariances_path: optional camera covariance file (:mod:`gtsam_handeye.files.covariances`):
+            one 6x6 covariance per camera-file pose, rotation first [rad, m; mm with ``units="mm"``],
+            passed to :func:`~gtsam_handeye.calibration.calibrate` as ``camera_covariances`` (AX=ZB and a
+            Gaussian noise model only); recorded in ``inputs["camera_covariances"]`` (None without):
+            ``path``, ``format``, ``covariances`` (count), ``matched`` ("stamp" or "index") and
+            ``transformed_to_cam_T_target`` (``camera_inverse``).
+
     Raises:
         ToolError: any problem with the input, as one line naming file, row and remedy.
     """
-    st = load_stations(robot_path, camera_path, units, robot_inverse, camera_inverse, tolerance_s, interpolate)
+    if camera_covariances_path is not None and formulation != "AX=ZB":
+        raise ToolError(f"{camera_covariances_path}: camera covariances are used by the AX=ZB formulation only: pass "
+                        "`formulation='AX=ZB'`, or leave out `camera_covariances_path=...`")
+    if camera_covariances_path is not None and noise == "paper":
+        raise ToolError(f"{camera_covariances_path}: the paper's noise model takes no camera covariances: pass "
+                        "`noise='auto'` (or 'isotropic', 'anisotropic'), or leave out `camera_covariances_path=...`")
+    st = load_stations(robot_path, camera_path, units, robot_inverse, camera_inverse, tolerance_s, interpolate,
+                       camera_covariances_path)
     warnings = diagnostics.unit_warnings(st.base_T_tcp, st.cam_T_target, st.robot.path, st.camera.path)
     warnings += diagnostics.data_warnings(st.base_T_tcp)
     if len(st.base_T_tcp) < PROGRESS_FROM:
         progress = None  # quick: no display
     try:
         result = calibrate(st.base_T_tcp, st.cam_T_target, formulation=formulation, setup=setup, robust=robust,
-                           pairs=pairs, progress=progress, noise=noise)
+                           pairs=pairs, progress=progress, noise=noise, camera_covariances=st.camera_covariances)
     except ValueError as exc:
         raise ToolError(f"{st.robot.path}, {st.camera.path}: {exc}") from None
     rms = np.sqrt(np.mean(result.residuals**2, axis=0))
@@ -168,6 +214,11 @@ def calibrate_files(
             "camera": {"path": st.camera.path, "format": st.camera.format, "poses": len(st.camera.poses)},
             "pairing": {k: v for k, v in st.pairing.items() if k not in ("robot_rows", "camera_rows")},
             "stations": len(st.base_T_tcp),
+            "camera_covariances": None if st.covariances is None else {
+                "path": st.covariances.path, "format": st.covariances.format,
+                "covariances": len(st.covariances),
+                "matched": "stamp" if st.covariances.stamps is not None else "index",
+                "transformed_to_cam_T_target": camera_inverse},
         },
         "options": {"formulation": formulation, "setup": setup, "noise": noise, "units": units, "robust": robust,
                     "robot_inverse": robot_inverse, "camera_inverse": camera_inverse, "pairs": pairs,
@@ -197,6 +248,9 @@ def format_calibration(payload: dict[str, Any], result: CalibrationResult, st: S
             f"{inputs['camera']['path']} ({inputs['camera']['format']}), paired {how}"
             + (f" (max |dt| {pairing['max_dt_s'] * MM:.1f} ms)" if pairing.get("max_dt_s") is not None else "")
             + (f", {len(pairing['unpaired_camera'])} camera poses unpaired" if pairing.get("unpaired_camera") else ""))
+    covs = inputs.get("camera_covariances")
+    if covs:
+        head += f"\ncamera covariances: {covs['path']} ({covs['format']}, matched by {covs['matched']})"
     body = format_result(result, station_labels(result, st)).splitlines()
     return "\n".join([head] + [line for line in body if not line.startswith("warning: ")])
 
