@@ -407,7 +407,7 @@ def collect(trials: Sequence[dict[str, Any]]) -> dict[str, Stats]:
                 s.crb_tra.append(t["crb_tra"])
             if name in t["nees"]:
                 s.nees.append(t["nees"][name])
-    order = [DEFAULT, PAPER_NOISE, CAUCHY, RANSAC, *OPENCV_METHODS, ORACLE]
+    order = [DEFAULT, INLIERS_ONLY, PAPER_NOISE, CAUCHY, RANSAC, *OPENCV_METHODS, ORACLE]
     return {name: stats[name] for name in order if name in stats}
 
 

@@ -10,10 +10,15 @@ the target ``cam_T_target[i]`` (what PnP / ``cv2.solvePnP`` return):
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import re
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import gtsam
 import numpy as np
+from threadpoolctl import ThreadpoolController  # type: ignore[import-untyped]
 
 from . import fitting, initialization, overlap, uncertainty, variance
 from .components import VarianceComponents
@@ -27,11 +32,24 @@ from .factors import (
     station_term,
     tcp_motion,
 )
-from .noise import Robust
-from .poses import PoseLike, PoseSequence, to_matrix, to_pose3
+from .noise import Robust, check_robust
+from .poses import PoseLike, PoseSequence, to_pose3
 from .results import CalibrationResult, WeightingRound
 from .terms import HandEyeTerm, MotionTerm
-from .validation import as_pose_stack, check_rotations_determine, check_station_pair
+from .validation import (
+    ArgumentTypeError,
+    as_count,
+    as_pose,
+    as_pose_stack,
+    as_sigma_pair,
+    check_callable,
+    check_camera_rotations_determine,
+    check_choice,
+    check_motions_determine,
+    check_rotations_determine,
+    check_station_pair,
+    key_name,
+)
 from .weighting import AutoWeighting
 
 FORMULATIONS = ("AX=ZB", "AX=XB")
@@ -39,6 +57,10 @@ NOISE_MODELS = ("auto", "paper", *variance.MODELS)
 # The standalone graph's own keys (a user's graph never sees them).
 HAND_EYE_KEY = gtsam.symbol("x", 0)
 ROBOT_WORLD_KEY = gtsam.symbol("z", 0)
+#: Problems of fewer stations than this run with one BLAS thread (:func:`blas_threads`). Their matrices are
+#: small: BLAS's threads only cost there (measured on a busy 2-core machine, 88 stations: 136 ms with the
+#: default threads, 15 ms with one), while from this size on the threads may pay.
+SINGLE_THREAD_STATIONS = 1000
 
 
 def calibrate(
@@ -76,7 +98,7 @@ def calibrate(
         pairs: AX=XB only: "consecutive", "all" or a list of station pairs (i, j).
         initial: optional start ``(hand_eye, robot_world or None)``; default: the closed-form solution
             with the lowest cost among Tsai-Lenz, Park-Martin, Daniilidis (AX=XB) / Shah, linear (AX=ZB).
-        max_rounds: maximum re-weighting rounds.
+        max_rounds: maximum re-weighting rounds, >= 1.
         start_sigmas: automatic weighting only: ``(sigma_rot, sigma_tra)`` of the first solve (the paper's
             "arbitrary prior weighting", Fig. 2); default: re-estimated from the residuals at the start.
         progress: called with every :class:`WeightingRound` as it completes.
@@ -97,41 +119,91 @@ def calibrate(
         A :class:`CalibrationResult`.
 
     Raises:
-        ValueError: bad input (shapes, lengths, NaN/inf, non-rotations, fewer than 3 stations, rotations
-            all about one axis), with a message saying what to change. Inputs are never modified.
+        ValueError: bad input (shapes, lengths, NaN/inf, non-rotations, fewer than 3 stations, robot or
+            camera rotations all about one axis, an ``initial`` that is not a pair of rigid transforms,
+            arguments of the wrong type: :class:`~gtsam_handeye.validation.ArgumentTypeError`, also a
+            ``TypeError``), with a message naming the argument and saying what to change; also data the
+            solver finds undetermined (gtsam's ``RuntimeError`` never escapes: :func:`solver_error`).
+            Inputs are never modified.
+
+    Problems of fewer than :data:`SINGLE_THREAD_STATIONS` stations run with one BLAS thread
+    (:func:`blas_threads`; the results are the same).
     """
-    if formulation not in FORMULATIONS:
-        raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
+    formulation = check_choice(formulation, "formulation", FORMULATIONS)
     check_setup(setup)
-    if noise not in NOISE_MODELS:
-        raise ValueError(f"noise must be one of {NOISE_MODELS}, got {noise!r}")
-    for name, pair in (("sigmas", sigmas), ("start_sigmas", start_sigmas)):
-        if pair is not None and (len(pair) != 2 or not all(np.isfinite(s) and s > 0 for s in pair)):
-            raise ValueError(f"{name} must be None or (sigma_rot_rad, sigma_tra_m), both > 0, got {pair!r}")
+    noise = check_choice(noise, "noise", NOISE_MODELS)
+    sigmas = as_sigma_pair(sigmas, "sigmas")
+    start_sigmas = as_sigma_pair(start_sigmas, "start_sigmas")
+    check_robust(robust, extra=("auto",))
+    max_rounds = as_count(max_rounds, "max_rounds")
+    check_callable(progress, "progress")
     base_T_tcp = as_pose_stack(base_T_tcp, "base_T_tcp")
     cam_T_target = as_pose_stack(cam_T_target, "cam_T_target")
     check_station_pair(base_T_tcp, cam_T_target)
+    start = _initial(initial)
     cov_cam = _camera_covariances(camera_covariances, len(base_T_tcp), formulation, noise)
     if noise == "paper" and robust == "auto":
         robust = None
+    # Degenerate data are diagnosed here, before gtsam would stop on an "indeterminate linear system".
     warnings = check_rotations_determine(base_T_tcp)
+    warnings += check_camera_rotations_determine(cam_T_target, base_T_tcp)
+    ij = motion_pairs(len(base_T_tcp), pairs) if formulation == "AX=XB" else []
+    if ij:
+        i, j = np.array(ij).T
+        check_motions_determine(tcp_motion(base_T_tcp[i], base_T_tcp[j]),
+                                mounted_motion(cam_T_target[i], cam_T_target[j], setup))
+
+    in_callback = False
+
+    def report(rnd: WeightingRound) -> None:
+        nonlocal in_callback
+        in_callback = True
+        assert progress is not None
+        progress(rnd)
+        in_callback = False
+
+    with blas_threads(len(base_T_tcp)):
+        try:
+            return _calibrate(base_T_tcp, cam_T_target, formulation, setup, sigmas, robust, ij, start, max_rounds,
+                              start_sigmas, report if progress else None, noise, cov_cam, warnings)
+        except RuntimeError as exc:
+            if in_callback:  # the caller's own error, from its progress callback
+                raise
+            raise solver_error(exc) from exc
+
+
+def _calibrate(
+    base_T_tcp: np.ndarray,
+    cam_T_target: np.ndarray,
+    formulation: str,
+    setup: str,
+    sigmas: tuple[float, float] | None,
+    robust: Robust | str,
+    ij: list[tuple[int, int]],
+    initial: tuple[np.ndarray, np.ndarray | None] | None,
+    max_rounds: int,
+    start_sigmas: tuple[float, float] | None,
+    progress: Callable[[WeightingRound], None] | None,
+    noise: str,
+    cov_cam: np.ndarray | None,
+    warnings: list[str],
+) -> CalibrationResult:
+    """The work of :func:`calibrate` on checked arguments (``ij``: the AX=XB motion pairs)."""
     mounted = fixed_T_mounted(cam_T_target, setup)  # the loop: base_T_tcp[i] @ X = Z @ mounted[i]
 
     metric = "paper" if noise == "paper" else "gaussian"
     terms: list[HandEyeTerm]
     if formulation == "AX=ZB":
         term: HandEyeTerm = station_term(HAND_EYE_KEY, ROBOT_WORLD_KEY, base_T_tcp, cam_T_target, setup, metric)
-        ij: list[tuple[int, int]] = []
     else:
-        ij = motion_pairs(len(base_T_tcp), pairs)
         i, j = np.array(ij).T
         term = motion_term(HAND_EYE_KEY, tcp_motion(base_T_tcp[i], base_T_tcp[j]),
                            mounted_motion(cam_T_target[i], cam_T_target[j], setup), metric)
     terms = _split(term, None if robust == "auto" else robust)
 
     if initial is not None:
-        tcp_T_mounted0 = to_matrix(initial[0])
-        base_T_fixed0 = (to_matrix(initial[1]) if initial[1] is not None else
+        tcp_T_mounted0 = initial[0]
+        base_T_fixed0 = (initial[1] if initial[1] is not None else
                          initialization.robot_world_from_stations(tcp_T_mounted0, base_T_tcp, mounted))
         name, costs = "given", dict[str, float]()
     else:
@@ -210,6 +282,61 @@ def calibrate(
     )
 
 
+def _initial(initial: Any) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """The checked start ``(hand_eye (4, 4), robot_world (4, 4) or None)``, or None."""
+    if initial is None:
+        return None
+    message = "initial must be None or a pair (hand_eye, robot_world or None) of gtsam.Pose3 or (4, 4) arrays"
+    if isinstance(initial, np.ndarray) and initial.shape == (2, 4, 4):
+        initial = list(initial)
+    if isinstance(initial, (str, bytes, gtsam.Pose3, np.ndarray)) or not isinstance(initial, Sequence):
+        raise ArgumentTypeError(f"{message}, got {type(initial).__name__}: e.g. initial=(tcp_T_cam, None)")
+    if len(initial) != 2:
+        raise ValueError(f"{message}, got {len(initial)} items: e.g. initial=(tcp_T_cam, None)")
+    hand_eye = as_pose(initial[0], "initial[0] (the hand-eye)")
+    return hand_eye, None if initial[1] is None else as_pose(initial[1], "initial[1] (the robot-world)")
+
+
+@functools.lru_cache(maxsize=1)
+def _threadpools() -> ThreadpoolController:
+    """The process's thread pools (BLAS), found once: a lookup costs ~0.6 ms, a limit through it ~10 us."""
+    return ThreadpoolController()
+
+
+def blas_threads(n_stations: int) -> contextlib.AbstractContextManager[Any]:
+    """A context with one BLAS thread for fewer than :data:`SINGLE_THREAD_STATIONS` stations, else a no-op.
+
+    ``threadpoolctl``'s limit of the BLAS libraries loaded when the package first calibrated (numpy's); the
+    previous limits come back on exit. The limit is process-wide: other threads' BLAS calls share it
+    while a small calibration runs.
+    """
+    if n_stations >= SINGLE_THREAD_STATIONS:
+        return contextlib.nullcontext()
+    return _threadpools().limit(limits=1, user_api="blas")
+
+
+def solver_error(exc: RuntimeError) -> ValueError:
+    """The ``ValueError`` that :func:`calibrate` raises for a ``RuntimeError`` of the solver (gtsam's).
+
+    gtsam stops on an "indeterminate linear system" when the data leave a variable undetermined; the
+    message says which variable, the likely causes and what to do.
+    """
+    text = " ".join(str(exc).split())
+    todo = ("add stations rotated about different axes (by 20 degrees or more), check that robot and camera "
+            "poses are paired per station and follow the conventions (docs/frames.md: base_T_tcp, cam_T_target, "
+            "metres), or pass robust=None to see every station's residual")
+    if "ndeterminant" in text or "ndeterminate" in text:
+        found = re.search(r"Symbol: (\w+)", text)
+        names = {key_name(HAND_EYE_KEY): "the hand-eye pose", key_name(ROBOT_WORLD_KEY): "the robot-world pose"}
+        which = names.get(found.group(1) if found else "", "the calibration")
+        return ValueError(
+            f"the data do not determine {which}: the solver found an indeterminate linear system (the stations' "
+            "rotations are nearly all about one axis, the camera poses do not follow the robot's, or too few "
+            f"stations were kept as inliers); {todo}"
+        )
+    return ValueError(f"the solver failed on these data ({type(exc).__name__}: {text[:300]}); {todo}")
+
+
 def _axxb_uncertainty(
     hand_eye: gtsam.Pose3,
     base_T_tcp: np.ndarray,
@@ -261,7 +388,11 @@ def _camera_covariances(covariances: np.ndarray | None, n: int, formulation: str
     if formulation != "AX=ZB" or noise == "paper":
         raise ValueError("camera_covariances are used by the Gaussian noise models in AX=ZB: pass "
                          "formulation='AX=ZB' and a noise other than 'paper', or leave them out")
-    cov = np.array(covariances, dtype=float)
+    given = None if isinstance(covariances, (str, bytes)) else np.asarray(covariances)
+    if given is None or given.dtype.kind not in "fiu":
+        raise ArgumentTypeError(f"camera_covariances must be a real array of shape ({n}, 6, 6), got "
+                                f"{type(covariances).__name__}" + ("" if given is None else f" of dtype {given.dtype}"))
+    cov = np.array(given, dtype=float)
     if cov.shape != (n, 6, 6) or not np.all(np.isfinite(cov)):
         raise ValueError(f"camera_covariances must be finite, one 6x6 per station: shape ({n}, 6, 6), got {cov.shape}")
     if np.abs(cov - np.swapaxes(cov, 1, 2)).max() > 1e-9 * max(np.abs(cov).max(), 1e-300):

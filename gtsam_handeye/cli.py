@@ -16,10 +16,18 @@ weighting rounds and the per-station residuals in degrees and millimetres, next 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import math
+import os
 import re
 import sys
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import NoReturn
+
+import numpy as np
 
 from .calibration import NOISE_MODELS, calibrate
 from .conventions import DEG, MM
@@ -53,22 +61,21 @@ def demo(args: argparse.Namespace) -> int:
 
 def paper_command(args: argparse.Namespace) -> int:
     """Run the paper reproduction; print the headline numbers and the checks."""
-    from pathlib import Path
-
     from .paper import montecarlo, reproduction
 
-    for name, low in (("trials", 1), ("ratios", 0)):
-        if getattr(args, name) < low:
-            print(f"error: --{name} must be >= {low}", file=sys.stderr)
-            return 2
+    out, json_path = Path(args.out), Path(args.json) if args.json else None
+    try:
+        reproduction.check_options(args.trials, args.ratios, out, json_path, args.workers)
+    except ValueError as exc:
+        print(f"error: {cli_flags(str(exc))}", file=sys.stderr)
+        return 2
     report = reproduction.run_paper(
-        trials=args.trials, ratios=args.ratios, out=Path(args.out),
-        json_path=Path(args.json) if args.json else None, seed=args.seed, workers=args.workers,
+        trials=args.trials, ratios=args.ratios, out=out, json_path=json_path, seed=args.seed, workers=args.workers,
         opencv=not args.no_opencv, progress=None if args.quiet else montecarlo.progress_bar,
         log=(lambda _m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)),
     )
     print(reproduction.format_report(report))
-    print(f"wrote figures, tables and {args.json or Path(args.out) / 'paper.json'} to {args.out}/")
+    print(f"wrote figures, tables and {args.json or out / 'paper.json'} to {args.out}/")
     return 0
 
 
@@ -84,7 +91,16 @@ conventions (a_T_b = pose of frame b in frame a, p_a = a_T_b @ p_b, metres):
   Eye-to-hand (camera fixed, target on the flange): --setup eye_to_hand, same two files.
 file formats: .csv (header), .json/.yaml (list of 4x4), .npy (N,4,4), .tum/.txt (TUM), ViSP pose_*.yaml
   (a folder or a glob). Time-stamped files are paired by stamp (nearest within --tolerance, or --interpolate).
-exit status: 0 ok, 2 bad input (one line 'error: ...' on stderr, nothing written)."""
+exit status: 0 ok, 2 bad input (one line 'error: ...' on stderr, nothing written), 1 a failure that is not
+  the input's (one line 'error: ...'; set GTSAM_HANDEYE_DEBUG=1 for the traceback of an internal error).
+stations are numbered from 1 in the text ("station 3 (robot row 4, camera row 4)": the rows of the two files);
+  the JSON's "station" is the 0-based index, its "robot_row" / "camera_row" the rows."""
+
+MAIN_HELP = """\
+exit status: 0 ok, 2 bad input or options (one line 'error: ...' on stderr, nothing written), 1 a failure
+  that is not the input's, e.g. an internal error (one line 'error: internal error: ...: please report this').
+environment: GTSAM_HANDEYE_DEBUG=1 shows the traceback of an internal error, and numpy's floating-point
+  warnings (silenced otherwise: the input checks say what is wrong with the data)."""
 
 COVARIANCES_HELP = """\
 camera covariances (--camera-covariances COV; AX=ZB, not --noise paper): one 6x6 covariance per CAMERA pose
@@ -105,7 +121,10 @@ CLI_FLAGS = {"force": "--force", "robot_inverse": "--robot-inverse", "camera_inv
              "robust": "--robust", "noise": "--noise", "units": "--units", "tolerance_s": "--tolerance",
              "interpolate": "--interpolate",
              "setup": "--setup", "formulation": "--formulation", "pairs": "--pairs",
-             "camera_covariances_path": "--camera-covariances"}
+             "camera_covariances_path": "--camera-covariances",
+             "trials": "--trials", "ratios": "--ratios", "workers": "--workers", "out": "--out", "json_path": "--json"}
+#: Set to 1 for tracebacks of internal errors and numpy's floating-point warnings.
+DEBUG_ENV = "GTSAM_HANDEYE_DEBUG"
 _API_OPTION = re.compile(r"`(\w+)=([^`]*)`")
 
 
@@ -125,7 +144,7 @@ def cli_flags(message: str) -> str:
     return _API_OPTION.sub(flag, message)
 
 
-def _tool_error(func):
+def _tool_error(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
     """Run a file command; bad input -> 'error: ...' on stderr and exit status 2, no traceback."""
 
     def run(args: argparse.Namespace) -> int:
@@ -147,12 +166,16 @@ def _warn(warnings: Sequence[str]) -> None:
 
 @_tool_error
 def calibrate_command(args: argparse.Namespace) -> int:
-    """Calibrate from two files, write the result / report, print the summary."""
+    """Calibrate from two files, write the result / report (all or nothing), print the summary.
+
+    Every output is checked before the calibration (folder, name, force, distinct); both are written to
+    temporary files and moved into place only when both are complete (:func:`~.files.atomic.write_all`).
+    """
     from .files import atomic, errors, report
     from .files import session as tool
 
-    out = tool.check_output(args.output, args.force)
-    png = tool.check_output(args.report, args.force)
+    out, png = tool.check_outputs([("-o", args.output), ("--report", args.report)], args.force,
+                                  inputs=[args.robot, args.camera, args.camera_covariances])
     progress = None if args.quiet or args.json else tool.Progress()
     payload, result, st = tool.calibrate_files(
         args.robot, args.camera, args.formulation, args.setup, args.units, args.robust, args.robot_inverse,
@@ -161,15 +184,24 @@ def calibrate_command(args: argparse.Namespace) -> int:
     if progress:
         progress.done()
     payload["warnings"] = [cli_flags(w) for w in payload["warnings"]]
-    _warn(payload["warnings"])
+    items: list[tuple[Path, Callable[[Path], object]]] = []
+    if out is not None:
+        data = atomic.result_text(out, payload).encode("utf-8")
+        items.append((out, lambda tmp: tmp.write_bytes(data)))
+    if png is not None:
+        items.append((png, lambda tmp: report.write_report(tmp, result, st.base_T_tcp, st.cam_T_target,
+                                                           result.outliers)))
     try:
-        if out is not None:
-            atomic.dump_result(out, payload, args.force)
-        if png is not None:
-            tool.write_png_atomic(png, lambda p: report.write_report(p, result, st.base_T_tcp, st.cam_T_target,
-                                                                     result.outliers), args.force)
-    except (errors.OutputError, FileExistsError) as exc:
+        atomic.write_all(items, args.force)
+    except errors.OutputError as exc:
         raise tool.ToolError(str(exc)) from None
+    except FileExistsError as exc:
+        raise tool.ToolError(f"{exc}, or choose another name") from None
+    except OSError as exc:
+        where = exc.filename or ", ".join(str(p) for p, _ in items)
+        raise tool.ToolError(f"{where}: cannot write it ({exc.strerror or exc}): check the free space and the "
+                             "folder's permissions (nothing was written)") from None
+    _warn(payload["warnings"])
     if args.json:
         print(json.dumps(payload, indent=2))
     else:
@@ -191,19 +223,57 @@ def verify_command(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are the tool's one line: ``error: ...: see PROG --help``, status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print ``error: {message}: see {prog} --help`` on stderr and exit with status 2 (no usage block)."""
+        self.exit(2, f"error: {message}: see {self.prog} --help\n")
+
+
+def _positive_seconds(text: str) -> float:
+    """A ``--tolerance`` value: a positive, finite number of seconds."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds: give e.g. 0.01") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive, finite number of seconds: give the largest "
+                                         "stamp difference of one station's robot and camera poses, e.g. 0.01")
+    return value
+
+
+def _int_at_least(low: int, what: str) -> Callable[[str], int]:
+    """An integer option's type: at least ``low``; ``what`` says what the number counts."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of {what}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{value} {what}: give {low} or more")
+        return value
+
+    parse.__name__ = f"int>={low}"
+    return parse
+
+
 def _file_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--units", choices=("m", "mm"), default="m", help="translation unit of both files (default m)")
     p.add_argument("--robot-inverse", action="store_true", help="ROBOT holds tcp_T_base (inverted): invert it")
     p.add_argument("--camera-inverse", action="store_true", help="CAMERA holds target_T_cam (inverted): invert it")
-    p.add_argument("--tolerance", type=float, default=0.01, help="stamp pairing tolerance [s] (default 0.01)")
+    p.add_argument("--tolerance", type=_positive_seconds, default=0.01,
+                   help="stamp pairing tolerance [s], positive (default 0.01)")
     p.add_argument("--interpolate", action="store_true", help="interpolate robot poses at the camera stamps")
     p.add_argument("--json", action="store_true", help="machine-readable output on stdout")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="gtsam-handeye",
         description="Optimal hand-eye calibration (Strobl & Hirzinger 2006) with GTSAM.",
+        epilog=MAIN_HELP, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("demo", help="calibrate the shipped sample data set and print the result")
@@ -213,13 +283,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     p.set_defaults(func=demo)
     p = sub.add_parser("paper", help="regenerate the paper's Monte Carlo figures and Table I")
-    p.add_argument("--trials", type=int, default=100, help="Monte Carlo runs per noise model (default 100)")
-    p.add_argument("--ratios", type=int, default=21,
+    p.add_argument("--trials", type=_int_at_least(1, "trials"), default=100,
+                   help="Monte Carlo runs per noise model (default 100)")
+    p.add_argument("--ratios", type=_int_at_least(0, "ratios"), default=21,
                    help="weighting ratios of the sweeps (default 21); 0 skips the sweeps")
     p.add_argument("--out", default="paper_out", help="output folder (default paper_out)")
     p.add_argument("--json", default=None, help="JSON report file (default OUT/paper.json)")
     p.add_argument("--seed", type=int, default=0, help="first simulation seed (default 0)")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--workers", type=_int_at_least(1, "worker processes"), default=None,
+                   help="processes, 1 or more (default: all cores)")
     p.add_argument("--no-opencv", action="store_true", help="leave OpenCV's methods out even if installed")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=paper_command)
@@ -255,8 +327,44 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command; return its exit status (0 ok, 2 bad input, 1 another failure; see :data:`MAIN_HELP`)."""
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    debug = os.environ.get(DEBUG_ENV, "") not in ("", "0")
+    try:
+        with _quiet_numerics(debug):
+            return int(args.func(args))
+    except KeyboardInterrupt:
+        print("error: interrupted: nothing was written", file=sys.stderr)
+        return 130
+    except OSError as exc:
+        if debug:
+            raise
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"error: {where}{exc.strerror or exc}: check the path, its permissions and the free space",
+              file=sys.stderr)
+        return 1
+    except Exception as exc:
+        if debug:
+            raise
+        text = " ".join(str(exc).split()) or "(no message)"
+        print(f"error: internal error: {type(exc).__name__}: {text}: please report this (run with "
+              f"{DEBUG_ENV}=1 for the traceback)", file=sys.stderr)
+        return 1
+
+
+@contextlib.contextmanager
+def _quiet_numerics(debug: bool) -> Iterator[None]:
+    """Silence numpy's floating-point warnings (overflow, invalid values) inside a command, unless ``debug``.
+
+    The input checks say what is wrong with data that overflow (e.g. a translation of 1e200 m); numpy's
+    warnings would only print source lines before the ``error:`` line.
+    """
+    if debug:
+        yield
+        return
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        yield
 
 
 if __name__ == "__main__":

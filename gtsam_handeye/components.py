@@ -21,7 +21,8 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from .noise import robust_estimator
+from . import validation
+from .noise import check_robust, robust_estimator
 from .results import WeightingRound
 from .terms import HandEyeTerm, point_key
 from .variance import (
@@ -37,7 +38,7 @@ from .variance import (
     scoring_step,
     sqrt_information,
 )
-from .weighting import AutoWeighting, default_lm_params
+from .weighting import AutoWeighting, check_solve_arguments, check_terms, default_lm_params
 
 #: Linearisation points whose residuals and component matrices a weighting remembers.
 _REMEMBERED_POINTS = 2
@@ -171,9 +172,7 @@ class VarianceComponents(AutoWeighting):
     _offsets: list[int] = field(default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
-        self.terms = tuple(self.terms)
-        if not self.terms:
-            raise ValueError("VarianceComponents needs at least one term")
+        self.terms = check_terms(self.terms, "VarianceComponents")
         if any(t.metric != "gaussian" for t in self.terms):
             raise ValueError("VarianceComponents needs terms built with metric='gaussian'")
         if self.camera_frame not in ("mounted", "fixed"):
@@ -186,14 +185,17 @@ class VarianceComponents(AutoWeighting):
         if len(self.camera_covariances) != len(self.terms):
             raise ValueError("camera_covariances needs one entry (None or (n, 6, 6)) per term")
         if self.variances is not None:
-            self.variances = np.array(self.variances, dtype=float)
+            given = np.asarray(self.variances) if not isinstance(self.variances, str) else np.array("")
+            if given.dtype.kind not in "fiu":
+                raise validation.ArgumentTypeError(f"variances must be {len(self.labels)} real numbers "
+                                                   f"({self.labels}), got {type(self.variances).__name__}")
+            self.variances = np.array(given, dtype=float)
             if self.variances.shape != (len(self.labels),) or not np.all(self.variances >= 0):
                 raise ValueError(f"variances must be {len(self.labels)} non-negative numbers ({self.labels})")
         elif self.fixed:
             raise ValueError("fixed=True needs the variances")
         self.sigmas = (1e-3, 1e-3)
-        if self.robust is not None:
-            robust_estimator(self.robust)
+        check_robust(self.robust)
 
     @property
     def labels(self) -> list[str]:
@@ -212,7 +214,12 @@ class VarianceComponents(AutoWeighting):
     def _poses(self, values: gtsam.Values | None) -> dict[int, np.ndarray]:
         if values is None:
             return {k: np.eye(4) for k in self._keys}
-        return {k: values.atPose3(k).matrix() for k in self._keys}
+        try:
+            return {k: values.atPose3(k).matrix() for k in self._keys}
+        except (RuntimeError, AttributeError, TypeError):  # say which key, instead of gtsam's RuntimeError
+            for term in self.terms:
+                term.poses_at(values)
+            raise
 
     def _point(self, values: gtsam.Values | None) -> _Point:
         """The residuals and component matrices at ``values`` (identity poses for None), remembered."""
@@ -284,6 +291,7 @@ class VarianceComponents(AutoWeighting):
             values: the poses of the terms' keys.
             inner: iterations of the fixed point at these poses.
         """
+        inner = validation.as_count(inner, "inner")
         self._set_state(self._estimate(values, inner=inner), values)
 
     def _state(self) -> Any:
@@ -410,6 +418,7 @@ class VarianceComponents(AutoWeighting):
     def marginals(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> gtsam.Marginals:
         """``gtsam.Marginals`` of ``graph`` at ``values``: the factors are Gaussian, no correction needed."""
         self._check_indices(graph)
+        validation.check_initial(graph, values, "values")
         return gtsam.Marginals(graph, values)
 
     def optimize(  # type: ignore[override]
@@ -440,8 +449,10 @@ class VarianceComponents(AutoWeighting):
         Returns:
             The solution of the last solve.
         """
+        check_solve_arguments(graph, initial, max_rounds, rtol, progress, params)
         if len(self.indices) != len(self.terms):
             self.add_to(graph)
+        validation.check_initial(graph, initial)
         if params is None:
             params = default_lm_params()
             params.setRelativeErrorTol(1e-10)

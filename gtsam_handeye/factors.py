@@ -15,7 +15,11 @@ paper's ``theta^2/sigma_rot^2 + O_tra^2/sigma_tra^2``. The ``*_term`` functions 
 of :mod:`gtsam_handeye.terms` (what :class:`~gtsam_handeye.weighting.AutoWeighting` re-weights); the
 ``*_factor`` functions build one factor directly. Measurements: robot pose first, then camera.
 
-The keys are yours: pass whatever your graph uses (``X(0)``, ``symbol('c', 0)``, ...).
+The keys are yours: pass whatever your graph uses (``X(0)``, ``symbol('c', 0)``, ...); the keys of one
+factor must differ. Every factory checks its arguments (:mod:`gtsam_handeye.validation`): poses must be
+rigid transforms (finite, rotation blocks orthonormal within 1e-6 with det +1), batches of equal length,
+the noise model a gtsam noise model of the factor's rows; a bad argument raises ``ValueError`` (or
+:class:`~gtsam_handeye.validation.ArgumentTypeError`, a ``TypeError`` and ``ValueError``) naming it.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import numpy as np
 
 from .poses import PoseLike, se3_inv
 from .terms import MotionCameraTerm, MotionTerm, RobotWorldTerm, StationCameraTerm, StationTerm, pose_stack
+from .validation import ArgumentTypeError, as_count, check_choice, check_same_count
 
 SETUPS = ("eye_in_hand", "eye_to_hand")
 #: One pose (``gtsam.Pose3`` or (4, 4)) or several (a sequence of them, or an (n, 4, 4) array).
@@ -35,8 +40,7 @@ Poses = PoseLike | Sequence[PoseLike]
 
 def check_setup(setup: str) -> None:
     """Raise ValueError unless ``setup`` is "eye_in_hand" or "eye_to_hand"."""
-    if setup not in SETUPS:
-        raise ValueError(f"setup must be one of {SETUPS}, got {setup!r}")
+    check_choice(setup, "setup", SETUPS)
 
 
 def fixed_T_mounted(cam_T_target: Poses, setup: str) -> np.ndarray:
@@ -59,12 +63,18 @@ def mounted_motion(cam_T_target_i: Poses, cam_T_target_j: Poses, setup: str) -> 
     Eye-in-hand: the camera motion ``cam_i_T_cam_j = cam_T_target[i] @ inv(cam_T_target[j])``;
     eye-to-hand: the target motion ``target_i_T_target_j = inv(cam_T_target[i]) @ cam_T_target[j]``.
     """
-    return se3_inv(fixed_T_mounted(cam_T_target_i, setup)) @ fixed_T_mounted(cam_T_target_j, setup)
+    check_setup(setup)
+    i = pose_stack(cam_T_target_i, "cam_T_target_i")
+    j = pose_stack(cam_T_target_j, "cam_T_target_j")
+    check_same_count({"cam_T_target_i": i, "cam_T_target_j": j}, "motion")
+    return se3_inv(fixed_T_mounted(i, setup)) @ fixed_T_mounted(j, setup)
 
 
 def tcp_motion(base_T_tcp_i: Poses, base_T_tcp_j: Poses) -> np.ndarray:
     """Robot hand motion ``tcp_i_T_tcp_j = inv(base_T_tcp[i]) @ base_T_tcp[j]`` (n, 4, 4) for n pairs."""
-    return se3_inv(pose_stack(base_T_tcp_i, "base_T_tcp_i")) @ pose_stack(base_T_tcp_j, "base_T_tcp_j")
+    i, j = pose_stack(base_T_tcp_i, "base_T_tcp_i"), pose_stack(base_T_tcp_j, "base_T_tcp_j")
+    check_same_count({"base_T_tcp_i": i, "base_T_tcp_j": j}, "motion")
+    return se3_inv(i) @ j
 
 
 # --------------------------------------------------------------------------------------------------
@@ -80,8 +90,9 @@ def station_term(
     metric: str = "paper",
 ) -> StationTerm:
     """AX=ZB stations as a term; see :func:`station_factor` for the arguments."""
-    return StationTerm(hand_eye_key, robot_world_key, pose_stack(base_T_tcp, "base_T_tcp"),
-                       fixed_T_mounted(cam_T_target, setup), metric)
+    robot, mounted = pose_stack(base_T_tcp, "base_T_tcp"), fixed_T_mounted(cam_T_target, setup)
+    check_same_count({"base_T_tcp": robot, "cam_T_target": mounted})
+    return StationTerm(hand_eye_key, robot_world_key, robot, mounted, metric)
 
 
 def station_factor(
@@ -104,6 +115,10 @@ def station_factor(
         noise_model: from :func:`~gtsam_handeye.noise.metric_noise_model` (9 rows; ``n=n`` for a batch).
         setup: "eye_in_hand" or "eye_to_hand".
         metric: "paper" (exact O_tra) or "rms".
+
+    Raises:
+        ValueError: equal keys, poses that are not rigid transforms, batches of different lengths, a noise
+            model of the wrong size (ArgumentTypeError, also a TypeError: arguments of the wrong type).
     """
     return station_term(hand_eye_key, robot_world_key, base_T_tcp, cam_T_target, setup, metric).factor(noise_model)
 
@@ -152,16 +167,17 @@ def robot_world_term(
 
     Used to estimate ``base_T_target`` after an AX=XB calibration, from every station.
     """
-    return RobotWorldTerm(robot_world_key, pose_stack(tcp_T_mounted, "tcp_T_mounted"),
-                          pose_stack(base_T_tcp, "base_T_tcp"), fixed_T_mounted(cam_T_target, setup), metric)
+    robot, mounted = pose_stack(base_T_tcp, "base_T_tcp"), fixed_T_mounted(cam_T_target, setup)
+    check_same_count({"base_T_tcp": robot, "cam_T_target": mounted})
+    return RobotWorldTerm(robot_world_key, pose_stack(tcp_T_mounted, "tcp_T_mounted"), robot, mounted, metric)
 
 
 def motion_term(
     hand_eye_key: int, tcp_i_T_tcp_j: Poses, mounted_i_T_mounted_j: Poses, metric: str = "paper"
 ) -> MotionTerm:
     """AX=XB motions as a term; see :func:`motion_factor`."""
-    return MotionTerm(hand_eye_key, pose_stack(tcp_i_T_tcp_j, "tcp_i_T_tcp_j"),
-                      pose_stack(mounted_i_T_mounted_j, "mounted_i_T_mounted_j"), metric)
+    return MotionTerm(hand_eye_key, pose_stack(tcp_i_T_tcp_j, "tcp_i_T_tcp_j", "motion"),
+                      pose_stack(mounted_i_T_mounted_j, "mounted_i_T_mounted_j", "motion"), metric)
 
 
 def motion_factor(
@@ -189,7 +205,7 @@ def motion_camera_term(
     hand_eye_key: int, camera_i_key: int, camera_j_key: int, tcp_i_T_tcp_j: PoseLike, metric: str = "paper"
 ) -> MotionCameraTerm:
     """One AX=XB motion with both sensor poses as variables, as a term; see :func:`motion_camera_factor`."""
-    tcp_motion = pose_stack(tcp_i_T_tcp_j, "tcp_i_T_tcp_j")
+    tcp_motion = pose_stack(tcp_i_T_tcp_j, "tcp_i_T_tcp_j", "motion")
     return MotionCameraTerm(hand_eye_key, camera_i_key, camera_j_key, tcp_motion, metric)
 
 
@@ -217,13 +233,23 @@ def motion_pairs(n_stations: int, pairs: str | Sequence[tuple[int, int]] = "cons
         n_stations: number of stations N.
         pairs: "consecutive" ((0,1), (1,2), ...), "all" (every i < j), or an explicit list of pairs.
     """
-    if pairs == "consecutive":
-        return [(i, i + 1) for i in range(n_stations - 1)]
-    if pairs == "all":
-        return [(i, j) for i in range(n_stations) for j in range(i + 1, n_stations)]
+    n_stations = as_count(n_stations, "n_stations")
+    message = f"pairs must be 'consecutive', 'all' or a list of (i, j) station indices, got {pairs!r:.80}"
     if isinstance(pairs, str):
-        raise ValueError(f"pairs must be 'consecutive', 'all' or a list of (i, j), got {pairs!r}")
-    out = [(int(i), int(j)) for i, j in pairs]
+        if pairs == "consecutive":
+            return [(i, i + 1) for i in range(n_stations - 1)]
+        if pairs == "all":
+            return [(i, j) for i in range(n_stations) for j in range(i + 1, n_stations)]
+        raise ValueError(message)
+    try:
+        given = np.asarray(pairs)
+    except ValueError:
+        raise ValueError(f"{message}: the pairs have different lengths") from None
+    if given.dtype.kind not in "iu" and not (given.size == 0 and given.dtype.kind == "f"):
+        raise ArgumentTypeError(f"{message}: station indices are integers")
+    if given.ndim != 2 or given.shape[1] != 2 or len(given) == 0:
+        raise ValueError(f"{message}: expected shape (m, 2) with m >= 1, got {given.shape}")
+    out = [(int(i), int(j)) for i, j in given]
     for i, j in out:
         if not (0 <= i < n_stations and 0 <= j < n_stations and i != j):
             raise ValueError(f"motion pair ({i}, {j}) is not a pair of distinct stations in 0..{n_stations - 1}")

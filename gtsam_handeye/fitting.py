@@ -44,6 +44,9 @@ from .terms import HandEyeTerm, MotionTerm, StationTerm
 SCREEN_SUBSET = 1000
 #: Fixed-point iterations of a richer model's components in the screen (fewer only loosen its upper bound).
 SCREEN_INNER = 6
+#: A model that combines others is screened only when one of them passed its screen ("axial" is "tool" and
+#: "camera" together); "anisotropic" is always screened (an error along one axis alone passes neither).
+SCREEN_AFTER: dict[str, tuple[str, ...]] = {"axial": ("tool", "camera")}
 #: The chance of a clean station to exceed :data:`~gtsam_handeye.conventions.OUTLIER_CHI2`.
 OUTLIER_RATE = 0.001
 #: Rounds of the inlier / fit fixed point of the robust pipeline.
@@ -151,7 +154,7 @@ def bic(weighting: VarianceComponents, values: gtsam.Values) -> float:
 def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: Options, start: np.ndarray | None = None) -> Fit:
     """The model of :data:`gtsam_handeye.variance.MODELS` with the lowest BIC, the isotropic one first.
 
-    The rule: every richer model is screened at the isotropic solution (its components estimated with the
+    The rule: every richer model (but see :data:`SCREEN_AFTER`) is screened at the isotropic solution (its components estimated with the
     poses held, from the isotropic fit; on :data:`SCREEN_SUBSET` stations at most) and fitted only when
     its screened BIC is below the isotropic model's (the re-solve can only lower it); of the fitted models
     the one with the lowest BIC ``-2 log L + k log(6 n)`` is kept. ``selection`` holds each model's BIC on
@@ -180,9 +183,12 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: Options, start: 
     bic_base = bic(base, simple.values)
     best, best_bic, tried = simple, bic_simple, [groups_of("isotropic", options)]
     known = dict(simple.weighting.sigmas_by_component)
+    passed: set[str] = set()
     for model in variance.MODELS:
         groups = groups_of(model, options)
         if groups in tried:  # e.g. "camera" with the caller's camera covariances is the isotropic model
+            continue
+        if model in SCREEN_AFTER and not passed.intersection(SCREEN_AFTER[model]):
             continue
         tried.append(groups)
         screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.robust,
@@ -195,6 +201,7 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: Options, start: 
             selection[model] = screened  # an upper bound: the poses held
         if screened >= bic_base:
             continue
+        passed.add(model)
         rich = fit(term, model, simple.values, options, start=screen.variances)
         selection[model] = bic(rich.weighting, rich.values)
         if selection[model] < best_bic:

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import gtsam
 import numpy as np
+
+from .validation import ArgumentTypeError, as_count, as_positive
 
 ROBUST_KERNELS = ("huber", "cauchy")
 #: Default thresholds of the robust kernels, on the whitened residual norm of one factor. The norm of an
@@ -27,28 +31,56 @@ def metric_noise_model(
         robust: None, "huber", "cauchy" (default thresholds :data:`ROBUST_DEFAULT_K`), or any
             ``gtsam.noiseModel.mEstimator`` instance, wrapped around the diagonal model. A robust kernel
             acts on a whole factor, so it needs n = 1 (one factor per station).
-        n: number of stations or motions in the factor.
+        n: number of stations or motions in the factor, an integer >= 1.
 
     Returns:
         ``Diagonal.Sigmas(([sigma_rot]*3 + [sigma_tra]*6) * n)``, optionally inside ``noiseModel.Robust``.
+
+    Raises:
+        ArgumentTypeError: a sigma that is not a real number, ``n`` not an integer, ``robust`` of another type.
+        ValueError: a sigma that is not positive and finite, ``n < 1``, an unknown kernel name, or a
+            kernel with ``n > 1``.
     """
-    for name, value in (("sigma_rot", sigma_rot), ("sigma_tra", sigma_tra)):
-        if not (np.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    sigma_rot = as_positive(sigma_rot, "sigma_rot", "rad")
+    sigma_tra = as_positive(sigma_tra, "sigma_tra", "m")
+    n = as_count(n, "n")
+    estimator = None if robust is None else robust_estimator(robust)
     base = gtsam.noiseModel.Diagonal.Sigmas(np.tile(np.array([sigma_rot] * 3 + [sigma_tra] * 6, dtype=float), n))
-    if robust is None:
+    if estimator is None:
         return base
     if n != 1:
         raise ValueError("a robust kernel acts on a whole factor: use one factor per station (n = 1)")
-    return gtsam.noiseModel.Robust.Create(robust_estimator(robust), base)
+    return gtsam.noiseModel.Robust.Create(estimator, base)
 
 
 def robust_estimator(robust: str | gtsam.noiseModel.mEstimator.Base) -> gtsam.noiseModel.mEstimator.Base:
     """An m-estimator from a name ("huber", "cauchy") or an existing ``mEstimator`` instance."""
     if isinstance(robust, gtsam.noiseModel.mEstimator.Base):
         return robust
+    if not isinstance(robust, str):
+        raise ArgumentTypeError(
+            f"robust must be None, one of {ROBUST_KERNELS} or a gtsam mEstimator, got {type(robust).__name__} "
+            f"{robust!r:.60}"
+        )
     if robust == "huber":
         return gtsam.noiseModel.mEstimator.Huber.Create(ROBUST_DEFAULT_K["huber"])
     if robust == "cauchy":
         return gtsam.noiseModel.mEstimator.Cauchy.Create(ROBUST_DEFAULT_K["cauchy"])
     raise ValueError(f"robust must be None, one of {ROBUST_KERNELS} or a gtsam mEstimator, got {robust!r}")
+
+
+def check_robust(robust: Any, extra: tuple[str, ...] = ()) -> None:
+    """Raise unless ``robust`` is None, a name of ``extra`` (e.g. "auto"), a kernel name or an mEstimator.
+
+    Raises:
+        ArgumentTypeError: neither None, a string nor a ``gtsam.noiseModel.mEstimator``.
+        ValueError: an unknown name.
+    """
+    if robust is None or (isinstance(robust, str) and robust in extra):
+        return
+    message = (f"robust must be None, {', '.join(repr(e) for e in extra) + ', ' if extra else ''}one of "
+               f"{ROBUST_KERNELS} or a gtsam mEstimator, got {robust!r:.60}")
+    if not isinstance(robust, (str, gtsam.noiseModel.mEstimator.Base)):
+        raise ArgumentTypeError(message)
+    if isinstance(robust, str) and robust not in ROBUST_KERNELS:
+        raise ValueError(message)

@@ -37,6 +37,10 @@ from .conventions import CONVENTION, DEG, FRAME_NAMES, MM, OUTLIER_SIGMAS, outli
 from .poses import matrix_to_quat_xyzw, to_matrix, to_pose3
 
 SCHEMA = "gtsam_handeye.calibration_result"
+#: The formulations a result may name (those of :func:`gtsam_handeye.calibrate`).
+_FORMULATIONS = ("AX=ZB", "AX=XB")
+#: The number fields of a weighting_history entry.
+_ROUND_NUMBERS = ("sigma_rot_rad", "sigma_tra_m", "ratio_m_per_rad", "rms_theta_rad", "rms_tra_m", "cost")
 SCHEMA_VERSION = 1
 RPY_CONVENTION = "roll, pitch, yaw about x, y, z: R = Rz(yaw) @ Ry(pitch) @ Rx(roll) (as ROS)"
 COVARIANCE_CONVENTION = (
@@ -215,43 +219,64 @@ class CalibrationResult:
                 f"{SCHEMA_VERSION}): upgrade gtsam-handeye or recalibrate"
             )
         where = "calibration result"
+        fix = "fix the field or recalibrate"
         try:
-            setup = str(data["setup"])
+            setup = data["setup"]
             if setup not in FRAME_NAMES:
-                raise ValueError(f"setup must be one of {tuple(FRAME_NAMES)}, got {setup!r}")
+                raise ValueError(f"{where}: setup must be one of {tuple(FRAME_NAMES)}, got {setup!r}: {fix}")
+            if data["formulation"] not in _FORMULATIONS:
+                raise ValueError(f"{where}: formulation must be one of {_FORMULATIONS}, got "
+                                 f"{data['formulation']!r}: {fix}")
             noise = data["robot_noise"]
-            sigma_rot, sigma_tra = float(noise["sigma_rot_rad"]), float(noise["sigma_tra_m"])
-            for name, value in (("sigma_rot_rad", sigma_rot), ("sigma_tra_m", sigma_tra)):
-                if not (np.isfinite(value) and value > 0):
-                    raise ValueError(f"robot_noise.{name} must be a positive finite number, got {value!r}")
+            if not isinstance(noise, dict):
+                raise ValueError(f"{where}: robot_noise must be a mapping with sigma_rot_rad and sigma_tra_m: {fix}")
+            sigmas = []
+            for name, unit in (("sigma_rot_rad", "rad"), ("sigma_tra_m", "m")):
+                value = noise[name]
+                ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+                if not (ok and np.isfinite(value) and value > 0):
+                    raise ValueError(f"{where}: robot_noise.{name} must be a positive finite number [{unit}], "
+                                     f"got {value!r}: {fix}")
+                sigmas.append(float(value))
+            sigma_rot, sigma_tra = sigmas
             hand_eye, cov_x = _read_pose_entry(data["hand_eye"], "hand_eye")
             robot_world, cov_z = _read_pose_entry(data["robot_world"], "robot_world")
             rows = data["residuals"]
-            residuals = np.array([[float(r["theta_rad"]), float(r["o_tra_m"])] for r in rows]).reshape(-1, 2)
+            residuals = np.array([[_number(r["theta_rad"], f"residuals[{i}].theta_rad"),
+                                   _number(r["o_tra_m"], f"residuals[{i}].o_tra_m")]
+                                  for i, r in enumerate(rows)]).reshape(-1, 2)
             pairs = [(int(r["motion"][0]), int(r["motion"][1])) for r in rows if "motion" in r]
-            history = [
-                WeightingRound(int(r["round"]), float(r["sigma_rot_rad"]), float(r["sigma_tra_m"]),
-                               float(r["ratio_m_per_rad"]), float(r["rms_theta_rad"]), float(r["rms_tra_m"]),
-                               float(r["cost"]), None if r["iterations"] is None else int(r["iterations"]),
-                               {str(k): float(v) for k, v in r.get("variances", {}).items()})
-                for r in data["weighting_history"]
-            ]
+            history = []
+            for i, r in enumerate(data["weighting_history"]):
+                num = {k: _number(r[k], f"weighting_history[{i}].{k}") for k in _ROUND_NUMBERS}
+                history.append(WeightingRound(
+                    int(r["round"]), num["sigma_rot_rad"], num["sigma_tra_m"], num["ratio_m_per_rad"],
+                    num["rms_theta_rad"], num["rms_tra_m"], num["cost"],
+                    None if r["iterations"] is None else int(r["iterations"]),
+                    {str(k): _number(v, f"weighting_history[{i}].variances.{k}")
+                     for k, v in r.get("variances", {}).items()}))
             return cls(
                 hand_eye=hand_eye, robot_world=robot_world, sigma_rot=sigma_rot, sigma_tra=sigma_tra,
                 weighting_history=history, covariance_hand_eye=cov_x, covariance_robot_world=cov_z,
                 residuals=residuals, formulation=str(data["formulation"]), setup=setup,
                 initializer=str(data["initializer"]),
-                initial_costs={str(k): float(v) for k, v in data["initial_costs"].items()},
+                initial_costs={str(k): _number(v, f"initial_costs.{k}") for k, v in data["initial_costs"].items()},
                 motion_pairs=pairs, converged=bool(data["converged"]), warnings=[str(w) for w in data["warnings"]],
                 sigmas_estimated=bool(noise["estimated"]), noise_model=str(noise.get("model", "paper")),
                 inliers=np.array([bool(r.get("inlier", True)) for r in rows], dtype=bool),
-                noise_components={str(k): float(v) for k, v in noise.get("components", {}).items()},
-                model_selection={str(k): float(v) for k, v in noise.get("model_selection", {}).items()},
+                noise_components={str(k): _number(v, f"robot_noise.components.{k}")
+                                  for k, v in noise.get("components", {}).items()},
+                model_selection={str(k): _number(v, f"robot_noise.model_selection.{k}")
+                                 for k, v in noise.get("model_selection", {}).items()},
             )
         except KeyError as exc:
-            raise ValueError(f"{where}: the field {exc} is missing") from None
+            raise ValueError(f"{where}: the field {exc} is missing: {fix}") from None
+        except ValueError as exc:
+            if str(exc).startswith(where):
+                raise
+            raise ValueError(f"{where}: {exc}: {fix}") from None
         except (TypeError, AttributeError, IndexError) as exc:
-            raise ValueError(f"{where}: a field has the wrong type ({exc})") from None
+            raise ValueError(f"{where}: a field has the wrong type ({exc}): {fix}") from None
 
 
 def pose_entry(name: str, pose: gtsam.Pose3, covariance: np.ndarray) -> dict[str, Any]:
@@ -278,10 +303,28 @@ def pose_entry(name: str, pose: gtsam.Pose3, covariance: np.ndarray) -> dict[str
     }
 
 
+def _number(value: Any, field: str) -> float:
+    """``float(value)``, or a ValueError naming the result file's ``field``."""
+    if isinstance(value, bool):
+        raise ValueError(f"{field} must be a number, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field} must be a number, got {value!r}") from None
+
+
+def _array(value: Any, field: str) -> np.ndarray:
+    """``value`` as a float array, or a ValueError naming the result file's ``field``."""
+    try:
+        return np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field} must be a matrix of numbers") from None
+
+
 def _read_pose_entry(entry: dict[str, Any], name: str) -> tuple[gtsam.Pose3, np.ndarray]:
     """The pose and covariance of a :func:`pose_entry`, checked (a rigid 4x4, a finite 6x6)."""
-    T = np.array(entry["matrix"], dtype=float)
-    cov = np.array(entry["covariance"], dtype=float)
+    T = _array(entry["matrix"], f"{name}.matrix")
+    cov = _array(entry["covariance"], f"{name}.covariance")
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise ValueError(f"{name}.matrix must be a finite 4x4 matrix, got shape {T.shape}")
     R = T[:3, :3]

@@ -26,8 +26,8 @@ from typing import Any, ClassVar, TypeVar
 import gtsam
 import numpy as np
 
-from . import residuals
-from .poses import PoseLike, se3_inv, to_matrices, to_matrix
+from . import residuals, validation
+from .poses import PoseLike, se3_inv
 
 TermT = TypeVar("TermT", bound="HandEyeTerm")
 Jacobians = list[np.ndarray] | None
@@ -41,26 +41,20 @@ def point_key(poses: Sequence[np.ndarray]) -> bytes:
     return b"".join(np.ascontiguousarray(p, dtype=float).tobytes() for p in poses)
 
 
-def pose_stack(poses: PoseLike | Sequence[PoseLike], name: str) -> np.ndarray:
-    """A new read-only (n, 4, 4) float array of one pose or of a sequence / stack of poses.
+def pose_stack(poses: PoseLike | Sequence[PoseLike], name: str, item: str = "station") -> np.ndarray:
+    """A new read-only (n, 4, 4) float array of one pose or of a sequence / stack of poses, checked.
 
     Args:
         poses: a ``gtsam.Pose3``, a (4, 4) array, a sequence of either, or an (n, 4, 4) array [m].
         name: the argument's name, for the error message.
+        item: what pose i is ("station", "motion"), for the error message.
 
     Raises:
-        ValueError: the poses do not form an (n, 4, 4) stack.
+        ValueError: the poses do not form a non-empty (n, 4, 4) stack of rigid transforms (NaN, not a
+            rotation, ...; :func:`gtsam_handeye.validation.as_pose_stack`);
+            :class:`~gtsam_handeye.validation.ArgumentTypeError` for input that is not poses at all.
     """
-    if isinstance(poses, gtsam.Pose3):
-        stack = to_matrix(poses)[None]
-    elif isinstance(poses, np.ndarray):
-        stack = np.array(poses, dtype=float)
-    else:
-        stack = to_matrices(poses)
-    if stack.ndim == 2:
-        stack = stack[None]
-    if stack.ndim != 3 or stack.shape[1:] != (4, 4) or len(stack) == 0:
-        raise ValueError(f"{name}: expected a pose (4, 4) or a stack (n, 4, 4), got shape {stack.shape}")
+    stack = validation.as_pose_stack(poses, name, single=True, item=item)
     stack.setflags(write=False)
     return stack
 
@@ -79,24 +73,26 @@ class HandEyeTerm(ABC):
     metric: str
 
     def __post_init__(self) -> None:
-        if self.metric not in residuals.METRICS:
-            raise ValueError(f"metric must be one of {residuals.METRICS}, got {self.metric!r}")
+        keys = {f.name: validation.as_key(getattr(self, f.name), f.name)
+                for f in dataclasses.fields(self) if f.name.endswith("_key")}  # type: ignore[arg-type]
+        validation.check_distinct_keys(keys)
+        for name, key in keys.items():
+            object.__setattr__(self, name, key)
+        validation.check_choice(self.metric, "metric", residuals.METRICS)
+        item = "motion" if any("_i_T_" in name for name in self._BATCHED) else "station"
         for name in self._BATCHED + self._SINGLE:
-            object.__setattr__(self, name, pose_stack(getattr(self, name), name))
+            object.__setattr__(self, name, pose_stack(getattr(self, name), name, item))
         for name in self._SINGLE:
             if len(getattr(self, name)) != 1:
-                raise ValueError(f"{name}: expected one pose (4, 4), got {len(getattr(self, name))}")
-        sizes = {len(getattr(self, name)) for name in self._BATCHED}
-        if len(sizes) != 1:
+                raise ValueError(f"{name}: expected one pose (4, 4), got {len(getattr(self, name))}: {name} is "
+                                 f"one pose shared by every {item}")
+        validation.check_same_count({name: getattr(self, name) for name in self._BATCHED}, item)
+        if not self._MAY_BATCH and self.size != 1:
+            camera_keys = " and ".join(name for name in keys if name.startswith("camera"))
             raise ValueError(
-                f"{type(self).__name__}: {', '.join(self._BATCHED)} must hold the same number of poses, got "
-                + ", ".join(str(len(getattr(self, name))) for name in self._BATCHED)
+                f"{self._BATCHED[0]}: expected one pose, got {self.size}: {type(self).__name__} holds one {item} "
+                f"(its {camera_keys} is a variable of that {item}): build one factor per {item}"
             )
-        if not self._MAY_BATCH and sizes != {1}:
-            raise ValueError(f"{type(self).__name__} holds one station or motion (its camera pose is a key)")
-        for field in dataclasses.fields(self):  # type: ignore[arg-type]
-            if field.name.endswith("_key"):
-                object.__setattr__(self, field.name, int(getattr(self, field.name)))
 
     @property
     @abstractmethod
@@ -197,15 +193,18 @@ class HandEyeTerm(ABC):
                 covariances); ``noise_model`` is then usually ``noiseModel.Unit.Create(rows)``.
         """
         rows = self.rows
-        if noise_model.dim() != rows:
-            raise ValueError(
-                f"noise model has {noise_model.dim()} rows, the {type(self).__name__} needs {rows}: "
-                f"use metric_noise_model(..., n={self.size})"
-            )
+        hint = (f"use metric_noise_model(sigma_rot, sigma_tra, n={self.size})" if self.metric != "gaussian" else
+                f"e.g. gtsam.noiseModel.Unit.Create({rows}) with sqrt_information")
+        validation.check_noise_model(noise_model, rows, f"the {type(self).__name__}", hint)
         whitening = None
         if sqrt_information is not None:
             k = residuals.METRIC_ROWS[self.metric]
-            whitening = np.array(sqrt_information, dtype=float)
+            given = np.asarray(sqrt_information) if not isinstance(sqrt_information, str) else None
+            if given is None or given.dtype.kind not in "fiu":
+                raise validation.ArgumentTypeError(
+                    f"sqrt_information must be a real array of shape {(self.size, k, k)}, got "
+                    f"{type(sqrt_information).__name__}" + ("" if given is None else f" of dtype {given.dtype}"))
+            whitening = np.array(given, dtype=float)
             if whitening.shape != (self.size, k, k) or not np.all(np.isfinite(whitening)):
                 raise ValueError(
                     f"sqrt_information must be a finite array of shape {(self.size, k, k)}, got {whitening.shape}"
@@ -214,8 +213,21 @@ class HandEyeTerm(ABC):
         return gtsam.CustomFactor(noise_model, list(self.keys), _error_function(self, whitening))
 
     def predicted_and_measured(self, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray]:
-        """The model's predictions and the measurements, (n, 4, 4) each, at ``values``."""
-        return self.predict([values.atPose3(k).matrix() for k in self.keys])
+        """The model's predictions and the measurements, (n, 4, 4) each, at ``values``.
+
+        Raises:
+            ValueError: ``values`` holds no Pose3 at one of :attr:`keys` (the message names it).
+        """
+        return self.predict(self.poses_at(values))
+
+    def poses_at(self, values: gtsam.Values) -> list[np.ndarray]:
+        """The (4, 4) pose of each key at ``values``; raise ValueError naming a key ``values`` lacks."""
+        try:
+            return [values.atPose3(k).matrix() for k in self.keys]
+        except (RuntimeError, AttributeError, TypeError):  # say which key, instead of gtsam's RuntimeError
+            fields = dataclasses.fields(self)  # type: ignore[arg-type]
+            validation.check_values(values, {f.name: getattr(self, f.name) for f in fields if f.name.endswith("_key")})
+            raise
 
     def errors(self, values: gtsam.Values) -> np.ndarray:
         """The paper's metrics at ``values``: (n, 2) array of ``[theta (rad), O_tra (m)]``."""

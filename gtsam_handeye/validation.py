@@ -1,12 +1,17 @@
-"""Checks of user input, with errors that say what is wrong and what to do.
+"""Checks of user input, with errors that name the argument, say what is wrong and what to do.
 
-Nothing here modifies or "fixes" the caller's data: every function returns new arrays or raises
-``ValueError``.
+Every public entry point (the factories, the terms, the noise models, ``calibrate()``, the weighting
+owners) checks its arguments here: one mistake, one message everywhere. Nothing here modifies the
+caller's data; the functions return new arrays or numbers, or raise :class:`ArgumentTypeError` (a wrong
+type or dtype) or ``ValueError`` (a wrong value: shapes, NaN/inf, non-rotations, equal keys, missing
+values, robot or camera rotations that do not determine the calibration).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import numbers
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 import gtsam
 import numpy as np
@@ -15,45 +20,142 @@ from .poses import PoseSequence, so3_log
 
 #: Largest accepted deviation of a rotation block from orthonormality, max |R^T R - I|.
 ORTHONORMAL_TOL = 1e-6
+#: Largest accepted deviation of a pose's bottom row from [0, 0, 0, 1].
+BOTTOM_ROW_TOL = 1e-9
+#: Below this deviation from orthonormality the message suggests re-orthonormalising (rounded poses).
+_ROUNDED_TOL = 1e-3
 #: The calibration counts as undetermined when the tcp's rotations, relative to the first station,
 #: have an RMS component off their dominant axis below this [rad] (0.5 deg).
 ONE_AXIS_ERROR_RAD = np.deg2rad(0.5)
 #: Below this RMS off-axis rotation [rad] (5 deg) the calibration is weakly determined: a warning.
 ONE_AXIS_WARN_RAD = np.deg2rad(5.0)
 MIN_STATIONS = 3
+#: gtsam keys are unsigned 64-bit integers.
+MAX_KEY = 2**64 - 1
+#: Rotations closer than this [rad] count as the same rotation when counting distinct ones.
+_SAME_ROTATION_RAD = 1e-6
+
+
+class ArgumentTypeError(TypeError, ValueError):
+    """An argument of the wrong type or dtype (e.g. ``None`` for a noise model, complex poses).
+
+    Both a ``TypeError`` (what it is) and a ``ValueError`` (what the functions here document and what
+    callers such as the file tool catch for any bad input).
+    """
+
+
+def _short(value: Any) -> str:
+    """``type value`` for messages, the value's repr cut to 60 characters."""
+    text = repr(value)
+    return f"{type(value).__name__} {text if len(text) <= 60 else text[:57] + '...'}"
+
+
+# ---- poses -----------------------------------------------------------------------------------------
+
+
+def _check_dtype(dtype: np.dtype, name: str) -> None:
+    if dtype.kind not in "fiu":
+        remedy = {"c": "poses are real: pass np.real(a) if the imaginary part is really zero",
+                  "U": "parse the numbers first (e.g. gtsam_handeye.files.read_poses(path).poses)"}
+        raise ArgumentTypeError(f"{name}: expected real numbers, got dtype {dtype}; "
+                                + remedy.get(dtype.kind, "pass float (4, 4) matrices or gtsam.Pose3"))
+
+
+def _not_poses(value: Any, name: str) -> ArgumentTypeError:
+    hint = ": read the file first (gtsam_handeye.files.read_poses(path).poses)" if isinstance(value, str) else ""
+    return ArgumentTypeError(f"{name}: expected a gtsam.Pose3, a (4, 4) array, or a sequence or (N, 4, 4) array "
+                             f"of them, got {_short(value)}{hint}")
+
+
+def _to_array(poses: Any, name: str) -> np.ndarray:
+    """A float array of the poses, unchecked but for types: Pose3 -> (4, 4), sequences stacked."""
+    if isinstance(poses, gtsam.Pose3):
+        return np.array(poses.matrix(), dtype=float)
+    if isinstance(poses, np.ndarray) or hasattr(poses, "__array__"):  # numpy, or any array library
+        try:
+            array = np.asarray(poses)
+        except (TypeError, ValueError) as exc:
+            raise ArgumentTypeError(f"{name}: could not convert {_short(poses)} to an array ({exc})") from None
+        if array.dtype != object:
+            _check_dtype(array.dtype, name)
+            return np.array(array, dtype=float)
+        if array.ndim == 0:
+            raise _not_poses(poses, name)
+        poses = list(array)  # an object array: its elements, as a sequence
+    if isinstance(poses, (str, bytes, Mapping, set, numbers.Number)) or not isinstance(poses, Iterable):
+        raise _not_poses(poses, name)
+    items = []
+    for i, p in enumerate(poses):
+        if isinstance(p, gtsam.Pose3):
+            items.append(np.array(p.matrix(), dtype=float))
+            continue
+        if isinstance(p, (str, bytes, Mapping, set)):
+            raise _not_poses(p, f"{name}[{i}]")
+        try:
+            a = np.asarray(p)
+        except ValueError as exc:
+            raise ValueError(f"{name}[{i}]: not a (4, 4) array ({exc})") from None
+        if a.dtype == object:
+            raise _not_poses(p, f"{name}[{i}]")
+        _check_dtype(a.dtype, f"{name}[{i}]")
+        items.append(np.array(a, dtype=float))
+    if len({a.shape for a in items}) > 1:
+        raise ValueError(f"{name}: its elements have different shapes {sorted({a.shape for a in items})[:3]}: "
+                         "give (4, 4) poses")
+    return np.array(items, dtype=float) if items else np.zeros((0,))
+
+
+def _shape_hint(shape: tuple[int, ...]) -> str:
+    if shape[-1:] == (16,):
+        return ": a flat 16-vector? reshape it to (4, 4) (row-major: np.reshape(v, (-1, 4, 4)))"
+    if shape[-2:] == (3, 4):
+        return ": add the bottom row [0, 0, 0, 1] to each (3, 4) [R | t]"
+    if len(shape) == 3 and shape[:2] == (4, 4):
+        return ": is the station axis last? use np.moveaxis(a, -1, 0)"
+    return ""
 
 
 def as_pose_stack(
-    poses: PoseSequence | Iterable, name: str, labels: Sequence[str] | None = None
+    poses: PoseSequence | Iterable | Any,
+    name: str,
+    labels: Sequence[str] | None = None,
+    *,
+    single: bool = False,
+    item: str = "station",
 ) -> np.ndarray:
-    """A checked (N, 4, 4) float copy of a sequence of ``gtsam.Pose3`` or of an (N, 4, 4) array.
+    """A checked (N, 4, 4) float copy of poses: ``gtsam.Pose3`` objects or homogeneous (4, 4) matrices.
 
     Args:
-        poses: N poses [m], ``gtsam.Pose3`` objects or (4, 4) homogeneous matrices.
-        name: what the poses are (e.g. "base_T_tcp", or a file name), used in error messages.
-        labels: how to name pose i in messages (e.g. "row 7"); default "station i".
+        poses: N poses [m], a sequence of ``gtsam.Pose3`` or (4, 4) arrays, or an (N, 4, 4) array.
+        name: the argument's name (e.g. "base_T_tcp", or a file name), used in error messages.
+        labels: how to name pose i in messages (e.g. "row 7"); default ``f"{item} {i}"``.
+        single: also accept one pose (a ``Pose3`` or a (4, 4) array), returned as (1, 4, 4), and refuse
+            an empty stack (what the factor factories take).
+        item: what pose i is, for messages ("station", "motion").
 
     Raises:
-        ValueError: wrong type or shape, NaN/inf, bottom row not [0, 0, 0, 1], or a rotation block that
-            is not orthonormal with determinant +1 (the message names the first bad station).
+        ArgumentTypeError: not poses at all (None, a string, objects) or not real numbers (complex, bool).
+        ValueError: wrong shape, NaN/inf, bottom row not [0, 0, 0, 1], or a rotation block that is not
+            orthonormal within :data:`ORTHONORMAL_TOL` with determinant +1 (the message names the first
+            bad pose and by how much it is off).
     """
-    try:
-        if isinstance(poses, np.ndarray):
-            T = np.array(poses, dtype=float)
-        else:
-            T = np.array([p.matrix() if isinstance(p, gtsam.Pose3) else np.asarray(p, dtype=float) for p in poses])
-    except (TypeError, ValueError) as exc:
-        raise ValueError(
-            f"{name}: expected a sequence of gtsam.Pose3 or an array of shape (N, 4, 4), could not convert ({exc})"
-        ) from None
+    T = _to_array(poses, name)
+    one = single and T.shape == (4, 4)
+    if one:
+        T = T[None]
     if T.ndim != 3 or T.shape[1:] != (4, 4):
-        raise ValueError(f"{name}: expected shape (N, 4, 4) (N homogeneous 4x4 poses), got shape {T.shape}")
-    label = (lambda i: labels[i]) if labels is not None else (lambda i: f"station {i}")
+        expected = "a pose (4, 4) or a stack (n, 4, 4)" if single else "shape (N, 4, 4) (N homogeneous 4x4 poses)"
+        raise ValueError(f"{name}: expected {expected}, got shape {T.shape}{_shape_hint(T.shape)}")
+    if single and len(T) == 0:
+        raise ValueError(f"{name}: no poses given (shape {T.shape}): give at least one (4, 4) pose")
+    def label(i: int) -> str:
+        return "the pose" if one else labels[i] if labels is not None else f"{item} {i}"
+
     bad = ~np.all(np.isfinite(T), axis=(1, 2))
     if bad.any():
         raise ValueError(f"{name}: {label(int(np.argmax(bad)))} contains NaN or inf; remove or re-measure it")
     bottom = np.abs(T[:, 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1)
-    if (bottom > 1e-9).any():
+    if (bottom > BOTTOM_ROW_TOL).any():
         i = int(np.argmax(bottom))
         raise ValueError(
             f"{name}: {label(i)} has bottom row {T[i, 3].tolist()}, expected [0, 0, 0, 1]: pass homogeneous "
@@ -65,12 +167,41 @@ def as_pose_stack(
     bad = (dev > ORTHONORMAL_TOL) | (det <= 0)
     if bad.any():
         i = int(np.argmax(bad))
+        if det[i] <= 0:
+            remedy = ("a reflection (one axis flipped, a left-handed frame): pass right-handed rotations with "
+                      "det +1 (check the axis conventions of the source)")
+        elif dev[i] < _ROUNDED_TOL:
+            remedy = ("close to a rotation, so probably rounded: write the poses with more digits or "
+                      "re-orthonormalise them (the nearest rotation U @ Vt of the SVD R = U S Vt)")
+        else:
+            remedy = ("pass orthonormal rotations with det +1 (check the units, the quaternion normalisation, "
+                      "a scaled or transposed matrix)")
+        others = int(bad.sum()) - 1
+        more = f"; {others} more of the {len(T)} poses are off too" if others else ""
         raise ValueError(
-            f"{name}: the rotation of {label(i)} is not a rotation (max |R^T R - I| = {dev[i]:.2e}, "
-            f"det = {det[i]:.6f}); pass orthonormal rotations with det +1 (check the units, the quaternion "
-            "normalisation or a transposed matrix)"
+            f"{name}: the rotation of {label(i)} is not a rotation (max |R^T R - I| = {dev[i]:.2e}, accepted up "
+            f"to {ORTHONORMAL_TOL:.0e}; det = {det[i]:.6f}){more}: {remedy}"
         )
     return T
+
+
+def as_pose(pose: Any, name: str) -> np.ndarray:
+    """One checked rigid transform as a new (4, 4) float array (see :func:`as_pose_stack`)."""
+    T = as_pose_stack(pose, name, single=True)
+    if len(T) != 1:
+        raise ValueError(f"{name}: expected one pose (4, 4) or gtsam.Pose3, got {len(T)} poses")
+    return T[0]
+
+
+def check_same_count(stacks: Mapping[str, np.ndarray], item: str = "station") -> None:
+    """Raise ValueError unless the named (n, 4, 4) stacks hold the same number of poses."""
+    sizes = [(name, len(stack)) for name, stack in stacks.items()]
+    if len({n for _, n in sizes}) > 1:
+        listed = f"{sizes[0][0]} has {sizes[0][1]} poses but " + ", ".join(f"{name} has {n}" for name, n in sizes[1:])
+        raise ValueError(
+            f"{listed}: they must hold the same number of poses, one of each per {item} in the same order (to "
+            f"use one pose for every {item}, repeat it: np.repeat(T[None], n, axis=0))"
+        )
 
 
 def check_station_pair(base_T_tcp: np.ndarray, cam_T_target: np.ndarray) -> None:
@@ -87,6 +218,169 @@ def check_station_pair(base_T_tcp: np.ndarray, cam_T_target: np.ndarray) -> None
         )
 
 
+# ---- keys, values, graphs, noise models --------------------------------------------------------------
+
+
+def key_name(key: int) -> str:
+    """A key as gtsam prints it: ``x1`` for a symbol, else the integer."""
+    return str(gtsam.DefaultKeyFormatter(key))
+
+
+def as_key(key: Any, name: str) -> int:
+    """A gtsam key as a Python int: an integer in [0, 2**64) or a ``gtsam.Symbol``; raise otherwise."""
+    if isinstance(key, gtsam.Symbol):
+        return int(key.key())
+    if isinstance(key, (bool, np.bool_)) or not isinstance(key, (int, np.integer)):
+        raise ArgumentTypeError(
+            f"{name} must be a gtsam key, an integer such as gtsam.symbol('x', 0) or X(0) from "
+            f"gtsam.symbol_shorthand, got {_short(key)}"
+        )
+    if not 0 <= int(key) <= MAX_KEY:
+        raise ValueError(f"{name} = {int(key)} is not a gtsam key: keys are integers in [0, 2**64); "
+                         "use gtsam.symbol('x', 0) or X(0)")
+    return int(key)
+
+
+def check_distinct_keys(keys: Mapping[str, int]) -> None:
+    """Raise ValueError when two of the named keys are equal: each is its own variable."""
+    seen: dict[int, str] = {}
+    for name, key in keys.items():
+        if key in seen:
+            raise ValueError(
+                f"{seen[key]} and {name} are the same key {key_name(key)}: they are different variables, give "
+                "each its own key (e.g. X(0) for the hand-eye, Z(0) for the robot-world, C(i) for camera poses)"
+            )
+        seen[key] = name
+
+
+def check_values(values: Any, keys: Mapping[str, int], name: str = "values") -> None:
+    """Raise unless ``values`` is a ``gtsam.Values`` holding a ``Pose3`` at every named key.
+
+    Args:
+        values: what the caller passed.
+        keys: ``{role: key}``, e.g. ``{"robot_world_key": Z(0)}``, for the message.
+        name: the argument's name.
+    """
+    if not isinstance(values, gtsam.Values):
+        raise ArgumentTypeError(f"{name} must be a gtsam.Values holding the poses, got {_short(values)}")
+    missing = [f"{role} {key_name(k)}" for role, k in keys.items() if not values.exists(k)]
+    if missing:
+        raise ValueError(f"{name} has no value for {', '.join(missing)}: insert a gtsam.Pose3 for each "
+                         "(values.insert(key, pose)) before evaluating")
+    for role, k in keys.items():
+        try:
+            values.atPose3(k)
+        except RuntimeError:
+            raise ArgumentTypeError(f"{name}: {role} {key_name(k)} holds a value that is not a gtsam.Pose3: "
+                                    "insert the pose as gtsam.Pose3") from None
+
+
+def check_graph(graph: Any, name: str = "graph") -> None:
+    """Raise ArgumentTypeError unless ``graph`` is a ``gtsam.NonlinearFactorGraph``."""
+    if not isinstance(graph, gtsam.NonlinearFactorGraph):
+        raise ArgumentTypeError(f"{name} must be a gtsam.NonlinearFactorGraph, got {_short(graph)}")
+
+
+def check_initial(graph: gtsam.NonlinearFactorGraph, values: Any, name: str = "initial") -> None:
+    """Raise unless ``values`` is a ``gtsam.Values`` with a value for every key of ``graph``."""
+    if not isinstance(values, gtsam.Values):
+        raise ArgumentTypeError(f"{name} must be a gtsam.Values with a value for every variable, got {_short(values)}")
+    missing = [key_name(k) for k in graph.keyVector() if not values.exists(k)]
+    if missing:
+        more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+        raise ValueError(f"{name} has no value for {', '.join(missing[:5])}{more}, used by factors of the graph: "
+                         "insert an initial value for every variable")
+
+
+def check_noise_model(noise_model: Any, rows: int, owner: str, hint: str, name: str = "noise_model") -> None:
+    """Raise unless ``noise_model`` is a gtsam noise model of ``rows`` rows.
+
+    Args:
+        noise_model: what the caller passed.
+        rows: the rows the factor needs.
+        owner: what needs them, e.g. "the StationTerm", for the message.
+        hint: what to pass instead, e.g. "use metric_noise_model(..., n=18)".
+        name: the argument's name.
+    """
+    if not isinstance(noise_model, gtsam.noiseModel.Base):
+        raise ArgumentTypeError(f"{name} must be a gtsam noise model, got {_short(noise_model)}: {hint}")
+    if noise_model.dim() != rows:
+        raise ValueError(f"noise model has {noise_model.dim()} rows, {owner} needs {rows}: {hint}")
+
+
+# ---- numbers, options ---------------------------------------------------------------------------------
+
+
+def as_real(value: Any, name: str) -> float:
+    """A real number as a float (not bool, complex or a string); raise ArgumentTypeError otherwise."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ArgumentTypeError(f"{name} must be a real number, got {_short(value)}")
+    return float(value)
+
+
+def as_positive(value: Any, name: str, unit: str = "") -> float:
+    """A positive finite number as a float; raise naming ``name`` otherwise."""
+    x = as_real(value, name)
+    if not (np.isfinite(x) and x > 0):
+        raise ValueError(f"{name} must be a positive finite number{f' [{unit}]' if unit else ''}, got {value!r}")
+    return x
+
+
+def as_count(value: Any, name: str, minimum: int = 1) -> int:
+    """An integer >= ``minimum`` as an int (not bool or float); raise naming ``name`` otherwise."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ArgumentTypeError(f"{name} must be an integer >= {minimum}, got {_short(value)}")
+    if value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {int(value)}")
+    return int(value)
+
+
+def check_choice(value: Any, name: str, choices: Sequence[str]) -> str:
+    """``value`` if it is one of the strings ``choices``; raise ``"{name} must be one of ..."`` otherwise."""
+    if not isinstance(value, str):
+        raise ArgumentTypeError(f"{name} must be one of {tuple(choices)}, got {_short(value)}")
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {tuple(choices)}, got {value!r}")
+    return value
+
+
+def as_sigma_pair(pair: Any, name: str) -> tuple[float, float] | None:
+    """None, or ``(sigma_rot [rad], sigma_tra [m])`` as two positive floats; raise naming ``name``."""
+    if pair is None:
+        return None
+    message = f"{name} must be None or (sigma_rot_rad, sigma_tra_m), both > 0, got {pair!r}"
+    if isinstance(pair, (str, bytes, Mapping)) or not isinstance(pair, (Sequence, np.ndarray)):
+        raise ArgumentTypeError(message)
+    if len(pair) != 2:
+        raise ValueError(message)
+    try:
+        rot, tra = (as_positive(s, name) for s in pair)
+    except ArgumentTypeError:
+        raise ArgumentTypeError(message) from None
+    except ValueError:
+        raise ValueError(message) from None
+    return rot, tra
+
+
+def check_callable(value: Any, name: str) -> None:
+    """Raise ArgumentTypeError unless ``value`` is None or callable."""
+    if value is not None and not callable(value):
+        raise ArgumentTypeError(f"{name} must be None or a function, got {_short(value)}")
+
+
+# ---- degenerate data -----------------------------------------------------------------------------------
+
+
+def _off_axis(w: np.ndarray) -> tuple[float, np.ndarray]:
+    """RMS of the rotation vectors ``w`` (m, 3) off their dominant axis, and that axis."""
+    if len(w) == 0:
+        return 0.0, np.array([0.0, 0.0, 1.0])
+    _, s, Vt = np.linalg.svd(w, full_matrices=False)
+    return float(np.sqrt(np.sum(s[1:] ** 2) / len(w))), Vt[0]
+
+
 def rotation_spread(base_T_tcp: np.ndarray) -> tuple[float, np.ndarray]:
     """How far the tcp's rotations leave a single axis.
 
@@ -98,10 +392,19 @@ def rotation_spread(base_T_tcp: np.ndarray) -> tuple[float, np.ndarray]:
         ``R_0^T R_i`` (tcp frame) off their dominant axis, and that axis.
     """
     R = base_T_tcp[:, :3, :3]
-    w = np.array([so3_log(R[0].T @ Ri) for Ri in R[1:]])
-    _, s, Vt = np.linalg.svd(w, full_matrices=False)
-    off = float(np.sqrt(np.sum(s[1:] ** 2) / len(w)))
-    return off, Vt[0]
+    return _off_axis(np.array([so3_log(R[0].T @ Ri) for Ri in R[1:]]).reshape(-1, 3))
+
+
+def _distinct(T: np.ndarray) -> tuple[int, int]:
+    """How many distinct rotations and distinct poses the stack (N, 4, 4) holds."""
+    w = np.array([so3_log(T[0, :3, :3].T @ R) for R in T[:, :3, :3]])
+    rotations = len(np.unique(np.round(w / _SAME_ROTATION_RAD), axis=0))
+    poses = len(np.unique(np.round(np.concatenate((w, T[:, :3, 3]), axis=1) / _SAME_ROTATION_RAD), axis=0))
+    return rotations, poses
+
+
+def _axis(a: np.ndarray) -> str:
+    return f"[{a[0]:.2f}, {a[1]:.2f}, {a[2]:.2f}]"
 
 
 def check_rotations_determine(base_T_tcp: np.ndarray) -> list[str]:
@@ -111,13 +414,17 @@ def check_rotations_determine(base_T_tcp: np.ndarray) -> list[str]:
     it) is not determined by the data, whatever the solver.
     """
     off, axis = rotation_spread(base_T_tcp)
-    hint = (
-        f"add stations that tilt the tool about an axis perpendicular to tcp axis "
-        f"[{axis[0]:.2f}, {axis[1]:.2f}, {axis[2]:.2f}] (by 20 degrees or more)"
-    )
+    hint = (f"add stations that tilt the tool about an axis perpendicular to tcp axis {_axis(axis)} "
+            "(by 20 degrees or more)")
     if off < ONE_AXIS_ERROR_RAD:
+        rotations, poses = _distinct(base_T_tcp)
+        if poses == 1:
+            raise ValueError(f"base_T_tcp: all {len(base_T_tcp)} robot poses are the same pose: the calibration is "
+                             "not determined; give the robot's reading at each station (the robot must move "
+                             "between stations, rotating about different axes)")
+        few = f"; only {rotations} distinct rotations among {len(base_T_tcp)} stations" if rotations < 3 else ""
         raise ValueError(
-            f"the robot's rotations are all about one axis (RMS {np.rad2deg(off):.3f} deg off it): the "
+            f"the robot's rotations are all about one axis (RMS {np.rad2deg(off):.3f} deg off it{few}): the "
             f"calibration is not determined; {hint}"
         )
     if off < ONE_AXIS_WARN_RAD:
@@ -126,3 +433,54 @@ def check_rotations_determine(base_T_tcp: np.ndarray) -> list[str]:
             f"the calibration is weakly determined; {hint}"
         ]
     return []
+
+
+def check_camera_rotations_determine(cam_T_target: np.ndarray, base_T_tcp: np.ndarray) -> list[str]:
+    """Raise ValueError when the camera's rotations do not determine the calibration; return warnings.
+
+    The camera's relative rotations are the robot's conjugated by the hand-eye rotation, so with data that
+    fit together they spread exactly as the robot's (:func:`check_rotations_determine`). Camera rotations
+    all about one axis while the robot's are not (e.g. one camera pose repeated, a stuck detection, or
+    robot and camera poses paired wrongly) leave the calibration undetermined: gtsam would stop on an
+    "indeterminate linear system".
+
+    Args:
+        cam_T_target: (N, 4, 4) the camera's poses of the target.
+        base_T_tcp: (N, 4, 4) the robot's poses, already checked by :func:`check_rotations_determine`.
+    """
+    R = cam_T_target[:, :3, :3]
+    off, axis = _off_axis(np.array([so3_log(R[0] @ Ri.T) for Ri in R[1:]]).reshape(-1, 3))  # camera frame
+    robot_off, _ = rotation_spread(base_T_tcp)
+    pairing = ("the camera poses do not follow the robot's: check that cam_T_target[i] is the camera's pose of "
+               "the target at station i (not one pose repeated, not paired with another station's robot pose)")
+    n = len(cam_T_target)
+    if off < ONE_AXIS_ERROR_RAD:
+        rotations, poses = _distinct(cam_T_target)
+        if poses == 1:
+            raise ValueError(f"cam_T_target: all {n} camera poses are the same pose while the robot moves: the "
+                             f"calibration is not determined; {pairing}")
+        few = f"; only {rotations} distinct rotations among {n} stations" if rotations < 3 else ""
+        raise ValueError(
+            f"cam_T_target: the camera's rotations are all about one axis (RMS {np.rad2deg(off):.3f} deg off "
+            f"camera axis {_axis(axis)}{few}) while the robot's are not: the calibration is not determined; "
+            f"{pairing}, and that the target is seen from directions tilted about different axes"
+        )
+    if off < ONE_AXIS_WARN_RAD <= robot_off:
+        return [f"the camera's rotations are nearly all about one axis (RMS {np.rad2deg(off):.2f} deg off it) "
+                f"while the robot's are not: the calibration is weakly determined; {pairing}"]
+    return []
+
+
+def check_motions_determine(tcp_i_T_tcp_j: np.ndarray, mounted_i_T_mounted_j: np.ndarray) -> None:
+    """Raise ValueError when the AX=XB motions' rotations (robot or camera) are all about one axis.
+
+    The stations may spread while the chosen ``pairs`` do not (e.g. one pair repeated).
+    """
+    for who, motions in (("robot", tcp_i_T_tcp_j), ("camera", mounted_i_T_mounted_j)):
+        off, _ = _off_axis(np.array([so3_log(T[:3, :3]) for T in motions]).reshape(-1, 3))
+        if off < ONE_AXIS_ERROR_RAD:
+            raise ValueError(
+                f"pairs: the {len(motions)} motions' {who} rotations are all about one axis (RMS "
+                f"{np.rad2deg(off):.3f} deg off it): AX=XB is not determined by these motions; pass "
+                "pairs='consecutive' or 'all', or pairs between stations rotated about different axes"
+            )

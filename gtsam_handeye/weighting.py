@@ -19,14 +19,15 @@ not inflate them.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import gtsam
 import numpy as np
 
-from .noise import Robust, metric_noise_model
+from . import validation
+from .noise import Robust, check_robust, metric_noise_model
 from .results import WeightingRound
 from .terms import HandEyeTerm
 
@@ -72,11 +73,13 @@ class AutoWeighting:
     converged: bool = True
 
     def __post_init__(self) -> None:
-        self.terms = tuple(self.terms)
-        if not self.terms:
-            raise ValueError("AutoWeighting needs at least one term")
-        self.sigmas = (float(self.sigmas[0]), float(self.sigmas[1]))
-        self._factors()  # validates sigmas, robust kernel and term sizes now
+        self.terms = check_terms(self.terms, type(self).__name__)
+        sigmas = validation.as_sigma_pair(self.sigmas, "sigmas")
+        if sigmas is None:
+            raise validation.ArgumentTypeError("sigmas must be (sigma_rot_rad, sigma_tra_m), both > 0, got None")
+        self.sigmas = sigmas
+        check_robust(self.robust)
+        self._factors()  # validates the term sizes now
 
     # ---- building and placing the factors ------------------------------------------------------
 
@@ -97,6 +100,7 @@ class AutoWeighting:
 
     def add_to(self, graph: gtsam.NonlinearFactorGraph) -> list[int]:
         """Append the hand-eye factors to ``graph`` and remember their indices (returned)."""
+        validation.check_graph(graph)
         start = graph.size()
         graph.push_back(self.graph())
         self.indices = list(range(start, graph.size()))
@@ -109,6 +113,7 @@ class AutoWeighting:
             graph.replace(i, factor)
 
     def _check_indices(self, graph: gtsam.NonlinearFactorGraph) -> None:
+        validation.check_graph(graph)
         if len(self.indices) != len(self.terms):
             raise RuntimeError("the hand-eye factors are not in this graph yet: call add_to(graph) first")
         for i, term in zip(self.indices, self.terms):
@@ -134,6 +139,7 @@ class AutoWeighting:
         shared as they are.
         """
         self._check_indices(graph)
+        validation.check_initial(graph, values, "values")
         cov_graph = gtsam.NonlinearFactorGraph()
         for i in range(graph.size()):
             cov_graph.add(graph.at(i))
@@ -241,9 +247,16 @@ class AutoWeighting:
 
         Returns:
             The solution of the final solve.
+
+        Raises:
+            ValueError: bad arguments (e.g. ``initial`` without a value for a key of ``graph``), named.
         """
+        check_solve_arguments(graph, initial, max_rounds, rtol, progress, params)
+        validation.check_callable(optimizer, "optimizer")
+        round_tol = validation.as_positive(round_tol, "round_tol")
         if len(self.indices) != len(self.terms):
             self.add_to(graph)
+        validation.check_initial(graph, initial)
         final = optimizer or (lambda g, v: _lm(g, v, params or default_lm_params()))
         values = initial
         if not self.fixed:
@@ -285,6 +298,11 @@ class AutoWeighting:
 
         The hand-eye factors go first, so that their ISAM2 indices are known and can be swapped later.
         """
+        _check_isam2(isam)
+        if other_factors is not None:
+            validation.check_graph(other_factors, "other_factors")
+        if new_values is not None and not isinstance(new_values, gtsam.Values):
+            raise validation.ArgumentTypeError(f"new_values must be None or a gtsam.Values, got {type(new_values)}")
         graph = self.graph()
         if other_factors is not None:
             graph.push_back(other_factors)
@@ -301,6 +319,8 @@ class AutoWeighting:
             isam: the ISAM2 holding these factors (see :meth:`update_isam2`).
             relinearize_steps: extra ``isam.update()`` calls after the swap.
         """
+        _check_isam2(isam)
+        relinearize_steps = validation.as_count(relinearize_steps, "relinearize_steps", 0)
         if len(self.indices) != len(self.terms):
             raise RuntimeError("the hand-eye factors are not in this ISAM2 yet: call update_isam2() first")
         estimate = isam.calculateEstimate()
@@ -312,6 +332,42 @@ class AutoWeighting:
         for _ in range(relinearize_steps):
             isam.update()
         return rnd
+
+
+def check_terms(terms: Any, owner: str) -> tuple[HandEyeTerm, ...]:
+    """``terms`` as a tuple of :class:`HandEyeTerm`, at least one; raise naming the bad one otherwise."""
+    if isinstance(terms, HandEyeTerm):
+        terms = [terms]
+    if isinstance(terms, (str, bytes)) or not isinstance(terms, Iterable):
+        raise validation.ArgumentTypeError(f"terms must be a list of hand-eye terms (station_term(...) & co.), got "
+                                           f"{type(terms).__name__}")
+    out = tuple(terms)
+    if not out:
+        raise ValueError(f"{owner} needs at least one term")
+    for i, term in enumerate(out):
+        if not isinstance(term, HandEyeTerm):
+            raise validation.ArgumentTypeError(
+                f"terms[{i}] must be a hand-eye term (from station_term(), motion_term() & co.; not a factor), got "
+                f"{type(term).__name__}")
+    return out
+
+
+def check_solve_arguments(graph: Any, initial: Any, max_rounds: Any, rtol: Any, progress: Any, params: Any) -> None:
+    """Check the common arguments of the owners' ``optimize()`` (before the factors are added)."""
+    validation.check_graph(graph)
+    if not isinstance(initial, gtsam.Values):
+        raise validation.ArgumentTypeError(f"initial must be a gtsam.Values, got {type(initial).__name__}")
+    validation.as_count(max_rounds, "max_rounds", 0)
+    validation.as_positive(rtol, "rtol")
+    validation.check_callable(progress, "progress")
+    if params is not None and not isinstance(params, gtsam.LevenbergMarquardtParams):
+        raise validation.ArgumentTypeError(f"params must be None or gtsam.LevenbergMarquardtParams, got "
+                                           f"{type(params).__name__}")
+
+
+def _check_isam2(isam: Any) -> None:
+    if not isinstance(isam, gtsam.ISAM2):
+        raise validation.ArgumentTypeError(f"isam must be a gtsam.ISAM2, got {type(isam).__name__}")
 
 
 def _lm(

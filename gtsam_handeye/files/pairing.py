@@ -5,6 +5,8 @@ Frames: see docs/frames.md. The robot table holds ``base_T_tcp``, the camera tab
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..poses import se3, so3_exp, so3_log
@@ -25,6 +27,13 @@ def interpolate_pose(T0: np.ndarray, T1: np.ndarray, a: float) -> np.ndarray:
     """
     R0, R1 = T0[:3, :3], T1[:3, :3]
     return se3(R0 @ so3_exp(a * so3_log(R0.T @ R1)), (1.0 - a) * T0[:3, 3] + a * T1[:3, 3])
+
+
+def _fraction(s: float, lo: float, hi: float) -> float:
+    """``(s - lo) / (hi - lo)`` in [0, 1] for stamps ``lo <= s < hi`` [s], also where ``hi - lo`` overflows."""
+    d = hi - lo
+    a = (s - lo) / d if math.isfinite(d) else (0.5 * s - 0.5 * lo) / (0.5 * hi - 0.5 * lo)
+    return min(max(a, 0.0), 1.0)
 
 
 def pair_by_stamp(
@@ -76,10 +85,11 @@ def pair_by_stamp(
                 continue
             j = int(np.searchsorted(rs_sorted, s, side="right"))  # rs_sorted[j-1] <= s < rs_sorted[j]
             i0, i1 = int(order[j - 1]), int(order[j])
-            a = float((s - rs_sorted[j - 1]) / (rs_sorted[j] - rs_sorted[j - 1]))
+            lo, hi = float(rs_sorted[j - 1]), float(rs_sorted[j])
+            a = _fraction(float(s), lo, hi)
             base.append(interpolate_pose(robot.poses[i0], robot.poses[i1], a))
             rob_rows.append([robot.rows[i0], robot.rows[i1]])
-            dts.append(float(min(s - rs_sorted[j - 1], rs_sorted[j] - s)))
+            dts.append(min(float(s) - lo, hi - float(s)))
         else:
             j = int(np.searchsorted(rs_sorted, s))
             cands = [i for i in (j - 1, j) if 0 <= i < len(rs_sorted)]

@@ -10,19 +10,26 @@ format             extensions      module (in ``files.formats``)   stamps
 ``yaml-matrices``  ``.yaml .yml``  :mod:`.matrices`                optional
 ``npy``            ``.npy``        :mod:`.matrices`                never
 ``tum``            ``.tum .txt``   :mod:`.tum`                     required
+``matrices-txt``   ``.txt .dat``   :mod:`.matrices_txt`            never
 ``visp``           folder / glob   :mod:`.visp`                    never
 =================  ==============  ==============================  ========
 
 Each module's docstring describes its layout. Reading chooses the reader by extension (one reader per
 file type: the CSV reader tells the CSV variant from the header, the YAML reader also reads a single
-ViSP file); a folder or a glob pattern is a ViSP series. Readers raise only
+ViSP file), except for ``.txt``, ``.dat`` and files without extension, whose first line tells TUM
+from 4x4-matrix text (:func:`~.matrices_txt.sniff`); a folder or a glob pattern is a ViSP series. Only
+regular files (and folders for ViSP) of at most :data:`~gtsam_handeye.files.table.MAX_FILE_BYTES` are
+read: a named pipe or a device is refused before it is opened. Readers raise only
 :class:`~gtsam_handeye.files.errors.InputError`, whose text is ``"{path}:{row}: {what is wrong}: {what to
-do}"``. Every pose is a (4, 4) homogeneous matrix, translations in metres (``units="mm"`` divides the
-file's by 1000). Frames: see docs/frames.md.
+do}"``; what they repaired (rotations printed with few digits) is in
+:attr:`~gtsam_handeye.files.table.PoseTable.warnings`. Every pose is a (4, 4) homogeneous matrix,
+translations in metres (``units="mm"`` divides the file's by 1000), at most
+:data:`~gtsam_handeye.files.table.MAX_TRANSLATION_M` long. Frames: see docs/frames.md.
 """
 
 from __future__ import annotations
 
+import stat
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from functools import partial
@@ -35,15 +42,16 @@ from ..conventions import MM
 from ..validation import as_pose_stack
 from .atomic import atomic_write_bytes
 from .errors import InputError, OutputError
-from .formats import csv_poses, matrices, tum, visp
-from .table import PathLike, PoseTable
+from .formats import csv_poses, matrices, matrices_txt, tum, visp
+from .table import PathLike, PoseTable, check_file, read_text
 
 __all__ = ["EXTENSIONS", "FORMATS", "PoseFormat", "read_poses", "write_poses"]
 
 Reader = Callable[[Path, float], PoseTable]
 Writer = Callable[[np.ndarray, "np.ndarray | None"], bytes]
 
-
+#: Extensions whose files are read by content (:func:`~.matrices_txt.sniff`): TUM or 4x4-matrix text.
+SNIFFED = (".txt", ".dat", "")
 
 @dataclass(frozen=True)
 class PoseFormat:
@@ -80,6 +88,8 @@ FORMATS: dict[str, PoseFormat] = {f.name: f for f in (
     PoseFormat("yaml-matrices", "YAML", (".yaml", ".yml"), matrices.read_yaml, matrices.encode_yaml, "optional"),
     PoseFormat("npy", "NumPy .npy", (".npy",), matrices.read_npy, matrices.encode_npy, "never"),
     PoseFormat("tum", "TUM", (".tum", ".txt"), tum.read_tum, tum.encode_tum, "required"),
+    PoseFormat("matrices-txt", "4x4-matrix text", (".txt", ".dat"), matrices_txt.read_matrices_txt,
+               matrices_txt.encode_matrices_txt, "never"),
     PoseFormat("visp", "ViSP", (), None, None, "never"),
 )}
 
@@ -92,12 +102,14 @@ del _f, _ext
 
 
 def _extension_groups(predicate: Callable[[PoseFormat], bool] = lambda f: True) -> list[str]:
-    """``".yaml/.yml"``-style extension lists of the formats passing ``predicate``, each file type once."""
+    """``".yaml/.yml"``-style extension lists of the formats passing ``predicate``, each extension once."""
     groups: list[str] = []
+    seen: set[str] = set()
     for f in FORMATS.values():
-        text = "/".join(f.extensions)
-        if f.extensions and predicate(f) and text not in groups:
-            groups.append(text)
+        new = [e for e in f.extensions if e not in seen]
+        if new and predicate(f):
+            groups.append("/".join(new))
+            seen.update(new)
     return groups
 
 
@@ -107,8 +119,28 @@ def _either(groups: list[str]) -> str:
 
 
 def _supported() -> str:
-    return (", ".join(_extension_groups()) + ", or a folder or glob pattern of ViSP pose files "
-            "(e.g. 'data/pose_fPe_*.yaml')")
+    return (", ".join(_extension_groups()) + " (.txt, .dat and no extension: TUM lines or 4x4 matrices, told by "
+            "content), or a folder or glob pattern of ViSP pose files (e.g. 'data/pose_fPe_*.yaml')")
+
+
+def _read_sniffed(p: Path, ext: str, divisor: float) -> PoseTable:
+    """Read a ``.txt`` / ``.dat`` / extension-less file as TUM or 4x4-matrix text, by its first line."""
+    try:
+        text = read_text(p)
+    except InputError:
+        if ext:
+            raise
+        text = ""  # a binary file without extension: an unknown file type
+    fmt = matrices_txt.sniff(text)
+    if fmt == "tum" or (fmt is None and ext == ".txt"):  # .txt defaults to TUM (its messages)
+        return tum.parse_tum(p, text, divisor)
+    if fmt == "matrices-txt":
+        return matrices_txt.parse_matrices_txt(p, text, divisor)
+    if not ext:
+        raise InputError(p, None, f"unknown file type '(no extension)': supported are {_supported()}")
+    raise InputError(p, None, f"a {ext} file is read as TUM (8 values a line: stamp tx ty tz qx qy qz qw) or as 4x4 "
+                     "matrices (an optional count line, then 4 lines of 4 numbers per pose), and its first line is "
+                     "neither: fix the file, or give it the extension of its format")
 
 
 def read_poses(path: PathLike, units: str = "m") -> PoseTable:
@@ -120,22 +152,35 @@ def read_poses(path: PathLike, units: str = "m") -> PoseTable:
         units: the translation unit of the file, ``"m"`` or ``"mm"`` (divided by 1000).
 
     Returns:
-        The poses (N, 4, 4) in metres, their stamps [s] (or None), source rows, path and format.
+        The poses (N, 4, 4) in metres, their stamps [s] (or None), source rows, path, format and warnings
+        (rotations repaired: show them to the user).
 
     Raises:
-        InputError: missing or unreadable file, unknown format, or bad content (the message names the row).
+        InputError: missing or unreadable file, a named pipe, device or socket, a file larger than
+            :data:`~gtsam_handeye.files.table.MAX_FILE_BYTES`, unknown format, or bad content (the message
+            names the row).
     """
     if units not in ("m", "mm"):
         raise InputError(path, None, f"units must be 'm' or 'mm', got {units!r}: pass `units='m'` or `units='mm'`")
     divisor = MM if units == "mm" else 1.0  # file translation / divisor = metres
     p = Path(path)
-    if not p.exists() and any(c in str(path) for c in "*?["):
-        return visp.read_visp_pattern(str(path), divisor)
-    if p.is_dir():
+    try:
+        st = p.stat()
+    except (OSError, ValueError) as exc:  # ValueError: a NUL character in the path
+        missing = isinstance(exc, (FileNotFoundError, NotADirectoryError))
+        if missing and any(c in str(path) for c in "*?["):
+            return visp.read_visp_pattern(str(path), divisor)
+        if missing:
+            raise InputError(path, None, "file does not exist: check the path (relative paths start in the current "
+                             "folder)") from None
+        raise InputError(path, None, f"cannot read the file ({getattr(exc, 'strerror', None) or exc}): check the "
+                         "path and its permissions") from None
+    if stat.S_ISDIR(st.st_mode):
         return visp.read_visp_folder(p, divisor)
-    if not p.exists():
-        raise InputError(path, None, "file does not exist: check the path (relative paths start in the current folder)")
+    check_file(path, st.st_mode, st.st_size)  # before anything opens it: a FIFO would block, /dev/zero never end
     ext = p.suffix.lower()
+    if ext in SNIFFED:
+        return _read_sniffed(p, ext, divisor)
     reader = FORMATS[EXTENSIONS[ext]].read if ext in EXTENSIONS else None
     if reader is None:
         raise InputError(path, None, f"unknown file type {ext or '(no extension)'!r}: supported are {_supported()}")
@@ -168,10 +213,11 @@ def write_poses(
     Args:
         path: the file; its extension must fit the format.
         poses: (N, 4, 4) poses [m] (or ``gtsam.Pose3`` objects).
-        stamps: (N,) stamps [s], or None. Needed for TUM; not possible for NPY.
+        stamps: (N,) stamps [s], or None. Needed for TUM; not possible for NPY and 4x4-matrix text.
         fmt: a name of :data:`FORMATS` but "visp" (use :func:`~gtsam_handeye.files.formats.visp.write_visp`);
             None: by extension (:data:`EXTENSIONS`: ``.csv`` -> "csv-quat-xyzw", ``.json``, ``.yaml``/``.yml``,
-            ``.npy``, ``.tum``/``.txt``).
+            ``.npy``, ``.tum``/``.txt`` -> "tum", ``.dat`` -> "matrices-txt"; write "matrices-txt" to a ``.txt``
+            file with ``fmt="matrices-txt"``).
         force: overwrite an existing file.
 
     Returns:
@@ -198,7 +244,7 @@ def write_poses(
         raise OutputError(path, f"unknown format {fmt!r}: use one of {', '.join(writable)}")
     if ext not in spec.extensions:
         raise OutputError(path, f"a {fmt} file needs the extension {' or '.join(spec.extensions)} (read_poses "
-                          "chooses the reader by extension): rename the file")
+                          "chooses the reader by extension, by content for .txt and .dat): rename the file")
     T = as_pose_stack(poses, "poses")
     st = None
     if stamps is not None:

@@ -14,8 +14,11 @@ succeeded, and nothing existing is overwritten without ``force``.
 from __future__ import annotations
 
 import json
+import math
+import os
+import re
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -30,7 +33,7 @@ from ..residuals import metric_errors, predict_base_T_tcp
 from ..results import CalibrationResult, WeightingRound, format_result
 from ..validation import as_pose_stack, check_station_pair
 from . import diagnostics
-from .atomic import atomic_write_with
+from .atomic import RESULT_SUFFIXES, atomic_write_with, check_name_lengths, check_writable
 from .covariances import CovarianceTable, covariances_per_pose, read_covariances, station_covariances
 from .errors import InputError, OutputError, ToolError
 from .pairing import pair_by_stamp
@@ -39,6 +42,10 @@ from .table import PoseTable
 
 #: Show progress on stderr from this many stations on.
 PROGRESS_FROM = 200
+#: Largest translation of a pose read from a file [m]: beyond, a wrong column or unit, not a robot's pose.
+MAX_TRANSLATION_M = 1e6
+#: A 0-based station index in a library message.
+_STATION = re.compile(r"\bstation (\d+)\b")
 
 
 @dataclass(frozen=True)
@@ -78,20 +85,33 @@ def load_stations(robot_path: str, camera_path: str, units: str = "m", robot_inv
     (by stamp or by order, :func:`~gtsam_handeye.files.covariances.covariances_per_pose`); each paired
     station takes that of its camera row, transformed to ``cam_T_target`` when ``camera_inverse``.
     """
+    if not (isinstance(tolerance_s, (int, float)) and math.isfinite(tolerance_s) and tolerance_s > 0):
+        raise ToolError(f"`tolerance_s=...` must be a positive number of seconds, got {tolerance_s!r}: pass the "
+                        "largest stamp difference of a robot and a camera pose of one station, e.g. 0.01")
+    inputs = [robot_path, camera_path] + ([camera_covariances_path] if camera_covariances_path is not None else [])
+    for path in inputs:
+        _check_readable(path)
+    reading = robot_path
     try:
         robot = read_poses(robot_path, units)
+        reading = camera_path
         camera = read_poses(camera_path, units)
+        for poses in (robot, camera):
+            _check_translations(poses, units)
         table, per_pose = None, None
         if camera_covariances_path is not None:
+            reading = camera_covariances_path
             table = read_covariances(camera_covariances_path, units)
             per_pose = covariances_per_pose(table, camera)
         B, C, pairing = pair_by_stamp(robot, camera, tolerance_s, interpolate)
     except (InputError, OutputError) as exc:
         raise ToolError(str(exc)) from None
+    except OSError as exc:
+        raise ToolError(_cannot_read(exc, reading)) from None
     robot_rows, camera_rows = _paired_rows(robot, camera, pairing, len(B))
     try:
-        B = as_pose_stack(B, robot.path, [f"row {r}" for r in robot_rows])
-        C = as_pose_stack(C, camera.path, [f"row {r}" for r in camera_rows])
+        B = as_pose_stack(B, robot.path, [f"row {row_text(r)}" for r in robot_rows])
+        C = as_pose_stack(C, camera.path, [f"row {row_text(r)}" for r in camera_rows])
         check_station_pair(B, C)
     except ValueError as exc:
         raise ToolError(f"{robot.path}, {camera.path}: {exc}" if "stations" in str(exc) else str(exc)) from None
@@ -108,16 +128,99 @@ def _paired_rows(robot: PoseTable, camera: PoseTable, pairing: dict, n: int) -> 
     return list(pairing.get("robot_rows") or robot.rows[:n]), list(pairing.get("camera_rows") or camera.rows[:n])
 
 
+def _check_readable(path: str) -> None:
+    """Refuse an input file or folder that exists but cannot be read (before the readers look at it)."""
+    try:
+        p = Path(path)
+        if not p.exists():
+            return  # a glob pattern, or missing: the readers say which
+        mode = os.R_OK | os.X_OK if p.is_dir() else os.R_OK
+        readable = os.access(p, mode)
+    except (OSError, ValueError) as exc:
+        raise ToolError(_cannot_read(exc, path)) from None
+    if not readable:
+        what = "folder" if p.is_dir() else "file"
+        raise ToolError(f"{p}: cannot read the {what} (permission denied): check its permissions (chmod u+r), "
+                        "or copy it somewhere readable")
+
+
+def _cannot_read(exc: BaseException, path: str) -> str:
+    """The one-line message of an input that the system refused to read (``exc`` an ``OSError``)."""
+    where = getattr(exc, "filename", None) or path
+    why = getattr(exc, "strerror", None) or str(exc)
+    return f"{where}: cannot read it ({why}): check the path and its permissions"
+
+
+def _check_translations(table: PoseTable, units: str) -> None:
+    """Refuse translations no robot or camera pose has (over :data:`MAX_TRANSLATION_M`): wrong column or unit."""
+    t = np.abs(table.poses[:, :3, 3]) if len(table.poses) else np.zeros((0, 3))
+    bad = np.flatnonzero(~np.all(t <= MAX_TRANSLATION_M, axis=1))
+    if bad.size:
+        k = int(bad[0])
+        axis = int(np.argmax(np.nan_to_num(t[k], nan=np.inf)))
+        value = table.poses[k, axis, 3]
+        hint = " (read with `units='mm'`)" if units == "mm" else ""
+        raise ToolError(f"{table.path}:{table.rows[k]}: translation {'xyz'[axis]} is {value:.3g} m{hint}, over "
+                        f"{MAX_TRANSLATION_M:.0e} m: not a pose in metres; check the file's columns and units")
+
+
 def check_output(path: str | None, force: bool) -> Path | None:
-    """Fail early (before any work) for an output whose folder is missing or that exists without ``force``."""
-    if path is None:
-        return None
-    p = Path(path)
-    if not p.parent.exists() or not p.parent.is_dir():
-        raise ToolError(f"{p}: the folder {p.parent} does not exist: create it first or choose another path")
-    if p.exists() and not force:
-        raise ToolError(f"{p} exists: pass `force=True` to overwrite it, or choose another name")
-    return p
+    """Fail early (before any work) for an output that could not be written (see :func:`check_outputs`)."""
+    return check_outputs([("output", path)], force)[0]
+
+
+def check_outputs(outputs: Sequence[tuple[str, str | None]], force: bool,
+                  inputs: Sequence[str | None] = ()) -> list[Path | None]:
+    """Refuse, before any work, every output that could not be written; None for an output not asked for.
+
+    Each output's folder must exist and be writable, the name must fit the file system, the path must not
+    be a folder or another output or one of ``inputs``, and an existing file needs ``force``. A name
+    ending in ``.json``, ``.yaml`` or ``.yml`` is required of the output named ``-o`` / ``output``.
+
+    Args:
+        outputs: ``(name, path)`` pairs, ``name`` as the messages give it (e.g. "-o", "--report").
+        force: overwrite existing files.
+        inputs: the input files (never overwritten).
+
+    Raises:
+        ToolError: the first output refused, as one line with what to do.
+    """
+    seen: dict[str, str] = {os.path.realpath(p): "an input" for p in inputs if p}
+    paths: list[Path | None] = []
+    for name, path in outputs:
+        if path is None:
+            paths.append(None)
+            continue
+        p = Path(path)
+        try:
+            check_name_lengths(p)
+            key = os.path.realpath(p)
+            if seen.get(key) == "an input":
+                raise ToolError(f"{p}: {name} names an input file: write the output to another file")
+            if key in seen:
+                raise ToolError(f"{p}: {name} names the same file as {seen[key]}: give each output its own file "
+                                "name")
+            seen[key] = name
+            if p.is_dir():
+                example = p / ("result.json" if name in ("-o", "output") else "report.png")
+                raise ToolError(f"{p}: {name} names a folder: give a file name, e.g. {example}")
+            if name in ("-o", "output") and p.suffix.lower() not in RESULT_SUFFIXES:
+                raise ToolError(f"{p}: unknown result file type {p.suffix or '(no extension)'!r}: use .json, .yaml "
+                                "or .yml")
+            check_writable(p, force)
+        except OutputError as exc:
+            raise ToolError(f"{exc.path}: {exc.message}") from None
+        except FileExistsError:
+            raise ToolError(f"{p} exists: pass `force=True` to overwrite it, or choose another name") from None
+        except OSError as exc:
+            raise ToolError(f"{p}: cannot write it ({exc.strerror or exc}): choose another path") from None
+        paths.append(p)
+    return paths
+
+
+def row_text(row: int | Sequence[int]) -> str:
+    """A source row as the messages give it: ``"7"``, or ``"7-8"`` for an interpolated robot pose."""
+    return str(row) if isinstance(row, int) else "-".join(str(r) for r in row)
 
 
 def _source_rows(result: CalibrationResult, st: Stations) -> list[dict[str, Any]]:
@@ -134,15 +237,38 @@ def _source_rows(result: CalibrationResult, st: Stations) -> list[dict[str, Any]
 
 
 def station_labels(result: CalibrationResult, st: Stations) -> list[str]:
-    """How the text names each residual row: the station (motion) and its rows in the two files."""
+    """How the text names each residual row: the station (motion), numbered from 1, and its rows in the files.
+
+    E.g. ``"station 3 (robot row 4, camera row 4)"``, ``"motion 3-4 (robot rows 4, 5; camera rows 4, 5)"``;
+    an interpolated robot pose has the two rows around it (``"robot row 4-5"``).
+    """
     labels = []
     for k, src in enumerate(_source_rows(result, st)):
         if result.motion_pairs:
             i, j = result.motion_pairs[k]
-            labels.append(f"motion {i}-{j}")
+            (ri, rj), (ci, cj) = src["robot_rows"], src["camera_rows"]
+            labels.append(f"motion {i + 1}-{j + 1} (robot rows {row_text(ri)}, {row_text(rj)}; camera rows "
+                          f"{row_text(ci)}, {row_text(cj)})")
         else:
-            labels.append(f"station {k} (rows {src['robot_row']}/{src['camera_row']})")
+            labels.append(station_text(k, src["robot_row"], src["camera_row"]))
     return labels
+
+
+def station_text(k: int, robot_row: int | Sequence[int], camera_row: int | Sequence[int]) -> str:
+    """``"station {k + 1} (robot row R, camera row C)"``: station index ``k`` (0-based) as the text numbers it."""
+    return f"station {k + 1} (robot row {row_text(robot_row)}, camera row {row_text(camera_row)})"
+
+
+def _name_stations(message: str, st: Stations) -> str:
+    """A library message with its 0-based "station k" as :func:`station_text` (numbered from 1, with the rows)."""
+
+    def name(m: re.Match[str]) -> str:
+        k = int(m.group(1))
+        if not 0 <= k < len(st.robot_rows):
+            return m.group(0)
+        return station_text(k, st.robot_rows[k], st.camera_rows[k])
+
+    return _STATION.sub(name, message)
 
 
 def calibrate_files(
@@ -196,7 +322,7 @@ def calibrate_files(
         result = calibrate(st.base_T_tcp, st.cam_T_target, formulation=formulation, setup=setup, robust=robust,
                            pairs=pairs, progress=progress, noise=noise, camera_covariances=st.camera_covariances)
     except ValueError as exc:
-        raise ToolError(f"{st.robot.path}, {st.camera.path}: {exc}") from None
+        raise ToolError(f"{st.robot.path}, {st.camera.path}: {_name_stations(str(exc), st)}") from None
     rms = np.sqrt(np.mean(result.residuals**2, axis=0))
     conv, fits = diagnostics.convention_warnings(st.base_T_tcp, st.cam_T_target, formulation, setup, tuple(rms))
     warnings += result.warnings + conv
@@ -291,10 +417,19 @@ def load_result(path: str) -> CalibrationResult:
         ToolError: no such file, not JSON / YAML, or not a calibration result (the message says which field).
     """
     p = Path(path)
-    if not p.is_file():
+    _check_readable(path)
+    try:
+        is_file = p.is_file()
+    except OSError as exc:
+        raise ToolError(_cannot_read(exc, path)) from None
+    if not is_file:
         raise ToolError(f"{p}: no such file: pass a result file written by calibrate_files")
     try:
-        text = p.read_text()
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ToolError(_cannot_read(exc, path)) from None
+    try:
+        text = raw.decode("utf-8-sig")
         if p.suffix.lower() in (".yaml", ".yml"):
             import yaml
 
@@ -320,7 +455,7 @@ def format_verification(v: dict[str, Any]) -> str:
              f"{v['ratio_to_calibration']['o_tra']:.2f}x",
              "  worst stations:"]
     for w in v["worst"]:
-        lines.append(f"    station {w['station']} (rows {w['robot_row']}/{w['camera_row']}): "
+        lines.append(f"    {station_text(w['station'], w['robot_row'], w['camera_row'])}: "
                      f"{w['theta_deg']:.4f} deg, {w['o_tra_mm']:.4f} mm")
     return "\n".join(lines)
 

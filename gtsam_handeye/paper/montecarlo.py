@@ -186,11 +186,13 @@ def run_monte_carlo(
         Rows as described in the module docstring, ordered by noise model, trial, method, ratio.
 
     Raises:
-        ValueError: ``trials`` below 1.
+        ValueError: ``trials`` or ``workers`` below 1.
         KeyError: an unknown method name.
     """
     if trials < 1:
         raise ValueError(f"trials must be at least 1, got {trials!r}")
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers must be at least 1 (or None for all cores), got {workers!r}")
     for name in names:
         lookup(name)  # unknown names fail here, not in a worker
     jobs = [(nm, seed + t, tuple(names), tuple(float(r) for r in ratios)) for nm in noise_models for t in range(trials)]

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import secrets
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -229,6 +231,78 @@ def _write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
         w.writerows(rows)
 
 
+def check_options(trials: int, ratios: int, out: Path, json_path: Path | None = None,
+                  workers: int | None = None) -> None:
+    """Refuse, before any work, options :func:`run_paper` could not finish with.
+
+    The output folder ``out`` may exist (its figures and tables are replaced) or will be created: it must
+    not be a file, and its nearest existing folder must be writable; the JSON file's folder must exist
+    (or be ``out``) and the JSON file must not be a folder; no name may be longer than the file system takes.
+
+    Raises:
+        ValueError: the first option refused, naming it (as `name=value`) and what to do.
+    """
+    if not (isinstance(trials, int) and trials >= 1):
+        raise ValueError(f"`trials={trials!r}`: at least 1 trial is needed: pass `trials=100` (the paper's), or "
+                         "fewer for a quick run")
+    if not (isinstance(ratios, int) and ratios >= 0):
+        raise ValueError(f"`ratios={ratios!r}`: the number of weighting ratios cannot be negative: pass "
+                         "`ratios=21` (the paper's), or `ratios=0` to skip the sweeps")
+    if workers is not None and not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"`workers={workers!r}`: at least 1 process is needed: pass `workers=1` to run in this "
+                         "process, or leave it out to use all cores")
+    out = Path(out)
+    _check_names(out, "out")
+    try:
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"`out={out}`: {out} exists and is not a folder: choose a folder name (it is created)")
+        existing = next(d for d in (out, *out.parents) if d.exists())
+        if not existing.is_dir():
+            raise ValueError(f"`out={out}`: {existing} is a file, not a folder: choose another output folder")
+    except OSError as exc:
+        raise ValueError(f"`out={out}`: cannot look at it ({exc.strerror or exc}): choose another folder") from None
+    if not _writable(existing):
+        raise ValueError(f"`out={out}`: cannot create files in {existing}: choose a folder you can write to")
+    if json_path is None:
+        return
+    json_path = Path(json_path)
+    _check_names(json_path, "json_path")
+    folder = json_path.parent
+    try:
+        will_exist = folder.resolve() == out.resolve()
+        if json_path.is_dir():
+            raise ValueError(f"`json_path={json_path}`: {json_path} is a folder: give a file name, e.g. "
+                             f"{json_path / 'paper.json'}")
+        if not will_exist and not folder.is_dir():
+            raise ValueError(f"`json_path={json_path}`: the folder {folder} does not exist: create it first, or "
+                             "leave the option out to write OUT/paper.json")
+        if not will_exist and not _writable(folder):
+            raise ValueError(f"`json_path={json_path}`: cannot create files in {folder}: choose a folder you can "
+                             "write to")
+    except OSError as exc:
+        raise ValueError(f"`json_path={json_path}`: cannot look at it ({exc.strerror or exc}): choose another "
+                         "path") from None
+
+
+def _writable(folder: Path) -> bool:
+    """Whether a file can be created in ``folder`` (tried: an empty probe file, removed at once)."""
+    probe = folder / f".gtsam_handeye_probe_{secrets.token_hex(4)}"
+    try:
+        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+    except OSError:
+        return False
+    os.unlink(probe)
+    return True
+
+
+def _check_names(path: Path, option: str) -> None:
+    """Refuse a path with a file or folder name over 255 bytes (the limit of common file systems)."""
+    for part in path.parts:
+        if len(os.fsencode(part)) > 255:
+            raise ValueError(f"`{option}=...`: the name {part[:20]}... is {len(os.fsencode(part))} bytes long, over "
+                             "the file system's limit of 255: choose a shorter name")
+
+
 def run_paper(
     trials: int = 100,
     ratios: int = 21,
@@ -260,12 +334,9 @@ def run_paper(
         ``{"tcp_T_cam": {"rot_std_deg", "tra_std_mm"}, "base_T_target": {...} or None, "ratio", ...}``.
 
     Raises:
-        ValueError: ``trials`` below 1 or ``ratios`` below 0.
+        ValueError: an option refused by :func:`check_options` (before any work).
     """
-    if trials < 1:
-        raise ValueError(f"trials must be at least 1, got {trials!r}")
-    if ratios < 0:
-        raise ValueError(f"ratios must be at least 0, got {ratios!r}")
+    check_options(trials, ratios, out, json_path, workers)
     start = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -31,7 +31,6 @@ table are line numbers (CSV) or 1-based record indices (JSON, YAML, NPY), as for
 from __future__ import annotations
 
 import csv
-import json
 import math
 from dataclasses import dataclass
 from io import BytesIO
@@ -41,7 +40,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..table import cell, content_lines, float_list, float_text, number, read_text, read_yaml_document
+from ..table import cell, clip, content_lines, float_list, float_text, number, parse_json, read_text, read_yaml_document
+from .matrices import load_npy
 
 __all__ = [
     "CONDITION_TOL",
@@ -262,8 +262,8 @@ def _matrix(path: Path, k: int, m: Any) -> np.ndarray:
         for j, value in enumerate(r):
             x = number(value)
             if x is None:
-                raise InputError(path, k, f"entry {value!r} (row {i + 1}, column {j + 1}) of {what} is not a number: "
-                                 "fix or delete it")
+                raise InputError(path, k, f"entry {clip(value)} (row {i + 1}, column {j + 1}) of {what} is not a "
+                                 "number: fix or delete it")
             C[i, j] = x
     return check_covariance(path, k, C, what)
 
@@ -277,7 +277,7 @@ def _stamps(path: Path, raw: Any, n: int) -> np.ndarray:
     for k, value in enumerate(raw, 1):
         x = number(value)
         if x is None or not math.isfinite(x):
-            raise InputError(path, k, f"stamp {value!r} of covariance {k} is not a finite number: fix it")
+            raise InputError(path, k, f"stamp {clip(value)} of covariance {k} is not a finite number: fix it")
         out[k - 1] = x
     return out
 
@@ -288,7 +288,7 @@ def _from_document(path: Path, data: Any, fmt: str, divisor: float) -> Covarianc
     stamps_raw = None
     if isinstance(data, dict):
         if "covariances" not in data:
-            keys = ", ".join(repr(str(k)) for k in data) or "none"
+            keys = clip(", ".join(repr(str(k)) for k in data))[1:-1] or "none"
             raise InputError(path, None, f"the {kind} object has keys {keys} but no 'covariances': {_DOC_HELP}")
         raw, stamps_raw = data["covariances"], data.get("stamps")
     elif isinstance(data, list):
@@ -311,12 +311,7 @@ def read_json(path: Path, divisor: float) -> CovarianceTable:
     text = read_text(path)
     if not text.strip():
         raise InputError(path, None, f"the file is empty: {_DOC_HELP}")
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(path, exc.lineno, f"not valid JSON ({exc.msg} at column {exc.colno}): fix the syntax "
-                         "(a missing comma or bracket?)") from None
-    return _from_document(path, data, "json-covariances", divisor)
+    return _from_document(path, parse_json(path, text), "json-covariances", divisor)
 
 
 def read_yaml(path: Path, divisor: float) -> CovarianceTable:
@@ -336,22 +331,7 @@ def read_npy(path: Path, divisor: float) -> CovarianceTable:
     Raises:
         InputError: not an ``.npy`` file, a pickled or non-numeric array, a wrong shape or a bad covariance.
     """
-    try:
-        with open(path, "rb") as f:
-            if f.read(6) != b"\x93NUMPY":
-                raise InputError(path, None, "not a NumPy .npy file (no .npy header): save the covariances with "
-                                 "numpy.save")
-            f.seek(0)
-            arr = np.load(f, allow_pickle=False)
-    except InputError:
-        raise
-    except OSError as exc:
-        raise InputError(path, None, f"cannot read the file ({exc.strerror or exc}): check its permissions") from None
-    except Exception as exc:
-        if "pickle" in str(exc).lower():
-            raise InputError(path, None, "the array holds Python objects (pickled): save a float array of shape "
-                             "(N, 6, 6) with numpy.save") from None
-        raise InputError(path, None, f"not a NumPy .npy file ({exc}): save the covariances with numpy.save") from None
+    arr = load_npy(path, "the covariances as a float array (N, 6, 6)")
     if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
         raise InputError(path, None, f"the array has dtype {arr.dtype}: save a float array of shape (N, 6, 6)")
     if arr.ndim != 3 or arr.shape[1:] != (6, 6) or len(arr) == 0:

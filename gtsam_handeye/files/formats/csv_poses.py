@@ -5,7 +5,8 @@ first) and ``csv-rotvec`` (a rotation vector). The header names the columns (cas
 be padded with spaces): translation ``x, y, z`` (or ``tx, ty, tz``) [m, or mm with ``units="mm"``];
 rotation either ``qx, qy, qz, qw`` in any column order or ``rx, ry, rz`` [rad] (axis times angle, any
 angle); optional time stamp ``stamp`` (or ``time``, ``timestamp``) [s]. Other columns are ignored;
-blank lines and lines starting with ``#`` are skipped. Example::
+blank lines and lines starting with ``#`` are skipped. Quaternions are normalised (a warning when
+printed with few digits). Example::
 
     stamp,x,y,z,qx,qy,qz,qw
     0.0,0.1835,-0.3369,0.5209,-0.1611,-0.6992,0.1019,0.6891
@@ -20,9 +21,21 @@ from pathlib import Path
 
 import numpy as np
 
-from ...poses import matrix_to_quat_xyzw, se3, so3_exp, so3_log
+from ...poses import matrix_to_quat_xyzw, se3, so3_log
 from ..errors import InputError
-from ..table import PoseTable, cell, content_lines, float_text, number, quat_matrix, read_text
+from ..table import (
+    PoseTable,
+    Repairs,
+    cell,
+    clip,
+    content_lines,
+    float_text,
+    make_table,
+    number,
+    quat_matrix,
+    read_text,
+    rotation_vector,
+)
 
 __all__ = ["CSV_FORMATS", "encode_csv", "read_csv"]
 
@@ -66,7 +79,7 @@ def _header_index(path: Path, row: int, line: str) -> tuple[list[str], dict[str,
     index: dict[str, int] = {}
     for k, name in enumerate(header):
         if name and name in index:
-            raise InputError(path, row, f"column {name} appears twice in the header: rename or delete one")
+            raise InputError(path, row, f"column {clip(name)[1:-1]} appears twice in the header: rename or delete one")
         index.setdefault(name, k)
     return header, index
 
@@ -108,7 +121,8 @@ def read_csv(path: Path, divisor: float) -> PoseTable:
             hint = "; the header has no commas: separate the cells with commas"
         raise InputError(
             path, head_row,
-            f"the header is missing column(s) {', '.join(missing)}: it has {', '.join(repr(h) for h in header)}; "
+            f"the header is missing column(s) {', '.join(missing)}: it has {', '.join(clip(h) for h in header[:20])}"
+            f"{', ...' if len(header) > 20 else ''}; "
             f"{_CSV_HELP}: rename the columns{hint}",
         )
     if len(lines) == 1:
@@ -117,6 +131,7 @@ def read_csv(path: Path, divisor: float) -> PoseTable:
     used = [(c, k) for c, k in col.items() if k is not None] + [(n, index[n]) for n in rot_names]
     fix = "fix or delete the row"
     poses, stamps, rows = [], [], []
+    repairs = Repairs()
     for row, line in lines[1:]:
         cells = _split(path, row, line)
         if len(cells) != len(header):
@@ -128,9 +143,9 @@ def read_csv(path: Path, divisor: float) -> PoseTable:
         v = {name: cell(path, row, cells[k], header[k], fix) for name, k in used}
         t = np.array([v["x"], v["y"], v["z"]]) / divisor
         if q_present:
-            R = quat_matrix(path, row, np.array([v["qx"], v["qy"], v["qz"], v["qw"]]))
+            R = quat_matrix(path, row, np.array([v["qx"], v["qy"], v["qz"], v["qw"]]), repairs)
         else:
-            R = so3_exp(np.array([v["rx"], v["ry"], v["rz"]]))
+            R = rotation_vector(path, row, np.array([v["rx"], v["ry"], v["rz"]]))
         poses.append(se3(R, t))
         if stamp_col is not None:
             stamps.append(cell(path, row, cells[stamp_col], header[stamp_col], fix))
@@ -138,7 +153,7 @@ def read_csv(path: Path, divisor: float) -> PoseTable:
     fmt = "csv-rotvec"
     if q_present:
         fmt = "csv-quat-wxyz" if index["qw"] < index["qx"] else "csv-quat-xyzw"
-    return PoseTable(np.array(poses), np.array(stamps) if stamp_col is not None else None, tuple(rows), str(path), fmt)
+    return make_table(poses, stamps if stamp_col is not None else None, rows, path, fmt, repairs)
 
 
 def encode_csv(fmt: str, poses: np.ndarray, stamps: np.ndarray | None) -> bytes:

@@ -12,12 +12,13 @@ NumPy, ``.npy`` (``npy``)
     One float array of shape (N, 4, 4) (``numpy.save``; no pickled objects, no stamps).
 
 Translations in metres (or mm with ``units="mm"``); every matrix is checked
-(:func:`~gtsam_handeye.files.table.check_matrix`). Rows of the table are 1-based pose indices.
+(:func:`~gtsam_handeye.files.table.check_matrix`: rotation blocks off orthonormal by rounding are replaced
+by the nearest rotation, with a warning). Rows of the table are 1-based pose indices. The text format of
+4x4 matrices (``matrices-txt``) is :mod:`gtsam_handeye.files.formats.matrices_txt`.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from io import BytesIO
 from pathlib import Path
@@ -26,10 +27,22 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..table import PoseTable, check_matrix, float_list, number, read_text, read_yaml_document
+from ..table import (
+    PoseTable,
+    Repairs,
+    check_matrix,
+    clip,
+    float_list,
+    make_table,
+    number,
+    parse_json,
+    read_bytes,
+    read_text,
+    read_yaml_document,
+)
 from .visp import is_visp, visp_table
 
-__all__ = ["encode_json", "encode_npy", "encode_yaml", "read_json", "read_npy", "read_yaml"]
+__all__ = ["encode_json", "encode_npy", "encode_yaml", "load_npy", "read_json", "read_npy", "read_yaml"]
 
 _SHAPE_HELP = 'a list of 4x4 matrices or an object {"poses": [...], "stamps": [...]}'
 
@@ -39,7 +52,16 @@ _SHAPE_HELP = 'a list of 4x4 matrices or an object {"poses": [...], "stamps": [.
 # ---------------------------------------------------------------------------------------------------------------
 
 
-def _matrix_from_document(path: Path, k: int, m: Any) -> np.ndarray:
+def _value(path: Path, k: int, value: Any, what: str) -> float | None:
+    """``number(value)``; an integer too large for a float is refused here, naming ``what`` of pose ``k``."""
+    x = number(value)
+    if x is not None and not math.isfinite(x) and isinstance(value, int):
+        raise InputError(path, k, f"{what} is an integer of {len(str(abs(value)))} digits, too large for a float "
+                         "(and for a pose): fix the number or delete the pose")
+    return x
+
+
+def _matrix_from_document(path: Path, k: int, m: Any, repairs: Repairs) -> np.ndarray:
     """Pose ``k`` (1-based) of a JSON / YAML document as a checked (4, 4) array."""
     what = f"pose {k}"
     if not isinstance(m, (list, tuple)) or not all(isinstance(r, (list, tuple)) for r in m):
@@ -59,13 +81,12 @@ def _matrix_from_document(path: Path, k: int, m: Any) -> np.ndarray:
     T = np.empty((4, 4))
     for i, r in enumerate(m):
         for j, value in enumerate(r):
-            x = number(value)
+            x = _value(path, k, value, f"entry (row {i + 1}, column {j + 1}) of {what}")
             if x is None:
-                raise InputError(path, k, f"entry {value!r} (row {i + 1}, column {j + 1}) of {what} is not a number: "
-                                 "fix or delete the pose")
+                raise InputError(path, k, f"entry {clip(value)} (row {i + 1}, column {j + 1}) of {what} is not a "
+                                 "number: fix or delete the pose")
             T[i, j] = x
-    check_matrix(path, k, T, what)
-    return T
+    return check_matrix(path, k, T, what, repairs)
 
 
 def _stamps_from_document(path: Path, stamps_raw: Any, n: int) -> np.ndarray:
@@ -76,9 +97,9 @@ def _stamps_from_document(path: Path, stamps_raw: Any, n: int) -> np.ndarray:
                          "pose, or leave 'stamps' out")
     stamps = np.empty(n)
     for k, value in enumerate(stamps_raw, 1):
-        x = number(value)
+        x = _value(path, k, value, f"the stamp of pose {k}")
         if x is None or not math.isfinite(x):
-            raise InputError(path, k, f"stamp {value!r} of pose {k} is not a finite number: fix the stamp or "
+            raise InputError(path, k, f"stamp {clip(value)} of pose {k} is not a finite number: fix the stamp or "
                              "delete the pose")
         stamps[k - 1] = x
     return stamps
@@ -92,7 +113,7 @@ def _from_document(path: Path, data: Any, fmt: str, divisor: float) -> PoseTable
     stamps_raw = None
     if isinstance(data, dict):
         if "poses" not in data:
-            keys = ", ".join(repr(str(k)) for k in data)
+            keys = clip(", ".join(repr(str(k)) for k in data))[1:-1]
             raise InputError(path, None, f"the {kind} object has keys {keys} but no 'poses': write {_SHAPE_HELP}")
         poses_raw, stamps_raw = data["poses"], data.get("stamps")
     elif isinstance(data, list):
@@ -108,27 +129,24 @@ def _from_document(path: Path, data: Any, fmt: str, divisor: float) -> PoseTable
             all(isinstance(r, list) and len(r) == 4 for r in poses_raw):
         raise InputError(path, None, f"the file holds a single 4x4 matrix: write {_SHAPE_HELP} (wrap the matrix in a "
                          "list for one station)")
-    poses = np.array([_matrix_from_document(path, k, m) for k, m in enumerate(poses_raw, 1)])
+    repairs = Repairs()
+    poses = np.array([_matrix_from_document(path, k, m, repairs) for k, m in enumerate(poses_raw, 1)])
     poses[:, :3, 3] /= divisor
     stamps = None if stamps_raw is None else _stamps_from_document(path, stamps_raw, len(poses))
-    return PoseTable(poses, stamps, tuple(range(1, len(poses) + 1)), str(path), fmt)
+    return make_table(poses, stamps, range(1, len(poses) + 1), path, fmt, repairs)
 
 
 def read_json(path: Path, divisor: float) -> PoseTable:
     """Read a JSON file of 4x4 matrices (``divisor``: file translation / divisor = metres).
 
     Raises:
-        InputError: empty file, syntax error (with its line), or bad content (with the pose index).
+        InputError: empty file, syntax error (with its line), numbers of too many digits, nesting too deep for
+            the parser, or bad content (with the pose index).
     """
     text = read_text(path)
     if not text.strip():
         raise InputError(path, None, 'the file is empty: write a list of 4x4 matrices or {"poses": [...]}')
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(path, exc.lineno, f"not valid JSON ({exc.msg} at column {exc.colno}): fix the syntax "
-                         "(a missing comma or bracket?)") from None
-    return _from_document(path, data, "json-matrices", divisor)
+    return _from_document(path, parse_json(path, text), "json-matrices", divisor)
 
 
 def read_yaml(path: Path, divisor: float) -> PoseTable:
@@ -143,44 +161,64 @@ def read_yaml(path: Path, divisor: float) -> PoseTable:
     return _from_document(path, data, "yaml-matrices", divisor)
 
 
+def load_npy(path: Path, shape_help: str) -> np.ndarray:
+    """The array of an ``.npy`` file (``numpy.save``): no pickles, and a header that fits the data.
+
+    Args:
+        path: the file.
+        shape_help: what to save instead, for the messages (e.g. "the poses as a float array (N, 4, 4)").
+
+    Raises:
+        InputError: not a regular file, too large, not ``.npy``, pickled objects, or a header whose shape does
+            not fit the bytes of the file (a truncated file, or a forged shape that would need gigabytes).
+    """
+    data = read_bytes(path)
+    if data[:6] != b"\x93NUMPY":
+        raise InputError(path, None, f"not a NumPy .npy file (no .npy header): save {shape_help} with numpy.save")
+    buf = BytesIO(data)
+    try:
+        version = np.lib.format.read_magic(buf)
+        header = (np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0)
+        shape, _, dtype = header(buf)
+        if dtype.hasobject:
+            raise ValueError("Object arrays cannot be loaded when allow_pickle=False")
+        need = math.prod(shape) * dtype.itemsize
+        if need != len(data) - buf.tell():
+            raise InputError(path, None, f"the .npy header says shape {clip(tuple(shape))} of {dtype} ({need} bytes) "
+                             f"but the file holds {len(data) - buf.tell()} bytes of data (truncated or damaged): save "
+                             f"{shape_help} again with numpy.save")
+        buf.seek(0)
+        return np.load(buf, allow_pickle=False)
+    except InputError:
+        raise
+    except Exception as exc:  # numpy's header parser raises ValueError, SyntaxError, TypeError, ...
+        if "pickle" in str(exc).lower():
+            raise InputError(path, None, f"the array holds Python objects (pickled): save {shape_help} with "
+                             "numpy.save") from None
+        raise InputError(path, None, f"not a NumPy .npy file ({clip(str(exc))[1:-1]}): save {shape_help} with "
+                         "numpy.save") from None
+
+
 def read_npy(path: Path, divisor: float) -> PoseTable:
     """Read an (N, 4, 4) float ``.npy`` array (no pickles; ``divisor``: file translation / divisor = metres).
 
     Raises:
         InputError: not an ``.npy`` file, a pickled or non-numeric array, a wrong shape or a bad matrix.
     """
-    try:
-        with open(path, "rb") as f:
-            if f.read(6) != b"\x93NUMPY":
-                raise InputError(path, None, "not a NumPy .npy file (no .npy header): save the poses with numpy.save")
-            f.seek(0)
-            arr = np.load(f, allow_pickle=False)
-    except InputError:
-        raise
-    except OSError as exc:
-        raise InputError(path, None, f"cannot read the file ({exc.strerror or exc}): check its permissions") from None
-    except ValueError as exc:
-        if "pickle" in str(exc).lower():
-            raise InputError(path, None, "the array holds Python objects (pickled): save a float array of shape "
-                             "(N, 4, 4) with numpy.save") from None
-        raise InputError(path, None, f"not a NumPy .npy file ({exc}): save the poses with numpy.save") from None
-    except Exception as exc:
-        raise InputError(path, None, f"not a NumPy .npy file ({exc}): save the poses with numpy.save") from None
-    if not isinstance(arr, np.ndarray) or not (np.issubdtype(arr.dtype, np.floating) or
-                                               np.issubdtype(arr.dtype, np.integer)):
-        kind = arr.dtype if isinstance(arr, np.ndarray) else type(arr).__name__
-        raise InputError(path, None, f"the array has dtype {kind}: save a float array of shape (N, 4, 4)")
+    arr = load_npy(path, "the poses as a float array (N, 4, 4)")
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise InputError(path, None, f"the array has dtype {arr.dtype}: save a float array of shape (N, 4, 4)")
     if arr.ndim != 3 or arr.shape[1:] != (4, 4):
         hint = " (one 4x4 matrix: save it as shape (1, 4, 4))" if arr.shape == (4, 4) else ""
         raise InputError(path, None, f"the array has shape {arr.shape}, expected (N, 4, 4){hint}: save an (N, 4, 4) "
                          "stack of 4x4 homogeneous matrices")
     if len(arr) == 0:
         raise InputError(path, None, "the array holds no poses: save one 4x4 matrix per station")
-    poses = np.array(arr, dtype=float)
-    for k, T in enumerate(poses, 1):
-        check_matrix(path, k, T, f"pose {k}")
+    repairs = Repairs()
+    poses = np.array([check_matrix(path, k, T, f"pose {k}", repairs)
+                      for k, T in enumerate(np.array(arr, dtype=float), 1)])
     poses[:, :3, 3] /= divisor
-    return PoseTable(poses, None, tuple(range(1, len(poses) + 1)), str(path), "npy")
+    return make_table(poses, None, range(1, len(poses) + 1), path, "npy", repairs)
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -1,7 +1,9 @@
 """TUM trajectory files (format ``tum``, ``.tum`` / ``.txt``), as the TUM RGB-D benchmark and evo write them.
 
 One pose per line, ``stamp tx ty tz qx qy qz qw`` separated by spaces: stamp [s], translation [m] (or mm
-with ``units="mm"``), unit quaternion. Blank lines and ``#`` comment lines are skipped.
+with ``units="mm"``), unit quaternion (normalised; a warning when printed with few digits). Blank lines and
+``#`` comment lines are skipped. A ``.txt`` file is read as TUM when its first line has 8 values
+(:func:`gtsam_handeye.files.formats.matrices_txt.sniff`).
 """
 
 from __future__ import annotations
@@ -12,9 +14,9 @@ import numpy as np
 
 from ...poses import matrix_to_quat_xyzw, se3
 from ..errors import InputError
-from ..table import PoseTable, cell, content_lines, float_text, quat_matrix, read_text
+from ..table import PoseTable, Repairs, cell, content_lines, float_text, make_table, quat_matrix, read_text
 
-__all__ = ["encode_tum", "read_tum"]
+__all__ = ["encode_tum", "parse_tum", "read_tum"]
 
 _NAMES = ("stamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
 
@@ -32,12 +34,18 @@ def read_tum(path: Path, divisor: float) -> PoseTable:
     Raises:
         InputError: an empty file or a bad line (with its number).
     """
-    lines = content_lines(read_text(path))
+    return parse_tum(path, read_text(path), divisor)
+
+
+def parse_tum(path: Path, text: str, divisor: float) -> PoseTable:
+    """The table of the TUM ``text`` read from ``path`` (as :func:`read_tum`)."""
+    lines = content_lines(text)
     if not lines:
         raise InputError(path, None, "the file is empty (or only comments): write one line "
                          "'stamp tx ty tz qx qy qz qw' per pose")
     fix = "fix or delete the line"
     poses, stamps, rows = [], [], []
+    repairs = Repairs()
     for row, line in lines:
         cells = line.split()
         if len(cells) != len(_NAMES):
@@ -45,10 +53,10 @@ def read_tum(path: Path, divisor: float) -> PoseTable:
             raise InputError(path, row, f"the line has {len(cells)} values, a TUM line has 8 (stamp tx ty tz qx qy qz "
                              f"qw){comma}: fix or delete the line")
         v = [cell(path, row, c, n, fix) for c, n in zip(cells, _NAMES)]
-        poses.append(se3(quat_matrix(path, row, np.array(v[4:8])), np.array(v[1:4]) / divisor))
+        poses.append(se3(quat_matrix(path, row, np.array(v[4:8]), repairs), np.array(v[1:4]) / divisor))
         stamps.append(v[0])
         rows.append(row)
-    return PoseTable(np.array(poses), np.array(stamps), tuple(rows), str(path), "tum")
+    return make_table(poses, stamps, rows, path, "tum", repairs)
 
 
 def encode_tum(poses: np.ndarray, stamps: np.ndarray | None) -> bytes:

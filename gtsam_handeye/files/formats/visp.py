@@ -30,11 +30,20 @@ from typing import Any
 
 import numpy as np
 
-from ...poses import se3, so3_exp, so3_log
+from ...poses import se3, so3_log
 from ...validation import as_pose_stack
 from ..atomic import atomic_write_text, check_target
 from ..errors import InputError, OutputError
-from ..table import PathLike, PoseTable, float_text, number, read_yaml_document
+from ..table import (
+    PathLike,
+    PoseTable,
+    check_translation,
+    clip,
+    float_text,
+    number,
+    read_yaml_document,
+    rotation_vector,
+)
 
 __all__ = ["is_visp", "natural_key", "read_visp_folder", "read_visp_pattern", "visp_table", "write_visp"]
 
@@ -121,15 +130,15 @@ def _pose_vector(f: Path, r: int, data: dict) -> np.ndarray:
         values = [v[0] if isinstance(v, list) and len(v) == 1 else v for v in values]
     if data["rows"] != 6 or data["cols"] != 1 or not isinstance(values, list) or len(values) != 6:
         n = len(values) if isinstance(values, list) else type(values).__name__
-        raise InputError(f, r, f"rows: {data['rows']}, cols: {data['cols']} and {n} data values, but {expected}: "
-                         "write the file with vpPoseVector::saveYAML")
+        raise InputError(f, r, f"rows: {clip(data['rows'])}, cols: {clip(data['cols'])} and {n} data values, but "
+                         f"{expected}: write the file with vpPoseVector::saveYAML")
     v = np.empty(6)
     for k, (name, value) in enumerate(zip(_VALUES, values)):
         x = number(value)
         if x is None:
-            raise InputError(f, r, f"value {value!r} of {name} is not a number: fix the file or delete the station")
+            raise InputError(f, r, f"value {clip(value)} of {name} is not a number: fix the file or delete the station")
         if not math.isfinite(x):
-            raise InputError(f, r, f"{name} is {value} (not finite): re-measure this station or delete the file")
+            raise InputError(f, r, f"{name} is {clip(value)} (not finite): re-measure this station or delete the file")
         v[k] = x
     return v
 
@@ -156,7 +165,8 @@ def visp_table(origin: str, files: Sequence[Path], docs: Sequence[Any], divisor:
     poses = []
     for f, r, data in zip(files, rows, docs):
         v = _pose_vector(f, r, data)
-        poses.append(se3(so3_exp(v[3:]), v[:3] / divisor))
+        check_translation(f, r, v[:3] / divisor, "the translation")
+        poses.append(se3(rotation_vector(f, r, v[3:]), v[:3] / divisor))
     return PoseTable(np.array(poses), None, rows, origin, "visp")
 
 
