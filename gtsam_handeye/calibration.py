@@ -57,10 +57,12 @@ NOISE_MODELS = ("auto", "paper", *variance.MODELS)
 # The standalone graph's own keys (a user's graph never sees them).
 HAND_EYE_KEY = gtsam.symbol("x", 0)
 ROBOT_WORLD_KEY = gtsam.symbol("z", 0)
-#: Problems of fewer stations than this run with one BLAS thread (:func:`blas_threads`). Their matrices are
-#: small: BLAS's threads only cost there (measured on a busy 2-core machine, 88 stations: 136 ms with the
-#: default threads, 15 ms with one), while from this size on the threads may pay.
-SINGLE_THREAD_STATIONS = 1000
+#: Problems of fewer stations than this run with one BLAS thread (:func:`blas_threads`): their products are
+#: small (6x6 blocks, sums over 36 N numbers) and BLAS's threads only cost, most on a busy machine (2 cores,
+#: another process burning one, 88 stations: 78-112 ms with BLAS's 2 threads, 48-56 ms with one, the same
+#: result to the bit; idle: alike). One thread was never slower up to the 6000 stations measured; larger
+#: problems keep BLAS's threads.
+SINGLE_THREAD_STATIONS = 10_000
 
 
 def calibrate(
@@ -165,7 +167,7 @@ def calibrate(
     with blas_threads(len(base_T_tcp)):
         try:
             return _calibrate(base_T_tcp, cam_T_target, formulation, setup, sigmas, robust, ij, start, max_rounds,
-                              start_sigmas, report if progress else None, noise, cov_cam, warnings)
+                              start_sigmas, None if progress is None else report, noise, cov_cam, warnings)
         except RuntimeError as exc:
             if in_callback:  # the caller's own error, from its progress callback
                 raise

@@ -11,6 +11,12 @@
 ``demo`` calibrates the sample data shipped with the package (18 stations of the paper's set-up, see
 :mod:`gtsam_handeye.paper.sample_data`) and prints the result, its 1-sigma uncertainty, the automatic
 weighting rounds and the per-station residuals in degrees and millimetres, next to the known truth.
+
+Errors are one line on stderr, ``error: <file/row/option>: what is wrong: what to do``, and nothing is
+written: bad input, options or outputs exit with status 2 (argument errors too, ``...: see gtsam-handeye
+COMMAND --help``), any other failure with status 1 (a bug: ``error: internal error: TYPE: message: please
+report this``; ``GTSAM_HANDEYE_DEBUG=1`` shows its traceback). numpy's floating-point warnings are silenced
+inside a command (the input checks name what is wrong with the data) unless debugging.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import logging
 import math
 import os
 import re
@@ -121,7 +128,7 @@ CLI_FLAGS = {"force": "--force", "robot_inverse": "--robot-inverse", "camera_inv
              "robust": "--robust", "noise": "--noise", "units": "--units", "tolerance_s": "--tolerance",
              "interpolate": "--interpolate",
              "setup": "--setup", "formulation": "--formulation", "pairs": "--pairs",
-             "camera_covariances_path": "--camera-covariances",
+             "camera_covariances_path": "--camera-covariances", "accept_convention": "--accept-convention",
              "trials": "--trials", "ratios": "--ratios", "workers": "--workers", "out": "--out", "json_path": "--json"}
 #: Set to 1 for tracebacks of internal errors and numpy's floating-point warnings.
 DEBUG_ENV = "GTSAM_HANDEYE_DEBUG"
@@ -159,8 +166,9 @@ def _tool_error(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse
     return run
 
 
-def _warn(warnings: Sequence[str]) -> None:
-    for w in warnings:
+def _warn(messages: Sequence[str]) -> None:
+    """Print each warning as ``warning: ...`` on stderr, its API options as flags."""
+    for w in messages:
         print(f"warning: {cli_flags(w)}", file=sys.stderr)
 
 
@@ -172,6 +180,9 @@ def calibrate_command(args: argparse.Namespace) -> int:
     temporary files and moved into place only when both are complete (:func:`~.files.atomic.write_all`).
     """
     from .files import atomic, errors, report
+
+    # The readers' warnings come back in the result's warnings (printed once, below): not via the log.
+    logging.getLogger("gtsam_handeye.files").addHandler(logging.NullHandler())
     from .files import session as tool
 
     out, png = tool.check_outputs([("-o", args.output), ("--report", args.report)], args.force,
@@ -180,7 +191,7 @@ def calibrate_command(args: argparse.Namespace) -> int:
     payload, result, st = tool.calibrate_files(
         args.robot, args.camera, args.formulation, args.setup, args.units, args.robust, args.robot_inverse,
         args.camera_inverse, args.tolerance, args.interpolate, args.pairs, progress=progress, noise=args.noise,
-        camera_covariances_path=args.camera_covariances)
+        camera_covariances_path=args.camera_covariances, accept_convention=args.accept_convention)
     if progress:
         progress.done()
     payload["warnings"] = [cli_flags(w) for w in payload["warnings"]]
@@ -313,6 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report", default=None, help="write a one-page PNG report")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress display")
+    p.add_argument("--accept-convention", action="store_true", help="keep the poses as given if inverted fit better")
     _file_options(p)
     p.set_defaults(func=calibrate_command)
 
@@ -328,7 +340,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command; return its exit status (0 ok, 2 bad input, 1 another failure; see :data:`MAIN_HELP`)."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # name the command whose options these are not
+        commands = next(a.choices for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        commands.get(args.command, parser).error(f"unrecognized arguments: {' '.join(extra)}")
     debug = os.environ.get(DEBUG_ENV, "") not in ("", "0")
     try:
         with _quiet_numerics(debug):

@@ -30,7 +30,15 @@ import gtsam
 import numpy as np
 
 from .poses import PoseLike, se3_inv
-from .terms import MotionCameraTerm, MotionTerm, RobotWorldTerm, StationCameraTerm, StationTerm, pose_stack
+from .terms import (
+    MotionCameraTerm,
+    MotionTerm,
+    RobotWorldTerm,
+    StationCameraTerm,
+    StationTerm,
+    mark_checked,
+    pose_stack,
+)
 from .validation import ArgumentTypeError, as_count, check_choice, check_same_count
 
 SETUPS = ("eye_in_hand", "eye_to_hand")
@@ -55,6 +63,13 @@ def fixed_T_mounted(cam_T_target: Poses, setup: str) -> np.ndarray:
     check_setup(setup)
     stack = pose_stack(cam_T_target, "cam_T_target")
     return se3_inv(stack) if setup == "eye_in_hand" else np.array(stack)
+
+
+def _mounted(cam_T_target: Poses, setup: str) -> np.ndarray:
+    """:func:`fixed_T_mounted` as a read-only checked stack (the terms take it without checking it again)."""
+    check_setup(setup)
+    stack = pose_stack(cam_T_target, "cam_T_target")
+    return mark_checked(se3_inv(stack)) if setup == "eye_in_hand" else stack
 
 
 def mounted_motion(cam_T_target_i: Poses, cam_T_target_j: Poses, setup: str) -> np.ndarray:
@@ -90,7 +105,7 @@ def station_term(
     metric: str = "paper",
 ) -> StationTerm:
     """AX=ZB stations as a term; see :func:`station_factor` for the arguments."""
-    robot, mounted = pose_stack(base_T_tcp, "base_T_tcp"), fixed_T_mounted(cam_T_target, setup)
+    robot, mounted = pose_stack(base_T_tcp, "base_T_tcp"), _mounted(cam_T_target, setup)
     check_same_count({"base_T_tcp": robot, "cam_T_target": mounted})
     return StationTerm(hand_eye_key, robot_world_key, robot, mounted, metric)
 
@@ -167,7 +182,7 @@ def robot_world_term(
 
     Used to estimate ``base_T_target`` after an AX=XB calibration, from every station.
     """
-    robot, mounted = pose_stack(base_T_tcp, "base_T_tcp"), fixed_T_mounted(cam_T_target, setup)
+    robot, mounted = pose_stack(base_T_tcp, "base_T_tcp"), _mounted(cam_T_target, setup)
     check_same_count({"base_T_tcp": robot, "cam_T_target": mounted})
     return RobotWorldTerm(robot_world_key, pose_stack(tcp_T_mounted, "tcp_T_mounted"), robot, mounted, metric)
 

@@ -18,6 +18,7 @@ Terms compare and hash by identity (``eq=False``): two terms with equal data are
 from __future__ import annotations
 
 import dataclasses
+import weakref
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
@@ -41,8 +42,14 @@ def point_key(poses: Sequence[np.ndarray]) -> bytes:
     return b"".join(np.ascontiguousarray(p, dtype=float).tobytes() for p in poses)
 
 
+#: The read-only stacks :func:`pose_stack` returned (by id, while they live): already checked.
+_CHECKED: weakref.WeakValueDictionary[int, np.ndarray] = weakref.WeakValueDictionary()
+
+
 def pose_stack(poses: PoseLike | Sequence[PoseLike], name: str, item: str = "station") -> np.ndarray:
     """A new read-only (n, 4, 4) float array of one pose or of a sequence / stack of poses, checked.
+
+    A read-only stack this function returned before is returned as it is (checked once, immutable).
 
     Args:
         poses: a ``gtsam.Pose3``, a (4, 4) array, a sequence of either, or an (n, 4, 4) array [m].
@@ -54,8 +61,19 @@ def pose_stack(poses: PoseLike | Sequence[PoseLike], name: str, item: str = "sta
             rotation, ...; :func:`gtsam_handeye.validation.as_pose_stack`);
             :class:`~gtsam_handeye.validation.ArgumentTypeError` for input that is not poses at all.
     """
+    if isinstance(poses, np.ndarray) and _CHECKED.get(id(poses)) is poses and not poses.flags.writeable:
+        return poses
     stack = validation.as_pose_stack(poses, name, single=True, item=item)
     stack.setflags(write=False)
+    _CHECKED[id(stack)] = stack
+    return stack
+
+
+def mark_checked(stack: np.ndarray) -> np.ndarray:
+    """``stack`` (n, 4, 4), made read-only and taken by :func:`pose_stack` without a check: for library code
+    whose stack is computed from checked ones by rigid operations (e.g. their inverses)."""
+    stack.setflags(write=False)
+    _CHECKED[id(stack)] = stack
     return stack
 
 

@@ -10,7 +10,7 @@ values, robot or camera rotations that do not determine the calibration).
 from __future__ import annotations
 
 import numbers
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import gtsam
@@ -34,6 +34,8 @@ MIN_STATIONS = 3
 MAX_KEY = 2**64 - 1
 #: Rotations closer than this [rad] count as the same rotation when counting distinct ones.
 _SAME_ROTATION_RAD = 1e-6
+_BOTTOM = np.array([0.0, 0.0, 0.0, 1.0])
+_I3 = np.eye(3)
 
 
 class ArgumentTypeError(TypeError, ValueError):
@@ -148,41 +150,43 @@ def as_pose_stack(
         raise ValueError(f"{name}: expected {expected}, got shape {T.shape}{_shape_hint(T.shape)}")
     if single and len(T) == 0:
         raise ValueError(f"{name}: no poses given (shape {T.shape}): give at least one (4, 4) pose")
-    def label(i: int) -> str:
-        return "the pose" if one else labels[i] if labels is not None else f"{item} {i}"
+    R = T[:, :3, :3]
+    if (np.isfinite(T).all() and np.abs(T[:, 3] - _BOTTOM).max(initial=0.0) <= BOTTOM_ROW_TOL
+            and np.abs(np.swapaxes(R, 1, 2) @ R - _I3).max(initial=0.0) <= ORTHONORMAL_TOL
+            and (np.linalg.det(R) > 0).all()):
+        return T
+    raise _not_rigid(T, name, (lambda i: "the pose") if one else (lambda i: labels[i]) if labels is not None
+                     else (lambda i: f"{item} {i}"))
 
+
+def _not_rigid(T: np.ndarray, name: str, label: Callable[[int], str]) -> ValueError:
+    """The ValueError that says which pose of the stack T (n, 4, 4) is not a rigid transform and why."""
     bad = ~np.all(np.isfinite(T), axis=(1, 2))
     if bad.any():
-        raise ValueError(f"{name}: {label(int(np.argmax(bad)))} contains NaN or inf; remove or re-measure it")
-    bottom = np.abs(T[:, 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1)
+        return ValueError(f"{name}: {label(int(np.argmax(bad)))} contains NaN or inf; remove or re-measure it")
+    bottom = np.abs(T[:, 3, :] - _BOTTOM).max(axis=1)
     if (bottom > BOTTOM_ROW_TOL).any():
         i = int(np.argmax(bottom))
-        raise ValueError(
-            f"{name}: {label(i)} has bottom row {T[i, 3].tolist()}, expected [0, 0, 0, 1]: pass homogeneous "
-            "4x4 poses (maybe the matrix is transposed?)"
-        )
+        return ValueError(f"{name}: {label(i)} has bottom row {T[i, 3].tolist()}, expected [0, 0, 0, 1]: pass "
+                          "homogeneous 4x4 poses (maybe the matrix is transposed?)")
     R = T[:, :3, :3]
-    dev = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
+    dev = np.abs(np.swapaxes(R, 1, 2) @ R - _I3).max(axis=(1, 2))
     det = np.linalg.det(R)
     bad = (dev > ORTHONORMAL_TOL) | (det <= 0)
-    if bad.any():
-        i = int(np.argmax(bad))
-        if det[i] <= 0:
-            remedy = ("a reflection (one axis flipped, a left-handed frame): pass right-handed rotations with "
-                      "det +1 (check the axis conventions of the source)")
-        elif dev[i] < _ROUNDED_TOL:
-            remedy = ("close to a rotation, so probably rounded: write the poses with more digits or "
-                      "re-orthonormalise them (the nearest rotation U @ Vt of the SVD R = U S Vt)")
-        else:
-            remedy = ("pass orthonormal rotations with det +1 (check the units, the quaternion normalisation, "
-                      "a scaled or transposed matrix)")
-        others = int(bad.sum()) - 1
-        more = f"; {others} more of the {len(T)} poses are off too" if others else ""
-        raise ValueError(
-            f"{name}: the rotation of {label(i)} is not a rotation (max |R^T R - I| = {dev[i]:.2e}, accepted up "
-            f"to {ORTHONORMAL_TOL:.0e}; det = {det[i]:.6f}){more}: {remedy}"
-        )
-    return T
+    i = int(np.argmax(bad))
+    if det[i] <= 0:
+        remedy = ("a reflection (one axis flipped, a left-handed frame): pass right-handed rotations with "
+                  "det +1 (check the axis conventions of the source)")
+    elif dev[i] < _ROUNDED_TOL:
+        remedy = ("close to a rotation, so probably rounded: write the poses with more digits or "
+                  "re-orthonormalise them (the nearest rotation U @ Vt of the SVD R = U S Vt)")
+    else:
+        remedy = ("pass orthonormal rotations with det +1 (check the units, the quaternion normalisation, "
+                  "a scaled or transposed matrix)")
+    others = int(bad.sum()) - 1
+    more = f"; {others} more of the {len(T)} poses are off too" if others else ""
+    return ValueError(f"{name}: the rotation of {label(i)} is not a rotation (max |R^T R - I| = {dev[i]:.2e}, "
+                      f"accepted up to {ORTHONORMAL_TOL:.0e}; det = {det[i]:.6f}){more}: {remedy}")
 
 
 def as_pose(pose: Any, name: str) -> np.ndarray:
@@ -459,6 +463,10 @@ def check_camera_rotations_determine(cam_T_target: np.ndarray, base_T_tcp: np.nd
         if poses == 1:
             raise ValueError(f"cam_T_target: all {n} camera poses are the same pose while the robot moves: the "
                              f"calibration is not determined; {pairing}")
+        if rotations == 1:
+            raise ValueError(f"cam_T_target: the camera's rotation is the same at all {n} stations (only its "
+                             f"translation changes) while the robot turns: the calibration is not determined; "
+                             f"{pairing}")
         few = f"; only {rotations} distinct rotations among {n} stations" if rotations < 3 else ""
         raise ValueError(
             f"cam_T_target: the camera's rotations are all about one axis (RMS {np.rad2deg(off):.3f} deg off "

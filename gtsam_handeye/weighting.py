@@ -302,7 +302,8 @@ class AutoWeighting:
         if other_factors is not None:
             validation.check_graph(other_factors, "other_factors")
         if new_values is not None and not isinstance(new_values, gtsam.Values):
-            raise validation.ArgumentTypeError(f"new_values must be None or a gtsam.Values, got {type(new_values)}")
+            raise validation.ArgumentTypeError(
+                f"new_values must be None or a gtsam.Values, got {type(new_values).__name__}")
         graph = self.graph()
         if other_factors is not None:
             graph.push_back(other_factors)

@@ -234,8 +234,10 @@ def test_inverted_camera_convention_is_suspected_and_the_flag_fixes_it(files: Pa
     s = load_sample()
     write_poses(files / "in/target_T_cam.npy", se3_inv(s.cam_T_target))
     args = ["calibrate", str(files / "in/robot.npy"), str(files / "in/target_T_cam.npy"), "--json"]
-    code, out, err = run(args, capsys)
-    assert code == 0 and "--camera-inverse" in err and "fit much better" in err
+    code, out, err = run(args, capsys)  # refused: the inverted reading fits far better
+    assert code == 2 and "--camera-inverse" in err and "--accept-convention" in err and out == ""
+    code, out, err = run(args + ["--accept-convention"], capsys)  # told to proceed: a warning
+    assert code == 0 and "--camera-inverse" in err
     assert any("--camera-inverse" in w for w in json.loads(out)["warnings"])
     code, out, err = run(args + ["--camera-inverse"], capsys)
     payload = json.loads(out)

@@ -39,7 +39,7 @@ CONVENTION_STATIONS = 200
 #: model choice and outlier rejection take seconds.
 CONVENTION_NOISE = "paper"
 #: Rows of rotations compared at once by :func:`largest_rotation_below`.
-_BLOCK = 512
+_BLOCK = 256
 #: Slack of the triangle-inequality pruning [rad] (the cosine-based angles are exact to ~1e-8 rad).
 _SLACK_RAD = 1e-7
 
@@ -237,10 +237,12 @@ def check_convention(
         e = fit(robot, camera)
         fits[key] = _deg_mm(e)
         if e is not None and given is not None and _fits_better(e, given):
-            better.append((not undo, float(e[0] / given[0] + e[1] / given[1]), key, label, e))
+            better.append((not undo, float(np.sum(e / np.maximum(given, 1e-300))), key, label, e))
     if not better or given is None:
         return ConventionCheck(fits, (), "", len(idx))
-    better.sort(key=lambda b: (b[0], b[1]))  # undoing the user's own options first, then the best fit
+    low = min(b[1] for b in better)
+    # Undoing the user's own options first, then the best fit; fits alike (1 %) keep the order above.
+    better.sort(key=lambda b: (b[0], round(b[1] / low, 2)))
     options = ", or with ".join(f"{b[3]}: RMS {_fmt(b[4])}" for b in better)
     note = (" (these fit alike: the data cannot tell them apart, check how each file was written)"
             if len(better) > 1 else "")
@@ -255,10 +257,14 @@ def convention_warnings(
     cam_T_target: np.ndarray,
     formulation: str,
     setup: str,
+    *,
     robot_inverse: bool = False,
     camera_inverse: bool = False,
 ) -> tuple[list[str], dict[str, list[float] | None]]:
     """:func:`check_convention` as ``(warnings, fits)``: the message (if any) as a list, and the fits.
+
+    The options are keyword-only: the fifth positional argument was once the RMS of the given fit (every
+    reading is now fitted the same way, :data:`CONVENTION_NOISE`).
 
     Args:
         base_T_tcp: (N, 4, 4) robot poses as used [m].

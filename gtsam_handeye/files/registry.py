@@ -194,7 +194,8 @@ def _check_stamps(path: Path, fmt: PoseFormat, stamps: np.ndarray | None) -> Non
         raise OutputError(path, f"the {fmt.label} format cannot hold stamps: use {other}")
     if stamps is None and fmt.stamps == "required":
         other = _either(_extension_groups(lambda f: f.write is not None and f.stamps != "required"))
-        raise OutputError(path, f"a {fmt.label} file needs a stamp per pose: pass stamps (or write {other})")
+        txt = "; 4x4 matrices without stamps: `fmt='matrices-txt'`" if path.suffix.lower() == ".txt" else ""
+        raise OutputError(path, f"a {fmt.label} file needs a stamp per pose: pass stamps (or write {other}{txt})")
 
 
 def write_poses(

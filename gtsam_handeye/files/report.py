@@ -4,16 +4,21 @@ Layout of the figure (14 x 9 in, 100 dpi, i.e. 1400 x 900 px):
 
     +-------------------------------+---------------------------+
     | (a) theta per station [deg]   |                           |
-    +-------------------------------+  (c) 3D view of frames    |
-    | (a) O_tra per station [mm]    |      (base, tcp, camera,  |
+    +-------------------------------+  (d) 3D view of frames    |
+    | (b) O_tra per station [mm]    |      (base, tcp, camera,  |
     +-------------------------------+       target) [m]         |
-    | (b) weighting rounds          +---------------------------+
-    |                               |  (d) result text          |
+    | (c) weighting rounds          +---------------------------+
+    |                               |  (e) result text          |
     +-------------------------------+---------------------------+
 
 Frames: see docs/frames.md (``hand_eye`` is ``tcp_T_mounted``, ``robot_world`` is ``base_T_fixed``).
 The figure is drawn with matplotlib's object API on its own :class:`~matplotlib.figure.Figure` (no pyplot
 state is touched).
+
+Cost is O(N) in the stations, the drawing bounded for large N: up to :data:`MAX_BARS` residual rows are
+bars, more are one outline of at most :data:`MAX_COLUMNS` columns; at most :data:`MAX_OUTLIER_LABELS`
+outliers are labelled (the largest); the 3D view draws the frames of at most :data:`MAX_FRAME_STATIONS`
+evenly spread stations.
 """
 
 from __future__ import annotations
@@ -37,14 +42,22 @@ from ..poses import matrix_to_quat_xyzw, se3_inv, to_matrix
 from ..results import CalibrationResult
 from ..validation import as_pose_stack, check_station_pair
 
-#: Residuals beyond this many estimated sigmas are outliers (when no mask is given) and get a line.
 FIGSIZE = (14.0, 9.0)
 DPI = 100
+#: Residual panels: at most this many rows are drawn as bars (one patch each); more as one outline.
+MAX_BARS = 500
+#: Residual panels: the outline of more than :data:`MAX_BARS` rows has at most this many columns.
+MAX_COLUMNS = 2000
+#: Residual panels: at most this many outliers get their label (the largest).
+MAX_OUTLIER_LABELS = 40
+#: 3D view: the frames and lines of at most this many stations, evenly spread, are drawn.
+MAX_FRAME_STATIONS = 200
 
 _AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")  # x, y, z
 _BAR_COLOUR = "tab:blue"
 _OUTLIER_COLOUR = "red"
 _MAX_TICK_LABELS = 40
+_LABEL_CHARS = 120  # characters of horizontal tick labels (and gaps) that fit a residual panel's width
 
 
 def write_report(
@@ -89,7 +102,7 @@ def write_report(
     _residual_panel(ax_theta, result.residuals[:, 0] * DEG, result.sigma_rot * DEG, labels, mask,
                     "theta [deg]", f"(a) rotation residual theta per {unit}")
     _residual_panel(ax_tra, result.residuals[:, 1] * MM, result.sigma_tra * MM, labels, mask,
-                    "O_tra [mm]", f"(a) translation residual O_tra per {unit}")
+                    "O_tra [mm]", f"(b) translation residual O_tra per {unit}")
     ax_tra.set_xlabel(unit + (" (i-j)" if unit == "motion" else " index"))
     _weighting_panel(ax_rounds, result)
     _frames_panel(ax_frames, result, B, C)
@@ -127,22 +140,41 @@ def _residual_panel(
     ylabel: str,
     title: str,
 ) -> None:
-    """Bars of one residual (display units) with the sigma and 3-sigma lines; outliers red and labelled."""
+    """Bars of one residual (display units) with the sigma and 3-sigma lines; outliers red and labelled.
+
+    Up to :data:`MAX_BARS` rows are bars (a bar is one patch, slow by the thousand). More rows are one
+    filled outline: the rows binned into at most :data:`MAX_COLUMNS` columns, each as high as its largest
+    value (what the bars of a pixel column show), and the outliers as red lines on top. The largest
+    :data:`MAX_OUTLIER_LABELS` outliers get their label.
+    """
     x = np.arange(len(values))
-    colours = np.where(outliers, _OUTLIER_COLOUR, _BAR_COLOUR)
-    ax.bar(x, values, color=colours, width=0.75)
+    if len(values) <= MAX_BARS:
+        ax.bar(x, values, color=np.where(outliers, _OUTLIER_COLOUR, _BAR_COLOUR), width=0.75)
+    else:
+        per = -(-len(values) // MAX_COLUMNS)  # rows per column
+        tops = np.concatenate([values, np.zeros(-len(values) % per)]).reshape(-1, per).max(axis=1)
+        ax.stairs(tops, np.arange(len(tops) + 1) * per - 0.5, fill=True, color=_BAR_COLOUR)
+        xs = np.repeat(x[outliers], 3).astype(float)
+        ys = np.zeros_like(xs)
+        ys[1::3] = values[outliers]
+        xs[2::3] = ys[2::3] = np.nan
+        ax.plot(xs, ys, color=_OUTLIER_COLOUR, lw=0.8)
     limit = OUTLIER_SIGMAS * sigma
     ax.axhline(sigma, color="k", ls="--", lw=1.2, label=f"sigma = {sigma:.3g}")
     ax.axhline(limit, color=_OUTLIER_COLOUR, ls=":", lw=1.5, label=f"{OUTLIER_SIGMAS:g} sigma = {limit:.3g}")
     top = max(float(np.max(values, initial=0.0)), limit) * 1.18
-    for k in np.flatnonzero(outliers):
+    marked = np.flatnonzero(outliers)
+    if len(marked) > MAX_OUTLIER_LABELS:
+        marked = np.sort(marked[np.argsort(-values[marked], kind="stable")[:MAX_OUTLIER_LABELS]])
+    for k in marked:
         ax.annotate(labels[int(k)], (x[k], values[k]), xytext=(0, 2), textcoords="offset points", ha="center",
                     va="bottom", color=_OUTLIER_COLOUR, fontsize=9, fontweight="bold")
     ax.set_ylim(0.0, top)
     ax.set_xlim(-0.6, len(values) - 0.4)
-    step = max(1, int(np.ceil(len(values) / _MAX_TICK_LABELS)))
+    vertical = bool(labels) and "-" in labels[0]
+    step = _tick_step(len(values), 0 if vertical else max((len(label) for label in labels), default=0))
     ax.set_xticks(x[::step])
-    ax.set_xticklabels(labels[::step], fontsize=8, rotation=90 if labels and "-" in labels[0] else 0)
+    ax.set_xticklabels(labels[::step], fontsize=8, rotation=90 if vertical else 0)
     ax.set_ylabel(ylabel, fontsize=10)
     ax.set_title(title, fontsize=11, loc="left")
     ax.grid(True, axis="y", alpha=0.3)
@@ -151,6 +183,19 @@ def _residual_panel(
         handles.append(Line2D([], [], color=_OUTLIER_COLOUR, lw=6))
         names.append(f"outlier ({int(outliers.sum())})")
     ax.legend(handles, names, fontsize=8, loc="upper right", ncol=3, framealpha=0.9)
+
+
+def _tick_step(n: int, width: int) -> int:
+    """Label every ``step``-th of ``n`` rows: at most :data:`_MAX_TICK_LABELS`, fewer for labels of ``width``.
+
+    Horizontal labels of 3 or more characters (``width``; 0 for vertical ones) share the axis width: at
+    most ``_LABEL_CHARS // (width + 1)`` of them, every 1, 2 or 5 times a power of ten rows.
+    """
+    if width < 3:
+        return max(1, int(np.ceil(n / _MAX_TICK_LABELS)))
+    least = max(1, int(np.ceil(n / min(_MAX_TICK_LABELS, _LABEL_CHARS // (width + 1)))))
+    power = 10 ** (len(str(least)) - 1)
+    return next(m * power for m in (1, 2, 5, 10) if m * power >= least)
 
 
 def _weighting_panel(ax: Axes, result: CalibrationResult) -> None:
@@ -178,7 +223,7 @@ def _weighting_panel(ax: Axes, result: CalibrationResult) -> None:
     twin.set_ylim(0.0, 2.6 * max(sig_rot.max(), sig_tra.max()))
     twin.set_ylabel("sigma_rot [deg], sigma_tra [mm]", fontsize=10)
     state = "converged" if result.converged else "NOT converged"
-    ax.set_title(f"(b) automatic weighting: {len(rounds)} solves, {state}", fontsize=11, loc="left")
+    ax.set_title(f"(c) automatic weighting: {len(rounds)} solves, {state}", fontsize=11, loc="left")
     handles = ax.get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
     ax.legend(handles, [str(h.get_label()) for h in handles], fontsize=8, loc="center", ncol=3, framealpha=0.9)
 
@@ -195,14 +240,19 @@ def _frames_panel(ax: Axes3D, result: CalibrationResult, base_T_tcp: np.ndarray,
     """3D view: base at the origin, tcp and the mounted frame per station, the fixed frame large.
 
     The dotted line of each station runs from its mounted frame to the fixed frame as that station's
-    camera measurement places it (``base_T_tcp[i] @ tcp_T_mounted @ inv(fixed_T_mounted[i])``).
+    camera measurement places it (``base_T_tcp[i] @ tcp_T_mounted @ inv(fixed_T_mounted[i])``). With more
+    than :data:`MAX_FRAME_STATIONS` stations, those of evenly spread stations are drawn (the title says
+    how many); the axis limits hold every station.
     """
+    n = len(base_T_tcp)
+    points_all = np.concatenate([base_T_tcp[:, :3, 3], (base_T_tcp @ to_matrix(result.hand_eye))[:, :3, 3]])
+    shown = np.unique(np.linspace(0, n - 1, min(n, MAX_FRAME_STATIONS)).round().astype(int))
+    base_T_tcp, cam_T_target = base_T_tcp[shown], cam_T_target[shown]
     tcp_T_mounted, base_T_fixed = to_matrix(result.hand_eye), to_matrix(result.robot_world)
     base_T_mounted = base_T_tcp @ tcp_T_mounted  # per station
     base_T_fixed_seen = base_T_mounted @ se3_inv(fixed_T_mounted(cam_T_target, result.setup))  # per station
     hand_name, fixed_name = ("camera", "target") if result.setup == "eye_in_hand" else ("target", "camera")
-    points = np.concatenate([np.zeros((1, 3)), base_T_tcp[:, :3, 3], base_T_mounted[:, :3, 3],
-                             base_T_fixed[None, :3, 3]])
+    points = np.concatenate([np.zeros((1, 3)), points_all, base_T_fixed[None, :3, 3]])
     size = float(np.ptp(points, axis=0).max()) or 1.0
     small, large = 0.06 * size, 0.15 * size
 
@@ -224,7 +274,8 @@ def _frames_panel(ax: Axes3D, result: CalibrationResult, base_T_tcp: np.ndarray,
     ax.set_ylabel("y [m]", fontsize=9)
     ax.set_zlabel("z [m]", fontsize=9)
     ax.tick_params(labelsize=8)
-    ax.set_title(f"(c) frames in the robot base [m]: {result.setup}", fontsize=11, loc="left")
+    subset = f" ({len(shown)} of {n} stations)" if len(shown) < n else ""
+    ax.set_title(f"(d) frames in the robot base [m]: {result.setup}{subset}", fontsize=11, loc="left")
     legend = [
         Line2D([], [], color="k", marker="o", ls="", ms=4, label="tcp per station"),
         Line2D([], [], color="tab:purple", marker="s", ls="", ms=4, label=f"{hand_name} per station"),
@@ -260,7 +311,7 @@ def _set_equal_aspect(ax: Axes3D, points: np.ndarray, pad: float) -> None:
 def _text_panel(ax: Axes, result: CalibrationResult, n_stations: int, n_outliers: int) -> None:
     """The numbers of the result (mm, deg) in a monospaced box."""
     ax.axis("off")
-    ax.set_title("(d) result", fontsize=11, loc="left")
+    ax.set_title("(e) result", fontsize=11, loc="left")
     ax.text(0.0, 1.0, _result_text(result, n_stations, n_outliers), transform=ax.transAxes, va="top", ha="left",
             family="monospace", fontsize=9.2, linespacing=1.25,
             bbox={"boxstyle": "round,pad=0.5", "facecolor": "whitesmoke", "edgecolor": "0.6"})

@@ -42,8 +42,6 @@ from .table import PoseTable
 
 #: Show progress on stderr from this many stations on.
 PROGRESS_FROM = 200
-#: Largest translation of a pose read from a file [m]: beyond, a wrong column or unit, not a robot's pose.
-MAX_TRANSLATION_M = 1e6
 #: A 0-based station index in a library message.
 _STATION = re.compile(r"\bstation (\d+)\b")
 
@@ -96,8 +94,6 @@ def load_stations(robot_path: str, camera_path: str, units: str = "m", robot_inv
         robot = read_poses(robot_path, units)
         reading = camera_path
         camera = read_poses(camera_path, units)
-        for poses in (robot, camera):
-            _check_translations(poses, units)
         table, per_pose = None, None
         if camera_covariances_path is not None:
             reading = camera_covariances_path
@@ -149,19 +145,6 @@ def _cannot_read(exc: BaseException, path: str) -> str:
     where = getattr(exc, "filename", None) or path
     why = getattr(exc, "strerror", None) or str(exc)
     return f"{where}: cannot read it ({why}): check the path and its permissions"
-
-
-def _check_translations(table: PoseTable, units: str) -> None:
-    """Refuse translations no robot or camera pose has (over :data:`MAX_TRANSLATION_M`): wrong column or unit."""
-    t = np.abs(table.poses[:, :3, 3]) if len(table.poses) else np.zeros((0, 3))
-    bad = np.flatnonzero(~np.all(t <= MAX_TRANSLATION_M, axis=1))
-    if bad.size:
-        k = int(bad[0])
-        axis = int(np.argmax(np.nan_to_num(t[k], nan=np.inf)))
-        value = table.poses[k, axis, 3]
-        hint = " (read with `units='mm'`)" if units == "mm" else ""
-        raise ToolError(f"{table.path}:{table.rows[k]}: translation {'xyz'[axis]} is {value:.3g} m{hint}, over "
-                        f"{MAX_TRANSLATION_M:.0e} m: not a pose in metres; check the file's columns and units")
 
 
 def check_output(path: str | None, force: bool) -> Path | None:
@@ -286,6 +269,7 @@ def calibrate_files(
     progress: Callable[[WeightingRound], None] | None = None,
     noise: str = "auto",
     camera_covariances_path: str | None = None,
+    accept_convention: bool = False,
 ) -> tuple[dict[str, Any], CalibrationResult, Stations]:
     """Calibrate from two files; return the result payload (JSON-ready), the result and the stations.
 
@@ -302,9 +286,14 @@ def calibrate_files(
             Gaussian noise model only); recorded in ``inputs["camera_covariances"]`` (None without):
             ``path``, ``format``, ``covariances`` (count), ``matched`` ("stamp" or "index") and
             ``transformed_to_cam_T_target`` (``camera_inverse``).
+        accept_convention: keep the poses as given (with a warning) when another reading, robot and / or
+            camera poses inverted, fits much better (:func:`~gtsam_handeye.files.diagnostics.check_convention`);
+            by default such data are refused.
 
     Raises:
-        ToolError: any problem with the input, as one line naming file, row and remedy.
+        ToolError: any problem with the input, as one line naming file, row and remedy; also when another
+            reading fits much better and ``accept_convention`` is false (the line names the options to
+            change and both fits).
     """
     if camera_covariances_path is not None and formulation != "AX=ZB":
         raise ToolError(f"{camera_covariances_path}: camera covariances are used by the AX=ZB formulation only: pass "
@@ -314,8 +303,15 @@ def calibrate_files(
                         "`noise='auto'` (or 'isotropic', 'anisotropic'), or leave out `camera_covariances_path=...`")
     st = load_stations(robot_path, camera_path, units, robot_inverse, camera_inverse, tolerance_s, interpolate,
                        camera_covariances_path)
-    warnings = diagnostics.unit_warnings(st.base_T_tcp, st.cam_T_target, st.robot.path, st.camera.path)
+    warnings = [*st.robot.warnings, *st.camera.warnings]  # e.g. rotations re-orthonormalised
+    warnings += diagnostics.unit_warnings(st.base_T_tcp, st.cam_T_target, st.robot.path, st.camera.path)
     warnings += diagnostics.data_warnings(st.base_T_tcp)
+    check = diagnostics.check_convention(st.base_T_tcp, st.cam_T_target, formulation, setup, robot_inverse,
+                                         camera_inverse)
+    if check.suspicious and not accept_convention:
+        raise ToolError(f"{st.robot.path}, {st.camera.path}: {check.message}; nothing written: rerun with that "
+                        "option if a file holds the inverse poses, or pass `accept_convention=True` to keep the "
+                        "poses as given")
     if len(st.base_T_tcp) < PROGRESS_FROM:
         progress = None  # quick: no display
     try:
@@ -323,8 +319,8 @@ def calibrate_files(
                            pairs=pairs, progress=progress, noise=noise, camera_covariances=st.camera_covariances)
     except ValueError as exc:
         raise ToolError(f"{st.robot.path}, {st.camera.path}: {_name_stations(str(exc), st)}") from None
-    rms = np.sqrt(np.mean(result.residuals**2, axis=0))
-    conv, fits = diagnostics.convention_warnings(st.base_T_tcp, st.cam_T_target, formulation, setup, tuple(rms))
+    conv = [f"{check.message} (kept as given: `accept_convention=True`)"] if check.suspicious else []
+    fits = check.fits
     warnings += result.warnings + conv
     outliers = result.outliers
     if outliers.any():

@@ -127,7 +127,11 @@ def _special_kind(mode: int) -> str | None:
 
 
 def _size_text(n: int) -> str:
-    return f"{n / 1024**2:.1f} MiB" if n >= 1024**2 else f"{n} bytes"
+    """``"512 MiB"``, ``"600.5 MiB (629673984 bytes)"`` or ``"100 bytes"``."""
+    mib = 1024**2
+    if n >= mib:
+        return f"{n // mib} MiB" if n % mib == 0 else f"{n / mib:.1f} MiB ({n} bytes)"
+    return f"{n} bytes"
 
 
 def check_file(path: PathLike, mode: int, size: int) -> None:

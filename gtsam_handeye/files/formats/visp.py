@@ -138,7 +138,8 @@ def _pose_vector(f: Path, r: int, data: dict) -> np.ndarray:
         if x is None:
             raise InputError(f, r, f"value {clip(value)} of {name} is not a number: fix the file or delete the station")
         if not math.isfinite(x):
-            raise InputError(f, r, f"{name} is {clip(value)} (not finite): re-measure this station or delete the file")
+            why = f"an integer of {len(str(abs(value)))} digits, too large" if isinstance(value, int) else "not finite"
+            raise InputError(f, r, f"{name} is {clip(value)} ({why}): re-measure this station or delete the file")
         v[k] = x
     return v
 
