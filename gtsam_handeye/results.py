@@ -351,6 +351,10 @@ def _pose_lines(title: str, pose: gtsam.Pose3, std: np.ndarray) -> list[str]:
     ]
 
 
+#: :func:`format_result` lists at most this many stations (motions): the outliers and the largest residuals.
+MAX_LISTED = 50
+
+
 def format_result(result: CalibrationResult, labels: Sequence[str] | None = None) -> str:
     """A human-readable report of a calibration (degrees and millimetres).
 
@@ -383,9 +387,18 @@ def format_result(result: CalibrationResult, labels: Sequence[str] | None = None
     if labels is None:
         labels = [f"{i}-{j}" for i, j in result.motion_pairs] or [str(k) for k in range(len(result.residuals))]
     width = max([len(unit)] + [len(label) for label in labels])
-    lines.append(f"per-{unit} residuals:")
+    rows = np.arange(len(result.residuals))
+    if len(rows) > MAX_LISTED:  # the outliers, then the largest residuals (relative to their RMS), in order
+        res = np.asarray(result.residuals, dtype=float)
+        score = np.sum(res**2 / np.maximum(np.mean(res**2, axis=0), 1e-300), axis=1)
+        rows = np.sort(np.lexsort((-score, ~np.asarray(result.outliers, dtype=bool)))[:MAX_LISTED])
+        lines.append(f"per-{unit} residuals ({MAX_LISTED} of {len(result.residuals)}: the outliers and the "
+                     "largest; every one is in the result file):")
+    else:
+        lines.append(f"per-{unit} residuals:")
     lines.append(f"  {unit:>{width}}  theta [deg]  O_tra [mm]")
-    for label, (theta, o_tra), bad in zip(labels, result.residuals, result.outliers):
-        lines.append(f"  {label:>{width}}  {theta * DEG:11.4f}  {o_tra * MM:10.4f}{'   OUTLIER' if bad else ''}")
+    for k in (int(i) for i in rows):
+        (theta, o_tra), bad = result.residuals[k], result.outliers[k]
+        lines.append(f"  {labels[k]:>{width}}  {theta * DEG:11.4f}  {o_tra * MM:10.4f}{'   OUTLIER' if bad else ''}")
     lines += [f"warning: {w}" for w in result.warnings]
     return "\n".join(lines)

@@ -24,6 +24,8 @@ import numpy as np
 from ...poses import matrix_to_quat_xyzw, se3, so3_log
 from ..errors import InputError
 from ..table import (
+    QUAT_NORM_TOL,
+    ROUNDING_TOL,
     PoseTable,
     Repairs,
     cell,
@@ -130,8 +132,7 @@ def read_csv(path: Path, divisor: float) -> PoseTable:
     rot_names = _QUAT if q_present else _ROTVEC
     used = [(c, k) for c, k in col.items() if k is not None] + [(n, index[n]) for n in rot_names]
     fix = "fix or delete the row"
-    poses, stamps, rows = [], [], []
-    repairs = Repairs()
+    split = []
     for row, line in lines[1:]:
         cells = _split(path, row, line)
         if len(cells) != len(header):
@@ -140,6 +141,17 @@ def read_csv(path: Path, divisor: float) -> PoseTable:
                 f"the row has {len(cells)} cells but the header has {len(header)} columns: fix the row (a missing "
                 "or extra comma, or a decimal comma? use '.' for decimals) or delete it",
             )
+        split.append((row, cells))
+    repairs = Repairs()
+    rows = [row for row, _ in split]
+    fast = _numeric_block(split, [k for _, k in used] + ([stamp_col] if stamp_col is not None else []))
+    if fast is not None and q_present and _quaternions_fine(fast[:, 3:7]):
+        block = _quaternion_poses(path, rows, fast[:, :3] / divisor, fast[:, 3:7], repairs)
+        fmt = "csv-quat-wxyz" if index["qw"] < index["qx"] else "csv-quat-xyzw"
+        return make_table(block, list(fast[:, 7]) if stamp_col is not None else None, rows, path, fmt, repairs)
+    poses: list[np.ndarray] = []
+    stamps: list[float] = []
+    for row, cells in split:  # every cell checked: the first bad one gives its row's message
         v = {name: cell(path, row, cells[k], header[k], fix) for name, k in used}
         t = np.array([v["x"], v["y"], v["z"]]) / divisor
         if q_present:
@@ -149,11 +161,41 @@ def read_csv(path: Path, divisor: float) -> PoseTable:
         poses.append(se3(R, t))
         if stamp_col is not None:
             stamps.append(cell(path, row, cells[stamp_col], header[stamp_col], fix))
-        rows.append(row)
     fmt = "csv-rotvec"
     if q_present:
         fmt = "csv-quat-wxyz" if index["qw"] < index["qx"] else "csv-quat-xyzw"
     return make_table(poses, stamps if stamp_col is not None else None, rows, path, fmt, repairs)
+
+
+def _numeric_block(split: list[tuple[int, list[str]]], columns: list[int]) -> np.ndarray | None:
+    """The cells of ``columns`` of every row as one (rows, columns) float array when every one is a finite
+    number (the common case, parsed at once), else None: the per-cell checks then name the bad cell."""
+    try:
+        block = np.array([[float(cells[k]) for k in columns] for _, cells in split], dtype=float)
+    except ValueError:
+        return None
+    return block if np.isfinite(block).all() else None
+
+
+def _quaternions_fine(q: np.ndarray) -> bool:
+    """Whether every quaternion (n, 4) is within :data:`QUAT_NORM_TOL` of unit norm (else the per-row check
+    gives the message)."""
+    return bool(np.all(np.abs(np.linalg.norm(q, axis=1) - 1.0) <= QUAT_NORM_TOL))
+
+
+def _quaternion_poses(path: Path, rows: list[int], t: np.ndarray, q: np.ndarray, repairs: Repairs) -> np.ndarray:
+    """(n, 4, 4) poses of translations t (n, 3) [m] and quaternions q (n, 4) xyzw (normalised; those off unit
+    norm by more than the rounding of printed digits are recorded in ``repairs``), as :func:`quat_matrix`."""
+    dev = np.abs(np.linalg.norm(q, axis=1) - 1.0)
+    repairs.quaternions.extend((rows[i], float(dev[i])) for i in np.flatnonzero(dev > ROUNDING_TOL))
+    x, y, z, w = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
+    T = np.zeros((len(q), 4, 4))
+    T[:, 0, 0], T[:, 0, 1], T[:, 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
+    T[:, 1, 0], T[:, 1, 1], T[:, 1, 2] = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
+    T[:, 2, 0], T[:, 2, 1], T[:, 2, 2] = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
+    T[:, :3, 3] = t
+    T[:, 3, 3] = 1.0
+    return T
 
 
 def encode_csv(fmt: str, poses: np.ndarray, stamps: np.ndarray | None) -> bytes:
