@@ -213,6 +213,25 @@ def dump_result(path: PathLike, payload: dict, force: bool) -> None:
     atomic_write_text(path, result_text(path, payload), force)
 
 
+#: Top-level lists longer than this are written one entry per line (e.g. 10,000 residuals).
+LONG_LIST = 100
+
+
+def json_text(data: dict) -> str:
+    """``json.dumps(data, indent=2)``, but with each entry of a long top-level list on one line.
+
+    The same JSON value, readable at 10,000 stations, and written by the C encoder (``indent`` makes
+    Python's encoder take 0.4 s there).
+    """
+    long = {k: v for k, v in data.items() if isinstance(v, list) and len(v) > LONG_LIST}
+    marks = {k: f"@@gtsam_handeye:{k}@@" for k in long}
+    text = json.dumps({k: marks.get(k, v) for k, v in data.items()}, indent=2)
+    for k, entries in long.items():
+        rows = ",\n    ".join(json.dumps(e) for e in entries)
+        text = text.replace(json.dumps(marks[k]), "[\n    " + rows + "\n  ]", 1)
+    return text + "\n"
+
+
 def result_text(path: PathLike, payload: dict) -> str:
     """The text :func:`dump_result` writes: JSON (indent 2) or YAML, chosen by the extension of ``path``.
 
@@ -223,7 +242,7 @@ def result_text(path: PathLike, payload: dict) -> str:
     ext = path.suffix.lower()
     data = to_builtin(payload)
     if ext == ".json":
-        return json.dumps(data, indent=2) + "\n"
+        return json_text(data)
     if ext in (".yaml", ".yml"):
         import yaml
 
