@@ -44,9 +44,10 @@ from .terms import HandEyeTerm, MotionTerm, StationTerm
 SCREEN_SUBSET = 1000
 #: Fixed-point iterations of a richer model's components in the screen (fewer only loosen its upper bound).
 SCREEN_INNER = 6
-#: A model that combines others is screened only when one of them passed its screen ("axial" is "tool" and
-#: "camera" together); "anisotropic" is always screened (an error along one axis alone passes neither).
-SCREEN_AFTER: dict[str, tuple[str, ...]] = {"axial": ("tool", "camera")}
+#: A model that contains others is screened only when one of them passed its screen (forward selection:
+#: "axial" is "tool" and "camera" together, and "anisotropic" contains both; an error along one axis alone
+#: shows in the axial model of its sensor, half of it in the component of the two axes).
+SCREEN_AFTER: dict[str, tuple[str, ...]] = {"axial": ("tool", "camera"), "anisotropic": ("tool", "camera")}
 #: The chance of a clean station to exceed :data:`~gtsam_handeye.conventions.OUTLIER_CHI2`.
 OUTLIER_RATE = 0.001
 #: Rounds of the inlier / fit fixed point of the robust pipeline.
