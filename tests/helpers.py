@@ -1,9 +1,11 @@
-"""Shared test helpers: simulated data of the paper's Sec. IV set-up, an eye-to-hand variant, perturbed values."""
+"""Shared test helpers: simulated data of the paper's Sec. IV set-up, an eye-to-hand variant, perturbed values,
+stations with exactly Gaussian robot noise."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import gtsam
 import numpy as np
 
 from gtsam_handeye.paper import simulation as sim
@@ -48,7 +50,6 @@ def eye_to_hand(seed: int, noise_model: int) -> Data:
 
 def perturbed_values(poses: dict, perturb: float, seed: int):
     """``gtsam.Values`` holding each (4, 4) pose of ``{key: pose}`` retracted by N(0, perturb^2) noise."""
-    import gtsam
 
     from gtsam_handeye.poses import to_pose3
 
@@ -61,3 +62,17 @@ def perturbed_values(poses: dict, perturb: float, seed: int):
 
 def make_data(setup: str, seed: int, noise_model: int) -> Data:
     return (eye_in_hand if setup == "eye_in_hand" else eye_to_hand)(seed, noise_model)
+
+
+def gaussian_stations(seed: int, n: int, sigma_T: np.ndarray, sigma_B: np.ndarray) -> dict[str, np.ndarray]:
+    """Paper-like stations (n of them, random positions around the target) with exactly Gaussian robot noise
+    ``Exp(e_B) @ base_T_tcp @ Exp(e_T)``, e_T ~ N(0, diag(sigma_T^2)) (tcp frame), e_B likewise (base frame)."""
+    rng = np.random.default_rng(seed)
+    tcp_T_cam, base_T_target = sim.random_hand_eye(rng), sim.random_hand_eye(rng)
+    positions = np.column_stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n), rng.uniform(0.25, 0.45, n)])
+    target_T_cam = np.array([sim.camera_looking_at_origin(p, rng.uniform(-np.pi / 4, np.pi / 4)) for p in positions])
+    truth = base_T_target @ target_T_cam @ se3_inv(tcp_T_cam)
+    noisy = np.array([gtsam.Pose3.Expmap(rng.normal(size=6) * sigma_B).matrix() @ T
+                      @ gtsam.Pose3.Expmap(rng.normal(size=6) * sigma_T).matrix() for T in truth])
+    return {"base_T_tcp": noisy, "cam_T_target": se3_inv(target_T_cam), "tcp_T_cam": tcp_T_cam,
+            "base_T_target": base_T_target}

@@ -18,24 +18,9 @@ from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDer
 
 import gtsam_handeye as ghe
 from gtsam_handeye import components, residuals, variance
-from gtsam_handeye.paper import simulation as sim
-from gtsam_handeye.poses import se3_inv
-from helpers import perturbed_values
+from helpers import gaussian_stations, perturbed_values
 
 ISO = np.array([np.deg2rad(0.1)] * 3 + [0.2e-3] * 3)  # per-axis sigmas of the robot's errors [rad], [m]
-
-
-def gaussian_stations(seed: int, n: int, sigma_T: np.ndarray, sigma_B: np.ndarray) -> dict[str, np.ndarray]:
-    """Paper-like stations with Gaussian robot errors ``Exp(e_B) @ base_T_tcp @ Exp(e_T)`` (as test_variance)."""
-    rng = np.random.default_rng(seed)
-    tcp_T_cam, base_T_target = sim.random_hand_eye(rng), sim.random_hand_eye(rng)
-    positions = np.column_stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n), rng.uniform(0.25, 0.45, n)])
-    target_T_cam = np.array([sim.camera_looking_at_origin(p, rng.uniform(-np.pi / 4, np.pi / 4)) for p in positions])
-    truth = base_T_target @ target_T_cam @ se3_inv(tcp_T_cam)
-    noisy = np.array([gtsam.Pose3.Expmap(rng.normal(size=6) * sigma_B).matrix() @ T
-                      @ gtsam.Pose3.Expmap(rng.normal(size=6) * sigma_T).matrix() for T in truth])
-    return {"base_T_tcp": noisy, "cam_T_target": se3_inv(target_T_cam), "tcp_T_cam": tcp_T_cam,
-            "base_T_target": base_T_target}
 
 
 def _problem(seed: int, n: int, K: int, p: int = 12) -> tuple[np.ndarray, ...]:

@@ -12,14 +12,14 @@ from functools import cache
 import gtsam
 import numpy as np
 import pytest
-from test_variance import ISO, ROT, TRA, gaussian_stations
+from test_variance import ISO, ROT, TRA
 
 import gtsam_handeye as ghe
 from gtsam_handeye import components, overlap, variance
 from gtsam_handeye import uncertainty as unc
 from gtsam_handeye.paper.simulation import simulate
 from gtsam_handeye.poses import to_pose3
-from helpers import make_data
+from helpers import gaussian_stations, make_data
 
 HAND_EYE, ROBOT_WORLD = gtsam.symbol("x", 0), gtsam.symbol("z", 0)
 

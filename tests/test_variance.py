@@ -19,22 +19,9 @@ from gtsam_handeye.paper import geometries as geo
 from gtsam_handeye.paper import noise_cases as nc
 from gtsam_handeye.paper import simulation as sim
 from gtsam_handeye.poses import pose_difference, se3_inv, to_pose3
-from helpers import perturbed_values
+from helpers import gaussian_stations, perturbed_values
 
 ROT, TRA = np.deg2rad(0.1), 0.2e-3  # per-axis sigmas of e_T and e_B [rad], [m]
-
-
-def gaussian_stations(seed: int, n: int, sigma_T: np.ndarray, sigma_B: np.ndarray) -> dict[str, np.ndarray]:
-    """Paper-like stations (n of them, random positions around the target) with exactly Gaussian robot noise."""
-    rng = np.random.default_rng(seed)
-    tcp_T_cam, base_T_target = sim.random_hand_eye(rng), sim.random_hand_eye(rng)
-    positions = np.column_stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n), rng.uniform(0.25, 0.45, n)])
-    target_T_cam = np.array([sim.camera_looking_at_origin(p, rng.uniform(-np.pi / 4, np.pi / 4)) for p in positions])
-    truth = base_T_target @ target_T_cam @ se3_inv(tcp_T_cam)
-    noisy = np.array([gtsam.Pose3.Expmap(rng.normal(size=6) * sigma_B).matrix() @ T
-                      @ gtsam.Pose3.Expmap(rng.normal(size=6) * sigma_T).matrix() for T in truth])
-    return {"base_T_tcp": noisy, "cam_T_target": se3_inv(target_T_cam), "tcp_T_cam": tcp_T_cam,
-            "base_T_target": base_T_target}
 
 
 ISO = np.array([ROT] * 3 + [TRA] * 3)
