@@ -76,3 +76,12 @@ def gaussian_stations(seed: int, n: int, sigma_T: np.ndarray, sigma_B: np.ndarra
                       @ gtsam.Pose3.Expmap(rng.normal(size=6) * sigma_T).matrix() for T in truth])
     return {"base_T_tcp": noisy, "cam_T_target": se3_inv(target_T_cam), "tcp_T_cam": tcp_T_cam,
             "base_T_target": base_T_target}
+
+
+def run(args: list[str], capsys) -> tuple[int, str, str]:
+    """Run the command line in this process: ``(exit status, stdout, stderr)``."""
+    from gtsam_handeye import cli
+
+    code = cli.main(args)
+    cap = capsys.readouterr()  # after the command: its output
+    return code, cap.out, cap.err

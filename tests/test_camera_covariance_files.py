@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import shutil
 from pathlib import Path
 
 import gtsam
 import numpy as np
 import pytest
 
-from gtsam_handeye import cli
 from gtsam_handeye.files import InputError, PoseTable, pair_by_stamp, read_poses, write_poses
 from gtsam_handeye.files import session as tool
 from gtsam_handeye.files.covariances import (
@@ -26,6 +24,7 @@ from gtsam_handeye.paper import geometries as geo
 from gtsam_handeye.paper import noise_cases as nc
 from gtsam_handeye.paper.sample_data import load_sample
 from gtsam_handeye.poses import adjoint, pose_difference, se3, se3_inv, so3_exp
+from helpers import run
 
 SAMPLES = Path(__file__).resolve().parents[1] / "gtsam_handeye" / "data" / "samples"
 
@@ -51,20 +50,6 @@ def diagonal(rng: np.random.Generator, n: int) -> np.ndarray:
 def camera_table(poses: np.ndarray, stamps: np.ndarray | None = None, path: str = "camera.csv") -> PoseTable:
     rows = tuple(range(2, len(poses) + 2))  # CSV line numbers after a header
     return PoseTable(poses, stamps, rows, path, "csv-quat-xyzw")
-
-
-@pytest.fixture()
-def files(tmp_path: Path) -> Path:
-    """A scratch copy of the shipped sample files and an empty output folder."""
-    shutil.copytree(SAMPLES, tmp_path / "in")
-    (tmp_path / "out").mkdir()
-    return tmp_path
-
-
-def run(args: list[str], capsys) -> tuple[int, str, str]:
-    code = cli.main(args)
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
 
 
 # --- the formats --------------------------------------------------------------------------------------------

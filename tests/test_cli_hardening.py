@@ -7,7 +7,6 @@ import errno
 import json
 import math
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -25,6 +24,7 @@ from gtsam_handeye.files import session as tool
 from gtsam_handeye.files.errors import OutputError, ToolError
 from gtsam_handeye.paper import montecarlo, reproduction
 from gtsam_handeye.results import CalibrationResult
+from helpers import run
 
 SAMPLES = Path(__file__).resolve().parents[1] / "gtsam_handeye" / "data" / "samples"
 
@@ -50,14 +50,6 @@ ROOT = not _permissions_apply()  # root (or a process that may ignore permission
 
 
 @pytest.fixture()
-def files(tmp_path: Path) -> Path:
-    """A scratch copy of the shipped sample files (``in/``) and an empty ``out/`` folder."""
-    shutil.copytree(SAMPLES, tmp_path / "in")
-    (tmp_path / "out").mkdir()
-    return tmp_path
-
-
-@pytest.fixture()
 def no_calibration(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     """Record whether the calibration ran (it must not, when an output is refused up front)."""
     calls: list[int] = []
@@ -69,11 +61,6 @@ def no_calibration(monkeypatch: pytest.MonkeyPatch) -> list[int]:
 
     monkeypatch.setattr(tool, "calibrate", spy)
     return calls
-
-
-def run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    code, cap = cli.main(args), capsys.readouterr()  # in this order: the command, then its output
-    return code, cap.out, cap.err
 
 
 def one_error(code: int, out: str, err: str, status: int = 2) -> str:

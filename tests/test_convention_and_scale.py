@@ -20,20 +20,15 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from gtsam_handeye import calibrate, cli
+from gtsam_handeye import calibrate
 from gtsam_handeye.files import ToolError, report, write_poses
 from gtsam_handeye.files import diagnostics as dg
 from gtsam_handeye.files.session import calibrate_files
 from gtsam_handeye.paper import geometries, noise_cases, simulation
 from gtsam_handeye.poses import pose_difference, se3, se3_inv, so3_exp, so3_log
+from helpers import run
 
 GAUSSIAN = noise_cases.CASES["robot_isotropic"]
-
-
-def run(args: list[str], capsys) -> tuple[int, str, str]:
-    code = cli.main(args)
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
 
 
 def paper_data(seed: int, setup: str = "eye_in_hand") -> noise_cases.NoisyDataset:

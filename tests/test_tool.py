@@ -15,22 +15,9 @@ from gtsam_handeye import cli
 from gtsam_handeye.files import write_poses
 from gtsam_handeye.paper.sample_data import load_sample
 from gtsam_handeye.poses import pose_difference, se3_inv
+from helpers import run
 
 SAMPLES = Path(__file__).resolve().parents[1] / "gtsam_handeye" / "data" / "samples"
-
-
-@pytest.fixture()
-def files(tmp_path: Path) -> Path:
-    """A scratch copy of the shipped sample files."""
-    shutil.copytree(SAMPLES, tmp_path / "in")
-    (tmp_path / "out").mkdir()
-    return tmp_path
-
-
-def run(args: list[str], capsys) -> tuple[int, str, str]:
-    code = cli.main(args)
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
 
 
 def _lines(path: Path) -> list[str]:
