@@ -246,39 +246,9 @@ def check_convention(
     options = ", or with ".join(f"{b[3]}: RMS {_fmt(b[4])}" for b in better)
     note = (" (these fit alike: the data cannot tell them apart, check how each file was written)"
             if len(better) > 1 else "")
-    message = (f"the data fit much better with {options}, instead of {_fmt(given)} as given{note} "
-               f"(calibrated on {len(idx)} of {n} stations)" if len(idx) < n else
-               f"the data fit much better with {options}, instead of {_fmt(given)} as given{note}")
+    subset = f" (calibrated on {len(idx)} of {n} stations)" if len(idx) < n else ""
+    message = f"the data fit much better with {options}, instead of {_fmt(given)} as given{note}{subset}"
     return ConventionCheck(fits, tuple(b[2] for b in better), message, len(idx))
-
-
-def convention_warnings(
-    base_T_tcp: np.ndarray,
-    cam_T_target: np.ndarray,
-    formulation: str,
-    setup: str,
-    *,
-    robot_inverse: bool = False,
-    camera_inverse: bool = False,
-) -> tuple[list[str], dict[str, list[float] | None]]:
-    """:func:`check_convention` as ``(warnings, fits)``: the message (if any) as a list, and the fits.
-
-    The options are keyword-only: the fifth positional argument was once the RMS of the given fit (every
-    reading is now fitted the same way, :data:`CONVENTION_NOISE`).
-
-    Args:
-        base_T_tcp: (N, 4, 4) robot poses as used [m].
-        cam_T_target: (N, 4, 4) camera poses as used [m].
-        formulation: as for :func:`~gtsam_handeye.calibration.calibrate`.
-        setup: as for :func:`~gtsam_handeye.calibration.calibrate`.
-        robot_inverse: whether the user inverted the robot file.
-        camera_inverse: whether the user inverted the camera file.
-
-    Returns:
-        ``(warnings, fits)``, ``fits`` as :attr:`ConventionCheck.fits`.
-    """
-    check = check_convention(base_T_tcp, cam_T_target, formulation, setup, robot_inverse, camera_inverse)
-    return ([check.message] if check.suspicious else []), check.fits
 
 
 def _fits_better(e: np.ndarray, given: np.ndarray) -> bool:
