@@ -14,6 +14,7 @@ into one warning per file (:attr:`PoseTable.warnings`, also logged on the ``gtsa
 
 from __future__ import annotations
 
+import csv
 import json
 import logging
 import math
@@ -482,3 +483,39 @@ def float_text(x: float) -> str:
 def float_list(values: Iterable[float]) -> str:
     """``[v0, v1, ...]`` with :func:`float_text` numbers (a JSON and YAML flow list)."""
     return "[" + ", ".join(float_text(v) for v in values) + "]"
+
+
+def csv_cells(path: PathLike, row: int, line: str) -> list[str]:
+    """The stripped cells of one CSV line (quotes honoured).
+
+    Raises:
+        InputError: a line the csv module cannot read.
+    """
+    try:
+        return [c.strip() for c in next(csv.reader([line], skipinitialspace=True))]
+    except csv.Error as exc:
+        raise InputError(path, row, f"unreadable row ({exc}): fix or delete the row") from None
+
+
+def csv_header(path: PathLike, row: int, line: str, example: str) -> tuple[list[str], dict[str, int]]:
+    """The lower-case column names of a CSV header line and name -> column.
+
+    Args:
+        path: the file, for the message.
+        row: the header's line number.
+        line: the header line.
+        example: what to say a header looks like, e.g. "'stamp,x,y,z,qx,qy,qz,qw' (...)".
+
+    Raises:
+        InputError: a line of numbers (no header), or a column named twice.
+    """
+    header = [c.lower() for c in csv_cells(path, row, line)]
+    if any(header) and all(number(c) is not None for c in header if c):
+        raise InputError(path, row, f"the first line holds numbers, not column names: add a header line such as "
+                         f"{example}")
+    index: dict[str, int] = {}
+    for k, name in enumerate(header):
+        if name and name in index:
+            raise InputError(path, row, f"column {clip(name)[1:-1]} appears twice in the header: rename or delete one")
+        index.setdefault(name, k)
+    return header, index

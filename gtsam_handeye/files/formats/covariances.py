@@ -30,7 +30,6 @@ table are line numbers (CSV) or 1-based record indices (JSON, YAML, NPY), as for
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
 from io import BytesIO
@@ -40,7 +39,19 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..table import cell, clip, content_lines, float_list, float_text, number, parse_json, read_text, read_yaml_document
+from ..table import (
+    cell,
+    clip,
+    content_lines,
+    csv_cells,
+    csv_header,
+    float_list,
+    float_text,
+    number,
+    parse_json,
+    read_text,
+    read_yaml_document,
+)
 from .matrices import load_npy
 
 __all__ = [
@@ -148,27 +159,6 @@ def check_covariance(path: str | Path, row: int, C: np.ndarray, what: str) -> np
 # ---------------------------------------------------------------------------------------------------------------
 
 
-def _split(path: Path, row: int, line: str) -> list[str]:
-    try:
-        return [c.strip() for c in next(csv.reader([line], skipinitialspace=True))]
-    except csv.Error as exc:
-        raise InputError(path, row, f"unreadable row ({exc}): fix or delete the row") from None
-
-
-def _header(path: Path, row: int, line: str) -> tuple[list[str], dict[str, int]]:
-    """The lower-case column names of the header line and name -> column."""
-    header = [c.lower() for c in _split(path, row, line)]
-    if any(header) and all(number(c) is not None for c in header if c):
-        raise InputError(path, row, "the first line holds numbers, not column names: add a header line such as "
-                         f"'stamp,{','.join(STD_COLUMNS)}' ({_CSV_HELP})")
-    index: dict[str, int] = {}
-    for k, name in enumerate(header):
-        if name and name in index:
-            raise InputError(path, row, f"column {name} appears twice in the header: rename or delete one")
-        index.setdefault(name, k)
-    return header, index
-
-
 def _layout(path: Path, row: int, header: list[str], index: dict[str, int]) -> tuple[str, tuple[str, ...], int | None]:
     """(format, value columns, stamp column) of a covariance CSV header."""
     stamps = [n for n in _STAMP_NAMES if n in index]
@@ -212,14 +202,14 @@ def read_csv(path: Path, divisor: float) -> CovarianceTable:
         raise InputError(path, None, f"the file is empty: write a header line ('{','.join(STD_COLUMNS)}') and "
                          "one row per camera pose")
     head_row, head_line = lines[0]
-    header, index = _header(path, head_row, head_line)
+    header, index = csv_header(path, head_row, head_line, f"'stamp,{','.join(STD_COLUMNS)}' ({_CSV_HELP})")
     fmt, names, stamp_col = _layout(path, head_row, header, index)
     if len(lines) == 1:
         raise InputError(path, None, "no data rows after the header: add one row per camera pose")
     fix = "fix or delete the row"
     covs, stamps, rows = [], [], []
     for row, line in lines[1:]:
-        cells = _split(path, row, line)
+        cells = csv_cells(path, row, line)
         if len(cells) != len(header):
             raise InputError(path, row, f"the row has {len(cells)} cells but the header has {len(header)} columns: "
                              "fix the row (a missing or extra comma, or a decimal comma? use '.') or delete it")

@@ -14,7 +14,6 @@ printed with few digits). Example::
 
 from __future__ import annotations
 
-import csv
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,9 +30,10 @@ from ..table import (
     cell,
     clip,
     content_lines,
+    csv_cells,
+    csv_header,
     float_text,
     make_table,
-    number,
     quat_matrix,
     read_text,
     rotation_vector,
@@ -56,13 +56,6 @@ _QUAT = ("qx", "qy", "qz", "qw")
 _ROTVEC = ("rx", "ry", "rz")
 
 
-def _split(path: Path, row: int, line: str) -> list[str]:
-    try:
-        return [c.strip() for c in next(csv.reader([line], skipinitialspace=True))]
-    except csv.Error as exc:
-        raise InputError(path, row, f"unreadable row ({exc}): fix or delete the row") from None
-
-
 def _resolve_column(path: Path, row: int, index: dict[str, int], names: Sequence[str]) -> int | None:
     """The column of the one name of ``names`` (aliases) in the header, or None; two aliases are an error."""
     found = [n for n in names if n in index]
@@ -70,20 +63,6 @@ def _resolve_column(path: Path, row: int, index: dict[str, int], names: Sequence
         raise InputError(path, row, f"the header has both {' and '.join(found)}: keep one of these columns "
                          "(or rename the others)")
     return index[found[0]] if found else None
-
-
-def _header_index(path: Path, row: int, line: str) -> tuple[list[str], dict[str, int]]:
-    """The lower-case column names and name -> column of the header line."""
-    header = [c.lower() for c in _split(path, row, line)]
-    if any(header) and all(number(c) is not None for c in header if c):
-        raise InputError(path, row, f"the first line holds numbers, not column names: add a header line such as "
-                         f"'stamp,x,y,z,qx,qy,qz,qw' ({_CSV_HELP})")
-    index: dict[str, int] = {}
-    for k, name in enumerate(header):
-        if name and name in index:
-            raise InputError(path, row, f"column {clip(name)[1:-1]} appears twice in the header: rename or delete one")
-        index.setdefault(name, k)
-    return header, index
 
 
 def read_csv(path: Path, divisor: float) -> PoseTable:
@@ -104,7 +83,7 @@ def read_csv(path: Path, divisor: float) -> PoseTable:
         raise InputError(path, None, "the file is empty: write a header line (e.g. 'stamp,x,y,z,qx,qy,qz,qw') and "
                          "one row per station")
     head_row, head_line = lines[0]
-    header, index = _header_index(path, head_row, head_line)
+    header, index = csv_header(path, head_row, head_line, f"'stamp,x,y,z,qx,qy,qz,qw' ({_CSV_HELP})")
     col = {c: _resolve_column(path, head_row, index, (c, "t" + c)) for c in "xyz"}
     stamp_col = _resolve_column(path, head_row, index, ("stamp", "timestamp", "time"))
     q_present = [c for c in _QUAT if c in index]
@@ -134,7 +113,7 @@ def read_csv(path: Path, divisor: float) -> PoseTable:
     fix = "fix or delete the row"
     split = []
     for row, line in lines[1:]:
-        cells = _split(path, row, line)
+        cells = csv_cells(path, row, line)
         if len(cells) != len(header):
             raise InputError(
                 path, row,
