@@ -3,7 +3,8 @@
 Frames: see docs/frames.md (``a_T_b`` is the pose of frame b in frame a, metres, radians).
 
 Entry points:
-    calibrate()              standalone calibration from two lists of poses
+    calibrate()              standalone calibration from two lists of poses (scale, drift: extended)
+    calibrate_streams()      the same from stamped robot and camera streams on different clocks
     AutoWeighting            the paper's automatic weighting of hand-eye factors in your own graph
     station_term() & co.     the factors as typed terms; station_factor() & co. build single factors
     CalibrationResult        the result, with to_dict() / from_dict() (one versioned schema)
@@ -17,6 +18,7 @@ from importlib import metadata as _metadata
 from .calibration import calibrate
 from .components import VarianceComponents
 from .factors import (
+    drift_term,
     fixed_T_mounted,
     motion_camera_factor,
     motion_camera_term,
@@ -29,10 +31,13 @@ from .factors import (
     station_camera_term,
     station_factor,
     station_term,
+    stream_station_term,
     tcp_motion,
 )
 from .noise import metric_noise_model
 from .results import CalibrationResult, WeightingRound, format_result
+from .sequence_terms import DriftTerm, StreamStationTerm
+from .streams import calibrate_streams
 from .terms import HandEyeTerm, MotionCameraTerm, MotionTerm, RobotWorldTerm, StationCameraTerm, StationTerm
 from .variance import NoiseGroup
 from .weighting import AutoWeighting, default_lm_params
@@ -45,6 +50,7 @@ except _metadata.PackageNotFoundError:  # a source tree that was never installed
 __all__ = [
     "AutoWeighting",
     "CalibrationResult",
+    "DriftTerm",
     "HandEyeTerm",
     "MotionCameraTerm",
     "MotionTerm",
@@ -52,11 +58,14 @@ __all__ = [
     "RobotWorldTerm",
     "StationCameraTerm",
     "StationTerm",
+    "StreamStationTerm",
     "VarianceComponents",
     "WeightingRound",
     "__version__",
     "calibrate",
+    "calibrate_streams",
     "default_lm_params",
+    "drift_term",
     "fixed_T_mounted",
     "format_result",
     "metric_noise_model",
@@ -71,5 +80,6 @@ __all__ = [
     "station_camera_term",
     "station_factor",
     "station_term",
+    "stream_station_term",
     "tcp_motion",
 ]

@@ -52,7 +52,8 @@ from .validation import (
 )
 from .weighting import AutoWeighting
 
-FORMULATIONS = ("AX=ZB", "AX=XB")
+FORMULATIONS = ("AX=ZB", "AX=XB", "drift", "auto")
+SCALES = ("metric", "estimate")
 NOISE_MODELS = ("auto", "paper", *variance.MODELS)
 # The standalone graph's own keys (a user's graph never sees them).
 HAND_EYE_KEY = gtsam.symbol("x", 0)
@@ -79,6 +80,7 @@ def calibrate(
     progress: Callable[[WeightingRound], None] | None = None,
     noise: str = "auto",
     camera_covariances: np.ndarray | None = None,
+    scale: str = "metric",
 ) -> CalibrationResult:
     """Hand-eye (and robot-world) calibration with automatic weighting.
 
@@ -86,8 +88,12 @@ def calibrate(
         base_T_tcp: N robot readings, sequence of ``gtsam.Pose3`` or array (N, 4, 4) [m].
         cam_T_target: N camera poses of the target, same form [m].
         formulation: "AX=ZB" (stations; estimates hand-eye and robot-world jointly; best when the robot's
-            pose errors are independent per station) or "AX=XB" (motions; best when the robot's errors
-            accumulate over motions).
+            pose errors are independent per station), "AX=XB" (motions; best when the robot's errors
+            accumulate over motions), "drift" (a camera world that drifts against the base, e.g. visual
+            odometry: one robot-world pose per station linked by a random walk whose sigmas are
+            re-estimated with the others; :mod:`gtsam_handeye.extended`) or "auto" (AX=ZB, AX=XB or drift
+            chosen from the data; the rule: :mod:`gtsam_handeye.extended`; ``result.formulation_reason``
+            says why). "drift" and "auto" need a Gaussian noise model and station order in time.
         setup: "eye_in_hand" (camera on the tcp) or "eye_to_hand" (camera fixed, target on the tcp).
         sigmas: None for the automatic weighting (Sec. III-D), or ``(sigma_rot [rad], sigma_tra [m])`` to
             fix them.
@@ -116,6 +122,9 @@ def calibrate(
         camera_covariances: optional (N, 6, 6) covariances of the camera's poses ``cam_T_target[i]`` in
             the camera frame (GTSAM tangent, rotation first, [rad^2, m^2]), e.g. from PnP; their common
             scale is estimated with the robot's noise (AX=ZB, Gaussian models).
+        scale: "metric" (default: the camera's translations are in metres) or "estimate" (a camera known
+            up to one scale factor, e.g. monocular visual odometry: the scale [m per camera unit] is a
+            variable, started from Andreff et al.'s closed form; ``result.scale``, ``result.scale_std``).
 
     Returns:
         A :class:`CalibrationResult`.
@@ -134,6 +143,10 @@ def calibrate(
     formulation = check_choice(formulation, "formulation", FORMULATIONS)
     check_setup(setup)
     noise = check_choice(noise, "noise", NOISE_MODELS)
+    scale = check_choice(scale, "scale", SCALES)
+    extended = scale == "estimate" or formulation in ("drift", "auto")
+    if extended:
+        _check_extended(noise, sigmas, robust, camera_covariances, initial, start_sigmas)
     sigmas = as_sigma_pair(sigmas, "sigmas")
     start_sigmas = as_sigma_pair(start_sigmas, "start_sigmas")
     check_robust(robust, extra=("auto",))
@@ -149,7 +162,7 @@ def calibrate(
     # Degenerate data are diagnosed here, before gtsam would stop on an "indeterminate linear system".
     warnings = check_rotations_determine(base_T_tcp)
     warnings += check_camera_rotations_determine(cam_T_target, base_T_tcp)
-    ij = motion_pairs(len(base_T_tcp), pairs) if formulation == "AX=XB" else []
+    ij = motion_pairs(len(base_T_tcp), pairs) if formulation != "AX=ZB" else []
     if ij:
         i, j = np.array(ij).T
         check_motions_determine(tcp_motion(base_T_tcp[i], base_T_tcp[j]),
@@ -166,6 +179,12 @@ def calibrate(
 
     with blas_threads(len(base_T_tcp)):
         try:
+            if extended:
+                from .extended import calibrate_extended
+
+                return calibrate_extended(calibrate, base_T_tcp, cam_T_target, formulation, setup, robust, pairs,
+                                          max_rounds, None if progress is None else report, noise, scale,
+                                          warnings=warnings)
             return _calibrate(base_T_tcp, cam_T_target, formulation, setup, sigmas, robust, ij, start, max_rounds,
                               start_sigmas, None if progress is None else report, noise, cov_cam, warnings)
         except RuntimeError as exc:
@@ -284,6 +303,23 @@ def _calibrate(
     )
 
 
+def _check_extended(noise: str, sigmas: Any, robust: Any, camera_covariances: Any, initial: Any,
+                    start_sigmas: Any) -> None:
+    """Refuse what a scale, drift or "auto" formulation does not take (it needs the Gaussian noise models)."""
+    given = {"sigmas": sigmas, "camera_covariances": camera_covariances, "initial": initial,
+             "start_sigmas": start_sigmas}
+    if noise == "paper":
+        raise ValueError("scale='estimate' and formulation 'drift' / 'auto' need a Gaussian noise model: pass "
+                         "noise='auto' (or a model name), not 'paper'")
+    if not (robust is None or robust == "auto"):
+        raise ValueError("scale='estimate' and formulation 'drift' / 'auto' reject outliers themselves: pass "
+                         "robust='auto' or None, not a robust kernel")
+    for name, value in given.items():
+        if value is not None:
+            raise ValueError(f"{name} is not used with scale='estimate' or formulation 'drift' / 'auto': leave it "
+                             "out (the start and the noise come from the data)")
+
+
 def _initial(initial: Any) -> tuple[np.ndarray, np.ndarray | None] | None:
     """The checked start ``(hand_eye (4, 4), robot_world (4, 4) or None)``, or None."""
     if initial is None:
@@ -378,9 +414,9 @@ def _axxb_uncertainty(
 
 def _with_component_uncertainty(weighting: VarianceComponents, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray]:
     """(hand-eye, robot-world) (6, 6) covariances with the estimated components' uncertainty."""
-    keys, cov = weighting.corrected_covariance(values)
-    x, z = 6 * keys.index(HAND_EYE_KEY), 6 * keys.index(ROBOT_WORLD_KEY)
-    return cov[x:x + 6, x:x + 6], cov[z:z + 6, z:z + 6]
+    _, cov = weighting.corrected_covariance(values)
+    x, z = weighting.columns()[HAND_EYE_KEY], weighting.columns()[ROBOT_WORLD_KEY]
+    return cov[x, x], cov[z, z]
 
 
 def _camera_covariances(covariances: np.ndarray | None, n: int, formulation: str, noise: str) -> np.ndarray | None:

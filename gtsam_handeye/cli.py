@@ -4,7 +4,7 @@
     gtsam-handeye paper [--trials N] [--ratios K] [--out DIR] [--json FILE] [--seed S] [--workers W]
     gtsam-handeye calibrate ROBOT CAMERA [-o OUT.json] [--formulation ...] [--setup ...] [--units m|mm]
                             [--robust huber|cauchy] [--camera-covariances COV] [--report REPORT.png]
-                            [--force] [--json] [-q]
+                            [--scale metric|estimate] [--time-offset estimate|SECONDS] [--force] [--json] [-q]
     gtsam-handeye verify RESULT.json ROBOT CAMERA [--json]
 
 ``paper`` regenerates the paper's figures and tables (:mod:`gtsam_handeye.paper.reproduction`).
@@ -36,7 +36,7 @@ from typing import NoReturn
 
 import numpy as np
 
-from .calibration import NOISE_MODELS, calibrate
+from .calibration import FORMULATIONS, NOISE_MODELS, SCALES, calibrate
 from .conventions import DEG, MM
 from .paper.sample_data import load_sample
 from .poses import pose_difference
@@ -191,7 +191,8 @@ def calibrate_command(args: argparse.Namespace) -> int:
     payload, result, st = tool.calibrate_files(
         args.robot, args.camera, args.formulation, args.setup, args.units, args.robust, args.robot_inverse,
         args.camera_inverse, args.tolerance, args.interpolate, args.pairs, progress=progress, noise=args.noise,
-        camera_covariances_path=args.camera_covariances, accept_convention=args.accept_convention)
+        camera_covariances_path=args.camera_covariances, accept_convention=args.accept_convention, scale=args.scale,
+        time_offset=args.time_offset)
     if progress:
         progress.done()
     payload["warnings"] = [cli_flags(w) for w in payload["warnings"]]
@@ -270,6 +271,19 @@ def _int_at_least(low: int, what: str) -> Callable[[str], int]:
     return parse
 
 
+def _time_offset(text: str) -> str | float:
+    """``--time-offset``: "estimate" or a finite number of seconds."""
+    if text == "estimate":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'estimate' or seconds (e.g. 0.05), got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds, got {text!r}")
+    return value
+
+
 def _file_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--units", choices=("m", "mm"), default="m", help="translation unit of both files (default m)")
     p.add_argument("--robot-inverse", action="store_true", help="ROBOT holds tcp_T_base (inverted): invert it")
@@ -314,9 +328,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("robot", metavar="ROBOT", help="robot poses base_T_tcp per station")
     p.add_argument("camera", metavar="CAMERA", help="camera poses cam_T_target per station")
     p.add_argument("-o", "--output", default=None, help="result file (.json or .yaml)")
-    p.add_argument("--formulation", choices=("AX=ZB", "AX=XB"), default="AX=ZB")
+    p.add_argument("--formulation", choices=FORMULATIONS, default="AX=ZB",
+                   help="AX=ZB (stations), AX=XB (motions), drift (a camera world drifting against the base, e.g. "
+                        "visual odometry) or auto (chosen from the data; the result says why)")
     p.add_argument("--setup", choices=("eye_in_hand", "eye_to_hand"), default="eye_in_hand")
     p.add_argument("--robust", choices=("huber", "cauchy"), default=None, help="robust kernel per station")
+    p.add_argument("--scale", choices=SCALES, default="metric",
+                   help="metric (CAMERA in metres) or estimate (CAMERA known up to one scale, e.g. monocular VO)")
+    p.add_argument("--time-offset", metavar="estimate|SECONDS", type=_time_offset, default=None,
+                   help="both files are stamped streams on different clocks: estimate the offset (camera clock minus "
+                        "robot clock) or give it in seconds; every CAMERA pose is a station")
     p.add_argument("--noise", choices=NOISE_MODELS, default="auto", help=NOISE_HELP)
     p.add_argument("--pairs", choices=("consecutive", "all"), default="consecutive", help="AX=XB motions")
     p.add_argument("--camera-covariances", metavar="COV", default=None,

@@ -24,8 +24,9 @@ import numpy as np
 from . import validation
 from .noise import check_robust, robust_estimator
 from .results import WeightingRound
-from .terms import HandEyeTerm, point_key
+from .terms import HandEyeTerm, key_columns, point_key, read_variables
 from .variance import (
+    CLOCK_START_S,
     FISHER_SCORING_LIMIT,
     MODELS,
     POSE_FREE_GROUPS,
@@ -46,6 +47,10 @@ _REMEMBERED_POINTS = 2
 #: the poses of one round a few steps are as good as many (measured: 3 vs 8 changes no result beyond the
 #: rounds' tolerance, at half the time).
 INNER_PER_ROUND = 3
+#: A component counts as settled when its sigma changed by at most the rounds' ``rtol`` or its variance by
+#: at most this many of its standard errors (``sqrt(2 diag(S^-1))``): a component the data hardly determine
+#: (e.g. a station noise beside a drift) wanders within its uncertainty without changing the estimate.
+SETTLED_SE = 0.1
 
 
 class _Point:
@@ -54,7 +59,8 @@ class _Point:
     N is the number of stations (or motions) of all terms, in term order; K the number of components.
 
     Attributes:
-        keys: the terms' keys, sorted: the columns of ``J`` are 6 per key in this order.
+        keys: the terms' keys, sorted: the columns of ``J`` are the keys' tangents (6 per pose, 1 per float)
+            in this order (:attr:`columns`).
         r: (N, 6) unwhitened residuals ``[phi; a]`` [rad, m] (read-only).
         J: (N, 6, 6 len(keys)) their Jacobians with respect to the keys (GTSAM's right tangent).
         Q: (K, N, 6, 6) the component matrices ``Q_k,i`` (:func:`~gtsam_handeye.variance.component_matrices`).
@@ -63,6 +69,7 @@ class _Point:
     def __init__(self, terms: Sequence[HandEyeTerm], poses: dict[int, np.ndarray], groups: Sequence[NoiseGroup],
                  camera_frame: str, camera_covariances: Sequence[np.ndarray | None], offsets: list[int]) -> None:
         self.keys = sorted(poses)
+        self.columns = key_columns(self.keys, {k: d for t in terms for k, d in zip(t.keys, t.key_dims)})
         self._terms, self._poses, self._offsets = terms, poses, offsets
         self._groups, self._camera_frame, self._camera_covariances = groups, camera_frame, camera_covariances
         self._r: np.ndarray | None = None
@@ -106,21 +113,21 @@ class _Point:
     def sums(self) -> RemlSums:
         """The re-estimation's sums at this point (:class:`~gtsam_handeye.variance.RemlSums`)."""
         if self._sums is None:
-            self._sums = RemlSums(self.r, self.J, self.Q, self._offsets)
+            self._sums = RemlSums(self.r, self.J, self.Q)
         return self._sums
 
     def _evaluate(self) -> None:
-        col = {k: 6 * j for j, k in enumerate(self.keys)}
+        col = self.columns
         n = sum(t.size for t in self._terms)
         r = np.empty((n, 6))
-        J = np.zeros((n, 6, 6 * len(self.keys)))
+        J = np.zeros((n, 6, max(c.stop for c in col.values())))
         start = 0
         for term in self._terms:
             rt, H = term.evaluate([self._poses[k] for k in term.keys])
             stop = start + term.size
             r[start:stop] = rt.reshape(term.size, 6)
             for k, Hk in zip(term.keys, H):
-                J[start:stop, :, col[k]:col[k] + 6] = Hk.reshape(term.size, 6, 6)
+                J[start:stop, :, col[k]] = Hk.reshape(term.size, 6, -1)
             start = stop
         r.setflags(write=False)
         J.setflags(write=False)
@@ -158,17 +165,23 @@ class VarianceComponents(AutoWeighting):
         camera_covariances: per term, None or (n, 6, 6) camera covariances in the camera frame.
         fixed: keep the given variances.
         robust: a robust kernel per factor (terms of one station each).
+        minimum: optional (K,) lower bounds of the estimated components (e.g. a drift that may vanish must
+            not whiten its links by 1e12: a bound keeps the solver's system well conditioned).
     """
 
     groups: tuple[NoiseGroup, ...] = MODELS["isotropic"]
     variances: np.ndarray | None = None
     camera_frame: str = "mounted"
     camera_covariances: Sequence[np.ndarray | None] | None = None
+    minimum: np.ndarray | None = None
     #: (N, 6, 6) ``S_i`` of every station of every term (``S_i^T S_i = inv(Cov_i)``): the factors' whitening.
     _sqrt_information: np.ndarray | None = field(default=None, repr=False)
     _graph: gtsam.NonlinearFactorGraph | None = field(default=None, repr=False)
     _points: dict[Any, _Point] = field(default_factory=dict, repr=False)
     _keys: list[int] = field(default_factory=list, repr=False)
+    _dims: dict[int, int] = field(default_factory=dict, repr=False)
+    #: The last re-estimation's S (the components' information is S / 2), or None.
+    _fisher: np.ndarray | None = field(default=None, repr=False)
     _offsets: list[int] = field(default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
@@ -179,6 +192,7 @@ class VarianceComponents(AutoWeighting):
             raise ValueError(f"camera_frame must be 'mounted' or 'fixed', got {self.camera_frame!r}")
         self.groups = tuple(self.groups)
         self._keys = sorted({k for t in self.terms for k in t.keys})
+        self._dims = {k: d for t in self.terms for k, d in zip(t.keys, t.key_dims)}
         self._offsets = [int(i) for i in np.cumsum([t.size for t in self.terms])[:-1]]  # each term's first station
         covs = self.camera_covariances
         self.camera_covariances = tuple(covs) if covs is not None else (None,) * len(self.terms)
@@ -194,6 +208,10 @@ class VarianceComponents(AutoWeighting):
                 raise ValueError(f"variances must be {len(self.labels)} non-negative numbers ({self.labels})")
         elif self.fixed:
             raise ValueError("fixed=True needs the variances")
+        if self.minimum is not None:
+            self.minimum = np.array(self.minimum, dtype=float)
+            if self.minimum.shape != (len(self.labels),) or not np.all(self.minimum >= 0):
+                raise ValueError(f"minimum must be {len(self.labels)} non-negative numbers ({self.labels})")
         self.sigmas = (1e-3, 1e-3)
         check_robust(self.robust)
 
@@ -213,9 +231,9 @@ class VarianceComponents(AutoWeighting):
 
     def _poses(self, values: gtsam.Values | None) -> dict[int, np.ndarray]:
         if values is None:
-            return {k: np.eye(4) for k in self._keys}
+            return {k: np.eye(4) if self._dims[k] == 6 else np.ones(1) for k in self._keys}
         try:
-            return {k: values.atPose3(k).matrix() for k in self._keys}
+            return dict(zip(self._keys, read_variables(values, self._keys, [self._dims[k] for k in self._keys])))
         except (RuntimeError, AttributeError, TypeError):  # say which key, instead of gtsam's RuntimeError
             for term in self.terms:
                 term.poses_at(values)
@@ -274,6 +292,8 @@ class VarianceComponents(AutoWeighting):
             for _, E in group.components():
                 if E is None:
                     out.append(1.0)
+                elif group.structure == "scalar":
+                    out.append(CLOCK_START_S**2 * len(self.groups))
                 else:
                     out.append(rot if np.trace(E[:3, :3]) > 0 else tra)
         return np.array(out) / len(self.groups)
@@ -306,7 +326,11 @@ class VarianceComponents(AutoWeighting):
             return False
         old_s, new_s = np.sqrt(np.asarray(old)), np.sqrt(np.asarray(new))
         live = new_s > 1e-3 * max(float(new_s.max()), 1e-300)  # components that matter
-        return bool(np.all(np.abs(new_s[live] / np.maximum(old_s[live], 1e-300) - 1.0) <= rtol))
+        within = np.abs(new_s / np.maximum(old_s, 1e-300) - 1.0) <= rtol
+        if self._fisher is not None:  # or a change well inside the component's own uncertainty
+            se = np.sqrt(np.maximum(2.0 * np.diag(np.linalg.pinv(self._fisher, hermitian=True)), 0.0))
+            within |= np.abs(np.asarray(new) - np.asarray(old)) <= SETTLED_SE * se
+        return bool(np.all(within[live]))
 
     def _estimate(self, values: gtsam.Values, inner: int = 8, tol: float = 1e-4) -> Any:
         """Variance components re-estimated at ``values`` (the fixed point above, iterated at this point)."""
@@ -323,10 +347,13 @@ class VarianceComponents(AutoWeighting):
         for _ in range(inner):
             q, trace, S = sums(covariances(Q, theta), n_other, scoring)
             new = scoring_step(theta, q, trace, S)
+            if self.minimum is not None:
+                new = np.maximum(new, self.minimum)
             done = bool((np.abs(new - theta) <= tol * np.maximum(new, 1e-300)).all())
             theta = new
             if done:
                 break
+        self._fisher = S
         return theta
 
     def _other_information(self, values: gtsam.Values, point: _Point) -> np.ndarray:
@@ -404,16 +431,27 @@ class VarianceComponents(AutoWeighting):
             values: the solution (the poses of every key of the terms).
 
         Returns:
-            ``(keys, covariance)``: the keys, sorted, and the (6 len(keys), 6 len(keys)) covariance [rad, m]
-            with the block of ``keys[q]`` at ``6q:6q+6``.
+            ``(keys, covariance)``: the keys, sorted, and their joint covariance [rad, m; a float key in its
+            unit] with the block of each key at :meth:`columns` ``[key]`` (6 rows per pose, 1 per float).
         """
         from .uncertainty import inverse_information, kenward_roger  # uncertainty builds terms: no cycle
 
         point = self._point(values)
-        theta = self._current()
-        W = np.linalg.inv(covariances(point.Q, theta))
-        N = np.einsum("nai,nab,nbj->ij", point.J, W, point.J) + self._other_information(values, point)
-        return list(point.keys), kenward_roger(point.J, point.Q, theta, inverse_information(N))
+        N = self.information(values)
+        return list(point.keys), kenward_roger(point.J, point.Q, self._current(), inverse_information(N))
+
+    def information(self, values: gtsam.Values) -> np.ndarray:
+        """The information ``sum_i J_i^T inv(Cov_i) J_i`` (p, p) about the terms' keys at ``values`` (columns:
+        :meth:`columns`), with the graph's other factors' while :meth:`optimize` runs."""
+        point = self._point(values)
+        W = np.linalg.inv(covariances(point.Q, self._current()))
+        J = point.J
+        p = J.shape[2]
+        return J.reshape(-1, p).T @ (W @ J).reshape(-1, p) + self._other_information(values, point)
+
+    def columns(self) -> dict[int, slice]:
+        """The rows / columns of each key in :meth:`corrected_covariance` (6 per pose, 1 per float)."""
+        return key_columns(self._keys, self._dims)
 
     def marginals(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> gtsam.Marginals:
         """``gtsam.Marginals`` of ``graph`` at ``values``: the factors are Gaussian, no correction needed."""

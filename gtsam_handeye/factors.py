@@ -30,6 +30,7 @@ import gtsam
 import numpy as np
 
 from .poses import PoseLike, se3_inv
+from .sequence_terms import DriftTerm, StreamStationTerm
 from .terms import (
     MotionCameraTerm,
     MotionTerm,
@@ -103,11 +104,16 @@ def station_term(
     cam_T_target: Poses,
     setup: str = "eye_in_hand",
     metric: str = "paper",
+    scale_key: int | None = None,
 ) -> StationTerm:
-    """AX=ZB stations as a term; see :func:`station_factor` for the arguments."""
+    """AX=ZB stations as a term; see :func:`station_factor` for the arguments.
+
+    ``scale_key``: optional key of a float variable, the camera's scale [m per camera unit]: the camera's
+    translations (e.g. a monocular visual odometry's, in its own units) are multiplied by it.
+    """
     robot, mounted = pose_stack(base_T_tcp, "base_T_tcp"), _mounted(cam_T_target, setup)
     check_same_count({"base_T_tcp": robot, "cam_T_target": mounted})
-    return StationTerm(hand_eye_key, robot_world_key, robot, mounted, metric)
+    return StationTerm(hand_eye_key, robot_world_key, robot, mounted, metric, scale_key)
 
 
 def station_factor(
@@ -188,11 +194,57 @@ def robot_world_term(
 
 
 def motion_term(
-    hand_eye_key: int, tcp_i_T_tcp_j: Poses, mounted_i_T_mounted_j: Poses, metric: str = "paper"
+    hand_eye_key: int, tcp_i_T_tcp_j: Poses, mounted_i_T_mounted_j: Poses, metric: str = "paper",
+    scale_key: int | None = None,
 ) -> MotionTerm:
-    """AX=XB motions as a term; see :func:`motion_factor`."""
+    """AX=XB motions as a term; see :func:`motion_factor` (``scale_key``: as :func:`station_term`)."""
     return MotionTerm(hand_eye_key, pose_stack(tcp_i_T_tcp_j, "tcp_i_T_tcp_j", "motion"),
-                      pose_stack(mounted_i_T_mounted_j, "mounted_i_T_mounted_j", "motion"), metric)
+                      pose_stack(mounted_i_T_mounted_j, "mounted_i_T_mounted_j", "motion"), metric, scale_key)
+
+
+def drift_term(robot_world_i_key: int, robot_world_j_key: int, steps: float = 1.0,
+               scale_key: int | None = None) -> DriftTerm:
+    """The random-walk link of a drifting camera world between the robot-world poses of two stations.
+
+    Args:
+        robot_world_i_key: key of ``base_T_world`` (eye-in-hand; the VO map in the base) at station i (Pose3).
+        robot_world_j_key: the same at station j.
+        steps: the walk's length between them (frames or seconds): its covariance is ``steps`` times the
+            per-step one (the "drift" group of :class:`~gtsam_handeye.components.VarianceComponents`).
+        scale_key: the camera's scale key when it is estimated (the walk is then in camera units).
+    """
+    return DriftTerm(robot_world_i_key, robot_world_j_key, steps, scale_key=scale_key)
+
+
+def stream_station_term(
+    hand_eye_key: int,
+    robot_world_key: int,
+    offset_key: int,
+    robot_stamps: np.ndarray,
+    base_T_tcp: Poses,
+    camera_stamps: np.ndarray,
+    cam_T_target: Poses,
+    setup: str = "eye_in_hand",
+    scale_key: int | None = None,
+    reference_offset: float = 0.0,
+) -> StreamStationTerm:
+    """AX=ZB stations whose robot readings come from a stream on another clock, the offset a variable.
+
+    Args:
+        hand_eye_key: key of the hand-eye pose (Pose3).
+        robot_world_key: key of the robot-world pose (Pose3).
+        offset_key: key of the clock offset d = camera clock minus robot clock [s] (a float).
+        robot_stamps: (M,) robot stamps [s, robot clock], strictly increasing.
+        base_T_tcp: (M, 4, 4) the robot stream [m].
+        camera_stamps: (n,) the stations' camera stamps [s, camera clock].
+        cam_T_target: (n, 4, 4) the camera's poses of the target at those stamps [m].
+        setup: "eye_in_hand" or "eye_to_hand".
+        scale_key: optional key of the camera's scale (as :func:`station_term`).
+        reference_offset: the offset at which the noise model's robot frames are taken (the start of d) [s].
+    """
+    return StreamStationTerm(hand_eye_key, robot_world_key, offset_key, robot_stamps,
+                             pose_stack(base_T_tcp, "base_T_tcp", "robot sample"), camera_stamps,
+                             _mounted(cam_T_target, setup), "gaussian", scale_key, reference_offset)
 
 
 def motion_factor(

@@ -26,7 +26,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from gtsam_handeye.poses import quat_xyzw_to_matrix, se3, skew, so3_log
+from gtsam_handeye.poses import quat_xyzw_to_matrix, quaternions_xyzw, se3, skew, so3_log
 
 #: A singular value below this fraction of the largest one counts as zero (rank deficiency).
 RANK_RTOL = 1e-6
@@ -88,31 +88,8 @@ def _project_to_so3(M: np.ndarray) -> np.ndarray:
 
 
 def _quaternions(T: np.ndarray) -> np.ndarray:
-    """Unit quaternions (N, 4), ``[x, y, z, w]`` with ``w >= 0``, of the rotations of a stack (N, 4, 4).
-
-    Vectorised Shepperd's method: each quaternion is computed from the largest of ``1 + tr R``,
-    ``1 + 2 R_kk - tr R`` (the numerically safe branch), then signed so that ``w >= 0``.
-    """
-    R = T[:, :3, :3]
-    tr = np.trace(R, axis1=1, axis2=2)
-    d = np.stack((R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]), axis=1)
-    cand = np.column_stack((1.0 + 2.0 * d - tr[:, None], 1.0 + tr))  # 4 |x|^2, 4 |y|^2, 4 |z|^2, 4 w^2
-    k = np.argmax(cand, axis=1)
-    s = 2.0 * np.sqrt(np.maximum(cand[np.arange(len(R)), k], 1e-300))  # 4 |q_k|
-    q = np.empty((len(R), 4))
-    sx, sy, sz = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
-    px, py, pz = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
-    rows = {
-        0: (0.25 * s, px / s, py / s, sx / s),
-        1: (px / s, 0.25 * s, pz / s, sy / s),
-        2: (py / s, pz / s, 0.25 * s, sz / s),
-        3: (sx / s, sy / s, sz / s, 0.25 * s),
-    }
-    for branch, parts in rows.items():
-        m = k == branch
-        q[m] = np.column_stack([p[m] for p in parts])
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    return np.where(q[:, 3:] < 0, -q, q)
+    """Unit quaternions (N, 4), ``[x, y, z, w]`` with ``w >= 0``, of the rotations of a stack (N, 4, 4)."""
+    return quaternions_xyzw(T[:, :3, :3])
 
 
 def _relative_signs(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:

@@ -146,3 +146,73 @@ def pose_difference(estimate: PoseLike, truth: PoseLike) -> tuple[float, float]:
     """
     Te, Tt = to_matrix(estimate), to_matrix(truth)
     return rotation_angle(Te[:3, :3].T @ Tt[:3, :3]), float(np.linalg.norm(Te[:3, 3] - Tt[:3, 3]))
+
+
+# --------------------------------------------------------------------------------------------------
+# Vectorised SO(3): stacks of rotations.
+
+
+def hat_stack(w: np.ndarray) -> np.ndarray:
+    """Skew-symmetric matrices (..., 3, 3) of vectors (..., 3)."""
+    K = np.zeros(w.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
+    return K
+
+
+def so3_exp_stack(w: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) of rotation vectors (n, 3) [rad] (Rodrigues, accurate at every angle)."""
+    w = np.asarray(w, dtype=float)
+    theta = np.linalg.norm(w, axis=-1)
+    a = np.sinc(theta / np.pi)  # sin(theta) / theta
+    b = 0.5 * np.sinc(theta / (2.0 * np.pi)) ** 2  # (1 - cos(theta)) / theta^2 without cancellation
+    K = hat_stack(w)
+    return np.eye(3) + a[..., None, None] * K + b[..., None, None] * (K @ K)
+
+
+def quaternions_xyzw(R: np.ndarray) -> np.ndarray:
+    """Unit quaternions (n, 4), ``[x, y, z, w]`` with ``w >= 0``, of rotation matrices (n, 3, 3).
+
+    Vectorised Shepperd's method: each quaternion is computed from the largest of ``1 + tr R``,
+    ``1 + 2 R_kk - tr R`` (the numerically safe branch), then signed so that ``w >= 0``.
+    """
+    R = np.asarray(R, dtype=float)
+    tr = np.trace(R, axis1=1, axis2=2)
+    d = np.stack((R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]), axis=1)
+    cand = np.column_stack((1.0 + 2.0 * d - tr[:, None], 1.0 + tr))  # 4 |x|^2, 4 |y|^2, 4 |z|^2, 4 w^2
+    k = np.argmax(cand, axis=1)
+    s = 2.0 * np.sqrt(np.maximum(cand[np.arange(len(R)), k], 1e-300))  # 4 |q_k|
+    q = np.empty((len(R), 4))
+    sx, sy, sz = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
+    px, py, pz = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
+    rows = {
+        0: (0.25 * s, px / s, py / s, sx / s),
+        1: (px / s, 0.25 * s, pz / s, sy / s),
+        2: (py / s, pz / s, 0.25 * s, sz / s),
+        3: (sx / s, sy / s, sz / s, 0.25 * s),
+    }
+    for branch, parts in rows.items():
+        m = k == branch
+        q[m] = np.column_stack([p[m] for p in parts])
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    return np.where(q[:, 3:] < 0, -q, q)
+
+
+def so3_log_stack(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors (n, 3) [rad], norm in [0, pi], of rotation matrices (n, 3, 3).
+
+    Via the unit quaternion: accurate near the identity and up to (and at) a half turn.
+    """
+    q = quaternions_xyzw(R)
+    v = q[:, :3]
+    s = np.linalg.norm(v, axis=1)  # sin(theta / 2)
+    theta = 2.0 * np.arctan2(s, q[:, 3])
+    scale = np.where(s > 0.0, theta / np.where(s > 0.0, s, 1.0), 2.0 / np.maximum(q[:, 3], 1e-300))
+    return v * scale[:, None]
+
+
+def rotation_angles(R: np.ndarray) -> np.ndarray:
+    """Rotation angles (n,) [rad] in [0, pi] of rotation matrices (n, 3, 3)."""
+    q = quaternions_xyzw(R)
+    return 2.0 * np.arctan2(np.linalg.norm(q[:, :3], axis=1), q[:, 3])
+

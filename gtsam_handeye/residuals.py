@@ -334,3 +334,32 @@ def motion_residual_with_cameras(
     J_i = J @ adjoint(tcp_T_mounted @ _inv(mounted_i_T_mounted_j))
     J_j = J @ adjoint(tcp_T_mounted)
     return r, [J_i - J_j, -J_i, J_j]
+
+
+# --------------------------------------------------------------------------------------------------
+# A sensor known up to scale (monocular visual odometry): its translations times the scale s.
+
+
+def scale_translations(poses: np.ndarray, scale: float) -> np.ndarray:
+    """A new stack (N, 4, 4) (or (4, 4)) of ``poses`` with their translations times ``scale`` [m per sensor unit]."""
+    out = np.array(poses, dtype=float)
+    out[..., :3, 3] *= scale
+    return out
+
+
+def scale_jacobian(H_pose: np.ndarray, poses_unscaled: np.ndarray) -> np.ndarray:
+    """d r / d s from the Jacobian of r with respect to the scaled sensor poses ``(R, s t)``.
+
+    Changing s moves the translation by ``t ds`` in the parent frame, the right tangent ``[0; R^T t] ds``.
+
+    Args:
+        H_pose: (N, k, 6) the residuals' Jacobian with respect to the scaled pose (right perturbation).
+        poses_unscaled: (N, 4, 4) the sensor's poses as measured (sensor units).
+
+    Returns:
+        (N, k, 1) the Jacobian with respect to the scale.
+    """
+    P = _stack(poses_unscaled)
+    local = np.einsum("nji,nj->ni", P[:, :3, :3], P[:, :3, 3])  # R^T t
+    return np.einsum("nkj,nj->nk", np.asarray(H_pose)[..., 3:], local)[..., None]
+

@@ -38,7 +38,7 @@ from .poses import matrix_to_quat_xyzw, to_matrix, to_pose3
 
 SCHEMA = "gtsam_handeye.calibration_result"
 #: The formulations a result may name (those of :func:`gtsam_handeye.calibrate`).
-_FORMULATIONS = ("AX=ZB", "AX=XB")
+_FORMULATIONS = ("AX=ZB", "AX=XB", "drift")
 #: The number fields of a weighting_history entry.
 _ROUND_NUMBERS = ("sigma_rot_rad", "sigma_tra_m", "ratio_m_per_rad", "rms_theta_rad", "rms_tra_m", "cost")
 SCHEMA_VERSION = 1
@@ -99,7 +99,7 @@ class CalibrationResult:
             [rad, m], right perturbation), from ``gtsam.Marginals``.
         covariance_robot_world: (6, 6) likewise for ``robot_world``.
         residuals: (n, 2) ``[theta (rad), O_tra (m)]`` per station (AX=ZB) or motion (AX=XB).
-        formulation: "AX=ZB" or "AX=XB".
+        formulation: "AX=ZB", "AX=XB" or "drift" (a drifting camera world: one robot-world pose per station).
         setup: "eye_in_hand" or "eye_to_hand".
         initializer: the closed-form method the solver started from ("given" for a caller's start).
         initial_costs: the paper's cost of each closed-form candidate, with the sigmas used to rank them.
@@ -115,6 +115,16 @@ class CalibrationResult:
             ``noise="auto"`` (the lowest was chosen); empty otherwise.
         inliers: (n,) bool per row of :attr:`residuals`: the stations (motions) the final solve used
             (all true unless the robust pipeline rejected some).
+        scale: the camera's scale [m per camera unit] (1 for a metric camera, ``scale="metric"``).
+        scale_std: its 1-sigma when estimated (``scale="estimate"``), else None.
+        time_offset: the clock offset d = camera clock minus robot clock [s] (a frame stamped t was taken at
+            robot time t - d), for stamped streams (:func:`gtsam_handeye.calibrate_streams`), else None.
+        time_offset_std: its 1-sigma [s] (0 when the offset was given), else None.
+        formulation_reason: why ``formulation="auto"`` chose :attr:`formulation` (empty otherwise).
+        robot_world_track: (n, 4, 4) the drift model's robot-world pose at each station kept (formulation
+            "drift"; ``robot_world`` is the first), else (0, 4, 4).
+        station_frames: (n,) for :func:`gtsam_handeye.calibrate_streams`: the index of each station's camera
+            frame in the camera stream (frames outside the robot stream are left out), else empty.
     """
 
     hand_eye: gtsam.Pose3
@@ -137,6 +147,13 @@ class CalibrationResult:
     noise_components: dict[str, float] = field(default_factory=dict)
     model_selection: dict[str, float] = field(default_factory=dict)
     inliers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    scale: float = 1.0
+    scale_std: float | None = None
+    time_offset: float | None = None
+    time_offset_std: float | None = None
+    formulation_reason: str = ""
+    robot_world_track: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
+    station_frames: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
 
     @property
     def hand_eye_std(self) -> np.ndarray:
@@ -200,6 +217,12 @@ class CalibrationResult:
             "initial_costs": dict(self.initial_costs),
             "converged": self.converged,
             "warnings": list(self.warnings),
+            "camera_scale": {"scale_m_per_unit": self.scale, "std": self.scale_std,
+                             "estimated": self.scale_std is not None},
+            "time_offset": (None if self.time_offset is None else
+                            {"offset_s": self.time_offset, "std_s": self.time_offset_std,
+                             "meaning": "camera clock minus robot clock"}),
+            "formulation_reason": self.formulation_reason,
         }
 
     @classmethod
@@ -268,6 +291,7 @@ class CalibrationResult:
                                   for k, v in noise.get("components", {}).items()},
                 model_selection={str(k): _number(v, f"robot_noise.model_selection.{k}")
                                  for k, v in noise.get("model_selection", {}).items()},
+                **_read_extensions(data),
             )
         except KeyError as exc:
             raise ValueError(f"{where}: the field {exc} is missing: {fix}") from None
@@ -277,6 +301,23 @@ class CalibrationResult:
             raise ValueError(f"{where}: {exc}: {fix}") from None
         except (TypeError, AttributeError, IndexError) as exc:
             raise ValueError(f"{where}: a field has the wrong type ({exc}): {fix}") from None
+
+
+def _read_extensions(data: dict[str, Any]) -> dict[str, Any]:
+    """The optional camera-scale, time-offset and formulation-reason fields of a result dictionary."""
+    out: dict[str, Any] = {"formulation_reason": str(data.get("formulation_reason", ""))}
+    scale = data.get("camera_scale")
+    if scale is not None:
+        out["scale"] = _number(scale["scale_m_per_unit"], "camera_scale.scale_m_per_unit")
+        if out["scale"] <= 0:
+            raise ValueError(f"camera_scale.scale_m_per_unit must be positive, got {out['scale']}")
+        if scale.get("std") is not None:
+            out["scale_std"] = _number(scale["std"], "camera_scale.std")
+    offset = data.get("time_offset")
+    if offset is not None:
+        out["time_offset"] = _number(offset["offset_s"], "time_offset.offset_s")
+        out["time_offset_std"] = None if offset.get("std_s") is None else _number(offset["std_s"], "time_offset.std_s")
+    return out
 
 
 def pose_entry(name: str, pose: gtsam.Pose3, covariance: np.ndarray) -> dict[str, Any]:
@@ -368,6 +409,13 @@ def format_result(result: CalibrationResult, labels: Sequence[str] | None = None
     lines += _pose_lines(f"hand-eye {names[0]}", result.hand_eye, result.hand_eye_std)
     lines += _pose_lines(f"robot-world {names[1]}", result.robot_world, result.robot_world_std)
     how = "estimated" if result.sigmas_estimated else "given"
+    if result.formulation_reason:
+        lines.append(f"formulation chosen: {result.formulation_reason}")
+    if result.scale_std is not None:
+        lines.append(f"camera scale: {result.scale:.6g} m per camera unit +- {result.scale_std:.2g} (1 sigma)")
+    if result.time_offset is not None:
+        lines.append(f"clock offset (camera minus robot): {result.time_offset * 1e3:.3f} ms +- "
+                     f"{(result.time_offset_std or 0.0) * 1e3:.3f} ms (1 sigma)")
     lines.append(f"robot noise ({how}, model '{result.noise_model}'): sigma_rot {result.sigma_rot * DEG:.4f} deg, "
                  f"sigma_tra {result.sigma_tra * MM:.4f} mm")
     if result.model_selection:
@@ -383,7 +431,7 @@ def format_result(result: CalibrationResult, labels: Sequence[str] | None = None
             f"  {r.index:5d}  {r.sigma_rot * DEG:15.4f}  {r.sigma_tra * MM:14.4f}  "
             f"{r.ratio * MM / DEG:14.4f}  {r.iterations if r.iterations is not None else '-':>10}"
         )
-    unit = "station" if result.formulation == "AX=ZB" else "motion"
+    unit = "motion" if result.formulation == "AX=XB" else "station"
     if labels is None:
         labels = [f"{i}-{j}" for i, j in result.motion_pairs] or [str(k) for k in range(len(result.residuals))]
     width = max([len(unit)] + [len(label) for label in labels])

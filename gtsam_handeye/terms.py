@@ -18,6 +18,7 @@ Terms compare and hash by identity (``eq=False``): two terms with equal data are
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import weakref
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Hashable, Sequence
@@ -31,6 +32,9 @@ from . import residuals, validation
 from .poses import PoseLike, se3_inv
 
 TermT = TypeVar("TermT", bound="HandEyeTerm")
+#: The roles of keys whose variable is a float (``values.insert(key, 1.0)``), not a Pose3: a camera's scale
+#: [m per camera unit] and a clock offset [s]; their Jacobian blocks have one column.
+SCALAR_KEYS = ("scale_key", "offset_key")
 Jacobians = list[np.ndarray] | None
 #: Linearisation points whose residuals and Jacobians a term remembers (:meth:`HandEyeTerm.evaluate`): the
 #: current LM point and its trial steps.
@@ -38,7 +42,7 @@ _REMEMBERED_POINTS = 3
 
 
 def point_key(poses: Sequence[np.ndarray]) -> bytes:
-    """The exact bytes of the (4, 4) float poses: equal keys mean equal residuals (a cache key)."""
+    """The exact bytes of the variables ((4, 4) poses, (1,) floats): equal keys mean equal residuals (a cache key)."""
     return b"".join(np.ascontiguousarray(p, dtype=float).tobytes() for p in poses)
 
 
@@ -86,13 +90,14 @@ class HandEyeTerm(ABC):
 
     _BATCHED: ClassVar[tuple[str, ...]] = ()
     _SINGLE: ClassVar[tuple[str, ...]] = ()
+    #: Per-station fields that are not poses (e.g. stamps (n,)): split and selected with the stations.
+    _PER_STATION: ClassVar[tuple[str, ...]] = ()
     #: Whether the term may hold more than one station or motion (false when a camera pose is a key).
     _MAY_BATCH: ClassVar[bool] = True
     metric: str
 
     def __post_init__(self) -> None:
-        keys = {f.name: validation.as_key(getattr(self, f.name), f.name)
-                for f in dataclasses.fields(self) if f.name.endswith("_key")}  # type: ignore[arg-type]
+        keys = {name: validation.as_key(key, name) for name, key in self._named_keys().items()}
         validation.check_distinct_keys(keys)
         for name, key in keys.items():
             object.__setattr__(self, name, key)
@@ -117,9 +122,24 @@ class HandEyeTerm(ABC):
     def keys(self) -> tuple[int, ...]:
         """The factor's keys, in the order of its Jacobians."""
 
+    def _named_keys(self) -> dict[str, Any]:
+        """``{field name: key}`` of the key fields in use (an optional key left at None is not used)."""
+        fields = dataclasses.fields(self)  # type: ignore[arg-type]
+        return {f.name: getattr(self, f.name) for f in fields
+                if f.name.endswith("_key") and not (getattr(self, f.name) is None and f.default is None)}
+
+    @property
+    def key_dims(self) -> tuple[int, ...]:
+        """The tangent dimension of each key in :attr:`keys`: 6 for a Pose3, 1 for a float (:data:`SCALAR_KEYS`)."""
+        role = {key: name for name, key in self._named_keys().items()}
+        return tuple(1 if role[k] in SCALAR_KEYS else 6 for k in self.keys)
+
     @abstractmethod
     def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
-        """Residuals (n, 9) and, when asked, one (n, 9, 6) Jacobian per key, at the keys' poses (4, 4)."""
+        """Residuals (n, 9) and, when asked, one (n, 9, d) Jacobian per key, at the keys' poses (4, 4) (floats: (1,)).
+
+        d is the key's tangent dimension (:attr:`key_dims`): 6 for a pose, 1 for a float.
+        """
 
     @abstractmethod
     def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -137,7 +157,8 @@ class HandEyeTerm(ABC):
             point: ``point_key(poses)`` if the caller has it already.
 
         Returns:
-            ``(r, J)``: the residuals (n, k) and one Jacobian (n, k, 6) per key (k rows per station), read-only.
+            ``(r, J)``: the residuals (n, k) and one Jacobian (n, k, d) per key (k rows per station, d from
+            :attr:`key_dims`), read-only.
         """
         point = point_key(poses) if point is None else point
         cache = self.__dict__.setdefault("_evaluated", {})
@@ -178,7 +199,8 @@ class HandEyeTerm(ABC):
     def split(self: TermT) -> list[TermT]:
         """One term per station or motion (e.g. for a robust kernel on each), on the same keys."""
         return [
-            dataclasses.replace(self, **{name: getattr(self, name)[k : k + 1] for name in self._BATCHED})  # type: ignore[type-var]
+            dataclasses.replace(self, **{name: getattr(self, name)[k : k + 1]  # type: ignore[type-var]
+                                         for name in self._BATCHED + self._PER_STATION})
             for k in range(self.size)
         ]
 
@@ -187,7 +209,8 @@ class HandEyeTerm(ABC):
         mask = np.asarray(mask, dtype=bool)
         if mask.shape != (self.size,) or not mask.any():
             raise ValueError(f"mask must be (n,) = ({self.size},) booleans with at least one true, got {mask.shape}")
-        return dataclasses.replace(self, **{name: getattr(self, name)[mask] for name in self._BATCHED})  # type: ignore[type-var]
+        return dataclasses.replace(self, **{name: getattr(self, name)[mask]  # type: ignore[type-var]
+                                            for name in self._BATCHED + self._PER_STATION})
 
     def with_metric(self: TermT, metric: str) -> TermT:
         """The same term with another metric ("paper" or "rms")."""
@@ -239,12 +262,15 @@ class HandEyeTerm(ABC):
         return self.predict(self.poses_at(values))
 
     def poses_at(self, values: gtsam.Values) -> list[np.ndarray]:
-        """The (4, 4) pose of each key at ``values``; raise ValueError naming a key ``values`` lacks."""
+        """The (4, 4) pose (a (1,) array for a float key) of each key at ``values``.
+
+        Raises:
+            ValueError: ``values`` lacks a key or holds the wrong type there (the message names it).
+        """
         try:
-            return [values.atPose3(k).matrix() for k in self.keys]
+            return read_variables(values, self.keys, self.key_dims)
         except (RuntimeError, AttributeError, TypeError):  # say which key, instead of gtsam's RuntimeError
-            fields = dataclasses.fields(self)  # type: ignore[arg-type]
-            validation.check_values(values, {f.name: getattr(self, f.name) for f in fields if f.name.endswith("_key")})
+            validation.check_values(values, self._named_keys(), scalars=SCALAR_KEYS)
             raise
 
     def errors(self, values: gtsam.Values) -> np.ndarray:
@@ -254,16 +280,20 @@ class HandEyeTerm(ABC):
 
 @dataclass(frozen=True, eq=False)
 class StationTerm(HandEyeTerm):
-    """AX=ZB stations on (hand-eye ``tcp_T_mounted``, robot-world ``base_T_fixed``).
+    """AX=ZB stations on (hand-eye ``tcp_T_mounted``, robot-world ``base_T_fixed``, optionally a scale s).
 
-    Loop ``base_T_tcp[i] @ tcp_T_mounted = base_T_fixed @ fixed_T_mounted[i]``.
+    Loop ``base_T_tcp[i] @ tcp_T_mounted = base_T_fixed @ S(fixed_T_mounted[i])``, with ``S(T)`` the pose
+    T whose translation is times s (a sensor known up to scale, e.g. monocular visual odometry; without
+    ``scale_key`` S is the identity).
 
     Attributes:
         hand_eye_key: key of ``tcp_T_mounted`` (a Pose3).
         robot_world_key: key of ``base_T_fixed`` (a Pose3).
         base_T_tcp: robot readings (n, 4, 4) [m].
-        fixed_T_mounted: the sensor's poses (n, 4, 4) [m] (eye-in-hand ``inv(cam_T_target[i])``).
-        metric: "paper" or "rms".
+        fixed_T_mounted: the sensor's poses (n, 4, 4) [m, or sensor units with a scale]
+            (eye-in-hand ``inv(cam_T_target[i])``).
+        metric: "paper", "rms" or "gaussian".
+        scale_key: None, or the key of the scale s [m per sensor unit] (a float variable).
     """
 
     hand_eye_key: int
@@ -271,22 +301,34 @@ class StationTerm(HandEyeTerm):
     base_T_tcp: np.ndarray
     fixed_T_mounted: np.ndarray
     metric: str = "paper"
+    scale_key: int | None = None
     _BATCHED: ClassVar[tuple[str, ...]] = ("base_T_tcp", "fixed_T_mounted")
 
     @property
     def keys(self) -> tuple[int, ...]:
-        return (self.hand_eye_key, self.robot_world_key)
+        keys = (self.hand_eye_key, self.robot_world_key)
+        return keys if self.scale_key is None else (*keys, self.scale_key)
+
+    def _sensor(self, poses: list[np.ndarray]) -> np.ndarray:
+        """The sensor's poses in metres: scaled by the scale variable when there is one."""
+        if self.scale_key is None:
+            return self.fixed_T_mounted
+        return residuals.scale_translations(self.fixed_T_mounted, float(poses[2][0]))
 
     def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
-        tcp_T_mounted, base_T_fixed = poses
+        tcp_T_mounted, base_T_fixed = poses[:2]
         r, H = residuals.station_residual(
-            tcp_T_mounted, base_T_fixed, self.base_T_tcp, self.fixed_T_mounted, jacobians, self.metric
+            tcp_T_mounted, base_T_fixed, self.base_T_tcp, self._sensor(poses), jacobians, self.metric
         )
-        return r, (H[:2] if H is not None else None)
+        if H is None:
+            return r, None
+        if self.scale_key is None:
+            return r, H[:2]
+        return r, [H[0], H[1], residuals.scale_jacobian(H[2], self.fixed_T_mounted)]
 
     def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        tcp_T_mounted, base_T_fixed = poses
-        return residuals.predict_base_T_tcp(tcp_T_mounted, base_T_fixed, self.fixed_T_mounted), self.base_T_tcp
+        tcp_T_mounted, base_T_fixed = poses[:2]
+        return residuals.predict_base_T_tcp(tcp_T_mounted, base_T_fixed, self._sensor(poses)), self.base_T_tcp
 
 
 @dataclass(frozen=True, eq=False)
@@ -361,32 +403,51 @@ class RobotWorldTerm(HandEyeTerm):
 
 @dataclass(frozen=True, eq=False)
 class MotionTerm(HandEyeTerm):
-    """AX=XB motions on the hand-eye pose: ``tcp_i_T_tcp_j @ tcp_T_mounted = tcp_T_mounted @ mounted_i_T_mounted_j``.
+    """AX=XB motions on the hand-eye pose: ``tcp_i_T_tcp_j @ tcp_T_mounted = tcp_T_mounted @ S(mounted_i_T_mounted_j)``.
+
+    ``S(T)``: T with its translation times the scale s (at ``scale_key``; the identity without one).
 
     Attributes:
         hand_eye_key: key of ``tcp_T_mounted``.
         tcp_i_T_tcp_j: the robot's motions (n, 4, 4) [m].
-        mounted_i_T_mounted_j: the sensor's motions (n, 4, 4) [m] (eye-in-hand ``cam_i_T_cam_j``).
-        metric: "paper" or "rms".
+        mounted_i_T_mounted_j: the sensor's motions (n, 4, 4) [m, or sensor units with a scale]
+            (eye-in-hand ``cam_i_T_cam_j``).
+        metric: "paper", "rms" or "gaussian".
+        scale_key: None, or the key of the scale s [m per sensor unit] (a float variable).
     """
 
     hand_eye_key: int
     tcp_i_T_tcp_j: np.ndarray
     mounted_i_T_mounted_j: np.ndarray
     metric: str = "paper"
+    scale_key: int | None = None
     _BATCHED: ClassVar[tuple[str, ...]] = ("tcp_i_T_tcp_j", "mounted_i_T_mounted_j")
 
     @property
     def keys(self) -> tuple[int, ...]:
-        return (self.hand_eye_key,)
+        return (self.hand_eye_key,) if self.scale_key is None else (self.hand_eye_key, self.scale_key)
+
+    def _sensor(self, poses: list[np.ndarray]) -> np.ndarray:
+        if self.scale_key is None:
+            return self.mounted_i_T_mounted_j
+        return residuals.scale_translations(self.mounted_i_T_mounted_j, float(poses[1][0]))
 
     def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
-        return residuals.motion_residual(
-            poses[0], self.tcp_i_T_tcp_j, self.mounted_i_T_mounted_j, jacobians, self.metric
-        )
+        if self.scale_key is None:
+            return residuals.motion_residual(
+                poses[0], self.tcp_i_T_tcp_j, self.mounted_i_T_mounted_j, jacobians, self.metric
+            )
+        # The scaled sensor motion B as the pose of a sensor frame j in frame i: its Jacobian gives d r / d s.
+        B = self._sensor(poses)
+        identity = np.broadcast_to(np.eye(4), B.shape)
+        r, H = residuals.motion_residual_with_cameras(poses[0], self.tcp_i_T_tcp_j, identity, B, jacobians,
+                                                      self.metric)
+        if H is None:
+            return r, None
+        return r, [H[0], residuals.scale_jacobian(H[2], self.mounted_i_T_mounted_j)]
 
     def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        return residuals.predict_tcp_motion(poses[0], self.mounted_i_T_mounted_j), self.tcp_i_T_tcp_j
+        return residuals.predict_tcp_motion(poses[0], self._sensor(poses)), self.tcp_i_T_tcp_j
 
 
 @dataclass(frozen=True, eq=False)
@@ -429,6 +490,17 @@ class MotionCameraTerm(HandEyeTerm):
         return residuals.predict_tcp_motion(tcp_T_mounted, mounted_i_T_mounted_j), self.tcp_i_T_tcp_j
 
 
+def key_columns(keys: Sequence[int], dims: dict[int, int]) -> dict[int, slice]:
+    """The columns of each of ``keys`` (in this order) in a stacked Jacobian: 6 per pose, 1 per float."""
+    starts = np.cumsum([0, *(dims[k] for k in keys)])
+    return {k: slice(int(a), int(b)) for k, a, b in zip(keys, starts[:-1], starts[1:])}
+
+
+def read_variables(values: gtsam.Values, keys: Sequence[int], dims: Sequence[int]) -> list[np.ndarray]:
+    """The variables at ``keys``: a (4, 4) matrix per Pose3 (dimension 6), a (1,) array per float (dimension 1)."""
+    return [values.atPose3(k).matrix() if d == 6 else np.array([values.atDouble(k)]) for k, d in zip(keys, dims)]
+
+
 def _error_function(term: HandEyeTerm, whitening: np.ndarray | None) -> Any:
     """The CustomFactor callback for ``term``: a closure over immutable data (and its own small cache).
 
@@ -440,10 +512,11 @@ def _error_function(term: HandEyeTerm, whitening: np.ndarray | None) -> Any:
     n_keys = len(term.keys)
     rows = term.rows
     n = term.size
+    dims = term.key_dims
     last: dict[bytes, list[Any]] = {}
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
-        poses = [values.atPose3(k).matrix() for k in this.keys()]  # noqa: SIM118 - a gtsam method
+        poses = read_variables(values, this.keys(), dims)
         point = point_key(poses)
         entry = last.get(point)
         if entry is None:
@@ -460,7 +533,7 @@ def _error_function(term: HandEyeTerm, whitening: np.ndarray | None) -> Any:
             if len(H) != n_keys:
                 raise RuntimeError(f"hand-eye factor: {len(H)} Jacobian slots for {n_keys} keys")
             if entry[2] is None:
-                entry[2] = _whitened_jacobians(entry[1], whitening, n_keys, rows, n)
+                entry[2] = _whitened_jacobians(entry[1], whitening, dims, rows, n)
             for i, Ji in enumerate(entry[2]):
                 H[i] = Ji
         return entry[0]
@@ -468,21 +541,22 @@ def _error_function(term: HandEyeTerm, whitening: np.ndarray | None) -> Any:
     return error
 
 
-def _whitened_jacobians(J: Sequence[np.ndarray] | None, whitening: np.ndarray | None, n_keys: int, rows: int,
+def _whitened_jacobians(J: Sequence[np.ndarray] | None, whitening: np.ndarray | None, dims: Sequence[int], rows: int,
                         n: int) -> list[np.ndarray]:
-    """The (rows, 6) float64 Jacobian per key, whitened; checked, since GTSAM segfaults on a wrong one."""
-    if J is None or len(J) != n_keys:
-        raise RuntimeError(f"hand-eye factor: {0 if J is None else len(J)} Jacobians for {n_keys} keys")
+    """The (rows, d) float64 Jacobian per key (d its dimension), whitened; checked: GTSAM segfaults on a wrong one."""
+    if J is None or len(J) != len(dims):
+        raise RuntimeError(f"hand-eye factor: {0 if J is None else len(J)} Jacobians for {len(dims)} keys")
     out = []
-    for i, Ji in enumerate(J):
+    for i, (Ji, d) in enumerate(zip(J, dims)):
         Ji = np.asarray(Ji)
-        if Ji.shape[-1:] != (6,) or Ji.size != rows * 6 or Ji.dtype != np.float64:
+        if Ji.shape[-1:] != (d,) or Ji.size != rows * d or Ji.dtype != np.float64:
             raise RuntimeError(
-                f"hand-eye factor: Jacobian {i} has shape {Ji.shape} ({Ji.dtype}), expected {(rows, 6)}"
+                f"hand-eye factor: Jacobian {i} has shape {Ji.shape} ({Ji.dtype}), expected {(rows, d)}"
             )
         out.append(Ji)
     if whitening is not None:
-        stacked = np.concatenate([Ji.reshape(n, -1, 6) for Ji in out], axis=2)  # (n, k, 6 n_keys)
+        stacked = np.concatenate([Ji.reshape(n, -1, d) for Ji, d in zip(out, dims)], axis=2)  # (n, k, sum d)
         white = np.einsum("nij,njk->nik", whitening, stacked)
-        out = [white[:, :, 6 * i:6 * i + 6] for i in range(n_keys)]
-    return [np.ascontiguousarray(Ji.reshape(rows, 6)) for Ji in out]
+        starts = np.cumsum([0, *dims])
+        out = [white[:, :, a:b] for a, b in itertools.pairwise(starts)]
+    return [np.ascontiguousarray(Ji.reshape(rows, d)) for Ji, d in zip(out, dims)]

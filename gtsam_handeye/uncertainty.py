@@ -52,7 +52,7 @@ import numpy as np
 from . import variance
 from .factors import station_term
 from .poses import PoseLike, to_matrix, to_pose3
-from .terms import HandEyeTerm
+from .terms import HandEyeTerm, key_columns
 
 #: Small-sample corrections of :func:`sandwich_covariance`.
 SMALL_SAMPLE = ("CR2", "CR1", "none")
@@ -97,19 +97,21 @@ def stacked_jacobians(terms: Sequence[HandEyeTerm], values: gtsam.Values) -> tup
         values: the poses of every key of the terms.
 
     Returns:
-        ``(r, J, keys)``: r (n, k) residuals of all stations (motions) in term order, J (n, k, 6 len(keys))
-        the Jacobians with the columns of key ``keys[q]`` at ``6q:6q+6`` (right perturbation), keys sorted.
+        ``(r, J, keys)``: r (n, k) residuals of all stations (motions) in term order, J (n, k, p) the
+        Jacobians, keys sorted, with the columns of each key in that order (6 per pose, right perturbation;
+        1 per float: :func:`gtsam_handeye.terms.key_columns`).
     """
     keys = sorted({k for t in terms for k in t.keys})
-    col = {k: 6 * q for q, k in enumerate(keys)}
+    col = key_columns(keys, {k: d for t in terms for k, d in zip(t.keys, t.key_dims)})
+    width = max(c.stop for c in col.values())
     rs, Js = [], []
     for term in terms:
-        r, H = term.residual([values.atPose3(k).matrix() for k in term.keys], True)
+        r, H = term.residual(term.poses_at(values), True)
         assert H is not None
         rows = term.rows // term.size
-        J = np.zeros((term.size, rows, 6 * len(keys)))
+        J = np.zeros((term.size, rows, width))
         for k, Hk in zip(term.keys, H):
-            J[:, :, col[k]:col[k] + 6] = np.asarray(Hk).reshape(term.size, rows, 6)
+            J[:, :, col[k]] = np.asarray(Hk).reshape(term.size, rows, -1)
         rs.append(np.asarray(r).reshape(term.size, rows))
         Js.append(J)
     return np.concatenate(rs), np.concatenate(Js), keys

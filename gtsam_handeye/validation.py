@@ -10,7 +10,7 @@ values, robot or camera rotations that do not determine the calibration).
 from __future__ import annotations
 
 import numbers
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
 from typing import Any
 
 import gtsam
@@ -257,13 +257,14 @@ def check_distinct_keys(keys: Mapping[str, int]) -> None:
         seen[key] = name
 
 
-def check_values(values: Any, keys: Mapping[str, int], name: str = "values") -> None:
-    """Raise unless ``values`` is a ``gtsam.Values`` holding a ``Pose3`` at every named key.
+def check_values(values: Any, keys: Mapping[str, int], name: str = "values", scalars: Collection[str] = ()) -> None:
+    """Raise unless ``values`` is a ``gtsam.Values`` holding a ``Pose3`` at every named key (a float at ``scalars``).
 
     Args:
         values: what the caller passed.
         keys: ``{role: key}``, e.g. ``{"robot_world_key": Z(0)}``, for the message.
         name: the argument's name.
+        scalars: the roles whose variable is a float (e.g. "scale_key"), not a pose.
     """
     if not isinstance(values, gtsam.Values):
         raise ArgumentTypeError(f"{name} must be a gtsam.Values holding the poses, got {_short(values)}")
@@ -273,10 +274,11 @@ def check_values(values: Any, keys: Mapping[str, int], name: str = "values") -> 
                          "(values.insert(key, pose)) before evaluating")
     for role, k in keys.items():
         try:
-            values.atPose3(k)
+            values.atDouble(k) if role in scalars else values.atPose3(k)
         except RuntimeError:
-            raise ArgumentTypeError(f"{name}: {role} {key_name(k)} holds a value that is not a gtsam.Pose3: "
-                                    "insert the pose as gtsam.Pose3") from None
+            what = "a float (values.insert(key, 1.0))" if role in scalars else "a gtsam.Pose3"
+            raise ArgumentTypeError(f"{name}: {role} {key_name(k)} holds a value that is not {what}: "
+                                    f"insert it as {what}") from None
 
 
 def check_graph(graph: Any, name: str = "graph") -> None:

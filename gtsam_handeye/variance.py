@@ -9,6 +9,10 @@ each group has a few variance components that are re-estimated the same way, bet
     robot_base   robot reading, left perturbation (base frame)            Ad(inv(M_i))
     camera       camera reading in the camera frame                       Ad(X) (eye-in-hand), Ad(X) Ad(inv(B_i))
                                                                           (eye-to-hand), Ad(X) for motions
+    drift        the camera world's random walk per step (a DriftTerm     sqrt(steps) I on the drift links, 0 on
+                 between the robot-world poses of two stations)           the stations (the others: 0 on the links)
+    clock        the camera stamps' jitter [s] (a StreamStationTerm:      d r_i / d t_i, the residual's rate of
+                 the robot reading taken at a wrong time)                 change in time (structure "scalar")
 
 with ``M_i`` the measured robot pose (or motion), ``B_i`` the sensor pose ``fixed_T_mounted[i]`` and X the
 hand-eye. The residual of station (motion) i is the "gaussian" metric ``r_i = [phi; a]`` (6 rows: the
@@ -43,16 +47,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from .poses import adjoint, se3_inv
+from .sequence_terms import DriftTerm, StreamStationTerm
 from .terms import HandEyeTerm, MotionCameraTerm, MotionTerm, RobotWorldTerm, StationCameraTerm, StationTerm
 
-GROUPS = ("robot_tcp", "robot_base", "camera")
-STRUCTURES = ("isotropic", "rotation", "axial", "diagonal", "given")
+GROUPS = ("robot_tcp", "robot_base", "camera", "drift", "clock")
+STRUCTURES = ("isotropic", "rotation", "axial", "diagonal", "given", "scalar")
 #: Smallest variance kept per axis [rad^2 or m^2]: noise-free data must not make a covariance singular.
 VARIANCE_FLOOR = 1e-24
 _AXES = ("rx", "ry", "rz", "tx", "ty", "tz")
 #: Fisher scoring (its K x K matrix costs K^2 n) is used up to this many components x stations; above,
 #: the multiplicative step alone (many stations make the estimate precise in few steps anyway).
 FISHER_SCORING_LIMIT = 20_000
+#: Above this many estimated coordinates p (e.g. a drift model's robot-world pose per station) the sums use
+#: each station's own columns (its keys) only: the information is summed from each station's blocks and
+#: the covariance C gathered per station (C itself is one p x p inverse).
+SPARSE_COLUMNS = 60
 #: Every variance of a covariance is kept at least this fraction of its block's mean (see covariances()).
 RELATIVE_FLOOR = 1e-6
 
@@ -62,7 +71,7 @@ class NoiseGroup:
     """One sensor's error and how its covariance is parameterised.
 
     Attributes:
-        name: "robot_tcp", "robot_base" or "camera" (see the module docstring).
+        name: "robot_tcp", "robot_base", "camera" or "drift" (see the module docstring).
         structure: "isotropic" (per-axis variance of rotation and of translation: 2 components),
             "rotation" (the rotation block only, isotropic: 1), "axial" (symmetric about the frame's z axis,
             e.g. a camera's optical axis: rotation about x/y and about z, translation along x/y and along z:
@@ -80,11 +89,17 @@ class NoiseGroup:
             raise ValueError(f"structure must be one of {STRUCTURES}, got {self.structure!r}")
         if self.structure == "given" and self.name != "camera":
             raise ValueError("only the camera group can use given per-station covariances")
+        if (self.structure == "scalar") != (self.name == "clock"):
+            raise ValueError("the clock group (and only it) has one scalar component: structure='scalar'")
 
     def components(self) -> list[tuple[str, np.ndarray | None]]:
         """``(label, E)`` per component: E (6, 6) the pattern, None for the given covariances."""
         if self.structure == "given":
             return [(f"{self.name}.given", None)]
+        if self.structure == "scalar":  # the map's first column carries it
+            E = np.zeros((6, 6))
+            E[0, 0] = 1.0
+            return [(f"{self.name}.jitter", E)]
         if self.structure in ("isotropic", "rotation"):
             rot, tra = np.zeros((6, 6)), np.zeros((6, 6))
             rot[:3, :3] = tra[3:, 3:] = np.eye(3)
@@ -121,7 +136,14 @@ MODELS: dict[str, tuple[NoiseGroup, ...]] = {
 
 
 #: The groups whose maps G_i depend on the measurements only, never on the poses of the keys.
-POSE_FREE_GROUPS = ("robot_tcp", "robot_base")
+POSE_FREE_GROUPS = ("robot_tcp", "robot_base", "drift")
+#: The random walk of a drifting camera world (:class:`~gtsam_handeye.sequence_terms.DriftTerm` links).
+DRIFT = NoiseGroup("drift")
+#: The start of a clock's jitter [s] when nothing better is known.
+CLOCK_START_S = 1e-3
+#: The jitter of a camera's stamps against a robot stream [s]
+#: (:class:`~gtsam_handeye.sequence_terms.StreamStationTerm`).
+CLOCK = NoiseGroup("clock", "scalar")
 
 
 def group_maps(term: HandEyeTerm, poses: dict[int, np.ndarray], camera_frame: str) -> dict[str, np.ndarray | None]:
@@ -133,7 +155,10 @@ def group_maps(term: HandEyeTerm, poses: dict[int, np.ndarray], camera_frame: st
         camera_frame: "mounted" (eye-in-hand: the camera is the mounted frame) or "fixed" (eye-to-hand).
     """
     n = term.size
-    if isinstance(term, (StationTerm, StationCameraTerm, RobotWorldTerm)):
+    if isinstance(term, DriftTerm):
+        walk = np.broadcast_to(np.sqrt(term.steps) * np.eye(6), (1, 6, 6))
+        return {"robot_tcp": None, "robot_base": None, "camera": None, "drift": walk, "clock": None}
+    if isinstance(term, (StationTerm, StationCameraTerm, RobotWorldTerm, StreamStationTerm)):
         measured = term.base_T_tcp
     elif isinstance(term, (MotionTerm, MotionCameraTerm)):
         measured = term.tcp_i_T_tcp_j
@@ -143,10 +168,16 @@ def group_maps(term: HandEyeTerm, poses: dict[int, np.ndarray], camera_frame: st
         "robot_tcp": np.broadcast_to(np.eye(6), (n, 6, 6)),
         "robot_base": adjoint(se3_inv(measured)),
         "camera": None,
+        "drift": None,
+        "clock": None,
     }
+    if isinstance(term, StreamStationTerm):  # a stamp off by dt moves the residual by its rate times dt
+        rate = term.residual([poses[k] for k in term.keys], True)[1]
+        assert rate is not None
+        maps["clock"] = np.concatenate((rate[-1], np.zeros((n, 6, 5))), axis=2)
     if isinstance(term, RobotWorldTerm):
         tcp_T_mounted = term.tcp_T_mounted[0]
-    elif isinstance(term, (StationTerm, MotionTerm)):
+    elif isinstance(term, (StationTerm, MotionTerm, StreamStationTerm)):
         tcp_T_mounted = poses[term.hand_eye_key]
     else:
         return maps  # the camera pose is a variable: its noise lives in the caller's own factors
@@ -269,8 +300,18 @@ class RemlSums:
         self.Q = Q
         self.Qf_t = Q.reshape(self.K, self.n * 36).T
         self.factors = [0, *factors] if len(factors) else None
+        self.support: np.ndarray | None = None
+        if self.p > SPARSE_COLUMNS:  # each station's columns (padded with the zero column p)
+            live = np.any(J != 0.0, axis=1)  # (N, p)
+            m = int(live.sum(axis=1).max())
+            if 3 * m < self.p:
+                order = np.argsort(~live, axis=1, kind="stable")[:, :m]
+                self.support = np.where(np.take_along_axis(live, order, axis=1), order, self.p)
+                J = np.concatenate((J, np.zeros((self.n, 6, 1))), axis=2)
+                J = np.take_along_axis(J, self.support[:, None, :], axis=2)  # (N, 6, m)
+        self.width = J.shape[2]
         self.cols = np.concatenate((J, r[:, :, None]), axis=2)  # [J | r]: W [J | r] = [U | W r]
-        self.J_t = self.cols.reshape(self.n * 6, self.p + 1)[:, :self.p].T  # (p, 6N)
+        self.J_t = self.cols.reshape(self.n * 6, self.width + 1)[:, :self.width].T  # (p, 6N)
 
     def __call__(self, cov: np.ndarray, n_other: np.ndarray, scoring: bool
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
@@ -282,13 +323,23 @@ class RemlSums:
             scoring: also form S.
         """
         K, n, p, Q = self.K, self.n, self.p, self.Q
+        w = self.width
         W = np.linalg.inv(cov)
-        WC = W @ self.cols  # (n, 6, p + 1): [U | W r]
-        U_flat = WC.reshape(n * 6, p + 1)[:, :p]
-        C = inverse_information(n_other + self.J_t @ U_flat)
-        U = WC[:, :, :p]
-        Wr = WC[:, :, p]
-        V = (U @ C) @ np.swapaxes(U, -1, -2)  # (n, 6, 6): the fitted part of W
+        WC = W @ self.cols  # (n, 6, w + 1): [U | W r]
+        U = WC[:, :, :w]
+        Wr = WC[:, :, w]
+        if self.support is not None:  # N summed from each station's own blocks, C gathered per station
+            idx = self.support
+            blocks = np.swapaxes(self.cols[:, :, :w], -1, -2) @ U  # (n, m, m)
+            N = np.zeros((p + 1, p + 1))
+            np.add.at(N, (idx[:, :, None], idx[:, None, :]), blocks)
+            C = np.zeros((p + 1, p + 1))  # with the zero row and column of the padding
+            C[:p, :p] = inverse_information(n_other + N[:p, :p])
+            V = (U @ C[idx[:, :, None], idx[:, None, :]]) @ np.swapaxes(U, -1, -2)
+        else:
+            U_flat = WC.reshape(n * 6, w + 1)[:, :w]
+            C = inverse_information(n_other + self.J_t @ U_flat)
+            V = (U @ C) @ np.swapaxes(U, -1, -2)  # (n, 6, 6): the fitted part of W
         Y = np.empty((2, n, 6, 6))
         np.multiply(Wr[:, :, None], Wr[:, None, :], out=Y[0])
         np.subtract(W, V, out=Y[1])  # P_i = W_i - V_i
@@ -297,8 +348,15 @@ class RemlSums:
             return q, trace, None
         # sum_i tr((W - 2V) Q_k W Q_l) = <(W - 2V) Q_k, (W Q_l)^T> and (W Q_l)^T = Q_l W (both symmetric).
         S = (np.subtract(Y[1], V)[None] @ Q).reshape(K, n * 36) @ (Q @ W[None]).reshape(K, n * 36).T
+        U_flat = WC.reshape(n * 6, w + 1)[:, :w]
         QU = Q @ U[None]  # (K, n, 6, p)
-        if self.factors is None:
+        if self.support is not None:  # A_k scattered from each station's blocks into (p + 1, p + 1)
+            blocks = np.swapaxes(U, -1, -2)[None] @ QU  # (K, n, m, m)
+            A = np.zeros((K, p + 1, p + 1))
+            for k in range(K):
+                np.add.at(A[k], (self.support[:, :, None], self.support[:, None, :]), blocks[k])
+            CA = C[None] @ A
+        elif self.factors is None:
             CA = C @ (U_flat.T @ QU.reshape(K, n * 6, p))  # (K, p, p): C A_k
         else:
             CA = C @ np.add.reduceat(np.swapaxes(U, -1, -2)[None] @ QU, self.factors, axis=1)  # (K, F, p, p)
@@ -320,6 +378,9 @@ def refine(sigmas: dict[str, float], groups: Sequence[NoiseGroup], share: float 
         for label, E in group.components():
             if E is None:
                 out.append(1.0)
+                continue
+            if group.structure == "scalar":  # a clock's jitter [s]
+                out.append(sigmas.get(label, CLOCK_START_S) ** 2)
                 continue
             block = "r" if np.trace(E[:3, :3]) > 0 else "t"
             axis = label.split(".", 1)[1]

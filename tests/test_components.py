@@ -82,7 +82,8 @@ def test_reml_sums_per_factor_keep_the_per_term_fitted_part() -> None:
 
 def _reference_estimate(weighting: components.VarianceComponents, values: gtsam.Values, inner: int = 8,
                         tol: float = 1e-4) -> np.ndarray:
-    """The estimate as the per-term loop computed it before the batched sums (no other factors)."""
+    """The estimate by a per-term loop (no other factors), with the exact Fisher matrix ``tr(P Q_k P Q_l)``:
+    its ``tr(C A_k C A_l)`` takes ``A_k`` summed over the stations of all terms."""
     keys = sorted({k for t in weighting.terms for k in t.keys})
     poses = {k: values.atPose3(k).matrix() for k in keys}
     rs, Js, Qs = [], [], []
@@ -100,14 +101,15 @@ def _reference_estimate(weighting: components.VarianceComponents, values: gtsam.
         Us = [Wi @ Jt for Wi, Jt in zip(Ws, Js)]
         C = np.linalg.inv(sum(np.einsum("nai,naj->ij", Jt, U) for Jt, U in zip(Js, Us)))
         q, trace, S = np.zeros(len(theta)), np.zeros(len(theta)), np.zeros((len(theta), len(theta)))
+        CA = 0.0
         for r, Q, Wi, U in zip(rs, Qs, Ws, Us):
             Wr, V = np.einsum("nab,nb->na", Wi, r), U @ C @ np.swapaxes(U, 1, 2)
             q += np.einsum("na,knab,nb->k", Wr, Q, Wr)
             trace += np.einsum("knab,nba->k", Q, Wi - V)
             WQ, VQ = Wi[None] @ Q, V[None] @ Q
-            CA = C @ np.einsum("nap,knab,nbq->kpq", U, Q, U)
-            S += (np.einsum("knab,lnba->kl", WQ, WQ) - 2 * np.einsum("knab,lnba->kl", VQ, WQ)
-                  + np.einsum("kab,lba->kl", CA, CA))
+            CA = CA + C @ np.einsum("nap,knab,nbq->kpq", U, Q, U)
+            S += np.einsum("knab,lnba->kl", WQ, WQ) - 2 * np.einsum("knab,lnba->kl", VQ, WQ)
+        S += np.einsum("kab,lba->kl", CA, CA)
         new = variance.scoring_step(theta, q, trace, S)
         done = np.all(np.abs(new - theta) <= tol * new)
         theta = new
@@ -183,7 +185,8 @@ def test_weighting_follows_the_poses_and_remembers_only_pose_free_blocks() -> No
         expected = variance.covariances(variance.component_matrices(term, poses, groups, "mounted"), np.full(18, 1e-7))
         np.testing.assert_array_equal(weighting.covariances(v)[0], expected)
         assert weighting.mahalanobis(v).shape == (5,)
-    assert {key[1].name for key in term.__dict__["_remembered"]} == set(variance.POSE_FREE_GROUPS)
+    used = {g.name for g in groups}
+    assert {key[1].name for key in term.__dict__["_remembered"]} == set(variance.POSE_FREE_GROUPS) & used
 
 
 def test_so3_log_is_the_same_in_mixed_and_regular_batches() -> None:

@@ -98,7 +98,7 @@ def write_report(
     ax_text = fig.add_subplot(grid[2, 1])
 
     labels = _residual_labels(result)
-    unit = "station" if result.formulation == "AX=ZB" else "motion"
+    unit = "motion" if result.formulation == "AX=XB" else "station"
     _residual_panel(ax_theta, result.residuals[:, 0] * DEG, result.sigma_rot * DEG, labels, mask,
                     "theta [deg]", f"(a) rotation residual theta per {unit}")
     _residual_panel(ax_tra, result.residuals[:, 1] * MM, result.sigma_tra * MM, labels, mask,
@@ -320,7 +320,7 @@ def _text_panel(ax: Axes, result: CalibrationResult, n_stations: int, n_outliers
 def _result_text(result: CalibrationResult, n_stations: int, n_outliers: int) -> str:
     """The lines of the result box."""
     names = result.frame_names
-    unit = "station" if result.formulation == "AX=ZB" else "motion"
+    unit = "motion" if result.formulation == "AX=XB" else "station"
     lines = [
         f"{result.formulation}, {result.setup}, started from {result.initializer}",
         f"{n_stations} stations, {len(result.residuals)} {unit} residuals, {n_outliers} outlier(s)",

@@ -1,0 +1,483 @@
+"""Calibration beyond a metric camera in a fixed world: unknown scale, a drifting world, another clock.
+
+Frames: see docs/frames.md (``mounted`` / ``fixed``: the sensor frames the tcp carries / the base holds;
+eye-in-hand: the camera / the target or a visual odometry's map). What the model adds to the station loop
+``base_T_tcp[i] @ tcp_T_mounted = base_T_fixed @ fixed_T_mounted[i]``:
+
+    scale        S(fixed_T_mounted[i]): the sensor's translations times s [m per sensor unit] (monocular VO)
+    drift        base_T_fixed[i] per station, a random walk (:class:`~gtsam_handeye.sequence_terms.DriftTerm`)
+    clock        base_T_tcp(t_i - d): the robot's stream interpolated at the camera stamp minus the offset d
+
+Every added unknown is a variable of one graph beside the hand-eye, and every added noise (the drift's
+random walk) is a variance component re-estimated between solves with the sensors' (the paper's automatic
+weighting, generalised: :class:`~gtsam_handeye.components.VarianceComponents`).
+
+The pipeline (:func:`calibrate_extended`): a closed-form start with scale (Andreff et al. 2001,
+:func:`~gtsam_handeye.initialization_scale.andreff_scaled`, on the motions between neighbouring stations);
+the standard robust calibration on the sensor poses scaled by it (AX=ZB, or AX=XB when the world may
+drift: motions between neighbours do not see a slow drift), which gives the noise model, the outliers and
+the start; then the joint solve of every unknown on the inliers.
+
+``formulation="auto"`` fits the AX=ZB and the drift model and keeps the one with the higher evidence (the
+Laplace approximation of the marginal likelihood of the stations, ``log L - log det(N)/2 + p log(2 pi)/2``
+with N the information of all the unknowns, penalised by ``log(6 n)`` per variance component, as BIC);
+when the drift model wins, AX=XB is kept instead if its hand-eye covariance is no larger (rotation and
+translation trace) than the drift model's: the drift is then so fast that only neighbouring stations share
+a world, which AX=XB's motions already use.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from . import initialization, initialization_scale, timing, uncertainty, variance
+from .components import VarianceComponents
+from .factors import fixed_T_mounted as fixed_T_mounted_of
+from .factors import motion_pairs, mounted_motion, tcp_motion
+from .poses import se3_inv, to_pose3
+from .residuals import metric_errors, scale_translations
+from .results import CalibrationResult, WeightingRound
+from .sequence_terms import DriftTerm, StreamStationTerm
+from .terms import HandEyeTerm, MotionTerm, StationTerm
+
+HAND_EYE_KEY = gtsam.symbol("x", 0)
+SCALE_KEY = gtsam.symbol("s", 0)
+OFFSET_KEY = gtsam.symbol("d", 0)
+#: Lower bound of a drift component, as a fraction of the station noise's variance of its block: a drift
+#: estimated at zero would otherwise whiten its links by ~1e12 and spoil the solver's conditioning (the
+#: bound's sigma is 1e-3 of the station noise: tighter than any effect on the estimate).
+DRIFT_FLOOR = 1e-6
+#: The joint solve's round limit and tolerance (the start is the standard calibration's solution).
+JOINT_RTOL = 1e-2
+
+
+def robot_world_key(i: int) -> int:
+    """The key of the robot-world pose of station i in the drift model (``z`` i; AX=ZB uses ``z`` 0)."""
+    return int(gtsam.symbol("z", i))
+
+
+@dataclass(frozen=True)
+class Stream:
+    """A robot stream and the camera stamps of the stations: the clock offset d as a variable.
+
+    Attributes:
+        robot_stamps: (M,) robot stamps, strictly increasing [s, robot clock].
+        robot_poses: (M, 4, 4) robot readings ``base_T_tcp`` [m].
+        camera_stamps: (n,) the stations' camera stamps [s, camera clock].
+        offset: the start value of d = camera clock minus robot clock [s].
+        estimate: whether d is a variable (else it is held at ``offset``).
+    """
+
+    robot_stamps: np.ndarray
+    robot_poses: np.ndarray
+    camera_stamps: np.ndarray
+    offset: float
+    estimate: bool = True
+
+
+@dataclass
+class Joint:
+    """One joint solve: its weighting, graph and solution, and what the result needs from them."""
+
+    weighting: VarianceComponents
+    graph: gtsam.NonlinearFactorGraph
+    values: gtsam.Values
+    stations: list[HandEyeTerm]
+    robot_world_keys: list[int]
+    log_evidence: float = 0.0
+    covariances: dict[int, np.ndarray] = field(default_factory=dict)
+
+
+def joint_terms(
+    base_T_tcp: np.ndarray,
+    fixed_T_mounted: np.ndarray,
+    drift: bool,
+    scale: bool,
+    stream: Stream | None,
+    steps: np.ndarray | None = None,
+) -> tuple[list[HandEyeTerm], list[HandEyeTerm], list[int]]:
+    """The station terms, the drift links and the robot-world keys of a joint solve.
+
+    Args:
+        base_T_tcp: (n, 4, 4) robot readings at the stations [m] (unused with a ``stream`` whose offset is
+            estimated: the readings are then interpolated in it).
+        fixed_T_mounted: (n, 4, 4) the sensor's poses [m, or sensor units with ``scale``].
+        drift: one robot-world pose per station, linked by random-walk terms (else one pose).
+        scale: the sensor's translations times a scale variable.
+        stream: the robot stream and camera stamps when the clock offset is a variable.
+        steps: (n - 1,) the random walk's length between neighbouring stations (default 1 each).
+
+    Returns:
+        ``(stations, links, robot_world_keys)``.
+    """
+    n = len(fixed_T_mounted)
+    s_key = SCALE_KEY if scale else None
+    z_keys = [robot_world_key(i) for i in range(n)] if drift else [robot_world_key(0)]
+    stations: list[HandEyeTerm]
+    if stream is not None and stream.estimate:
+        batch: HandEyeTerm = StreamStationTerm(HAND_EYE_KEY, z_keys[0], OFFSET_KEY, stream.robot_stamps,
+                                               stream.robot_poses, stream.camera_stamps, fixed_T_mounted,
+                                               "gaussian", s_key, stream.offset)
+    else:
+        batch = StationTerm(HAND_EYE_KEY, z_keys[0], base_T_tcp, fixed_T_mounted, "gaussian", s_key)
+    if not drift:
+        return [batch], [], z_keys
+    stations = [dataclasses.replace(part, robot_world_key=z)  # type: ignore[type-var]
+                for part, z in zip(batch.split(), z_keys)]
+    steps = np.ones(n - 1) if steps is None else np.asarray(steps, dtype=float)
+    links: list[HandEyeTerm] = [DriftTerm(z_keys[i], z_keys[i + 1], float(steps[i]), scale_key=s_key)
+                                for i in range(n - 1)]
+    return stations, links, z_keys
+
+
+def solve_joint(
+    base_T_tcp: np.ndarray,
+    fixed_T_mounted: np.ndarray,
+    tcp_T_mounted0: np.ndarray,
+    model: str,
+    start_sigmas: dict[str, float],
+    camera_frame: str,
+    drift: bool,
+    scale0: float | None,
+    stream: Stream | None,
+    max_rounds: int,
+    progress: Callable[[WeightingRound], None] | None,
+    steps: np.ndarray | None = None,
+    base_T_fixed0: np.ndarray | None = None,
+) -> Joint:
+    """Solve the joint model (hand-eye, robot-world pose(s), scale, clock offset) from a start.
+
+    Args:
+        base_T_tcp: (n, 4, 4) robot readings at the stations [m] (at the start offset with a stream).
+        fixed_T_mounted: (n, 4, 4) the sensor's poses as measured [m, or sensor units].
+        tcp_T_mounted0: (4, 4) the start hand-eye [m].
+        model: the noise model (a name of :data:`gtsam_handeye.variance.MODELS`).
+        start_sigmas: sigmas per component label to start from (e.g. the standard calibration's).
+        camera_frame: "mounted" (eye-in-hand) or "fixed" (eye-to-hand).
+        drift: the drift model (one robot-world pose per station) instead of one robot-world pose.
+        scale0: the start scale [m per sensor unit], or None for a metric sensor.
+        stream: the robot stream when the clock offset is a variable (or held: ``stream.estimate``).
+        max_rounds: the weighting's round limit.
+        progress: called with every round.
+        steps: (n - 1,) the drift's random-walk length between neighbouring stations.
+        base_T_fixed0: (4, 4) start robot-world pose without drift (default: from the stations).
+    """
+    stations, links, z_keys = joint_terms(base_T_tcp, fixed_T_mounted, drift, scale0 is not None, stream, steps)
+    metric_sensor = fixed_T_mounted if scale0 is None else scale_translations(fixed_T_mounted, scale0)
+    values = gtsam.Values()
+    values.insert(HAND_EYE_KEY, to_pose3(tcp_T_mounted0))
+    if drift:  # every station's own robot-world pose: the loop closed exactly at the start hand-eye
+        per_station = base_T_tcp @ tcp_T_mounted0 @ se3_inv(metric_sensor)
+        for z, pose in zip(z_keys, per_station):
+            values.insert(z, to_pose3(pose))
+    else:
+        start = base_T_fixed0 if base_T_fixed0 is not None else initialization.robot_world_from_stations(
+            tcp_T_mounted0, base_T_tcp, metric_sensor)
+        values.insert(z_keys[0], to_pose3(start))
+    if scale0 is not None:
+        values.insert(SCALE_KEY, float(scale0))
+    if stream is not None and stream.estimate:
+        values.insert(OFFSET_KEY, float(stream.offset))
+
+    groups = variance.MODELS[model] + ((variance.DRIFT,) if drift else ())
+    if stream is not None and stream.estimate:  # the camera stamps' jitter: along each station's motion
+        groups += (variance.CLOCK,)
+    start = variance.refine(start_sigmas, groups)
+    minimum = None
+    if drift:
+        labels = variance.component_labels(groups)
+        station = {"r": max(v for lab, v in zip(labels, start) if ".r" in lab and not lab.startswith("drift")),
+                   "t": max(v for lab, v in zip(labels, start) if ".t" in lab and not lab.startswith("drift"))}
+        minimum = np.array([DRIFT_FLOOR * station[lab.split(".")[1][0]] if lab.startswith("drift") else 0.0
+                            for lab in labels])
+        if links:  # the drift's start: half the spread per step of the start's per-station robot-world poses
+            diffs = np.concatenate([t.residual(t.poses_at(values), False)[0] for t in links])
+            start = np.array([max(0.5 * float(np.mean(diffs[:, :3] ** 2 if ".r" in lab else diffs[:, 3:] ** 2)), m)
+                              if lab.startswith("drift") else v for lab, v, m in zip(labels, start, minimum)])
+        # The per-station poses close every loop exactly: re-estimated there, the stations' noise would be
+        # zero and stay there (a multiplicative fixed point). One solve at the start components first.
+        held = VarianceComponents(stations + links, groups=groups, camera_frame=camera_frame, variances=start,
+                                  fixed=True)
+        graph = gtsam.NonlinearFactorGraph()
+        held.add_to(graph)
+        values = held.optimize(graph, values)
+    weighting = VarianceComponents(stations + links, groups=groups, camera_frame=camera_frame, variances=start,
+                                   minimum=minimum)
+    graph = gtsam.NonlinearFactorGraph()
+    weighting.add_to(graph)
+    values = weighting.optimize(graph, values, max_rounds=max_rounds, rtol=JOINT_RTOL, progress=progress)
+    joint = Joint(weighting, graph, values, stations, z_keys)
+    joint.log_evidence = log_evidence(weighting, values)
+    return joint
+
+
+def log_evidence(weighting: VarianceComponents, values: gtsam.Values) -> float:
+    """The Laplace approximation of the log marginal likelihood of the data of ``weighting``'s terms.
+
+    ``log L - log det(N) / 2 + p log(2 pi) / 2`` with N (p x p) the information of all the unknowns: the
+    likelihood with every unknown integrated out under a flat prior (exact for a linear Gaussian model).
+    A drift model's links are the random walk's prior of its robot-world poses, so the evidence of the
+    AX=ZB and of the drift model of the same stations compare.
+    """
+    N = weighting.information(values)
+    sign, logdet = np.linalg.slogdet(N)
+    if sign <= 0:
+        return -np.inf
+    return float(weighting.log_likelihood(values) - 0.5 * logdet + 0.5 * len(N) * np.log(2 * np.pi))
+
+
+def joint_covariances(joint: Joint, keys: list[int], corrected: bool) -> dict[int, np.ndarray]:
+    """The covariance of each of ``keys`` ((6, 6) per pose, (1, 1) per float) at the joint solution.
+
+    ``corrected``: include the estimated components' uncertainty (Kenward-Roger), else ``gtsam.Marginals``.
+    """
+    if corrected:
+        _, cov = joint.weighting.corrected_covariance(joint.values)
+        cols = joint.weighting.columns()
+        return {k: cov[cols[k], cols[k]] for k in keys}
+    marginals = gtsam.Marginals(joint.graph, joint.values)
+    return {k: np.atleast_2d(np.array(marginals.marginalCovariance(k))) for k in keys}
+
+
+def calibrate_extended(
+    calibrate: Callable[..., CalibrationResult],
+    base_T_tcp: np.ndarray,
+    cam_T_target: np.ndarray,
+    formulation: str,
+    setup: str,
+    robust: Any,
+    pairs: Any,
+    max_rounds: int,
+    progress: Callable[[WeightingRound], None] | None,
+    noise: str,
+    scale: str,
+    stream: Stream | None = None,
+    warnings: list[str] | None = None,
+) -> CalibrationResult:
+    """:func:`gtsam_handeye.calibrate` with a scale, a drifting world or a robot stream (module docstring).
+
+    Args:
+        calibrate: the standard calibration (``gtsam_handeye.calibrate``), for the start.
+        base_T_tcp: (n, 4, 4) robot readings at the stations [m] (with a stream: at its start offset).
+        cam_T_target: (n, 4, 4) the camera's poses of the target (or of the VO map) [m or camera units].
+        formulation: "AX=ZB", "AX=XB", "drift" or "auto".
+        setup: "eye_in_hand" or "eye_to_hand".
+        robust, pairs, max_rounds, progress, noise: as :func:`gtsam_handeye.calibrate`.
+        scale: "metric" or "estimate".
+        stream: the robot stream for a clock offset.
+        warnings: messages to pass on (e.g. the stations left out of a stream).
+    """
+    estimate_scale = scale == "estimate"
+    n = len(base_T_tcp)
+    ij = motion_pairs(n, pairs)
+    fixed = fixed_T_mounted_of(cam_T_target, setup)
+    scale0, initializer = None, None
+    if estimate_scale:
+        i, j = np.array(ij).T
+        _, scale0 = initialization_scale.andreff_scaled(tcp_motion(base_T_tcp[i], base_T_tcp[j]),
+                                                        mounted_motion(cam_T_target[i], cam_T_target[j], setup))
+        initializer = "andreff-scaled"
+    metric_cam = cam_T_target if scale0 is None else scale_translations(cam_T_target, scale0)
+    first_formulation = "AX=ZB" if formulation == "AX=ZB" else "AX=XB"
+    first = calibrate(base_T_tcp, metric_cam, formulation=first_formulation, setup=setup, robust=robust, pairs=pairs,
+                      max_rounds=max_rounds, progress=progress, noise=noise)
+    model = first.noise_model
+    if model not in variance.MODELS:
+        raise ValueError(f"scale, drift and clock offset need a Gaussian noise model, got {model!r}: pass noise='auto'")
+    camera_frame = "mounted" if setup == "eye_in_hand" else "fixed"
+    if first_formulation == "AX=ZB":
+        keep = first.inliers.copy()
+    else:
+        keep = np.zeros(n, dtype=bool)
+        for (a, b), ok in zip(first.motion_pairs, first.inliers):
+            keep[[a, b]] |= bool(ok)
+    kept = np.flatnonzero(keep)
+    sub_stream = None
+    if stream is not None:
+        sub_stream = Stream(stream.robot_stamps, stream.robot_poses, stream.camera_stamps[kept], stream.offset,
+                            stream.estimate)
+    steps = np.diff(kept).astype(float)
+    if stream is not None:
+        period = float(np.median(np.diff(stream.camera_stamps))) if n > 1 else 1.0
+        steps = np.maximum(np.diff(stream.camera_stamps[kept]) / period, 1e-3)
+    X1 = first.hand_eye.matrix()
+    common: dict[str, Any] = {"model": model, "start_sigmas": first.noise_components, "camera_frame": camera_frame,
+                              "scale0": scale0, "stream": sub_stream, "max_rounds": max_rounds, "progress": progress}
+    B, F = base_T_tcp[kept], fixed[kept]
+    reason = ""
+    candidates: dict[str, Joint] = {}
+    if formulation in ("AX=ZB", "auto"):
+        candidates["AX=ZB"] = solve_joint(B, F, X1, drift=False, **common)
+    if formulation in ("drift", "auto"):
+        candidates["drift"] = solve_joint(B, F, X1, drift=True, steps=steps, **common)
+    chosen = formulation
+    if formulation == "auto":
+        chosen, reason = _choose(candidates, first, n)
+    if chosen == "AX=XB":
+        joint = solve_axxb_scaled(first, base_T_tcp, cam_T_target, setup, scale0, model, camera_frame, max_rounds,
+                                  progress) if scale0 is not None else None
+        if joint is None and stream is None:
+            return amend(first, reason=reason, warnings=warnings)
+        if joint is None:  # AX=XB with a stream: the offset is the one given
+            return amend(first, reason=reason, warnings=warnings, time_offset=(stream.offset if stream else None, 0.0))
+        return _result_axxb(first, joint, reason, warnings)
+    joint = candidates[chosen]
+    return _result(first, joint, chosen, setup, reason, initializer, warnings, keep,
+                   None if stream is None else (stream.offset, 0.0), base_T_tcp, fixed, stream)
+
+
+def _choose(candidates: dict[str, Joint], first: CalibrationResult, n: int) -> tuple[str, str]:
+    """The formulation ``auto`` keeps, and why (the rule: module docstring)."""
+    zb, dr = candidates["AX=ZB"], candidates["drift"]
+    penalty = np.log(6 * n) * (len(dr.weighting.labels) - len(zb.weighting.labels))
+    gain = 2.0 * (dr.log_evidence - zb.log_evidence)
+    if gain <= penalty:
+        return "AX=ZB", (f"AX=ZB: a drifting world does not explain the data better (2 x log-evidence gain "
+                         f"{gain:.1f} <= BIC penalty {penalty:.1f})")
+    cov_dr = joint_covariances(dr, [HAND_EYE_KEY], corrected=False)[HAND_EYE_KEY]
+    cov_xb = first.covariance_hand_eye
+    rot = (np.trace(cov_xb[:3, :3]), np.trace(cov_dr[:3, :3]))
+    tra = (np.trace(cov_xb[3:, 3:]), np.trace(cov_dr[3:, 3:]))
+    drift = dr.weighting.sigmas_by_component
+    walk = f"drift {np.rad2deg(drift['drift.rot']):.3g} deg, {drift['drift.tra'] * 1e3:.3g} mm per step"
+    if rot[0] <= rot[1] and tra[0] <= tra[1]:
+        return "AX=XB", (f"AX=XB: the world drifts ({walk}; 2 x log-evidence gain {gain:.1f} > {penalty:.1f}) and "
+                         "the motions between neighbours determine the hand-eye as well as the drift model")
+    return "drift", (f"drift: the world drifts ({walk}; 2 x log-evidence gain {gain:.1f} > BIC penalty "
+                     f"{penalty:.1f}); the drift model's hand-eye is better determined than AX=XB's")
+
+
+def solve_axxb_scaled(first: CalibrationResult, base_T_tcp: np.ndarray, cam_T_target: np.ndarray, setup: str,
+                      scale0: float, model: str, camera_frame: str, max_rounds: int,
+                      progress: Callable[[WeightingRound], None] | None) -> Joint:
+    """AX=XB motions of the inliers with the scale as a variable, from the standard AX=XB solution."""
+    used = [p for p, ok in zip(first.motion_pairs, first.inliers) if ok]
+    i, j = np.array(used).T
+    term = MotionTerm(HAND_EYE_KEY, tcp_motion(base_T_tcp[i], base_T_tcp[j]),
+                      mounted_motion(cam_T_target[i], cam_T_target[j], setup), "gaussian", SCALE_KEY)
+    values = gtsam.Values()
+    values.insert(HAND_EYE_KEY, first.hand_eye)
+    values.insert(SCALE_KEY, float(scale0))
+    groups = variance.MODELS[model]
+    weighting = VarianceComponents([term], groups=groups, camera_frame=camera_frame,
+                                   variances=variance.refine(first.noise_components, groups))
+    graph = gtsam.NonlinearFactorGraph()
+    weighting.add_to(graph)
+    values = weighting.optimize(graph, values, max_rounds=max_rounds, rtol=JOINT_RTOL, progress=progress)
+    return Joint(weighting, graph, values, [term], [])
+
+
+def amend(first: CalibrationResult, reason: str, warnings: list[str] | None,
+          time_offset: tuple[float | None, float] | None = None) -> CalibrationResult:
+    """``first`` with the formulation's reason, more warnings and a clock offset ``(d [s], 1-sigma)``."""
+
+    changes: dict[str, Any] = {"formulation_reason": reason, "warnings": list(first.warnings) + list(warnings or [])}
+    if time_offset is not None and time_offset[0] is not None:
+        changes.update(time_offset=time_offset[0], time_offset_std=time_offset[1])
+    return dataclasses.replace(first, **changes)
+
+
+def _scalar(values: gtsam.Values, covs: dict[int, np.ndarray], key: int) -> tuple[float, float]:
+    return float(values.atDouble(key)), float(np.sqrt(max(covs[key][0, 0], 0.0)))
+
+
+def _result_axxb(first: CalibrationResult, joint: Joint, reason: str, warnings: list[str] | None) -> CalibrationResult:
+    """The AX=XB result with a scale: the hand-eye and scale of the joint solve, the rest re-derived."""
+
+    covs = joint_covariances(joint, [HAND_EYE_KEY, SCALE_KEY], corrected=False)
+    scale, scale_std = _scalar(joint.values, covs, SCALE_KEY)
+    sigma_rot, sigma_tra = joint.weighting.implied_sigmas(joint.values)
+    return dataclasses.replace(
+        first, hand_eye=joint.values.atPose3(HAND_EYE_KEY), covariance_hand_eye=covs[HAND_EYE_KEY],
+        weighting_history=list(first.weighting_history) + list(joint.weighting.history),
+        sigma_rot=sigma_rot, sigma_tra=sigma_tra, noise_components=joint.weighting.sigmas_by_component,
+        scale=scale, scale_std=scale_std, formulation_reason=reason, initializer="andreff-scaled",
+        warnings=list(first.warnings) + list(warnings or []),
+        converged=first.converged and joint.weighting.converged,
+    )
+
+
+def _all_residuals(joint: Joint, keep: np.ndarray, base_T_tcp: np.ndarray, fixed: np.ndarray,
+                   stream: Stream | None) -> np.ndarray:
+    """The paper's errors ``[theta, O_tra]`` (n, 2) of every station at the joint solution, outliers included.
+
+    A station left out of the drift model takes the robot-world pose of the nearest station kept.
+    """
+    values = joint.values
+    kept = np.flatnonzero(keep)
+    nearest = kept[np.clip(np.searchsorted(kept, np.arange(len(keep))), 0, len(kept) - 1)]
+    earlier = kept[np.clip(np.searchsorted(kept, np.arange(len(keep))) - 1, 0, len(kept) - 1)]
+    nearest = np.where(np.abs(earlier - np.arange(len(keep))) < np.abs(nearest - np.arange(len(keep))), earlier,
+                       nearest)
+    slot = {int(k): q for q, k in enumerate(kept)}
+    keys = joint.robot_world_keys
+    Z = np.array([values.atPose3(keys[slot[int(k)]] if len(keys) > 1 else keys[0]).matrix() for k in nearest])
+    F = fixed if not values.exists(SCALE_KEY) else scale_translations(fixed, values.atDouble(SCALE_KEY))
+    M = base_T_tcp
+    if stream is not None and values.exists(OFFSET_KEY):
+        M = timing.interpolate(stream.robot_stamps, stream.robot_poses,
+                               stream.camera_stamps - values.atDouble(OFFSET_KEY), extrapolate=True)[0]
+    X = values.atPose3(HAND_EYE_KEY).matrix()
+    return metric_errors(Z @ F @ se3_inv(X), M)
+
+
+def _implied_sigmas(joint: Joint) -> tuple[float, float]:
+    """The RMS rotation [rad] and translation [m] per station the stations' covariances imply (links left out)."""
+    covs = np.concatenate(joint.weighting.covariances(joint.values)[:len(joint.stations)])
+    return (float(np.sqrt(np.mean(np.trace(covs[:, :3, :3], axis1=1, axis2=2)))),
+            float(np.sqrt(np.mean(np.trace(covs[:, 3:, 3:], axis1=1, axis2=2)))))
+
+
+def _result(first: CalibrationResult, joint: Joint, formulation: str, setup: str, reason: str,
+            initializer: str | None, warnings: list[str] | None, keep: np.ndarray,
+            time_offset: tuple[float, float] | None, base_T_tcp: np.ndarray, fixed: np.ndarray,
+            stream: Stream | None) -> CalibrationResult:
+    """The result of a joint solve (AX=ZB or drift) on the stations ``keep`` of the ``first`` calibration."""
+    values, weighting = joint.values, joint.weighting
+    drift = formulation == "drift"
+    z0 = joint.robot_world_keys[0]
+    scalars = [k for k in (SCALE_KEY, OFFSET_KEY) if values.exists(k)]
+    corrected = not drift and sum(t.size for t in weighting.terms) <= uncertainty.KR_MAX_STATIONS
+    covs = joint_covariances(joint, [HAND_EYE_KEY, z0, *scalars], corrected)
+    sigma_rot, sigma_tra = _implied_sigmas(joint)
+    components = dict(weighting.sigmas_by_component)
+    if drift and SCALE_KEY in scalars:  # the walk's translation was in camera units
+        components["drift.tra"] *= values.atDouble(SCALE_KEY)
+    track = np.array([values.atPose3(k).matrix() for k in joint.robot_world_keys]) if drift else np.zeros((0, 4, 4))
+    residuals = _all_residuals(joint, keep, base_T_tcp, fixed, stream)
+    scale = _scalar(values, covs, SCALE_KEY) if SCALE_KEY in scalars else (1.0, None)
+    if OFFSET_KEY in scalars:
+        time_offset = _scalar(values, covs, OFFSET_KEY)
+    return CalibrationResult(
+        hand_eye=values.atPose3(HAND_EYE_KEY),
+        robot_world=values.atPose3(z0),
+        sigma_rot=sigma_rot,
+        sigma_tra=sigma_tra,
+        weighting_history=list(first.weighting_history) + list(weighting.history),
+        covariance_hand_eye=covs[HAND_EYE_KEY],
+        covariance_robot_world=covs[z0],
+        residuals=residuals,
+        formulation=formulation,
+        setup=setup,
+        initializer=initializer or first.initializer,
+        initial_costs=first.initial_costs,
+        converged=first.converged and weighting.converged,
+        warnings=list(first.warnings) + list(warnings or []),
+        sigmas_estimated=True,
+        noise_model=first.noise_model,
+        noise_components=components,
+        model_selection=first.model_selection,
+        inliers=keep,
+        scale=scale[0],
+        scale_std=scale[1],
+        time_offset=None if time_offset is None else time_offset[0],
+        time_offset_std=None if time_offset is None else time_offset[1],
+        formulation_reason=reason,
+        robot_world_track=track,
+    )
