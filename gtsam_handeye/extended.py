@@ -21,14 +21,16 @@ the start; then the joint solve of every unknown on the inliers.
 ``formulation="auto"`` fits the AX=ZB and the drift model and keeps the one with the higher evidence (the
 Laplace approximation of the marginal likelihood of the stations, ``log L - log det(N)/2 + p log(2 pi)/2``
 with N the information of all the unknowns, penalised by ``log(6 n)`` per variance component, as BIC);
-when the drift model wins, AX=XB is kept instead if its hand-eye covariance is no larger (rotation and
-translation trace) than the drift model's: the drift is then so fast that only neighbouring stations share
-a world, which AX=XB's motions already use.
+when the drift model wins and the camera is metric, AX=XB is kept instead if the drift per step exceeds
+a station's noise (per axis, in rotation and in translation): only neighbouring stations then share a
+world, which is what AX=XB's motions assume. With a scale the drift model is kept (the drift in AX=XB's
+motions would bias the scale low, as errors in the variables: measured 1.66 for 2).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -196,10 +198,8 @@ def solve_joint(
                    "t": max(v for lab, v in zip(labels, start) if ".t" in lab and not lab.startswith("drift"))}
         minimum = np.array([DRIFT_FLOOR * station[lab.split(".")[1][0]] if lab.startswith("drift") else 0.0
                             for lab in labels])
-        if links:  # the drift's start: half the spread per step of the start's per-station robot-world poses
-            diffs = np.concatenate([t.residual(t.poses_at(values), False)[0] for t in links])
-            start = np.array([max(0.5 * float(np.mean(diffs[:, :3] ** 2 if ".r" in lab else diffs[:, 3:] ** 2)), m)
-                              if lab.startswith("drift") else v for lab, v, m in zip(labels, start, minimum)])
+        if links:
+            start = _drift_start(stations, links, values, groups, start, minimum, camera_frame)
         # The per-station poses close every loop exactly: re-estimated there, the stations' noise would be
         # zero and stay there (a multiplicative fixed point). One solve at the start components first.
         held = VarianceComponents(stations + links, groups=groups, camera_frame=camera_frame, variances=start,
@@ -217,19 +217,53 @@ def solve_joint(
     return joint
 
 
+def _drift_start(stations: list[HandEyeTerm], links: list[HandEyeTerm], values: gtsam.Values,
+                 groups: tuple[variance.NoiseGroup, ...], start: np.ndarray, minimum: np.ndarray,
+                 camera_frame: str) -> np.ndarray:
+    """``start`` with the drift's components from the spread of the per-station robot-world poses.
+
+    Each per-station pose carries its station's noise, ``Cov(Z_i) = J_i^-1 Cov_i J_i^-T`` (J_i the
+    residual's Jacobian in Z_i); a link's spread is the walk's step plus both stations' share. The walk's
+    start is the spread less that share, per block (at least a twentieth of the spread).
+    """
+    labels = variance.component_labels(groups)
+    own = [g for g in groups if g.name not in ("drift", "clock")]
+    station_theta = np.array([v for lab, v in zip(labels, start) if not lab.startswith(("drift", "clock"))])
+    covs = VarianceComponents(stations, groups=tuple(own), camera_frame=camera_frame, variances=station_theta,
+                              fixed=True).covariances(values)
+    z_cov = []
+    for term, cov in zip(stations, covs):
+        J = np.asarray(term.residual(term.poses_at(values), True)[1][1]).reshape(6, 6)  # type: ignore[index]
+        J_inv = np.linalg.inv(J)
+        z_cov.append(J_inv @ cov[0] @ J_inv.T)
+    diffs = np.concatenate([t.residual(t.poses_at(values), False)[0] for t in links])
+    units = np.ones(6)
+    if values.exists(SCALE_KEY):  # the links' translation is in camera units
+        units[3:] = 1.0 / values.atDouble(SCALE_KEY) ** 2
+    share = np.mean([np.diag(a + b) for a, b in itertools.pairwise(z_cov)], axis=0) * units
+    spread = np.mean(diffs**2, axis=0)
+    walk = {"r": max(spread[:3].mean() - share[:3].mean(), 0.05 * spread[:3].mean()),
+            "t": max(spread[3:].mean() - share[3:].mean(), 0.05 * spread[3:].mean())}
+    return np.array([max(walk["r" if ".r" in lab else "t"], m) if lab.startswith("drift") else v
+                     for lab, v, m in zip(labels, start, minimum)])
+
+
 def log_evidence(weighting: VarianceComponents, values: gtsam.Values) -> float:
     """The Laplace approximation of the log marginal likelihood of the data of ``weighting``'s terms.
 
     ``log L - log det(N) / 2 + p log(2 pi) / 2`` with N (p x p) the information of all the unknowns: the
     likelihood with every unknown integrated out under a flat prior (exact for a linear Gaussian model).
     A drift model's links are the random walk's prior of its robot-world poses, so the evidence of the
-    AX=ZB and of the drift model of the same stations compare.
+    AX=ZB and of the drift model of the same stations compare; a walk in camera units (with a scale s)
+    is a density of the poses in metres times ``s^-3`` per link (its translation rows are divided by s).
     """
     N = weighting.information(values)
     sign, logdet = np.linalg.slogdet(N)
     if sign <= 0:
         return -np.inf
-    return float(weighting.log_likelihood(values) - 0.5 * logdet + 0.5 * len(N) * np.log(2 * np.pi))
+    scaled_links = sum(1 for t in weighting.terms if isinstance(t, DriftTerm) and t.scale_key is not None)
+    units = 3.0 * scaled_links * np.log(values.atDouble(SCALE_KEY)) if scaled_links else 0.0
+    return float(weighting.log_likelihood(values) - 0.5 * logdet + 0.5 * len(N) * np.log(2 * np.pi) - units)
 
 
 def joint_covariances(joint: Joint, keys: list[int], corrected: bool) -> dict[int, np.ndarray]:
@@ -340,17 +374,20 @@ def _choose(candidates: dict[str, Joint], first: CalibrationResult, n: int) -> t
     if gain <= penalty:
         return "AX=ZB", (f"AX=ZB: a drifting world does not explain the data better (2 x log-evidence gain "
                          f"{gain:.1f} <= BIC penalty {penalty:.1f})")
-    cov_dr = joint_covariances(dr, [HAND_EYE_KEY], corrected=False)[HAND_EYE_KEY]
-    cov_xb = first.covariance_hand_eye
-    rot = (np.trace(cov_xb[:3, :3]), np.trace(cov_dr[:3, :3]))
-    tra = (np.trace(cov_xb[3:, 3:]), np.trace(cov_dr[3:, 3:]))
     drift = dr.weighting.sigmas_by_component
-    walk = f"drift {np.rad2deg(drift['drift.rot']):.3g} deg, {drift['drift.tra'] * 1e3:.3g} mm per step"
-    if rot[0] <= rot[1] and tra[0] <= tra[1]:
-        return "AX=XB", (f"AX=XB: the world drifts ({walk}; 2 x log-evidence gain {gain:.1f} > {penalty:.1f}) and "
-                         "the motions between neighbours determine the hand-eye as well as the drift model")
-    return "drift", (f"drift: the world drifts ({walk}; 2 x log-evidence gain {gain:.1f} > BIC penalty "
-                     f"{penalty:.1f}); the drift model's hand-eye is better determined than AX=XB's")
+    step = np.array([drift["drift.rot"], drift["drift.tra"]])
+    if dr.values.exists(SCALE_KEY):
+        step[1] *= dr.values.atDouble(SCALE_KEY)  # the walk's translation is in camera units
+    station = np.array(_implied_sigmas(dr)) / np.sqrt(3.0)  # per axis
+    walk = (f"drift {np.rad2deg(step[0]):.3g} deg, {step[1] * 1e3:.3g} mm per step and axis; 2 x log-evidence "
+            f"gain {gain:.1f} > BIC penalty {penalty:.1f}")
+    if np.all(step > station) and not dr.values.exists(SCALE_KEY):
+        return "AX=XB", (f"AX=XB: the world drifts by more per step than a station's noise ({walk}; stations "
+                         f"{np.rad2deg(station[0]):.3g} deg, {station[1] * 1e3:.3g} mm): only neighbouring "
+                         "stations share a world, which AX=XB's motions use")
+    why = ("with a scale, AX=XB's motions would bias it" if dr.values.exists(SCALE_KEY) and np.all(step > station)
+           else "neighbouring stations share a world within their noise")
+    return "drift", f"drift: the world drifts ({walk}); {why}"
 
 
 def solve_axxb_scaled(first: CalibrationResult, base_T_tcp: np.ndarray, cam_T_target: np.ndarray, setup: str,

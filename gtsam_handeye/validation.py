@@ -270,8 +270,10 @@ def check_values(values: Any, keys: Mapping[str, int], name: str = "values", sca
         raise ArgumentTypeError(f"{name} must be a gtsam.Values holding the poses, got {_short(values)}")
     missing = [f"{role} {key_name(k)}" for role, k in keys.items() if not values.exists(k)]
     if missing:
-        raise ValueError(f"{name} has no value for {', '.join(missing)}: insert a gtsam.Pose3 for each "
-                         "(values.insert(key, pose)) before evaluating")
+        floats = any(role in scalars for role, k in keys.items() if not values.exists(k))
+        what = "a gtsam.Pose3 (values.insert(key, pose)) or a float (scale, offset: values.insert(key, 1.0))" \
+            if floats else "a gtsam.Pose3 (values.insert(key, pose))"
+        raise ValueError(f"{name} has no value for {', '.join(missing)}: insert {what} for each before evaluating")
     for role, k in keys.items():
         try:
             values.atDouble(k) if role in scalars else values.atPose3(k)

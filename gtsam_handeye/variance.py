@@ -313,6 +313,13 @@ class RemlSums:
         self.cols = np.concatenate((J, r[:, :, None]), axis=2)  # [J | r]: W [J | r] = [U | W r]
         self.J_t = self.cols.reshape(self.n * 6, self.width + 1)[:, :self.width].T  # (p, 6N)
 
+    def _scatter(self, blocks: np.ndarray) -> np.ndarray:
+        """The (p + 1, p + 1) sum of the stations' (n, m, m) blocks at their columns (:attr:`support`)."""
+        assert self.support is not None
+        size = self.p + 1
+        flat = (self.support[:, :, None] * size + self.support[:, None, :]).ravel()
+        return np.bincount(flat, weights=blocks.ravel(), minlength=size * size).reshape(size, size)
+
     def __call__(self, cov: np.ndarray, n_other: np.ndarray, scoring: bool
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """``(q, trace, S)``: (K,), (K,) and (K, K) (None unless ``scoring``) at the covariances ``cov``.
@@ -330,9 +337,7 @@ class RemlSums:
         Wr = WC[:, :, w]
         if self.support is not None:  # N summed from each station's own blocks, C gathered per station
             idx = self.support
-            blocks = np.swapaxes(self.cols[:, :, :w], -1, -2) @ U  # (n, m, m)
-            N = np.zeros((p + 1, p + 1))
-            np.add.at(N, (idx[:, :, None], idx[:, None, :]), blocks)
+            N = self._scatter(np.swapaxes(self.cols[:, :, :w], -1, -2) @ U)  # from the (n, m, m) blocks
             C = np.zeros((p + 1, p + 1))  # with the zero row and column of the padding
             C[:p, :p] = inverse_information(n_other + N[:p, :p])
             V = (U @ C[idx[:, :, None], idx[:, None, :]]) @ np.swapaxes(U, -1, -2)
@@ -352,10 +357,7 @@ class RemlSums:
         QU = Q @ U[None]  # (K, n, 6, p)
         if self.support is not None:  # A_k scattered from each station's blocks into (p + 1, p + 1)
             blocks = np.swapaxes(U, -1, -2)[None] @ QU  # (K, n, m, m)
-            A = np.zeros((K, p + 1, p + 1))
-            for k in range(K):
-                np.add.at(A[k], (self.support[:, :, None], self.support[:, None, :]), blocks[k])
-            CA = C[None] @ A
+            CA = C[None] @ np.array([self._scatter(b) for b in blocks])
         elif self.factors is None:
             CA = C @ (U_flat.T @ QU.reshape(K, n * 6, p))  # (K, p, p): C A_k
         else:
