@@ -1,8 +1,8 @@
-"""Joint hand-eye calibration with visual odometry: the camera poses are variables of the graph.
+"""Joint hand-eye calibration with visual odometry: the camera's poses, scale, drift and clock in the graph.
 
-Without a calibration target the camera's poses come from visual odometry (VO): noisy *relative*
-motions between consecutive stations, in a map frame ``world`` of the VO's own choosing (here the
-first camera frame). The eye-in-hand loop then reads
+Part 1, a metric VO with its own odometry factors. Without a calibration target the camera's poses come
+from visual odometry (VO): noisy *relative* motions between consecutive stations, in a map frame ``world``
+of the VO's own choosing (here the first camera frame). The eye-in-hand loop then reads
 
     base_T_tcp[i] @ tcp_T_cam = base_T_world @ world_T_cam[i]
 
@@ -25,16 +25,50 @@ Robot readings: the paper's simulation (Sec. IV), 18 stations, noise model #1. O
 RMS hand-eye error was 0.079 deg / 0.69 mm joint vs 0.092 deg / 0.80 mm two-step, and the robot-world
 0.14 deg / 1.02 mm vs 0.25 deg / 1.85 mm: the joint solve spreads the VO drift instead of taking it as exact.
 
+Part 2, a monocular VO (translations in its own units, scale s = 2 m per unit) whose map drifts against
+the base as a random walk (1 mm and 0.02 deg per frame and axis), its frames stamped on another clock
+(offset d = 30 ms, 1 ms jitter) than the robot's 200 Hz stream: 4 s of smooth motion, 121 frames
+(:func:`gtsam_handeye.paper.recordings.simulate_recording`). One ``gtsam.NonlinearFactorGraph`` with the user's
+own keys: ``X(0)`` the hand-eye, ``S(0)`` the scale, ``D(0)`` the offset, ``W(i)`` the VO map in the base
+at frame i (``base_T_world[i]``):
+
+  * ``ghe.stream_station_term(X(0), W(i), D(0), robot stream, camera stamps, cam_T_target, scale_key=S(0))``
+    per frame (built for all frames, then ``term.split()`` and ``dataclasses.replace(part,
+    robot_world_key=W(i))``): the robot stream interpolated at each camera stamp minus d;
+  * ``ghe.drift_term(W(i), W(i+1), steps, scale_key=S(0))``: the map's random walk (in VO units);
+  * the user's own factor beside them: a weak ``PriorFactorDouble`` on the scale (2 +- 0.1, e.g. from a
+    known baseline), left as it is by the weighting.
+
+All hand-eye terms are owned by one ``ghe.VarianceComponents`` (groups: the isotropic robot model, the
+drift's random walk and the clock's jitter) whose ``optimize`` re-estimates every sigma between solves.
+The start is cheap: the coarse offset (``ghe.timing.coarse_offset``), the robot stream interpolated there,
+Andreff's closed form with scale on the consecutive motions, and each frame's map pose closing its loop.
+``ghe.calibrate_streams(..., scale="estimate", formulation="drift")`` builds the same model in one call
+(without the user's prior, with its own choice of noise model).
+
+Measured (seed 0): scale 2.0157 +- 0.0323 (truth 2), offset 29.17 +- 0.39 ms (truth 30), hand-eye error
+0.167 deg / 5.38 mm (its 1-sigma 0.21 deg / 11 mm; the closed-form start's 0.41 deg / 35 mm), drift
+0.99 mm / 0.020 deg per frame and axis (truth 1 mm / 0.02 deg), jitter 0.99 ms (truth 1 ms), in 11
+re-weighting rounds. ``calibrate_streams`` on the same recording: 2.0144 +- 0.034, 29.15 +- 0.39 ms,
+0.170 deg / 5.33 mm. Over many recordings see ``benchmarks/bench_vo.py`` and ``bench_streams.py``.
+The script runs in about 15 s on an idle 2-core machine (30 s on a busy one; part 2's variance-component
+re-estimation on 121 frames is most of it).
+
 Run:  python examples/visual_odometry_joint.py
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import C
+from gtsam.symbol_shorthand import C, D, S, W, X
 
 import gtsam_handeye as ghe
+from gtsam_handeye import variance
+from gtsam_handeye.initialization_scale import andreff_scaled
+from gtsam_handeye.paper.recordings import simulate_recording, stride_motions
 from gtsam_handeye.paper.simulation import simulate
 from gtsam_handeye.poses import pose_difference, se3_inv, to_matrix, to_pose3
 
@@ -43,6 +77,15 @@ VO_SIGMA_ROT = np.deg2rad(0.05)  # rad per axis and step
 VO_SIGMA_TRA = 0.1e-3  # m per axis and step
 HAND_EYE = gtsam.symbol("x", 0)  # tcp_T_cam
 ROBOT_WORLD = gtsam.symbol("z", 0)  # base_T_world
+# Part 2.
+VO_SEED = 0
+VO_SCALE = 2.0  # metres per VO unit (truth)
+VO_DRIFT_TRA = 1e-3  # the VO map's random walk per frame and axis [m]
+VO_DRIFT_ROT = np.deg2rad(0.02)  # ... and [rad]
+VO_OFFSET = 0.03  # camera clock minus robot clock [s] (truth)
+VO_JITTER = 1e-3  # camera stamp noise [s]
+CAMERA_RATE = 30.0  # Hz
+SCALE_PRIOR = (2.0, 0.1)  # the user's prior on the scale: a known baseline, 5 % (mean, sigma)
 
 
 def simulate_vo(target_T_cam: np.ndarray, rng: np.random.Generator) -> list[gtsam.Pose3]:
@@ -71,12 +114,20 @@ def errors(tcp_T_cam: gtsam.Pose3, base_T_world: gtsam.Pose3, truth: tuple[np.nd
 
 
 def main() -> dict[str, float]:
-    """Two-step and joint calibration on simulated robot + VO data; return both errors vs the truth."""
+    """Both parts; return their errors vs the truth (part 1: ``joint_*``, ``two_step_*``; part 2: ``vo_*``)."""
+    result = stations_with_vo()
+    result.update(streams_with_scale_and_drift())
+    return result
+
+
+def stations_with_vo() -> dict[str, float]:
+    """Part 1: two-step and joint calibration on simulated robot + VO data; return both errors vs the truth."""
     data = simulate(SEED, noise_model=1)
     vo = simulate_vo(data.target_T_cam, np.random.default_rng(SEED + 1000))
     n = data.n
     # Truth in the VO map frame (world = first camera frame): base_T_world = base_T_target @ target_T_cam[0].
     truth = (data.tcp_T_cam, data.base_T_target @ data.target_T_cam[0])
+    print("== part 1: metric VO motions as odometry factors, the camera poses as variables ==")
     print(f"simulated data: seed {SEED}, {n} stations, robot noise model #1 "
           f"({np.rad2deg(data.sigma_rot_rad):.2f} deg, {data.sigma_tra_m * 1e3:.2f} mm), "
           f"VO noise {np.rad2deg(VO_SIGMA_ROT):.2f} deg, {VO_SIGMA_TRA * 1e3:.2f} mm per axis and step")
@@ -130,6 +181,92 @@ def main() -> dict[str, float]:
     result = {f"joint_{k}": v for k, v in zip(keys, e_joint)}
     result.update({f"two_step_{k}": v for k, v in zip(keys, e_two)})
     return result
+
+
+# ---- part 2: monocular VO with scale and drift, stamped streams, one hand-built graph -------------
+
+
+def streams_with_scale_and_drift() -> dict[str, float]:
+    """Part 2: scale, drift and clock offset as variables of one graph beside the user's own factor."""
+    rec = simulate_recording(VO_SEED, duration=4.0, camera_rate=CAMERA_RATE, robot_rate=200.0, scale=VO_SCALE,
+                             drift_tra=VO_DRIFT_TRA, drift_rot=VO_DRIFT_ROT, time_offset=VO_OFFSET, jitter=VO_JITTER,
+                             vo_sigma_rot=np.deg2rad(0.05), vo_sigma_tra=0.2e-3, robot_sigma_rot=np.deg2rad(0.02),
+                             robot_sigma_tra=0.05e-3)
+    n = rec.n
+    print(f"\n== part 2: monocular VO (scale {VO_SCALE:g} m per unit, drift {VO_DRIFT_TRA * 1e3:g} mm and "
+          f"{np.rad2deg(VO_DRIFT_ROT):g} deg per frame and axis), robot stream 200 Hz, camera {CAMERA_RATE:g} Hz "
+          f"with offset {VO_OFFSET * 1e3:g} ms and jitter {VO_JITTER * 1e3:g} ms; {n} frames, seed {VO_SEED} ==")
+
+    # ---- the start: coarse offset, robot readings there, Andreff's closed form with scale -----------
+    offset0 = ghe.timing.coarse_offset(rec.robot_stamps, rec.base_T_tcp, rec.camera_stamps, rec.cam_T_target)
+    robot0 = ghe.timing.interpolate(rec.robot_stamps, rec.base_T_tcp, rec.camera_stamps - offset0)[0]
+    X0, scale0 = andreff_scaled(*stride_motions(robot0, rec.cam_T_target))
+    e0 = pose_difference(X0, rec.tcp_T_cam)
+    print(f"start: coarse offset {offset0 * 1e3:.2f} ms; andreff_scaled: scale {scale0:.4f}, hand-eye error "
+          f"{np.rad2deg(e0[0]):.4f} deg, {e0[1] * 1e3:.3f} mm")
+
+    # ---- the graph: one stream station per frame on its own map pose W(i), W(i) -- W(i+1) drift links,
+    # ---- the scale S(0) and the offset D(0) shared, and the user's own prior on the scale ------------
+    batch = ghe.stream_station_term(X(0), W(0), D(0), rec.robot_stamps, rec.base_T_tcp, rec.camera_stamps,
+                                    rec.cam_T_target, scale_key=S(0), reference_offset=offset0)
+    stations = [dataclasses.replace(part, robot_world_key=W(i)) for i, part in enumerate(batch.split())]
+    frames = np.maximum(np.round(np.diff(rec.camera_stamps) * CAMERA_RATE), 1.0)  # walk steps (dropped frames)
+    links = [ghe.drift_term(W(i), W(i + 1), steps=float(frames[i]), scale_key=S(0)) for i in range(n - 1)]
+    groups = variance.MODELS["isotropic"] + (variance.DRIFT, variance.CLOCK)
+    labels = variance.component_labels(groups)
+    # Start sigmas (rough guesses: robot and VO noise, drift [in VO units: the scale divides it], jitter).
+    guess = {"robot_tcp.rot": np.deg2rad(0.05), "robot_tcp.tra": 0.3e-3, "robot_base.rot": np.deg2rad(0.01),
+             "drift.rot": np.deg2rad(0.02), "drift.tra": 0.5e-3 / scale0, "clock.jitter": 1e-3}
+    start = np.array([guess[label] ** 2 for label in labels])
+    weighting = ghe.VarianceComponents(stations + links, groups=groups, variances=start, minimum=1e-6 * start,
+                                       fixed=True)
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(gtsam.PriorFactorDouble(S(0), SCALE_PRIOR[0], gtsam.noiseModel.Isotropic.Sigma(1, SCALE_PRIOR[1])))
+    weighting.add_to(graph)
+
+    initial = gtsam.Values()
+    initial.insert(X(0), to_pose3(X0))
+    initial.insert(S(0), float(scale0))
+    initial.insert(D(0), float(offset0))
+    world_T_cam = se3_inv(rec.cam_T_target)
+    world_T_cam[:, :3, 3] *= scale0
+    for i, pose in enumerate(robot0 @ X0 @ se3_inv(world_T_cam)):  # each frame's map pose: its loop closed
+        initial.insert(W(i), to_pose3(pose))
+    # Every loop closes exactly at the start: re-estimated there, the stations' noise would be zero (and stay
+    # there). One solve at the guessed sigmas first, then the solves that re-estimate them.
+    values = weighting.optimize(graph, initial)
+    weighting.fixed = False
+    values = weighting.optimize(graph, values)
+    sigmas = weighting.sigmas_by_component
+    print(f"variance components: {len(weighting.history) - 1} re-estimating rounds, converged {weighting.converged}")
+
+    # ---- the answer -----------------------------------------------------------------------------------
+    marginals = weighting.marginals(graph, values)
+    scale, offset = values.atDouble(S(0)), values.atDouble(D(0))
+    scale_std = float(np.sqrt(marginals.marginalCovariance(S(0))[0, 0]))
+    offset_std = float(np.sqrt(marginals.marginalCovariance(D(0))[0, 0]))
+    e = pose_difference(values.atPose3(X(0)), rec.tcp_T_cam)
+    cov_x = marginals.marginalCovariance(X(0))  # rotation first [rad^2], then translation [m^2]
+    he_sigma = (float(np.sqrt(np.trace(cov_x[:3, :3]))), float(np.sqrt(np.trace(cov_x[3:, 3:]))))
+    drift_tra = sigmas["drift.tra"] * scale  # the walk was in VO units
+    print(f"scale   {scale:.4f} +- {scale_std:.4f} m per VO unit   (truth {VO_SCALE:g}; error "
+          f"{100 * (scale / VO_SCALE - 1):+.2f} %; the user's prior {SCALE_PRIOR[0]:g} +- {SCALE_PRIOR[1]:g})")
+    print(f"offset  {offset * 1e3:.3f} +- {offset_std * 1e3:.3f} ms          (truth {VO_OFFSET * 1e3:g} ms)")
+    print(f"hand-eye error vs truth: {np.rad2deg(e[0]):.4f} deg, {e[1] * 1e3:.3f} mm   (1-sigma of the error's "
+          f"length: {np.rad2deg(he_sigma[0]):.4f} deg, {he_sigma[1] * 1e3:.3f} mm)")
+    print(f"drift   {drift_tra * 1e3:.3f} mm, {np.rad2deg(sigmas['drift.rot']):.4f} deg per frame and axis (truth "
+          f"{VO_DRIFT_TRA * 1e3:g} mm, {np.rad2deg(VO_DRIFT_ROT):g} deg); stamp jitter "
+          f"{sigmas['clock.jitter'] * 1e3:.3f} ms (truth {VO_JITTER * 1e3:g} ms)")
+    print(f"station noise: robot_tcp {np.rad2deg(sigmas['robot_tcp.rot']):.4f} deg, "
+          f"{sigmas['robot_tcp.tra'] * 1e3:.3f} mm; robot_base {np.rad2deg(sigmas['robot_base.rot']):.4f} deg")
+    return {
+        "vo_scale": float(scale), "vo_scale_std": scale_std, "vo_offset_ms": float(offset * 1e3),
+        "vo_offset_std_ms": offset_std * 1e3, "vo_hand_eye_rot_deg": float(np.rad2deg(e[0])),
+        "vo_hand_eye_tra_mm": float(e[1] * 1e3), "vo_start_hand_eye_tra_mm": float(e0[1] * 1e3),
+        "vo_hand_eye_sigma_rot_deg": float(np.rad2deg(he_sigma[0])), "vo_hand_eye_sigma_tra_mm": he_sigma[1] * 1e3,
+        "vo_drift_tra_mm": float(drift_tra * 1e3), "vo_drift_rot_deg": float(np.rad2deg(sigmas["drift.rot"])),
+        "vo_jitter_ms": float(sigmas["clock.jitter"] * 1e3),
+    }
 
 
 if __name__ == "__main__":

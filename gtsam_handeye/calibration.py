@@ -162,7 +162,7 @@ def calibrate(
     # Degenerate data are diagnosed here, before gtsam would stop on an "indeterminate linear system".
     warnings = check_rotations_determine(base_T_tcp)
     warnings += check_camera_rotations_determine(cam_T_target, base_T_tcp)
-    ij = motion_pairs(len(base_T_tcp), pairs) if formulation != "AX=ZB" else []
+    ij = motion_pairs(len(base_T_tcp), pairs) if formulation == "AX=XB" else []
     if ij:
         i, j = np.array(ij).T
         check_motions_determine(tcp_motion(base_T_tcp[i], base_T_tcp[j]),

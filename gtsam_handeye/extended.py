@@ -42,7 +42,7 @@ from . import initialization, initialization_scale, timing, uncertainty, varianc
 from .components import VarianceComponents
 from .factors import fixed_T_mounted as fixed_T_mounted_of
 from .factors import motion_pairs, mounted_motion, tcp_motion
-from .poses import se3_inv, to_pose3
+from .poses import rotation_angles, se3_inv, to_pose3
 from .residuals import metric_errors, scale_translations
 from .results import CalibrationResult, WeightingRound
 from .sequence_terms import DriftTerm, StreamStationTerm
@@ -309,6 +309,8 @@ def calibrate_extended(
     """
     estimate_scale = scale == "estimate"
     n = len(base_T_tcp)
+    if formulation != "AX=XB" and isinstance(pairs, str) and pairs == "consecutive":
+        pairs = start_pairs(base_T_tcp)  # a stream's neighbours barely rotate: longer motions for the start
     ij = motion_pairs(n, pairs)
     fixed = fixed_T_mounted_of(cam_T_target, setup)
     scale0, initializer = None, None
@@ -353,6 +355,21 @@ def calibrate_extended(
     chosen = formulation
     if formulation == "auto":
         chosen, reason = _choose(candidates, first, n)
+        if chosen == "AX=ZB":  # the noise model and the outliers of the stations, not of AX=XB's motions
+            zb = candidates["AX=ZB"]
+            s1 = zb.values.atDouble(SCALE_KEY) if zb.values.exists(SCALE_KEY) else None
+            first = calibrate(base_T_tcp, cam_T_target if s1 is None else scale_translations(cam_T_target, s1),
+                              formulation="AX=ZB", setup=setup, robust=robust, max_rounds=max_rounds,
+                              progress=progress, noise=noise)
+            keep = first.inliers.copy()
+            kept = np.flatnonzero(keep)
+            common.update(model=first.noise_model, start_sigmas=first.noise_components, scale0=s1)
+            if stream is not None:
+                common["stream"] = Stream(stream.robot_stamps, stream.robot_poses, stream.camera_stamps[kept],
+                                          zb.values.atDouble(OFFSET_KEY) if zb.values.exists(OFFSET_KEY)
+                                          else stream.offset, stream.estimate)
+            candidates["AX=ZB"] = solve_joint(base_T_tcp[kept], fixed[kept], first.hand_eye.matrix(), drift=False,
+                                              **common)
     if chosen == "AX=XB":
         joint = solve_axxb_scaled(first, base_T_tcp, cam_T_target, setup, scale0, model, camera_frame, max_rounds,
                                   progress) if scale0 is not None else None
@@ -364,6 +381,23 @@ def calibrate_extended(
     joint = candidates[chosen]
     return _result(first, joint, chosen, setup, reason, initializer, warnings, keep,
                    None if stream is None else (stream.offset, 0.0), base_T_tcp, fixed, stream)
+
+
+#: The start's motions (the closed form with scale, the first AX=XB solve) rotate by about this much [deg]:
+#: at 30 Hz neighbouring frames rotate by a degree or less, too little to determine the rotation axes.
+START_MOTION_DEG = 5.0
+
+
+def start_pairs(base_T_tcp: np.ndarray) -> list[tuple[int, int]]:
+    """Motion pairs ``(i, i + k)`` for the start: the smallest stride k whose median rotation reaches
+    :data:`START_MOTION_DEG` (at most a quarter of the stations; 1 for stations far apart)."""
+    n = len(base_T_tcp)
+    k = 1
+    for k in range(1, max(1, n // 4) + 1):
+        angles = rotation_angles(np.swapaxes(base_T_tcp[:-k, :3, :3], 1, 2) @ base_T_tcp[k:, :3, :3])
+        if np.degrees(np.median(angles)) >= START_MOTION_DEG:
+            break
+    return [(i, i + k) for i in range(n - k)]
 
 
 def _choose(candidates: dict[str, Joint], first: CalibrationResult, n: int) -> tuple[str, str]:

@@ -15,10 +15,10 @@ import pytest
 
 import gtsam_handeye as ghe
 from gtsam_handeye.paper import simulation as sim
+from gtsam_handeye.paper.recordings import simulate_recording
 from gtsam_handeye.poses import se3_inv
 from gtsam_handeye.residuals import scale_translations
 from gtsam_handeye.results import CalibrationResult
-from gtsam_handeye.sequences import simulate_recording
 from gtsam_handeye.streams import EDGE_S
 from gtsam_handeye.terms import StationTerm
 

@@ -2,7 +2,7 @@
 
 Jacobians against GTSAM's numerical derivatives (scalar variables as floats), the factors built from them,
 key dimensions and the messages for wrong values, the terms' refusals, and their residuals at the truth of
-simulated recordings (:func:`gtsam_handeye.sequences.simulate_recording`).
+simulated recordings (:func:`gtsam_handeye.paper.recordings.simulate_recording`).
 """
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ from gtsam.utils import numerical_derivative as nd
 
 from gtsam_handeye import factors, timing
 from gtsam_handeye.paper import simulation as sim
+from gtsam_handeye.paper.recordings import simulate_recording, stride_motions
 from gtsam_handeye.poses import se3_inv
 from gtsam_handeye.residuals import scale_translations
 from gtsam_handeye.sequence_terms import DriftTerm, StreamStationTerm
-from gtsam_handeye.sequences import simulate_recording, stride_motions
 from gtsam_handeye.terms import MotionTerm, StationTerm
 from gtsam_handeye.validation import ArgumentTypeError
 

@@ -1,4 +1,4 @@
-"""Tests of the simulated robot / monocular-VO recordings (gtsam_handeye.sequences)."""
+"""Tests of the simulated robot / monocular-VO recordings (gtsam_handeye.paper.recordings)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from gtsam_handeye.initialization_scale import andreff_scaled, scale_translations
-from gtsam_handeye.poses import pose_difference, se3_inv, so3_log_stack
-from gtsam_handeye.sequences import (
+from gtsam_handeye.paper.recordings import (
     FREQUENCY_RANGE_HZ,
     ROBOT_MARGIN_S,
     ROTATION_AMPLITUDE_RANGE_RAD,
@@ -18,6 +17,7 @@ from gtsam_handeye.sequences import (
     simulate_recording,
     stride_motions,
 )
+from gtsam_handeye.poses import pose_difference, se3_inv, so3_log_stack
 
 
 def loop_error(

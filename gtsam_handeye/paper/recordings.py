@@ -44,9 +44,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gtsam_handeye import timing
-from gtsam_handeye.paper.simulation import camera_looking_at_origin, random_hand_eye
-from gtsam_handeye.poses import random_rotation, se3, se3_inv, so3_exp_stack
+from .. import timing
+from ..poses import random_rotation, se3, se3_inv, so3_exp_stack
+from .simulation import camera_looking_at_origin, random_hand_eye
 
 __all__ = [
     "ROBOT_MARGIN_S",
