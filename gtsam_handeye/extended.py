@@ -57,6 +57,9 @@ OFFSET_KEY = gtsam.symbol("d", 0)
 DRIFT_FLOOR = 1e-6
 #: The joint solve's round limit and tolerance (the start is the standard calibration's solution).
 JOINT_RTOL = 1e-2
+#: The most stations the drift model takes: it holds a pose per station and its re-estimation works on the
+#: dense covariance of all of them (measured, 2 cores: 121 stations 5-10 s, 241 stations 35 s and 0.4 GB).
+MAX_DRIFT_STATIONS = 300
 
 
 def robot_world_key(i: int) -> int:
@@ -309,6 +312,11 @@ def calibrate_extended(
     """
     estimate_scale = scale == "estimate"
     n = len(base_T_tcp)
+    if formulation in ("drift", "auto") and n > MAX_DRIFT_STATIONS:
+        k = int(np.ceil(n / MAX_DRIFT_STATIONS))
+        raise ValueError(f"formulation {formulation!r} takes at most {MAX_DRIFT_STATIONS} stations (its drift model "
+                         f"holds a pose per station), got {n}: pass one station in {k} (base_T_tcp[::{k}], "
+                         f"cam_T_target[::{k}]; the random walk then steps {k} frames), or formulation 'AX=XB'")
     if formulation != "AX=XB" and isinstance(pairs, str) and pairs == "consecutive":
         pairs = start_pairs(base_T_tcp)  # a stream's neighbours barely rotate: longer motions for the start
     ij = motion_pairs(n, pairs)

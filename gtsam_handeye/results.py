@@ -6,8 +6,8 @@ Frames: see docs/frames.md. :class:`CalibrationResult` is what :func:`gtsam_hand
 :meth:`CalibrationResult.from_dict` reads it back (extra keys, such as a file tool's ``inputs``, are
 ignored). :func:`format_result` is the human-readable text of a result.
 
-Schema, version 1 (angles in the ``*_rad`` / ``*_deg`` fields, lengths in ``*_m`` / ``*_mm``; the SI
-fields are the ones read back, the others are for people)::
+Schema, version 2 (version 1 files are read too; angles in the ``*_rad`` / ``*_deg`` fields, lengths in
+``*_m`` / ``*_mm``; the SI fields are the ones read back, the others are for people)::
 
     schema, schema_version, tool, convention, formulation, setup,
     hand_eye, robot_world:  {name, matrix (4x4, m), translation_m, quaternion_xyzw, rpy_deg,
@@ -16,11 +16,16 @@ fields are the ones read back, the others are for people)::
     robot_noise:            {sigma_rot_rad, sigma_tra_m, sigma_rot_deg, sigma_tra_mm, estimated, model,
                              components {name: sigma}, model_selection {model: BIC}}
     residuals:              [{station: k} or {motion: [i, j]}, theta_rad, o_tra_m, theta_deg, o_tra_mm,
-                             outlier], one per station (AX=ZB) or motion (AX=XB)
+                             outlier], one per station (AX=ZB, drift) or motion (AX=XB)
     outlier_rule:           {sigmas, theta_deg, o_tra_mm}
     weighting_history:      [{round, sigma_rot_rad, sigma_tra_m, ratio_m_per_rad, rms_theta_rad,
                              rms_tra_m, cost, iterations, sigma_rot_deg, sigma_tra_mm, ratio_mm_per_deg}]
     initializer, initial_costs, converged, warnings
+    camera_scale:           {scale_m_per_unit, std (None: metric camera), estimated}           (version 2)
+    time_offset:            None or {offset_s, std_s, meaning: camera clock minus robot clock}  (version 2)
+    formulation_reason:     why formulation "auto" chose the formulation ("" otherwise)          (version 2)
+
+Version 2 added the last three and the formulation "drift".
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ SCHEMA = "gtsam_handeye.calibration_result"
 _FORMULATIONS = ("AX=ZB", "AX=XB", "drift")
 #: The number fields of a weighting_history entry.
 _ROUND_NUMBERS = ("sigma_rot_rad", "sigma_tra_m", "ratio_m_per_rad", "rms_theta_rad", "rms_tra_m", "cost")
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 RPY_CONVENTION = "roll, pitch, yaw about x, y, z: R = Rz(yaw) @ Ry(pitch) @ Rx(roll) (as ROS)"
 COVARIANCE_CONVENTION = (
     "GTSAM Pose3 tangent, right perturbation T @ Exp(xi), xi = [rot x, y, z (rad); trans x, y, z (m)]"

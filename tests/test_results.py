@@ -62,3 +62,13 @@ def test_text_lists_every_row_and_flags_outliers(result: ghe.CalibrationResult) 
     table = text.split("theta [deg]  O_tra [mm]\n")[1].splitlines()
     assert len([line for line in table if not line.startswith("warning")]) == len(result.residuals)
     assert text.count("OUTLIER") == int(result.outliers.sum())
+
+
+def test_version_1_files_read_as_a_metric_camera_on_one_clock(result: ghe.CalibrationResult) -> None:
+    d = result.to_dict()
+    old = {k: v for k, v in d.items() if k not in ("camera_scale", "time_offset", "formulation_reason")}
+    back = ghe.CalibrationResult.from_dict({**old, "schema_version": 1})
+    assert back.scale == 1.0 and back.scale_std is None and back.time_offset is None
+    assert d["camera_scale"] == {"scale_m_per_unit": 1.0, "std": None, "estimated": False}
+    with pytest.raises(ValueError, match="scale_m_per_unit must be positive"):
+        ghe.CalibrationResult.from_dict({**d, "camera_scale": {"scale_m_per_unit": -2.0}})
