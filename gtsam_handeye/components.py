@@ -67,10 +67,10 @@ class _Point:
     """
 
     def __init__(self, terms: Sequence[HandEyeTerm], poses: dict[int, np.ndarray], groups: Sequence[NoiseGroup],
-                 camera_frame: str, camera_covariances: Sequence[np.ndarray | None], offsets: list[int]) -> None:
+                 camera_frame: str, camera_covariances: Sequence[np.ndarray | None]) -> None:
         self.keys = sorted(poses)
         self.columns = key_columns(self.keys, {k: d for t in terms for k, d in zip(t.keys, t.key_dims)})
-        self._terms, self._poses, self._offsets = terms, poses, offsets
+        self._terms, self._poses = terms, poses
         self._groups, self._camera_frame, self._camera_covariances = groups, camera_frame, camera_covariances
         self._r: np.ndarray | None = None
         self._J: np.ndarray | None = None
@@ -246,8 +246,7 @@ class VarianceComponents(AutoWeighting):
         point = self._points.pop(key, None)  # re-inserted below: the most recently used point comes last
         if point is None:
             assert self.camera_covariances is not None
-            point = _Point(self.terms, poses, self.groups, self.camera_frame, self.camera_covariances,
-                           self._offsets)
+            point = _Point(self.terms, poses, self.groups, self.camera_frame, self.camera_covariances)
             while len(self._points) >= _REMEMBERED_POINTS:
                 self._points.pop(next(iter(self._points)))
         self._points[key] = point

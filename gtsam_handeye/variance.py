@@ -287,19 +287,16 @@ class RemlSums:
         r: (N, 6) residuals [rad, m].
         J: (N, 6, p) their Jacobians with respect to the p estimated tangent coordinates.
         Q: (K, N, 6, 6) component matrices (:func:`component_matrices`), symmetric.
-        factors: the first station of each factor (term) after the first, when the stations come from
-            several factors: ``tr(C A_k C A_l)`` is then summed per factor (``A_k`` of each factor's own
-            stations), as the per-term loop this class replaced did. NOTE: that leaves out the pairs of
-            stations of different factors, so with one factor per station (a robust kernel) S is not
-            ``tr(P Q_k P Q_l)`` and the Fisher step's fixed point is not exactly q = trace; kept so that
-            results did not change with the vectorisation.
+
+    With more than :data:`SPARSE_COLUMNS` coordinates whose stations each see a few of them (a drift
+    model's pose per station), J is held per station on its own columns (:attr:`support`, (N, m)) and the
+    information and ``A_k`` are summed from the stations' (m, m) blocks.
     """
 
-    def __init__(self, r: np.ndarray, J: np.ndarray, Q: np.ndarray, factors: Sequence[int] = ()) -> None:
+    def __init__(self, r: np.ndarray, J: np.ndarray, Q: np.ndarray) -> None:
         self.K, self.n, self.p = Q.shape[0], Q.shape[1], J.shape[2]
         self.Q = Q
         self.Qf_t = Q.reshape(self.K, self.n * 36).T
-        self.factors = [0, *factors] if len(factors) else None
         self.support: np.ndarray | None = None
         if self.p > SPARSE_COLUMNS:  # each station's columns (padded with the zero column p)
             live = np.any(J != 0.0, axis=1)  # (N, p)
@@ -358,10 +355,8 @@ class RemlSums:
         if self.support is not None:  # A_k scattered from each station's blocks into (p + 1, p + 1)
             blocks = np.swapaxes(U, -1, -2)[None] @ QU  # (K, n, m, m)
             CA = C[None] @ np.array([self._scatter(b) for b in blocks])
-        elif self.factors is None:
-            CA = C @ (U_flat.T @ QU.reshape(K, n * 6, p))  # (K, p, p): C A_k
         else:
-            CA = C @ np.add.reduceat(np.swapaxes(U, -1, -2)[None] @ QU, self.factors, axis=1)  # (K, F, p, p)
+            CA = C @ (U_flat.T @ QU.reshape(K, n * 6, p))  # (K, p, p): C A_k
         return q, trace, S + CA.reshape(K, -1) @ np.swapaxes(CA, -1, -2).reshape(K, -1).T
 
 

@@ -61,23 +61,23 @@ def test_reml_sums_equal_their_dense_definitions(K: int) -> None:
     assert S is None and np.allclose(q, _dense(r, J, Q, cov, n_other)[0], rtol=1e-9)
 
 
-def test_reml_sums_per_factor_keep_the_per_term_fitted_part() -> None:
-    """With several factors, q and trace are those of all stations; S's last term is summed per factor."""
-    r, J, Q, theta, n_other = _problem(5, 9, 3)
+def test_reml_sums_on_each_stations_own_columns_equal_their_dense_definitions() -> None:
+    """Many coordinates (a drift model's pose per station): the sums gathered per station's columns."""
+    n, K, chain = 40, 3, 10
+    p = 6 * chain + 7  # every station sees one of the chain's blocks and 7 shared columns
+    assert p > variance.SPARSE_COLUMNS
+    r, J, Q, theta, _ = _problem(11, n, K, p)
+    own = np.zeros((n, 6, p), dtype=bool)
+    for i in range(n):
+        own[i, :, 6 * (i % chain):6 * (i % chain) + 6] = True
+        own[i, :, 6 * chain:] = True
+    J = np.where(own, J, 0.0)
     cov = variance.covariances(Q, theta)
-    whole = variance.RemlSums(r, J, Q)(cov, n_other, True)
-    split = variance.RemlSums(r, J, Q, [4, 6])(cov, n_other, True)
-    np.testing.assert_allclose(split[0], whole[0], rtol=1e-12)
-    np.testing.assert_allclose(split[1], whole[1], rtol=1e-12)
-    Wi = np.linalg.inv(cov)
-    U = Wi @ J
-    C = np.linalg.inv(np.einsum("nai,nab,nbj->ij", J, Wi, J) + n_other)
-    fitted = lambda s: np.einsum("nap,knab,nbq->kpq", U[s], Q[:, s], U[s])  # A_k of the stations s
-    whole_fitted = np.einsum("kab,lba->kl", C @ fitted(slice(0, 9)), C @ fitted(slice(0, 9)))
-    per_factor = sum(np.einsum("kab,lba->kl", C @ fitted(s), C @ fitted(s))
-                     for s in (slice(0, 4), slice(4, 6), slice(6, 9)))
-    np.testing.assert_allclose(split[2], whole[2] - whole_fitted + per_factor, rtol=1e-9,
-                               atol=1e-12 * np.abs(whole[2]).max())
+    n_other = np.zeros((p, p))
+    sums = variance.RemlSums(r, J, Q)
+    assert sums.support is not None and sums.width == 13
+    for got, want in zip(sums(cov, n_other, True), _dense(r, J, Q, cov, n_other)):
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * np.abs(want).max())
 
 
 def _reference_estimate(weighting: components.VarianceComponents, values: gtsam.Values, inner: int = 8,
