@@ -24,8 +24,9 @@ import numpy as np
 
 from . import timing
 from .calibration import FORMULATIONS, SCALES, blas_threads, calibrate, solver_error
-from .extended import Stream, amend, calibrate_extended
+from .extended import amend, calibrate_extended
 from .factors import check_setup
+from .joint import Stream
 from .noise import Robust
 from .poses import PoseSequence
 from .results import CalibrationResult, WeightingRound
