@@ -345,7 +345,7 @@ class VarianceComponents(AutoWeighting):
         sums = point.sums
         for _ in range(inner):
             q, trace, S = sums(covariances(Q, theta), n_other, scoring)
-            new = scoring_step(theta, q, trace, S)
+            new = scoring_step(theta, q, trace, S, quasi=not sums.exact_fisher)
             if self.minimum is not None:
                 new = np.maximum(new, self.minimum)
             done = bool((np.abs(new - theta) <= tol * np.maximum(new, 1e-300)).all())

@@ -238,18 +238,21 @@ def sqrt_information(cov: np.ndarray) -> np.ndarray:
     return np.linalg.inv(L)
 
 
-def scoring_step(theta: np.ndarray, q: np.ndarray, trace: np.ndarray, S: np.ndarray | None) -> np.ndarray:
+def scoring_step(theta: np.ndarray, q: np.ndarray, trace: np.ndarray, S: np.ndarray | None,
+                 quasi: bool = False) -> np.ndarray:
     """One step of the fixed point ``q_k = tr(P Q_k)``: Fisher scoring when it is safe, else multiplicative.
 
     Fisher scoring (restricted ML's Newton step, ``S theta = q``) converges in a few steps but can
     overshoot when components are nearly collinear (per-axis robot and camera errors); it is taken only
     when every component stays within a factor 10 of its current value. The multiplicative step
-    ``theta_k q_k / tr(P Q_k)`` has the same fixed point and always stays positive.
+    ``theta_k q_k / tr(P Q_k)`` has the same fixed point and always stays positive. ``quasi``: S is an
+    approximation of the Fisher matrix (:class:`RemlSums` on each station's columns); the step is then
+    ``theta + S^-1 (q - trace)``, whose fixed point is q = trace whatever the approximation.
     """
     newton = None
     if S is not None:
         try:
-            newton = np.linalg.solve(S, q)
+            newton = theta + np.linalg.solve(S, q - trace) if quasi else np.linalg.solve(S, q)
         except np.linalg.LinAlgError:
             newton = None
     if (newton is not None and np.isfinite(newton).all() and (newton > 0.1 * theta).all()
@@ -289,8 +292,10 @@ class RemlSums:
         Q: (K, N, 6, 6) component matrices (:func:`component_matrices`), symmetric.
 
     With more than :data:`SPARSE_COLUMNS` coordinates whose stations each see a few of them (a drift
-    model's pose per station), J is held per station on its own columns (:attr:`support`, (N, m)) and the
-    information and ``A_k`` are summed from the stations' (m, m) blocks.
+    model's pose per station), J is held per station on its own columns (:attr:`support`, (N, m)), the
+    information is summed from the stations' (m, m) blocks, and S's ``tr(C A_k C A_l)`` (O(K p^3)) is
+    summed over the pairs of each station with itself (``exact_fisher`` false: the step is then the
+    quasi-Newton one of :func:`scoring_step`, whose fixed point is unchanged).
     """
 
     def __init__(self, r: np.ndarray, J: np.ndarray, Q: np.ndarray) -> None:
@@ -307,6 +312,7 @@ class RemlSums:
                 J = np.concatenate((J, np.zeros((self.n, 6, 1))), axis=2)
                 J = np.take_along_axis(J, self.support[:, None, :], axis=2)  # (N, 6, m)
         self.width = J.shape[2]
+        self.exact_fisher = self.support is None
         self.cols = np.concatenate((J, r[:, :, None]), axis=2)  # [J | r]: W [J | r] = [U | W r]
         self.J_t = self.cols.reshape(self.n * 6, self.width + 1)[:, :self.width].T  # (p, 6N)
 
@@ -337,7 +343,8 @@ class RemlSums:
             N = self._scatter(np.swapaxes(self.cols[:, :, :w], -1, -2) @ U)  # from the (n, m, m) blocks
             C = np.zeros((p + 1, p + 1))  # with the zero row and column of the padding
             C[:p, :p] = inverse_information(n_other + N[:p, :p])
-            V = (U @ C[idx[:, :, None], idx[:, None, :]]) @ np.swapaxes(U, -1, -2)
+            C_own = C[idx[:, :, None], idx[:, None, :]]  # (n, m, m): each station's block of C
+            V = (U @ C_own) @ np.swapaxes(U, -1, -2)
         else:
             U_flat = WC.reshape(n * 6, w + 1)[:, :w]
             C = inverse_information(n_other + self.J_t @ U_flat)
@@ -352,9 +359,9 @@ class RemlSums:
         S = (np.subtract(Y[1], V)[None] @ Q).reshape(K, n * 36) @ (Q @ W[None]).reshape(K, n * 36).T
         U_flat = WC.reshape(n * 6, w + 1)[:, :w]
         QU = Q @ U[None]  # (K, n, 6, p)
-        if self.support is not None:  # A_k scattered from each station's blocks into (p + 1, p + 1)
-            blocks = np.swapaxes(U, -1, -2)[None] @ QU  # (K, n, m, m)
-            CA = C[None] @ np.array([self._scatter(b) for b in blocks])
+        if self.support is not None:  # tr(C A_k C A_l) over the pairs of a station with itself
+            CB = C_own[None] @ (np.swapaxes(U, -1, -2)[None] @ QU)  # (K, n, m, m)
+            return q, trace, S + np.einsum("knab,lnba->kl", CB, CB)
         else:
             CA = C @ (U_flat.T @ QU.reshape(K, n * 6, p))  # (K, p, p): C A_k
         return q, trace, S + CA.reshape(K, -1) @ np.swapaxes(CA, -1, -2).reshape(K, -1).T

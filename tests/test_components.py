@@ -75,9 +75,27 @@ def test_reml_sums_on_each_stations_own_columns_equal_their_dense_definitions() 
     cov = variance.covariances(Q, theta)
     n_other = np.zeros((p, p))
     sums = variance.RemlSums(r, J, Q)
-    assert sums.support is not None and sums.width == 13
-    for got, want in zip(sums(cov, n_other, True), _dense(r, J, Q, cov, n_other)):
-        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * np.abs(want).max())
+    assert sums.support is not None and sums.width == 13 and not sums.exact_fisher
+    got, want = sums(cov, n_other, True), _dense(r, J, Q, cov, n_other)
+    for g, w in zip(got[:2], want[:2]):  # q and trace exactly
+        np.testing.assert_allclose(g, w, rtol=1e-9, atol=1e-12 * np.abs(w).max())
+    # S holds tr(C A_k C A_l) over each station with itself only: its quasi-Newton steps reach the fixed
+    # point q = trace of the exact sums, the one the multiplicative steps on the dense definitions reach.
+    fixed_point = {}
+    for name in ("sparse", "dense"):
+        th = theta.copy()
+        for _ in range(3000):
+            c = variance.covariances(Q, th)
+            q, trace, S = sums(c, n_other, True) if name == "sparse" else _dense(r, J, Q, c, n_other)
+            new = variance.scoring_step(th, q, trace, S if name == "sparse" else None, quasi=True)
+            if np.allclose(new, th, rtol=1e-12, atol=0.0):
+                break
+            th = new
+        fixed_point[name] = th
+    np.testing.assert_allclose(fixed_point["sparse"], fixed_point["dense"], rtol=1e-8)
+    q, trace, _ = _dense(r, J, Q, variance.covariances(Q, fixed_point["sparse"]), n_other)
+    np.testing.assert_allclose(q, trace, rtol=1e-9)
+    assert not np.allclose(fixed_point["dense"], theta, rtol=1e-2)  # the iterations moved
 
 
 def _reference_estimate(weighting: components.VarianceComponents, values: gtsam.Values, inner: int = 8,
