@@ -55,7 +55,7 @@ from .residuals import metric_errors, scale_translations
 from .results import CalibrationResult, WeightingRound
 
 #: The most stations the drift model takes: it holds a pose per station and its re-estimation works on the
-#: dense covariance of all of them (measured, 2 cores: 121 stations 5-10 s, 241 stations 35 s and 0.4 GB).
+#: dense covariance of all of them (measured, 2 cores: 121 stations 6-8 s, 241 stations 23 s and 0.27 GB).
 MAX_DRIFT_STATIONS = 300
 
 
