@@ -27,6 +27,9 @@ _ROUNDED_TOL = 1e-3
 #: The calibration counts as undetermined when the tcp's rotations, relative to the first station,
 #: have an RMS component off their dominant axis below this [rad] (0.5 deg).
 ONE_AXIS_ERROR_RAD = np.deg2rad(0.5)
+#: AX=XB motions count as spread, below :data:`ONE_AXIS_ERROR_RAD`, when their RMS off-axis rotation is at
+#: least this share of their RMS rotation (noise about one axis gives a few percent; spread axes ~0.5).
+MOTION_SPREAD_SHARE = 0.3
 #: Below this RMS off-axis rotation [rad] (5 deg) the calibration is weakly determined: a warning.
 ONE_AXIS_WARN_RAD = np.deg2rad(5.0)
 MIN_STATIONS = 3
@@ -489,8 +492,12 @@ def check_motions_determine(tcp_i_T_tcp_j: np.ndarray, mounted_i_T_mounted_j: np
     The stations may spread while the chosen ``pairs`` do not (e.g. one pair repeated).
     """
     for who, motions in (("robot", tcp_i_T_tcp_j), ("camera", mounted_i_T_mounted_j)):
-        off, _ = _off_axis(np.array([so3_log(T[:3, :3]) for T in motions]).reshape(-1, 3))
-        if off < ONE_AXIS_ERROR_RAD:
+        w = np.array([so3_log(T[:3, :3]) for T in motions]).reshape(-1, 3)
+        off, _ = _off_axis(w)
+        size = float(np.sqrt(np.mean(np.sum(w**2, axis=1))))
+        # Small motions (a 30 Hz stream's neighbours: a degree each) are spread when their off-axis part is
+        # a good share of their size, even below the absolute bound that guards large motions from noise.
+        if off < ONE_AXIS_ERROR_RAD and off < MOTION_SPREAD_SHARE * size:
             raise ValueError(
                 f"pairs: the {len(motions)} motions' {who} rotations are all about one axis (RMS "
                 f"{np.rad2deg(off):.3f} deg off it): AX=XB is not determined by these motions; pass "

@@ -393,3 +393,21 @@ def test_argument_type_error_is_both_kinds() -> None:
     error = validation.ArgumentTypeError
     assert issubclass(error, TypeError) and issubclass(error, ValueError)
     assert validation.ORTHONORMAL_TOL == 1e-6
+
+
+def test_small_motions_about_spread_axes_determine_axxb() -> None:
+    """A 30 Hz stream's neighbouring motions rotate by about a degree each: spread axes are accepted (their
+    off-axis RMS, ~0.5 deg, is below the absolute bound but half their size); one axis with noise is not."""
+    from gtsam_handeye.poses import se3, so3_exp, so3_log
+    from gtsam_handeye.validation import ONE_AXIS_ERROR_RAD, _off_axis, check_motions_determine
+
+    rng = np.random.default_rng(4)
+    spread = np.array([se3(so3_exp(rng.normal(size=3) * np.deg2rad(0.35)), rng.normal(size=3) * 1e-3)
+                       for _ in range(60)])
+    off, _ = _off_axis(np.array([so3_log(T[:3, :3]) for T in spread]))
+    assert off < ONE_AXIS_ERROR_RAD  # the premise: below the absolute bound (the old test refused these)
+    check_motions_determine(spread, spread)
+    axis = np.array([se3(so3_exp(np.deg2rad(0.8) * np.r_[0, 0, 1] + rng.normal(size=3) * np.deg2rad(0.02)),
+                         rng.normal(size=3) * 1e-3) for _ in range(60)])
+    with pytest.raises(ValueError, match="all about one axis"):
+        check_motions_determine(axis, axis)
