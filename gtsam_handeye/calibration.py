@@ -103,7 +103,9 @@ def calibrate(
             consensus finds no outlier this is the plain solve. None: no outlier handling. "huber",
             "cauchy" or a ``gtsam.noiseModel.mEstimator``: a robust kernel per station (motion). With
             ``noise="paper"``, "auto" means None (the paper's estimator as published).
-        pairs: AX=XB only: "consecutive", "all" or a list of station pairs (i, j).
+        pairs: AX=XB only: "consecutive", "all" or a list of station pairs (i, j). For "drift", "auto" and
+            ``scale="estimate"`` the start's motions: "consecutive" then means pairs (i, i + k), k the
+            smallest stride whose median rotation reaches 5 deg (:func:`gtsam_handeye.extended.start_pairs`).
         initial: optional start ``(hand_eye, robot_world or None)``; default: the closed-form solution
             with the lowest cost among Tsai-Lenz, Park-Martin, Daniilidis (AX=XB) / Shah, linear (AX=ZB).
         max_rounds: maximum re-weighting rounds, >= 1.
