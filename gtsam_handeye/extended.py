@@ -162,7 +162,8 @@ def calibrate_extended(
             return amend(first, reason=reason, warnings=warnings)
         if joint is None:  # AX=XB with a stream: the offset is the one given
             return amend(first, reason=reason, warnings=warnings, time_offset=(stream.offset if stream else None, 0.0))
-        return _result_axxb(first, joint, reason, warnings)
+        return amend(_result_axxb(first, joint, reason, warnings), reason, None,
+                     None if stream is None else (stream.offset, 0.0))
     joint = candidates[chosen]
     return _result(first, joint, chosen, setup, reason, initializer, warnings, keep,
                    None if stream is None else (stream.offset, 0.0), base_T_tcp, fixed, stream)

@@ -219,7 +219,7 @@ def drift_term(robot_world_i_key: int, robot_world_j_key: int, steps: float = 1.
 def stream_station_term(
     hand_eye_key: int,
     robot_world_key: int,
-    offset_key: int,
+    offset_key: int | None,
     robot_stamps: np.ndarray,
     base_T_tcp: Poses,
     camera_stamps: np.ndarray,
@@ -233,14 +233,16 @@ def stream_station_term(
     Args:
         hand_eye_key: key of the hand-eye pose (Pose3).
         robot_world_key: key of the robot-world pose (Pose3).
-        offset_key: key of the clock offset d = camera clock minus robot clock [s] (a float).
+        offset_key: key of the clock offset d = camera clock minus robot clock [s] (a float), or None for
+            a known offset held at ``reference_offset``.
         robot_stamps: (M,) robot stamps [s, robot clock], strictly increasing.
         base_T_tcp: (M, 4, 4) the robot stream [m].
         camera_stamps: (n,) the stations' camera stamps [s, camera clock].
         cam_T_target: (n, 4, 4) the camera's poses of the target at those stamps [m].
         setup: "eye_in_hand" or "eye_to_hand".
         scale_key: optional key of the camera's scale (as :func:`station_term`).
-        reference_offset: the offset at which the noise model's robot frames are taken (the start of d) [s].
+        reference_offset: the offset at which the noise model's robot frames are taken (the start of d; the
+            offset itself without ``offset_key``) [s].
     """
     return StreamStationTerm(hand_eye_key, robot_world_key, offset_key, robot_stamps,
                              pose_stack(base_T_tcp, "base_T_tcp", "robot sample"), camera_stamps,

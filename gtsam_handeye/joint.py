@@ -98,7 +98,7 @@ def joint_terms(
         fixed_T_mounted: (n, 4, 4) the sensor's poses [m, or sensor units with ``scale``].
         drift: one robot-world pose per station, linked by random-walk terms (else one pose).
         scale: the sensor's translations times a scale variable.
-        stream: the robot stream and camera stamps when the clock offset is a variable.
+        stream: the robot stream and camera stamps (the clock offset a variable, or held: ``stream.estimate``).
         steps: (n - 1,) the random walk's length between neighbouring stations (default 1 each).
 
     Returns:
@@ -108,8 +108,9 @@ def joint_terms(
     s_key = SCALE_KEY if scale else None
     z_keys = [robot_world_key(i) for i in range(n)] if drift else [robot_world_key(0)]
     stations: list[HandEyeTerm]
-    if stream is not None and stream.estimate:
-        batch: HandEyeTerm = StreamStationTerm(HAND_EYE_KEY, z_keys[0], OFFSET_KEY, stream.robot_stamps,
+    if stream is not None:  # the offset a variable, or held (the stream still gives the clock's noise map)
+        batch: HandEyeTerm = StreamStationTerm(HAND_EYE_KEY, z_keys[0], OFFSET_KEY if stream.estimate else None,
+                                               stream.robot_stamps,
                                                stream.robot_poses, stream.camera_stamps, fixed_T_mounted,
                                                "gaussian", s_key, stream.offset)
     else:
@@ -174,7 +175,7 @@ def solve_joint(
         values.insert(OFFSET_KEY, float(stream.offset))
 
     groups = variance.MODELS[model] + ((variance.DRIFT,) if drift else ())
-    if stream is not None and stream.estimate:  # the camera stamps' jitter: along each station's motion
+    if stream is not None:  # the camera stamps' jitter: along each station's motion
         groups += (variance.CLOCK,)
     start = variance.refine(start_sigmas, groups)
     minimum = None

@@ -118,7 +118,9 @@ class StreamStationTerm(HandEyeTerm):
     Attributes:
         hand_eye_key: key of ``tcp_T_mounted`` (a Pose3).
         robot_world_key: key of ``base_T_fixed`` (a Pose3).
-        offset_key: key of the clock offset d [s] (a float): camera clock minus robot clock.
+        offset_key: key of the clock offset d [s] (a float): camera clock minus robot clock; or None: d is
+            held at ``reference_offset`` (a known offset; the stream still gives each station's rate, the
+            map of the "clock" noise group).
         robot_stamps: (M,) the robot stream's stamps, strictly increasing [s, robot clock].
         robot_poses: (M, 4, 4) its readings ``base_T_tcp`` [m].
         camera_stamps: (n,) the stations' camera stamps [s, camera clock].
@@ -131,7 +133,7 @@ class StreamStationTerm(HandEyeTerm):
 
     hand_eye_key: int
     robot_world_key: int
-    offset_key: int
+    offset_key: int | None
     robot_stamps: np.ndarray
     robot_poses: np.ndarray
     camera_stamps: np.ndarray
@@ -168,7 +170,8 @@ class StreamStationTerm(HandEyeTerm):
     @property
     def keys(self) -> tuple[int, ...]:
         scale = () if self.scale_key is None else (self.scale_key,)
-        return (self.hand_eye_key, self.robot_world_key, *scale, self.offset_key)
+        offset = () if self.offset_key is None else (self.offset_key,)
+        return (self.hand_eye_key, self.robot_world_key, *scale, *offset)
 
     @property
     def base_T_tcp(self) -> np.ndarray:
@@ -179,7 +182,7 @@ class StreamStationTerm(HandEyeTerm):
 
     def _parts(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(robot readings at t - d (n, 4, 4), their rates (n, 6) [per s], the sensor's poses in metres)."""
-        offset = float(np.ravel(poses[-1])[0])
+        offset = self.reference_offset if self.offset_key is None else float(np.ravel(poses[-1])[0])
         M, rates = timing.interpolate(self.robot_stamps, self.robot_poses, self.camera_stamps - offset,
                                       extrapolate=True)
         F = self.fixed_T_mounted
@@ -187,21 +190,32 @@ class StreamStationTerm(HandEyeTerm):
             F = residuals.scale_translations(F, float(np.ravel(poses[2])[0]))
         return M, rates, F
 
-    def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
+    def _residual(self, poses: list[np.ndarray]) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
+        """``(r, [H_X, H_Z, H_sensor], d r / d d)`` with d r / d d (n, 6, 1) [per s]."""
         tcp_T_mounted, base_T_fixed = poses[:2]
         M, rates, F = self._parts(poses)
-        r, H = residuals.station_residual(tcp_T_mounted, base_T_fixed, M, F, jacobians, self.metric)
-        if H is None:
-            return r, None
+        r, H = residuals.station_residual(tcp_T_mounted, base_T_fixed, M, F, True, self.metric)
+        assert H is not None
         # H[2] = J_P Ad(X) (J_P: with respect to the prediction P). M(t - d) moves by M Exp(-rates dd), and a
         # right perturbation m of M acts as one of P by -Ad(E) m, E = inv(P) M: d r / d d = J_P Ad(E) rates.
         J_P = H[2] @ adjoint(se3_inv(tcp_T_mounted))
         E = se3_inv(residuals.predict_base_T_tcp(tcp_T_mounted, base_T_fixed, F)) @ M
-        J_d = np.einsum("nkj,nj->nk", J_P @ adjoint(E), rates)[..., None]
+        return r, H, np.einsum("nkj,nj->nk", J_P @ adjoint(E), rates)[..., None]
+
+    def time_jacobian(self, poses: list[np.ndarray]) -> np.ndarray:
+        """d r / d d (n, 6, 1) [per s] at the keys' values: a stamp off by dt moves the residual by minus it."""
+        return self._residual(poses)[2]
+
+    def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
+        if not jacobians:
+            tcp_T_mounted, base_T_fixed = poses[:2]
+            M, _, F = self._parts(poses)
+            return residuals.station_residual(tcp_T_mounted, base_T_fixed, M, F, False, self.metric)[0], None
+        r, H, J_d = self._residual(poses)
         out = [H[0], H[1]]
         if self.scale_key is not None:
             out.append(residuals.scale_jacobian(H[2], self.fixed_T_mounted))
-        return r, [*out, J_d]
+        return r, out if self.offset_key is None else [*out, J_d]
 
     def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         M, _, F = self._parts(poses)

@@ -110,12 +110,16 @@ def calibrate_streams(
         stamps = camera_t[kept]
         readings = timing.interpolate(robot_t, robot, stamps - offset)[0]
         stream = Stream(robot_t, robot, stamps, offset, estimate)
-        extended = estimate or scale == "estimate" or formulation in ("drift", "auto")
+        # A given offset with the Gaussian AX=ZB model still takes the stream: the stamps' jitter is a
+        # variance component there (its map is each station's rate); AX=XB and "paper" pair the stations.
+        plain = formulation == "AX=ZB" and (noise == "paper" or not (robust is None or robust == "auto"))
+        extended = estimate or scale == "estimate" or formulation in ("drift", "auto") or not (
+            plain or formulation == "AX=XB")
         try:
             if extended:
                 result = calibrate_extended(calibrate, readings, camera[kept], formulation, setup, robust, pairs,
                                             max_rounds, progress, noise, scale, stream=stream, warnings=warnings)
-            else:  # a given offset and a metric camera: the standard calibration of the pairs
+            else:  # a given offset, AX=XB or the paper's noise: the standard calibration of the pairs
                 result = amend(calibrate(readings, camera[kept], formulation=formulation, setup=setup, noise=noise,
                                          robust=robust, pairs=pairs, max_rounds=max_rounds, progress=progress),
                                "", warnings, (offset, 0.0))

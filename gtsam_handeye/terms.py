@@ -126,7 +126,8 @@ class HandEyeTerm(ABC):
         """``{field name: key}`` of the key fields in use (an optional key left at None is not used)."""
         fields = dataclasses.fields(self)  # type: ignore[arg-type]
         return {f.name: getattr(self, f.name) for f in fields
-                if f.name.endswith("_key") and not (getattr(self, f.name) is None and f.default is None)}
+                if f.name.endswith("_key") and not (getattr(self, f.name) is None
+                                                    and (f.default is None or f.name in SCALAR_KEYS))}
 
     @property
     def key_dims(self) -> tuple[int, ...]:

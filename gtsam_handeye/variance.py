@@ -172,9 +172,8 @@ def group_maps(term: HandEyeTerm, poses: dict[int, np.ndarray], camera_frame: st
         "clock": None,
     }
     if isinstance(term, StreamStationTerm):  # a stamp off by dt moves the residual by its rate times dt
-        rate = term.residual([poses[k] for k in term.keys], True)[1]
-        assert rate is not None
-        maps["clock"] = np.concatenate((rate[-1], np.zeros((n, 6, 5))), axis=2)
+        rate = term.time_jacobian([poses[k] for k in term.keys])
+        maps["clock"] = np.concatenate((rate, np.zeros((n, 6, 5))), axis=2)
     if isinstance(term, RobotWorldTerm):
         tcp_T_mounted = term.tcp_T_mounted[0]
     elif isinstance(term, (StationTerm, MotionTerm, StreamStationTerm)):

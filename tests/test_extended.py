@@ -231,7 +231,8 @@ def test_calibrate_streams_with_a_given_offset(streams) -> None:
     result = ghe.calibrate_streams(rec.robot_stamps, rec.base_T_tcp, rec.camera_stamps, rec.cam_T_target,
                                    time_offset=0.05)
     assert result.time_offset == 0.05 and result.time_offset_std == 0.0
-    assert "clock.jitter" not in result.noise_components
+    # The offset held, the stamps' jitter is still a variance component: 2 ms simulated, 1.68 ms estimated.
+    assert 1e-3 < result.noise_components["clock.jitter"] < 3e-3
 
 
 def test_calibrate_streams_leaves_out_frames_outside_the_robot_stream(streams) -> None:

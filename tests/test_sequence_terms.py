@@ -498,3 +498,21 @@ def test_stream_term_at_the_true_offset() -> None:
             assert np.abs(late[:, :3]).max() > 100 * worst[rate][0]
     ratio = np.array(worst[200.0]) / np.array(worst[500.0])
     assert np.all((ratio > 5.0) & (ratio < 7.5))
+
+
+def test_stream_term_with_the_offset_held() -> None:
+    """offset_key None: d is held at reference_offset; the residual is that of the free-offset term at that
+    d, the keys leave the offset out, and time_jacobian is the free term's offset Jacobian."""
+    stamps, poses, camera, cam_T_target, tcp_T_cam, base_T_target = _stream_data()
+    mounted = se3_inv(cam_T_target)
+    free = StreamStationTerm(X(0), Z(0), D(0), stamps, poses, camera, mounted, reference_offset=TRUE_OFFSET)
+    held = StreamStationTerm(X(0), Z(0), None, stamps, poses, camera, mounted, reference_offset=TRUE_OFFSET + 2e-3)
+    assert held.keys == (X(0), Z(0)) and held.key_dims == (6, 6)
+    X_ = tcp_T_cam @ gtsam.Pose3.Expmap(np.full(6, 1e-3)).matrix()
+    r_free, H_free = free.residual([X_, base_T_target, np.array([TRUE_OFFSET + 2e-3])], True)
+    r_held, H_held = held.residual([X_, base_T_target], True)
+    np.testing.assert_allclose(r_held, r_free, atol=1e-15)
+    assert len(H_held) == 2
+    for a, b in zip(H_held, H_free[:2]):
+        np.testing.assert_allclose(a, b, atol=1e-15)
+    np.testing.assert_allclose(held.time_jacobian([X_, base_T_target]), H_free[2], atol=1e-15)
