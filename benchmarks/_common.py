@@ -7,6 +7,7 @@ which puts this folder on ``sys.path``).
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -89,3 +90,46 @@ def parallel_map(fn: Callable[[Any], T], jobs: Sequence[Any], workers: int) -> l
 
     with ProcessPoolExecutor(max_workers=workers) as pool:
         return list(pool.map(fn, jobs))
+
+
+def run_jobs(fn: Callable[[Any], dict[str, Any]], jobs: Sequence[Any], workers: int,
+             describe: Callable[[int, int, dict[str, Any]], str | None]) -> list[dict[str, Any]]:
+    """``[fn(job) for job in jobs]`` in ``workers`` processes, in the order of ``jobs``, with progress.
+
+    ``describe(count, total, result)`` gives the line to print as the ``count``-th job completes (None: none).
+    """
+    done: list[dict[str, Any] | None] = [None] * len(jobs)
+
+    def report(k: int, out: dict[str, Any]) -> None:
+        done[k] = out
+        line = describe(sum(d is not None for d in done), len(jobs), out)
+        if line is not None:
+            print(line, flush=True)
+
+    if workers <= 1 or len(jobs) <= 1:
+        for k, job in enumerate(jobs):
+            report(k, fn(job))
+    else:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(fn, job): k for k, job in enumerate(jobs)}
+            for future in as_completed(futures):
+                report(futures[future], future.result())
+    return [d for d in done if d is not None]
+
+
+def rms(x: Sequence[float]) -> float:
+    """Root mean square of ``x`` (NaN when empty)."""
+    return math.sqrt(float(np.mean(np.square(x)))) if len(x) else math.nan
+
+
+def fmt(x: float | None, digits: int = 3) -> str:
+    """``x`` with ``digits`` decimals, or "-" for None / NaN / inf."""
+    return "-" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def mark(ok: bool) -> str:
+    """``"met"`` or ``"missed"`` (a target reported, not enforced)."""
+    return "met   " if ok else "missed"
+

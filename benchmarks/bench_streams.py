@@ -54,13 +54,13 @@ import argparse
 import math
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 import gtsam_handeye as ghe
-from _common import error_deg_mm, format_table, write_json
+from _common import error_deg_mm, fmt, format_table, mark, rms, run_jobs, write_json
 from gtsam_handeye.paper.recordings import simulate_recording
 
 OFFSET_S = 0.05
@@ -119,41 +119,15 @@ def job(task: tuple[int, float]) -> dict[str, Any]:
             "seconds": time.perf_counter() - start}
 
 
-def run_jobs(fn: Callable[[tuple[int, float]], dict[str, Any]], jobs: Sequence[tuple[int, float]],
-             workers: int) -> list[dict[str, Any]]:
-    """``[fn(job) for job in jobs]`` in ``workers`` processes, printing every 10th completed job."""
-    done: list[dict[str, Any] | None] = [None] * len(jobs)
-
-    def report(k: int, out: dict[str, Any]) -> None:
-        done[k] = out
-        count = sum(d is not None for d in done)
-        if count % 10 == 0 or count == len(jobs):
-            print(f"  {count}/{len(jobs)} done (last: seed {out['seed']}, {out['rate']:g} Hz, {out['seconds']:.1f} s)",
-                  flush=True)
-
-    if workers <= 1 or len(jobs) <= 1:
-        for k, task in enumerate(jobs):
-            report(k, fn(task))
-    else:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(fn, task): k for k, task in enumerate(jobs)}
-            for future in as_completed(futures):
-                report(futures[future], future.result())
-    return [d for d in done if d is not None]
-
-
 # ------------------------------------------------------------------------------------------------
 # Statistics
 
 
-def _rms(x: Sequence[float]) -> float:
-    return math.sqrt(float(np.mean(np.square(x)))) if len(x) else math.nan
-
-
-def _f(x: float | None, digits: int = 3) -> str:
-    return "-" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+def _progress(count: int, total: int, out: dict[str, Any]) -> str | None:
+    """Every 10th completed job."""
+    if count % 10 and count != total:
+        return None
+    return f"  {count}/{total} done (last: seed {out['seed']}, {out['rate']:g} Hz, {out['seconds']:.1f} s)"
 
 
 def summarise(runs: Sequence[dict[str, Any]], reference_runs: Sequence[dict[str, Any]] | None = None) -> dict[str, Any]:
@@ -164,19 +138,19 @@ def summarise(runs: Sequence[dict[str, Any]], reference_runs: Sequence[dict[str,
     both = [(m, r) for m, r in pairs if "failure" not in m and "failure" not in r]
     s = {
         "trials": len(ok), "failures": [m["failure"] for m in runs if "failure" in m],
-        "rms_offset_ms": 1e3 * _rms([m["offset_err"] for m in ok]),
+        "rms_offset_ms": 1e3 * rms([m["offset_err"] for m in ok]),
         "mean_offset_ms": 1e3 * float(np.mean([m["offset_err"] for m in ok])) if ok else math.nan,
         "offset_nees": float(np.mean([(m["offset_err"] / m["offset_std"]) ** 2 for m in estimated]))
         if estimated else math.nan,
         "mean_std_ms": 1e3 * float(np.mean([m["offset_std"] for m in estimated])) if estimated else math.nan,
-        "rms_rot_deg": _rms([m["rot_deg"] for m in ok]),
-        "rms_tra_mm": _rms([m["tra_mm"] for m in ok]),
+        "rms_rot_deg": rms([m["rot_deg"] for m in ok]),
+        "rms_tra_mm": rms([m["tra_mm"] for m in ok]),
         "mean_seconds": float(np.mean([m["seconds"] for m in ok])) if ok else math.nan,
         "not_converged": sum(not m["converged"] for m in ok),
     }
     if reference_runs is not None and both:
-        s["ratio_rot"] = _rms([m["rot_deg"] for m, _ in both]) / _rms([r["rot_deg"] for _, r in both])
-        s["ratio_tra"] = _rms([m["tra_mm"] for m, _ in both]) / _rms([r["tra_mm"] for _, r in both])
+        s["ratio_rot"] = rms([m["rot_deg"] for m, _ in both]) / rms([r["rot_deg"] for _, r in both])
+        s["ratio_tra"] = rms([m["tra_mm"] for m, _ in both]) / rms([r["tra_mm"] for _, r in both])
     else:
         s["ratio_rot"] = s["ratio_tra"] = math.nan
     return s
@@ -187,18 +161,13 @@ def table(stats: dict[str, dict[str, Any]], reference: str) -> str:
     rows = []
     for name, s in stats.items():
         given = math.isnan(s["offset_nees"])
-        rows.append([name, "(given)" if given else _f(s["rms_offset_ms"], 3),
-                     "-" if given else _f(s["mean_offset_ms"], 3), _f(s["mean_std_ms"], 3),
-                     _f(s["offset_nees"], 2), _f(s["rms_rot_deg"], 4), _f(s["rms_tra_mm"], 3),
-                     f"{_f(s['ratio_rot'], 3)} / {_f(s['ratio_tra'], 3)}", _f(s["mean_seconds"], 2),
+        rows.append([name, "(given)" if given else fmt(s["rms_offset_ms"], 3),
+                     "-" if given else fmt(s["mean_offset_ms"], 3), fmt(s["mean_std_ms"], 3),
+                     fmt(s["offset_nees"], 2), fmt(s["rms_rot_deg"], 4), fmt(s["rms_tra_mm"], 3),
+                     f"{fmt(s['ratio_rot'], 3)} / {fmt(s['ratio_tra'], 3)}", fmt(s["mean_seconds"], 2),
                      s["not_converged"], len(s["failures"])])
     return format_table(["method", "RMS offset err ms", "mean err ms", "mean std ms", "offset NEES", "RMS rot deg",
                          "RMS tra mm", f"x {reference} rot / tra", "s / call", "not conv.", "failed"], rows)
-
-
-def mark(ok: bool) -> str:
-    """``"met"`` or ``"missed"``."""
-    return "met   " if ok else "missed"
 
 
 # ------------------------------------------------------------------------------------------------
@@ -224,7 +193,7 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"{np.rad2deg(NOISE['vo_sigma_rot']):g} deg, {NOISE['vo_sigma_tra'] * 1e3:g} mm; robot noise "
           f"{np.rad2deg(NOISE['robot_sigma_rot']):g} deg, {NOISE['robot_sigma_tra'] * 1e3:g} mm; robot rates "
           f"{', '.join(f'{r:g}' for r in args.rates)} Hz; {args.workers} workers", flush=True)
-    records = run_jobs(job, [(s, r) for r in args.rates for s in seeds], args.workers)
+    records = run_jobs(job, [(s, r) for r in args.rates for s in seeds], args.workers, _progress)
 
     lines: list[tuple[bool, str]] = []
     payload: dict[str, Any] = {"benchmark": "streams", "trials": trials, "seed": args.seed, "offset_s": OFFSET_S,
@@ -242,11 +211,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"  {name} failed: {failure}")
         est = stats[ESTIMATE]
         lines.append((not est["failures"] and est["rms_offset_ms"] <= 1e3 * TARGET_OFFSET_S,
-                      f"{rate:g} Hz: RMS offset error {_f(est['rms_offset_ms'], 3)} ms <= "
+                      f"{rate:g} Hz: RMS offset error {fmt(est['rms_offset_ms'], 3)} ms <= "
                       f"{1e3 * TARGET_OFFSET_S:g} ms"))
         lines.append((not est["failures"] and est["ratio_rot"] <= TARGET_RATIO and est["ratio_tra"] <= TARGET_RATIO,
                       f"{rate:g} Hz: hand-eye RMS error <= {TARGET_RATIO:g} x with the true offset: rotation "
-                      f"{_f(est['ratio_rot'], 3)} x, translation {_f(est['ratio_tra'], 3)} x"))
+                      f"{fmt(est['ratio_rot'], 3)} x, translation {fmt(est['ratio_tra'], 3)} x"))
         payload["rates"][f"{rate:g}"] = {"offset": stats}
 
     print("\n== Part 2: no offset, no jitter (the same noise and drop): the cost of estimating the offset ==")
@@ -261,8 +230,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         lines.append((not est["failures"] and est["ratio_rot"] <= TARGET_COST_RATIO
                       and est["ratio_tra"] <= TARGET_COST_RATIO,
                       f"{rate:g} Hz, no offset: estimating it costs <= {TARGET_COST_RATIO:g} x the RMS error of "
-                      f"{NO_OFFSET_GIVEN}: rotation {_f(est['ratio_rot'], 4)} x, translation "
-                      f"{_f(est['ratio_tra'], 4)} x"))
+                      f"{NO_OFFSET_GIVEN}: rotation {fmt(est['ratio_rot'], 4)} x, translation "
+                      f"{fmt(est['ratio_tra'], 4)} x"))
         payload["rates"][f"{rate:g}"]["no_offset"] = stats
 
     print("\ntargets:")

@@ -69,7 +69,7 @@ from typing import Any
 import numpy as np
 
 import gtsam_handeye as ghe
-from _common import error_deg_mm, format_table, write_json
+from _common import error_deg_mm, fmt, format_table, mark, rms, run_jobs, write_json
 from gtsam_handeye.initialization_scale import andreff_scaled
 from gtsam_handeye.paper.recordings import simulate_recording, stride_motions
 
@@ -163,36 +163,14 @@ def plain_job(job: tuple[int, float]) -> dict[str, Any]:
     return {"seed": seed, "drift": 0.0, "n": rec.n, "methods": methods, "seconds": time.perf_counter() - start}
 
 
-def run_jobs(fn: Callable[[tuple[int, float]], dict[str, Any]], jobs: Sequence[tuple[int, float]], workers: int,
-             label: str) -> list[dict[str, Any]]:
-    """``[fn(job) for job in jobs]`` in ``workers`` processes, printing each job as it completes."""
-    done: list[dict[str, Any] | None] = [None] * len(jobs)
-
-    def report(k: int, out: dict[str, Any]) -> None:
-        done[k] = out
-        count = sum(d is not None for d in done)
-        print(f"  {label} {count}/{len(jobs)}: seed {out['seed']}, drift {out['drift'] * 1e3:g} mm, "
-              f"{out['seconds']:.1f} s", flush=True)
-
-    if workers <= 1 or len(jobs) <= 1:
-        for k, job in enumerate(jobs):
-            report(k, fn(job))
-    else:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(fn, job): k for k, job in enumerate(jobs)}
-            for future in as_completed(futures):
-                report(futures[future], future.result())
-    return [d for d in done if d is not None]
-
-
 # ------------------------------------------------------------------------------------------------
 # Statistics
 
 
-def _rms(x: Sequence[float]) -> float:
-    return math.sqrt(float(np.mean(np.square(x)))) if len(x) else math.nan
+def _progress(label: str) -> Callable[[int, int, dict[str, Any]], str]:
+    """Each completed job's line."""
+    return lambda count, total, out: (f"  {label} {count}/{total}: seed {out['seed']}, drift "
+                                      f"{out['drift'] * 1e3:g} mm, {out['seconds']:.1f} s")
 
 
 def summarise(records: Sequence[dict[str, Any]], name: str) -> dict[str, Any]:
@@ -205,29 +183,25 @@ def summarise(records: Sequence[dict[str, Any]], name: str) -> dict[str, Any]:
         formulations[m["formulation"]] = formulations.get(m["formulation"], 0) + 1
     return {
         "trials": len(ok), "failures": failures,
-        "rms_scale_rel": _rms([m["scale_rel"] for m in ok]),
+        "rms_scale_rel": rms([m["scale_rel"] for m in ok]),
         "scale_nees": float(np.mean([(m["scale_err"] / m["scale_std"]) ** 2 for m in with_std])) if with_std
         else math.nan,
-        "rms_rot_deg": _rms([m["rot_deg"] for m in ok]),
-        "rms_tra_mm": _rms([m["tra_mm"] for m in ok]),
+        "rms_rot_deg": rms([m["rot_deg"] for m in ok]),
+        "rms_tra_mm": rms([m["tra_mm"] for m in ok]),
         "mean_seconds": float(np.mean([m["seconds"] for m in ok])) if ok else math.nan,
         "not_converged": sum(not m["converged"] for m in ok),
         "formulations": formulations,
     }
 
 
-def _f(x: float, digits: int = 3) -> str:
-    return "-" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
-
-
 def table(stats: dict[str, dict[str, Any]], metric: Sequence[str]) -> str:
     """One row per method."""
     rows = []
     for name, s in stats.items():
-        scale = "(1 assumed)" if name in metric else _f(100 * s["rms_scale_rel"], 3)
+        scale = "(1 assumed)" if name in metric else fmt(100 * s["rms_scale_rel"], 3)
         chosen = ", ".join(f"{k} {v}" for k, v in sorted(s["formulations"].items()))
-        rows.append([name, scale, _f(s["scale_nees"], 2), _f(s["rms_rot_deg"], 4), _f(s["rms_tra_mm"], 3),
-                     _f(s["mean_seconds"], 2), s["not_converged"], len(s["failures"]), chosen])
+        rows.append([name, scale, fmt(s["scale_nees"], 2), fmt(s["rms_rot_deg"], 4), fmt(s["rms_tra_mm"], 3),
+                     fmt(s["mean_seconds"], 2), s["not_converged"], len(s["failures"]), chosen])
     return format_table(["method", "RMS scale err %", "scale NEES", "RMS rot deg", "RMS tra mm", "s / call",
                          "not conv.", "failed", "formulation chosen"], rows)
 
@@ -238,13 +212,8 @@ def paired_ratio(records: Sequence[dict[str, Any]], name: str, reference: str) -
             and "failure" not in r["methods"][reference]]
     if not both:
         return math.nan, math.nan
-    return (_rms([m[name]["rot_deg"] for m in both]) / _rms([m[reference]["rot_deg"] for m in both]),
-            _rms([m[name]["tra_mm"] for m in both]) / _rms([m[reference]["tra_mm"] for m in both]))
-
-
-def mark(ok: bool) -> str:
-    """``"met"`` or ``"missed"``."""
-    return "met   " if ok else "missed"
+    return (rms([m[name]["rot_deg"] for m in both]) / rms([m[reference]["rot_deg"] for m in both]),
+            rms([m[name]["tra_mm"] for m in both]) / rms([m[reference]["tra_mm"] for m in both]))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -273,9 +242,9 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"{args.workers} workers")
 
     print("\nrunning part 1 (scale and drift):", flush=True)
-    vo_records = run_jobs(vo_job, [(s, d) for d in args.drift for s in seeds], args.workers, "part 1")
+    vo_records = run_jobs(vo_job, [(s, d) for d in args.drift for s in seeds], args.workers, _progress("part 1"))
     print("running part 2 (no drift, no scale):", flush=True)
-    plain_records = run_jobs(plain_job, [(s, 0.0) for s in seeds], args.workers, "part 2")
+    plain_records = run_jobs(plain_job, [(s, 0.0) for s in seeds], args.workers, _progress("part 2"))
 
     lines: list[tuple[bool, str]] = []
     info: list[tuple[bool, str]] = []
@@ -297,12 +266,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             dest = lines if target else info
             failed = f" ({len(s['failures'])} failed)" if s["failures"] else ""
             ok = not s["failures"] and s["rms_scale_rel"] <= TARGET_SCALE_REL
-            dest.append((ok, f"drift {drift * 1e3:g} mm: {name} RMS scale error {_f(100 * s['rms_scale_rel'], 3)} % "
+            dest.append((ok, f"drift {drift * 1e3:g} mm: {name} RMS scale error {fmt(100 * s['rms_scale_rel'], 3)} % "
                              f"<= {100 * TARGET_SCALE_REL:g} %{failed}"))
             ratio = paired_ratio(records, name, ANDREFF)[1]
             ok = not s["failures"] and ratio <= TARGET_TRA_RATIO
             dest.append((ok, f"drift {drift * 1e3:g} mm: {name} RMS hand-eye translation <= {TARGET_TRA_RATIO:g} x "
-                             f"{ANDREFF}'s (paired): ratio {_f(ratio, 3)}{failed}"))
+                             f"{ANDREFF}'s (paired): ratio {fmt(ratio, 3)}{failed}"))
 
     print("\n== Part 2: no drift, no scale (scale 1, drift 0), error of tcp_T_cam ==\n")
     stats = {name: summarise(plain_records, name) for name in PLAIN_METHODS}
@@ -311,10 +280,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"\nratio of RMS errors to {PLAIN} (paired, rotation / translation):")
     for name in (PLAIN_SCALE, PLAIN_AUTO):
         rr, rt = paired_ratio(plain_records, name, PLAIN)
-        print(f"  {name:<20} {_f(rr, 4)} / {_f(rt, 4)}")
+        print(f"  {name:<20} {fmt(rr, 4)} / {fmt(rt, 4)}")
         ok = not stats[name]["failures"] and rr <= TARGET_COST_RATIO and rt <= TARGET_COST_RATIO
         lines.append((ok, f"no drift, no scale: {name} RMS error <= {TARGET_COST_RATIO:g} x {PLAIN}'s: rotation "
-                          f"{_f(rr, 4)} x, translation {_f(rt, 4)} x"))
+                          f"{fmt(rr, 4)} x, translation {fmt(rt, 4)} x"))
         payload["no_drift"][f"ratio {name}"] = [rr, rt]
 
     print("\ntargets:")
