@@ -86,17 +86,13 @@ def load_stations(robot_path: str, camera_path: str, units: str = "m", robot_inv
     if not (isinstance(tolerance_s, (int, float)) and math.isfinite(tolerance_s) and tolerance_s > 0):
         raise ToolError(f"`tolerance_s=...` must be a positive number of seconds, got {tolerance_s!r}: pass the "
                         "largest stamp difference of a robot and a camera pose of one station, e.g. 0.01")
-    inputs = [robot_path, camera_path] + ([camera_covariances_path] if camera_covariances_path is not None else [])
-    for path in inputs:
-        _check_readable(path)
-    reading = robot_path
+    if camera_covariances_path is not None:
+        _check_readable(camera_covariances_path)
+    robot, camera = read_tables(robot_path, camera_path, units)
+    reading = camera_covariances_path or camera_path
     try:
-        robot = read_poses(robot_path, units)
-        reading = camera_path
-        camera = read_poses(camera_path, units)
         table, per_pose = None, None
         if camera_covariances_path is not None:
-            reading = camera_covariances_path
             table = read_covariances(camera_covariances_path, units)
             per_pose = covariances_per_pose(table, camera)
         B, C, pairing = pair_by_stamp(robot, camera, tolerance_s, interpolate)
@@ -117,6 +113,21 @@ def load_stations(robot_path: str, camera_path: str, units: str = "m", robot_inv
         C = se3_inv(C)
     cov = None if per_pose is None else station_covariances(per_pose, camera, camera_rows, camera_inverse)
     return Stations(B, C, robot, camera, robot_rows, camera_rows, pairing, table, cov)
+
+
+def read_tables(robot_path: str, camera_path: str, units: str) -> tuple[PoseTable, PoseTable]:
+    """The robot and the camera pose files as read; raise :class:`ToolError` naming the file."""
+    for path in (robot_path, camera_path):
+        _check_readable(path)
+    reading = robot_path
+    try:
+        robot = read_poses(robot_path, units)
+        reading = camera_path
+        return robot, read_poses(camera_path, units)
+    except (InputError, OutputError) as exc:
+        raise ToolError(str(exc)) from None
+    except OSError as exc:
+        raise ToolError(_cannot_read(exc, reading)) from None
 
 
 def _paired_rows(robot: PoseTable, camera: PoseTable, pairing: dict, n: int) -> tuple[list, list]:
@@ -306,8 +317,10 @@ def calibrate_files(
         if camera_covariances_path is not None:
             raise ToolError(f"{camera_covariances_path}: camera covariances are not used with a time offset: leave out "
                             "`camera_covariances_path=...` or `time_offset=...`")
-        return _calibrate_streams_files(robot_path, camera_path, formulation, setup, units, robust, robot_inverse,
-                                        camera_inverse, pairs, progress, noise, scale, time_offset, accept_convention)
+        from .stream_session import calibrate_stream_files
+
+        return calibrate_stream_files(robot_path, camera_path, formulation, setup, units, robust, robot_inverse,
+                                      camera_inverse, pairs, progress, noise, scale, time_offset, accept_convention)
     if camera_covariances_path is not None and formulation != "AX=ZB":
         raise ToolError(f"{camera_covariances_path}: camera covariances are used by the AX=ZB formulation only: pass "
                         "`formulation='AX=ZB'`, or leave out `camera_covariances_path=...`")
@@ -337,10 +350,10 @@ def calibrate_files(
     options = {"formulation": formulation, "setup": setup, "noise": noise, "units": units, "robust": robust,
                "robot_inverse": robot_inverse, "camera_inverse": camera_inverse, "pairs": pairs,
                "tolerance_s": tolerance_s, "interpolate": interpolate, "scale": scale}
-    return _payload(result, st, warnings + conv, check.fits, options), result, st
+    return payload_of(result, st, warnings + conv, check.fits, options), result, st
 
 
-def _payload(result: CalibrationResult, st: Stations, warnings: list[str], fits: Any,
+def payload_of(result: CalibrationResult, st: Stations, warnings: list[str], fits: Any,
              options: dict[str, Any]) -> dict[str, Any]:
     """The result file's payload: the result, the file rows of each residual, inputs, options and warnings."""
     camera_inverse = bool(options["camera_inverse"])
@@ -370,69 +383,6 @@ def _payload(result: CalibrationResult, st: Stations, warnings: list[str], fits:
         "warnings": warnings,
     })
     return payload
-
-
-def _calibrate_streams_files(robot_path: str, camera_path: str, formulation: str, setup: str, units: str,
-                             robust: str | None, robot_inverse: bool, camera_inverse: bool, pairs: str,
-                             progress: Callable[[WeightingRound], None] | None, noise: str, scale: str,
-                             time_offset: str | float, accept_convention: bool
-                             ) -> tuple[dict[str, Any], CalibrationResult, Stations]:
-    """:func:`calibrate_files` for two stamped streams on different clocks (``time_offset`` given)."""
-    from .. import timing
-    from ..streams import calibrate_streams
-
-    for path in (robot_path, camera_path):
-        _check_readable(path)
-    reading = robot_path
-    try:
-        robot = read_poses(robot_path, units)
-        reading = camera_path
-        camera = read_poses(camera_path, units)
-    except (InputError, OutputError) as exc:
-        raise ToolError(str(exc)) from None
-    except OSError as exc:
-        raise ToolError(_cannot_read(exc, reading)) from None
-    for table in (robot, camera):
-        if table.stamps is None:
-            raise ToolError(f"{table.path}: a time offset needs stamps in both files, this one has none: give a "
-                            "stamp per pose (e.g. a TUM file or a CSV with a 'stamp' column), or leave out the offset")
-    robot_t, camera_t = np.asarray(robot.stamps, dtype=float), np.asarray(camera.stamps, dtype=float)
-    try:
-        B = as_pose_stack(robot.poses, robot.path, [f"row {row_text(r)}" for r in robot.rows])
-        C = as_pose_stack(camera.poses, camera.path, [f"row {row_text(r)}" for r in camera.rows])
-        B, C = (se3_inv(B) if robot_inverse else B), (se3_inv(C) if camera_inverse else C)
-        check = diagnostics.check_convention(*_nearest_pairs(robot_t, B, camera_t, C), formulation
-                                             if formulation in ("AX=ZB", "AX=XB") else "AX=ZB", setup,
-                                             robot_inverse, camera_inverse)
-        if check.suspicious and not accept_convention:
-            raise ToolError(f"{robot.path}, {camera.path}: {check.message}; nothing written: rerun with that "
-                            "option if a file holds the inverse poses, or pass `accept_convention=True`")
-        result = calibrate_streams(robot_t, B, camera_t, C, time_offset, formulation=formulation,
-                                   setup=setup, scale=scale, noise=noise, robust=robust, pairs=pairs,
-                                   progress=progress)
-    except ValueError as exc:
-        raise ToolError(f"{robot.path}, {camera.path}: {exc}") from None
-    kept = result.station_frames
-    d = float(result.time_offset or 0.0)
-    query = camera_t[kept] - d
-    after = np.clip(np.searchsorted(robot_t, query, side="right"), 1, len(robot_t) - 1)
-    robot_rows: list[Any] = [[robot.rows[int(a) - 1], robot.rows[int(a)]] for a in after]
-    readings = timing.interpolate(robot_t, B, query, extrapolate=True)[0]
-    pairing = {"mode": "time_offset", "paired": len(kept), "offset_s": d}
-    st = Stations(readings, C[kept], robot, camera, robot_rows, [camera.rows[int(k)] for k in kept], pairing,
-                  None, None)
-    conv = [f"{check.message} (kept as given: `accept_convention=True`)"] if check.suspicious else []
-    options = {"formulation": formulation, "setup": setup, "noise": noise, "units": units, "robust": robust,
-               "robot_inverse": robot_inverse, "camera_inverse": camera_inverse, "pairs": pairs, "scale": scale,
-               "time_offset": time_offset}
-    return _payload(result, st, [*robot.warnings, *camera.warnings, *conv], check.fits, options), result, st
-
-
-def _nearest_pairs(robot_stamps: np.ndarray, B: np.ndarray, camera_stamps: np.ndarray, C: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Robot and camera poses paired by the nearest stamp (for the convention check; the offset is unknown)."""
-    near = np.clip(np.searchsorted(robot_stamps, camera_stamps), 0, len(robot_stamps) - 1)
-    return B[near], C
 
 
 def write_png_atomic(path: Path, draw: Callable[[Path], None], force: bool) -> None:
