@@ -1,16 +1,8 @@
 """Calibration beyond a metric camera in a fixed world: unknown scale, a drifting world, another clock.
 
-Frames: see docs/frames.md (``mounted`` / ``fixed``: the sensor frames the tcp carries / the base holds;
-eye-in-hand: the camera / the target or a visual odometry's map). What the model adds to the station loop
-``base_T_tcp[i] @ tcp_T_mounted = base_T_fixed @ fixed_T_mounted[i]``:
-
-    scale        S(fixed_T_mounted[i]): the sensor's translations times s [m per sensor unit] (monocular VO)
-    drift        base_T_fixed[i] per station, a random walk (:class:`~gtsam_handeye.sequence_terms.DriftTerm`)
-    clock        base_T_tcp(t_i - d): the robot's stream interpolated at the camera stamp minus the offset d
-
-Every added unknown is a variable of one graph beside the hand-eye, and every added noise (the drift's
-random walk) is a variance component re-estimated between solves with the sensors' (the joint model and its
-solve: :mod:`gtsam_handeye.joint`).
+Frames and the model (a scale, a per-station robot-world pose on a random walk, the robot stream at
+the camera stamp minus a clock offset, each a variable of one graph; the drift's walk and the stamps'
+jitter variance components re-estimated with the sensors'): :mod:`gtsam_handeye.joint`.
 
 The pipeline (:func:`calibrate_extended`): a closed-form start with scale (Andreff et al. 2001,
 :func:`~gtsam_handeye.initialization_scale.andreff_scaled`, on the motions between neighbouring stations);
