@@ -22,9 +22,10 @@ import gtsam
 import numpy as np
 
 from . import validation
+from .callback import key_columns, point_key, read_variables
 from .noise import check_robust, robust_estimator
 from .results import WeightingRound
-from .terms import HandEyeTerm, key_columns, point_key, read_variables
+from .terms import HandEyeTerm
 from .variance import (
     CLOCK_START_S,
     FISHER_SCORING_LIMIT,

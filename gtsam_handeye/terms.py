@@ -18,7 +18,6 @@ Terms compare and hash by identity (``eq=False``): two terms with equal data are
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import weakref
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Hashable, Sequence
@@ -29,6 +28,7 @@ import gtsam
 import numpy as np
 
 from . import residuals, validation
+from .callback import error_function, point_key, read_variables
 from .poses import PoseLike, se3_inv
 
 TermT = TypeVar("TermT", bound="HandEyeTerm")
@@ -39,11 +39,6 @@ Jacobians = list[np.ndarray] | None
 #: Linearisation points whose residuals and Jacobians a term remembers (:meth:`HandEyeTerm.evaluate`): the
 #: current LM point and its trial steps.
 _REMEMBERED_POINTS = 3
-
-
-def point_key(poses: Sequence[np.ndarray]) -> bytes:
-    """The exact bytes of the variables ((4, 4) poses, (1,) floats): equal keys mean equal residuals (a cache key)."""
-    return b"".join(np.ascontiguousarray(p, dtype=float).tobytes() for p in poses)
 
 
 #: The read-only stacks :func:`pose_stack` returned (by id, while they live): already checked.
@@ -252,7 +247,7 @@ class HandEyeTerm(ABC):
                     f"sqrt_information must be a finite array of shape {(self.size, k, k)}, got {whitening.shape}"
                 )
             whitening.setflags(write=False)
-        return gtsam.CustomFactor(noise_model, list(self.keys), _error_function(self, whitening))
+        return gtsam.CustomFactor(noise_model, list(self.keys), error_function(self, whitening))
 
     def predicted_and_measured(self, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray]:
         """The model's predictions and the measurements, (n, 4, 4) each, at ``values``.
@@ -489,75 +484,3 @@ class MotionCameraTerm(HandEyeTerm):
         tcp_T_mounted, fixed_T_mounted_i, fixed_T_mounted_j = poses
         mounted_i_T_mounted_j = (se3_inv(fixed_T_mounted_i) @ fixed_T_mounted_j)[None]
         return residuals.predict_tcp_motion(tcp_T_mounted, mounted_i_T_mounted_j), self.tcp_i_T_tcp_j
-
-
-def key_columns(keys: Sequence[int], dims: dict[int, int]) -> dict[int, slice]:
-    """The columns of each of ``keys`` (in this order) in a stacked Jacobian: 6 per pose, 1 per float."""
-    starts = np.cumsum([0, *(dims[k] for k in keys)])
-    return {k: slice(int(a), int(b)) for k, a, b in zip(keys, starts[:-1], starts[1:])}
-
-
-def read_variables(values: gtsam.Values, keys: Sequence[int], dims: Sequence[int]) -> list[np.ndarray]:
-    """The variables at ``keys``: a (4, 4) matrix per Pose3 (dimension 6), a (1,) array per float (dimension 1)."""
-    return [values.atPose3(k).matrix() if d == 6 else np.array([values.atDouble(k)]) for k, d in zip(keys, dims)]
-
-
-def _error_function(term: HandEyeTerm, whitening: np.ndarray | None) -> Any:
-    """The CustomFactor callback for ``term``: a closure over immutable data (and its own small cache).
-
-    ``whitening`` (n, k, k), if given, multiplies each station's residual rows and Jacobian rows. The
-    residuals and Jacobians come from :meth:`HandEyeTerm.evaluate`; the whitened ones of the last point
-    are kept, so that ``linearize()`` after ``error()`` at the same values (an accepted LM step) and
-    ``error()`` again (the cost of a round) cost a key comparison.
-    """
-    n_keys = len(term.keys)
-    rows = term.rows
-    n = term.size
-    dims = term.key_dims
-    last: dict[bytes, list[Any]] = {}
-
-    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
-        poses = read_variables(values, this.keys(), dims)
-        point = point_key(poses)
-        entry = last.get(point)
-        if entry is None:
-            r, J = term.evaluate(poses, point)
-            if whitening is not None:
-                r = np.einsum("nij,nj->ni", whitening, r.reshape(n, -1))
-            r = r.reshape(rows)
-            if not np.all(np.isfinite(r)):
-                raise ValueError(f"hand-eye factor on keys {list(term.keys)}: non-finite residual")
-            entry = [r, J, None]
-            last.clear()
-            last[point] = entry
-        if H is not None:
-            if len(H) != n_keys:
-                raise RuntimeError(f"hand-eye factor: {len(H)} Jacobian slots for {n_keys} keys")
-            if entry[2] is None:
-                entry[2] = _whitened_jacobians(entry[1], whitening, dims, rows, n)
-            for i, Ji in enumerate(entry[2]):
-                H[i] = Ji
-        return entry[0]
-
-    return error
-
-
-def _whitened_jacobians(J: Sequence[np.ndarray] | None, whitening: np.ndarray | None, dims: Sequence[int], rows: int,
-                        n: int) -> list[np.ndarray]:
-    """The (rows, d) float64 Jacobian per key (d its dimension), whitened; checked: GTSAM segfaults on a wrong one."""
-    if J is None or len(J) != len(dims):
-        raise RuntimeError(f"hand-eye factor: {0 if J is None else len(J)} Jacobians for {len(dims)} keys")
-    out = []
-    for i, (Ji, d) in enumerate(zip(J, dims)):
-        Ji = np.asarray(Ji)
-        if Ji.shape[-1:] != (d,) or Ji.size != rows * d or Ji.dtype != np.float64:
-            raise RuntimeError(
-                f"hand-eye factor: Jacobian {i} has shape {Ji.shape} ({Ji.dtype}), expected {(rows, d)}"
-            )
-        out.append(Ji)
-    if whitening is not None:
-        stacked = np.concatenate([Ji.reshape(n, -1, d) for Ji, d in zip(out, dims)], axis=2)  # (n, k, sum d)
-        white = np.einsum("nij,njk->nik", whitening, stacked)
-        starts = np.cumsum([0, *dims])
-        out = [white[:, :, a:b] for a, b in itertools.pairwise(starts)]
-    return [np.ascontiguousarray(Ji.reshape(rows, d)) for Ji, d in zip(out, dims)]

@@ -50,9 +50,10 @@ import gtsam
 import numpy as np
 
 from . import variance
+from .callback import key_columns
 from .factors import station_term
 from .poses import PoseLike, to_matrix, to_pose3
-from .terms import HandEyeTerm, key_columns
+from .terms import HandEyeTerm
 
 #: Small-sample corrections of :func:`sandwich_covariance`.
 SMALL_SAMPLE = ("CR2", "CR1", "none")
@@ -99,7 +100,7 @@ def stacked_jacobians(terms: Sequence[HandEyeTerm], values: gtsam.Values) -> tup
     Returns:
         ``(r, J, keys)``: r (n, k) residuals of all stations (motions) in term order, J (n, k, p) the
         Jacobians, keys sorted, with the columns of each key in that order (6 per pose, right perturbation;
-        1 per float: :func:`gtsam_handeye.terms.key_columns`).
+        1 per float: :func:`gtsam_handeye.callback.key_columns`).
     """
     keys = sorted({k for t in terms for k in t.keys})
     col = key_columns(keys, {k: d for t in terms for k, d in zip(t.keys, t.key_dims)})
