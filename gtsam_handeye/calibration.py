@@ -22,6 +22,7 @@ from threadpoolctl import ThreadpoolController  # type: ignore[import-untyped]
 
 from . import fitting, initialization, overlap, uncertainty, variance
 from .components import VarianceComponents
+from .extended import check_options
 from .factors import (
     check_setup,
     fixed_T_mounted,
@@ -148,7 +149,7 @@ def calibrate(
     scale = check_choice(scale, "scale", SCALES)
     extended = scale == "estimate" or formulation in ("drift", "auto")
     if extended:
-        _check_extended(noise, sigmas, robust, camera_covariances, initial, start_sigmas)
+        check_options(noise, sigmas, robust, camera_covariances, initial, start_sigmas)
     sigmas = as_sigma_pair(sigmas, "sigmas")
     start_sigmas = as_sigma_pair(start_sigmas, "start_sigmas")
     check_robust(robust, extra=("auto",))
@@ -278,7 +279,7 @@ def _calibrate(
     else:
         assert isinstance(weighting, VarianceComponents)
         used = [p for p, ok in zip(ij, inliers if inliers.size else np.ones(len(ij), dtype=bool)) if ok]
-        cov_hand_eye, robot_world, cov_robot_world = _axxb_uncertainty(
+        cov_hand_eye, robot_world, cov_robot_world = overlap.axxb_uncertainty(
             hand_eye, base_T_tcp, cam_T_target, setup, used, np.concatenate(weighting.covariances(values)))
 
     return CalibrationResult(
@@ -303,23 +304,6 @@ def _calibrate(
         model_selection=selection,
         inliers=inliers if inliers.size else np.ones(term.size, dtype=bool),
     )
-
-
-def _check_extended(noise: str, sigmas: Any, robust: Any, camera_covariances: Any, initial: Any,
-                    start_sigmas: Any) -> None:
-    """Refuse what a scale, drift or "auto" formulation does not take (it needs the Gaussian noise models)."""
-    given = {"sigmas": sigmas, "camera_covariances": camera_covariances, "initial": initial,
-             "start_sigmas": start_sigmas}
-    if noise == "paper":
-        raise ValueError("scale='estimate' and formulation 'drift' / 'auto' need a Gaussian noise model: pass "
-                         "noise='auto' (or a model name), not 'paper'")
-    if not (robust is None or robust == "auto"):
-        raise ValueError("scale='estimate' and formulation 'drift' / 'auto' reject outliers themselves: pass "
-                         "robust='auto' or None, not a robust kernel")
-    for name, value in given.items():
-        if value is not None:
-            raise ValueError(f"{name} is not used with scale='estimate' or formulation 'drift' / 'auto': leave it "
-                             "out (the start and the noise come from the data)")
 
 
 def _initial(initial: Any) -> tuple[np.ndarray, np.ndarray | None] | None:
@@ -375,43 +359,6 @@ def solver_error(exc: RuntimeError) -> ValueError:
             f"stations were kept as inliers); {todo}"
         )
     return ValueError(f"the solver failed on these data ({type(exc).__name__}: {text[:300]}); {todo}")
-
-
-def _axxb_uncertainty(
-    hand_eye: gtsam.Pose3,
-    base_T_tcp: np.ndarray,
-    cam_T_target: np.ndarray,
-    setup: str,
-    pairs: list[tuple[int, int]],
-    motion_covariances: np.ndarray,
-) -> tuple[np.ndarray, gtsam.Pose3, np.ndarray]:
-    """Honest AX=XB covariances: (hand-eye covariance, robot-world, robot-world covariance).
-
-    Motions that share stations are correlated: the hand-eye's covariance is propagated from per-station
-    errors (:func:`gtsam_handeye.overlap.motion_uncertainty`) instead of counting the motions as
-    independent. The robot-world is then estimated from the stations of the used motions with the
-    hand-eye held, and its covariance includes the hand-eye's (and their correlation through the shared
-    stations: :func:`gtsam_handeye.uncertainty.robot_world_after_hand_eye_covariance`).
-    """
-    mu = overlap.motion_uncertainty(base_T_tcp, cam_T_target, hand_eye, pairs, motion_covariances, setup)
-    stations = np.array(sorted({i for pair in pairs for i in pair}))
-    B, C = base_T_tcp[stations], cam_T_target[stations]
-    term = robot_world_term(ROBOT_WORLD_KEY, hand_eye.matrix(), B, C, setup, "gaussian")
-    weighting = VarianceComponents([term], groups=variance.MODELS["isotropic"],
-                                   camera_frame="mounted" if setup == "eye_in_hand" else "fixed")
-    graph = gtsam.NonlinearFactorGraph()
-    weighting.add_to(graph)
-    values = gtsam.Values()
-    values.insert(ROBOT_WORLD_KEY, to_pose3(initialization.robot_world_from_stations(
-        hand_eye.matrix(), B, term.fixed_T_mounted)))
-    values = weighting.optimize(graph, values)
-    robot_world = values.atPose3(ROBOT_WORLD_KEY)
-    covs = weighting.covariances(values)[0]
-    J_X, J_Z, _ = uncertainty.station_jacobians(hand_eye, robot_world, B, C, covs, setup)
-    cross = uncertainty.hand_eye_station_cross_covariance(mu.sensitivity[:, stations], mu.station_covariances[stations],
-                                                          covs)
-    cov_robot_world, _ = uncertainty.robot_world_after_hand_eye_covariance(J_X, J_Z, mu.hand_eye, cross)
-    return mu.hand_eye, robot_world, cov_robot_world
 
 
 def _with_component_uncertainty(weighting: VarianceComponents, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray]:

@@ -51,6 +51,23 @@ from .results import CalibrationResult, WeightingRound
 MAX_DRIFT_STATIONS = 300
 
 
+def check_options(noise: str, sigmas: Any, robust: Any, camera_covariances: Any, initial: Any,
+                    start_sigmas: Any) -> None:
+    """Refuse what a scale, drift or "auto" formulation does not take (it needs the Gaussian noise models)."""
+    given = {"sigmas": sigmas, "camera_covariances": camera_covariances, "initial": initial,
+             "start_sigmas": start_sigmas}
+    if noise == "paper":
+        raise ValueError("scale='estimate' and formulation 'drift' / 'auto' need a Gaussian noise model: pass "
+                         "noise='auto' (or a model name), not 'paper'")
+    if not (robust is None or robust == "auto"):
+        raise ValueError("scale='estimate' and formulation 'drift' / 'auto' reject outliers themselves: pass "
+                         "robust='auto' or None, not a robust kernel")
+    for name, value in given.items():
+        if value is not None:
+            raise ValueError(f"{name} is not used with scale='estimate' or formulation 'drift' / 'auto': leave it "
+                             "out (the start and the noise come from the data)")
+
+
 def calibrate_extended(
     calibrate: Callable[..., CalibrationResult],
     base_T_tcp: np.ndarray,

@@ -16,15 +16,20 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import gtsam
 import numpy as np
 
-from . import variance
-from .factors import check_setup, motion_pairs, motion_term, mounted_motion, station_term, tcp_motion
-from .poses import PoseLike, adjoint, se3_inv, to_matrix
+from . import initialization, uncertainty, variance
+from .components import VarianceComponents
+from .factors import check_setup, motion_pairs, motion_term, mounted_motion, robot_world_term, station_term, tcp_motion
+from .poses import PoseLike, adjoint, se3_inv, to_matrix, to_pose3
 from .uncertainty import inverse_information, symmetric
 
+#: The robot-world key of :func:`axxb_uncertainty`'s own small graph.
+_ROBOT_WORLD_KEY = gtsam.symbol("z", 0)
+
 # Keys of the temporary terms built here (never seen by a user's graph).
-_HAND_EYE_KEY, _ROBOT_WORLD_KEY = 0, 1
+_HAND_EYE_KEY, __ROBOT_WORLD_KEY = 0, 1
 
 
 # --------------------------------------------------------------------------------------------------
@@ -348,9 +353,9 @@ def motion_uncertainty(
         raise ValueError(f"motion_covariances must be ({len(ij)}, 6, 6), one per motion, got {cov_m.shape}")
     W = np.linalg.inv(cov_m)
 
-    stations = station_term(_HAND_EYE_KEY, _ROBOT_WORLD_KEY, B, C, setup, "gaussian")
+    stations = station_term(_HAND_EYE_KEY, __ROBOT_WORLD_KEY, B, C, setup, "gaussian")
     camera_frame = "mounted" if setup == "eye_in_hand" else "fixed"
-    Q = variance.component_matrices(stations, {_HAND_EYE_KEY: X, _ROBOT_WORLD_KEY: np.eye(4)}, groups, camera_frame)
+    Q = variance.component_matrices(stations, {_HAND_EYE_KEY: X, __ROBOT_WORLD_KEY: np.eye(4)}, groups, camera_frame)
     L = station_to_motion_map(motions, ij, len(B))
     theta = station_variances_from_motions(r, J, W, L, Q)
     cov_e = variance.covariances(Q, theta)
@@ -369,3 +374,38 @@ def motion_uncertainty(
     )
 
 
+def axxb_uncertainty(
+    hand_eye: gtsam.Pose3,
+    base_T_tcp: np.ndarray,
+    cam_T_target: np.ndarray,
+    setup: str,
+    pairs: list[tuple[int, int]],
+    motion_covariances: np.ndarray,
+) -> tuple[np.ndarray, gtsam.Pose3, np.ndarray]:
+    """Honest AX=XB covariances: (hand-eye covariance, robot-world, robot-world covariance).
+
+    Motions that share stations are correlated: the hand-eye's covariance is propagated from per-station
+    errors (:func:`gtsam_handeye.overlap.motion_uncertainty`) instead of counting the motions as
+    independent. The robot-world is then estimated from the stations of the used motions with the
+    hand-eye held, and its covariance includes the hand-eye's (and their correlation through the shared
+    stations: :func:`gtsam_handeye.uncertainty.robot_world_after_hand_eye_covariance`).
+    """
+    mu = motion_uncertainty(base_T_tcp, cam_T_target, hand_eye, pairs, motion_covariances, setup)
+    stations = np.array(sorted({i for pair in pairs for i in pair}))
+    B, C = base_T_tcp[stations], cam_T_target[stations]
+    term = robot_world_term(_ROBOT_WORLD_KEY, hand_eye.matrix(), B, C, setup, "gaussian")
+    weighting = VarianceComponents([term], groups=variance.MODELS["isotropic"],
+                                   camera_frame="mounted" if setup == "eye_in_hand" else "fixed")
+    graph = gtsam.NonlinearFactorGraph()
+    weighting.add_to(graph)
+    values = gtsam.Values()
+    values.insert(_ROBOT_WORLD_KEY, to_pose3(initialization.robot_world_from_stations(
+        hand_eye.matrix(), B, term.fixed_T_mounted)))
+    values = weighting.optimize(graph, values)
+    robot_world = values.atPose3(_ROBOT_WORLD_KEY)
+    covs = weighting.covariances(values)[0]
+    J_X, J_Z, _ = uncertainty.station_jacobians(hand_eye, robot_world, B, C, covs, setup)
+    cross = uncertainty.hand_eye_station_cross_covariance(mu.sensitivity[:, stations], mu.station_covariances[stations],
+                                                          covs)
+    cov_robot_world, _ = uncertainty.robot_world_after_hand_eye_covariance(J_X, J_Z, mu.hand_eye, cross)
+    return mu.hand_eye, robot_world, cov_robot_world
