@@ -16,7 +16,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 import gtsam_handeye as ghe
-from gtsam_handeye.poses import pose_difference
+from gtsam_handeye.geometry.poses import pose_difference
 
 T = TypeVar("T")
 

@@ -78,14 +78,14 @@ import numpy as np
 
 import gtsam_handeye as ghe
 from _common import format_table, parallel_map, verdict, write_json
-from gtsam_handeye import initialization
+from gtsam_handeye.geometry.poses import pose_difference, se3_inv
 from gtsam_handeye.paper import crb as cramer_rao
 from gtsam_handeye.paper import geometries as geo
 from gtsam_handeye.paper import noise_cases as nc
 from gtsam_handeye.paper import opencv as opencv_methods
 from gtsam_handeye.paper import simulation
 from gtsam_handeye.paper.opencv import OPENCV_METHODS
-from gtsam_handeye.poses import pose_difference, se3_inv
+from gtsam_handeye.start import initialization
 
 TARGET_CRB_RATIO = 1.05
 TARGET_OUTLIER_RATIO = 1.2
@@ -168,7 +168,7 @@ def ransac_park_martin(
     """RANSAC over minimal sets of 3 stations with Park-Martin, then a refit on the inliers.
 
     Each iteration fits Park-Martin to the 3 motions of 3 random stations (and the robot-world pose to
-    them, :func:`gtsam_handeye.initialization.robot_world_from_stations`), and scores every station by
+    them, :func:`gtsam_handeye.start.initialization.robot_world_from_stations`), and scores every station by
     MSAC: ``min(angle^2 / a^2, 1) + min(length^2 / l^2, 1)`` of its loop error (:func:`loop_errors`), with
     ``a`` = 1 deg and ``l`` = 10 mm; the inliers have both below the thresholds. It stops after
     ``RANSAC_MAX_ITERATIONS`` or once a sample of inliers has been drawn with probability 0.999 (from the

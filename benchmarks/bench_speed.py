@@ -34,8 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from _common import format_table, run_calibrate, timed, verdict, write_json
+from gtsam_handeye.geometry.poses import se3_inv
 from gtsam_handeye.paper import geometries, noise_cases, simulation
-from gtsam_handeye.poses import se3_inv
 
 TARGET_18_S = 0.015
 TARGET_18_PAPER_S = 0.025

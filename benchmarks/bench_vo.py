@@ -15,7 +15,7 @@ Methods (eye-in-hand; the error of ``tcp_T_cam`` vs ``rec.tcp_T_cam``: rotation 
 distance [mm], ``poses.pose_difference``; RMS over the trials):
 
 * ``andreff_scaled``: the scale-aware closed form (Andreff et al. 2001,
-  :func:`gtsam_handeye.initialization_scale.andreff_scaled`) on the consecutive motions: the comparator
+  :func:`gtsam_handeye.start.initialization_scale.andreff_scaled`) on the consecutive motions: the comparator
   the target names.
 * ``drift``: ``calibrate(B, C, scale="estimate", formulation="drift")``.
 * ``auto``: ``calibrate(B, C, scale="estimate", formulation="auto")`` (the formulations it chose are counted).
@@ -70,8 +70,8 @@ import numpy as np
 
 import gtsam_handeye as ghe
 from _common import error_deg_mm, fmt, format_table, mark, rms, run_jobs, write_json
-from gtsam_handeye.initialization_scale import andreff_scaled
 from gtsam_handeye.paper.recordings import simulate_recording, stride_motions
+from gtsam_handeye.start.initialization_scale import andreff_scaled
 
 SCALE = 2.0
 DURATION_S = 4.0

@@ -26,9 +26,9 @@ import gtsam
 import numpy as np
 
 import gtsam_handeye as ghe
-from gtsam_handeye.initialization import park_martin
+from gtsam_handeye.geometry.poses import pose_difference, to_pose3
 from gtsam_handeye.paper.simulation import SimulatedCalibration, simulate
-from gtsam_handeye.poses import pose_difference, to_pose3
+from gtsam_handeye.start.initialization import park_martin
 
 SEED = 3
 

@@ -21,8 +21,8 @@ from __future__ import annotations
 import numpy as np
 
 import gtsam_handeye as ghe
+from gtsam_handeye.geometry.poses import pose_difference, so3_log
 from gtsam_handeye.paper.simulation import simulate
-from gtsam_handeye.poses import pose_difference, so3_log
 
 SEED = 7
 

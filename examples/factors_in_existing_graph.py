@@ -25,9 +25,9 @@ import numpy as np
 from gtsam.symbol_shorthand import X
 
 import gtsam_handeye as ghe
-from gtsam_handeye.initialization import shah
+from gtsam_handeye.geometry.poses import pose_difference, to_pose3
 from gtsam_handeye.paper.simulation import SimulatedCalibration, simulate
-from gtsam_handeye.poses import pose_difference, to_pose3
+from gtsam_handeye.start.initialization import shah
 
 SEED = 11
 HAND_EYE = gtsam.symbol("h", 0)  # tcp_T_cam, the user's key

@@ -41,7 +41,7 @@ at frame i (``base_T_world[i]``):
 
 All hand-eye terms are owned by one ``ghe.VarianceComponents`` (groups: the isotropic robot model, the
 drift's random walk and the clock's jitter) whose ``optimize`` re-estimates every sigma between solves.
-The start is cheap: the coarse offset (``ghe.timing.coarse_offset``), the robot stream interpolated there,
+The start is cheap: the coarse offset (``timing.coarse_offset``), the robot stream interpolated there,
 Andreff's closed form with scale on the consecutive motions, and each frame's map pose closing its loop.
 ``ghe.calibrate_streams(..., scale="estimate", formulation="drift")`` builds the same model in one call
 (without the user's prior, with its own choice of noise model).
@@ -66,11 +66,12 @@ import numpy as np
 from gtsam.symbol_shorthand import C, D, S, W, X
 
 import gtsam_handeye as ghe
-from gtsam_handeye import variance
-from gtsam_handeye.initialization_scale import andreff_scaled
+from gtsam_handeye.geometry import timing
+from gtsam_handeye.geometry.poses import pose_difference, se3_inv, to_matrix, to_pose3
 from gtsam_handeye.paper.recordings import simulate_recording, stride_motions
 from gtsam_handeye.paper.simulation import simulate
-from gtsam_handeye.poses import pose_difference, se3_inv, to_matrix, to_pose3
+from gtsam_handeye.start.initialization_scale import andreff_scaled
+from gtsam_handeye.weighting import variance
 
 SEED = 5
 VO_SIGMA_ROT = np.deg2rad(0.05)  # rad per axis and step
@@ -198,8 +199,8 @@ def streams_with_scale_and_drift() -> dict[str, float]:
           f"with offset {VO_OFFSET * 1e3:g} ms and jitter {VO_JITTER * 1e3:g} ms; {n} frames, seed {VO_SEED} ==")
 
     # ---- the start: coarse offset, robot readings there, Andreff's closed form with scale -----------
-    offset0 = ghe.timing.coarse_offset(rec.robot_stamps, rec.base_T_tcp, rec.camera_stamps, rec.cam_T_target)
-    robot0 = ghe.timing.interpolate(rec.robot_stamps, rec.base_T_tcp, rec.camera_stamps - offset0)[0]
+    offset0 = timing.coarse_offset(rec.robot_stamps, rec.base_T_tcp, rec.camera_stamps, rec.cam_T_target)
+    robot0 = timing.interpolate(rec.robot_stamps, rec.base_T_tcp, rec.camera_stamps - offset0)[0]
     X0, scale0 = andreff_scaled(*stride_motions(robot0, rec.cam_T_target))
     e0 = pose_difference(X0, rec.tcp_T_cam)
     print(f"start: coarse offset {offset0 * 1e3:.2f} ms; andreff_scaled: scale {scale0:.4f}, hand-eye error "

@@ -15,9 +15,7 @@ reproduction (:mod:`gtsam_handeye.paper`) are subpackages loaded on demand.
 
 from importlib import metadata as _metadata
 
-from .calibration import calibrate
-from .components import VarianceComponents
-from .factors import (
+from gtsam_handeye.factors.factories import (
     drift_term,
     fixed_T_mounted,
     motion_camera_factor,
@@ -34,13 +32,22 @@ from .factors import (
     stream_station_term,
     tcp_motion,
 )
-from .noise import metric_noise_model
-from .results import CalibrationResult, WeightingRound, format_result
-from .sequence_terms import DriftTerm, StreamStationTerm
-from .streams import calibrate_streams
-from .terms import HandEyeTerm, MotionCameraTerm, MotionTerm, RobotWorldTerm, StationCameraTerm, StationTerm
-from .variance import NoiseGroup
-from .weighting import AutoWeighting, default_lm_params
+from gtsam_handeye.factors.noise import metric_noise_model
+from gtsam_handeye.factors.sequence_terms import DriftTerm, StreamStationTerm
+from gtsam_handeye.factors.terms import (
+    HandEyeTerm,
+    MotionCameraTerm,
+    MotionTerm,
+    RobotWorldTerm,
+    StationCameraTerm,
+    StationTerm,
+)
+from gtsam_handeye.pipeline.calibration import calibrate
+from gtsam_handeye.pipeline.streams import calibrate_streams
+from gtsam_handeye.results import CalibrationResult, WeightingRound, format_result
+from gtsam_handeye.weighting.auto import AutoWeighting, default_lm_params
+from gtsam_handeye.weighting.components import VarianceComponents
+from gtsam_handeye.weighting.variance import NoiseGroup
 
 try:
     __version__ = _metadata.version("gtsam-handeye")

@@ -36,11 +36,16 @@ from typing import NoReturn
 
 import numpy as np
 
-from .calibration import FORMULATIONS, NOISE_MODELS, SCALES, calibrate
-from .conventions import DEG, MM
-from .paper.sample_data import load_sample
-from .poses import pose_difference
-from .results import format_result
+from gtsam_handeye.conventions import DEG, MM
+from gtsam_handeye.geometry.poses import pose_difference
+from gtsam_handeye.paper.sample_data import load_sample
+from gtsam_handeye.pipeline.calibration import (
+    FORMULATIONS,
+    NOISE_MODELS,
+    SCALES,
+    calibrate,
+)
+from gtsam_handeye.results import format_result
 
 
 def demo(args: argparse.Namespace) -> int:
@@ -68,7 +73,7 @@ def demo(args: argparse.Namespace) -> int:
 
 def paper_command(args: argparse.Namespace) -> int:
     """Run the paper reproduction; print the headline numbers and the checks."""
-    from .paper import montecarlo, reproduction
+    from gtsam_handeye.paper import montecarlo, reproduction
 
     out, json_path = Path(args.out), Path(args.json) if args.json else None
     try:
@@ -155,7 +160,7 @@ def _tool_error(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse
     """Run a file command; bad input -> 'error: ...' on stderr and exit status 2, no traceback."""
 
     def run(args: argparse.Namespace) -> int:
-        from .files.errors import ToolError
+        from gtsam_handeye.files.errors import ToolError
 
         try:
             return func(args)
@@ -179,11 +184,11 @@ def calibrate_command(args: argparse.Namespace) -> int:
     Every output is checked before the calibration (folder, name, force, distinct); both are written to
     temporary files and moved into place only when both are complete (:func:`~.files.atomic.write_all`).
     """
-    from .files import atomic, errors, report
+    from gtsam_handeye.files import atomic, errors, report
 
     # The readers' warnings come back in the result's warnings (printed once, below): not via the log.
     logging.getLogger("gtsam_handeye.files").addHandler(logging.NullHandler())
-    from .files import session as tool
+    from gtsam_handeye.files import session as tool
 
     out, png = tool.check_outputs([("-o", args.output), ("--report", args.report)], args.force,
                                   inputs=[args.robot, args.camera, args.camera_covariances])
@@ -227,7 +232,7 @@ def calibrate_command(args: argparse.Namespace) -> int:
 @_tool_error
 def verify_command(args: argparse.Namespace) -> int:
     """Predict further stations from a saved result and report the errors."""
-    from .files import session as tool
+    from gtsam_handeye.files import session as tool
 
     v = tool.verify_files(args.result, args.robot, args.camera, args.units, args.robot_inverse,
                           args.camera_inverse, args.tolerance, args.interpolate)

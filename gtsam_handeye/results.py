@@ -38,8 +38,15 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from .conventions import CONVENTION, DEG, FRAME_NAMES, MM, OUTLIER_SIGMAS, outlier_mask
-from .poses import matrix_to_quat_xyzw, to_matrix, to_pose3
+from gtsam_handeye.conventions import (
+    CONVENTION,
+    DEG,
+    FRAME_NAMES,
+    MM,
+    OUTLIER_SIGMAS,
+    outlier_mask,
+)
+from gtsam_handeye.geometry.poses import matrix_to_quat_xyzw, to_matrix, to_pose3
 
 SCHEMA = "gtsam_handeye.calibration_result"
 #: The formulations a result may name (those of :func:`gtsam_handeye.calibrate`).
@@ -75,7 +82,7 @@ class WeightingRound:
         cost: the paper's cost sum_i O_i of the hand-eye factors at the solution, with this round's sigmas.
         iterations: optimizer iterations of this round (None when unknown, e.g. ISAM2).
         variances: a Gaussian noise model's re-estimated variance components by name (per-axis
-            [rad^2], [m^2]; empty for the paper's metric): see :mod:`gtsam_handeye.variance`.
+            [rad^2], [m^2]; empty for the paper's metric): see :mod:`gtsam_handeye.weighting.variance`.
     """
 
     index: int
@@ -113,7 +120,7 @@ class CalibrationResult:
         warnings: messages about weakly determined data.
         sigmas_estimated: whether the sigmas were estimated (automatic weighting) or given.
         noise_model: "paper" (the paper's metric and its two sigmas) or the Gaussian noise model used
-            ("isotropic", "anisotropic", ...; see :mod:`gtsam_handeye.variance`).
+            ("isotropic", "anisotropic", ...; see :mod:`gtsam_handeye.weighting.variance`).
         noise_components: the Gaussian model's sigma per variance component (per axis [rad], [m]; a scale
             for given camera covariances); empty for "paper".
         model_selection: the Bayesian information criterion of each candidate noise model tried by

@@ -16,7 +16,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from .poses import PoseSequence, so3_log
+from gtsam_handeye.geometry.poses import PoseSequence, so3_log
 
 #: Largest accepted deviation of a rotation block from orthonormality, max |R^T R - I|.
 ORTHONORMAL_TOL = 1e-6

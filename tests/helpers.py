@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from gtsam_handeye.geometry.poses import se3_inv
 from gtsam_handeye.paper import simulation as sim
-from gtsam_handeye.poses import se3_inv
 
 
 @dataclass(frozen=True)
@@ -51,7 +51,7 @@ def eye_to_hand(seed: int, noise_model: int) -> Data:
 def perturbed_values(poses: dict, perturb: float, seed: int):
     """``gtsam.Values`` holding each (4, 4) pose of ``{key: pose}`` retracted by N(0, perturb^2) noise."""
 
-    from gtsam_handeye.poses import to_pose3
+    from gtsam_handeye.geometry.poses import to_pose3
 
     rng = np.random.default_rng(seed)
     v = gtsam.Values()

@@ -20,7 +20,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 import gtsam_handeye as ghe
-from gtsam_handeye.poses import pose_difference, se3, se3_inv, so3_exp, to_pose3
+from gtsam_handeye.geometry.poses import pose_difference, se3, se3_inv, so3_exp, to_pose3
 
 SETTINGS = settings(max_examples=25, deadline=None, database=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])

@@ -11,9 +11,10 @@ from gtsam.symbol_shorthand import C, W, X, Z
 from threadpoolctl import threadpool_info
 
 import gtsam_handeye as ghe
-from gtsam_handeye import calibration, validation
+from gtsam_handeye import validation
+from gtsam_handeye.geometry.poses import pose_difference
 from gtsam_handeye.paper import simulation as sim
-from gtsam_handeye.poses import pose_difference
+from gtsam_handeye.pipeline import calibration
 
 NOISE = ghe.metric_noise_model(1e-3, 1e-3)
 
@@ -398,7 +399,7 @@ def test_argument_type_error_is_both_kinds() -> None:
 def test_small_motions_about_spread_axes_determine_axxb() -> None:
     """A 30 Hz stream's neighbouring motions rotate by about a degree each: spread axes are accepted (their
     off-axis RMS, ~0.5 deg, is below the absolute bound but half their size); one axis with noise is not."""
-    from gtsam_handeye.poses import se3, so3_exp, so3_log
+    from gtsam_handeye.geometry.poses import se3, so3_exp, so3_log
     from gtsam_handeye.validation import ONE_AXIS_ERROR_RAD, _off_axis, check_motions_determine
 
     rng = np.random.default_rng(4)

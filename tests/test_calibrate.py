@@ -9,7 +9,7 @@ from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
 import gtsam_handeye as ghe
-from gtsam_handeye.poses import pose_difference, to_pose3
+from gtsam_handeye.geometry.poses import pose_difference, to_pose3
 from helpers import eye_in_hand, make_data
 
 

@@ -20,10 +20,10 @@ from gtsam_handeye.files.covariances import (
     station_covariances,
     write_covariances,
 )
+from gtsam_handeye.geometry.poses import adjoint, pose_difference, se3, se3_inv, so3_exp
 from gtsam_handeye.paper import geometries as geo
 from gtsam_handeye.paper import noise_cases as nc
 from gtsam_handeye.paper.sample_data import load_sample
-from gtsam_handeye.poses import adjoint, pose_difference, se3, se3_inv, so3_exp
 from helpers import run
 
 SAMPLES = Path(__file__).resolve().parents[1] / "gtsam_handeye" / "data" / "samples"

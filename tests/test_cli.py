@@ -13,9 +13,11 @@ from gtsam_handeye.paper.sample_data import load_sample, make_sample
 
 
 def test_shipped_sample_is_the_documented_simulation() -> None:
+    # Equal to the last bits on one numpy build; another build's BLAS / libm may order the sums of the
+    # simulation's matrix products differently (measured: 3e-16 apart with numpy 2.4.6), never by 1e-12.
     shipped, regenerated = load_sample(), make_sample()
     for name in ("base_T_tcp", "cam_T_target", "tcp_T_cam", "base_T_target"):
-        np.testing.assert_array_equal(getattr(shipped, name), getattr(regenerated, name))
+        np.testing.assert_allclose(getattr(shipped, name), getattr(regenerated, name), rtol=0, atol=1e-12)
 
 
 def test_demo_prints_result_uncertainty_and_residuals(capsys) -> None:

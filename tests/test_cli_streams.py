@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gtsam_handeye.geometry.poses import matrix_to_quat_xyzw, pose_difference
 from gtsam_handeye.paper.recordings import simulate_recording
-from gtsam_handeye.poses import matrix_to_quat_xyzw, pose_difference
 from helpers import run
 
 OFFSET_S = 0.05

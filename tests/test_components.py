@@ -17,7 +17,8 @@ from gtsam.symbol_shorthand import W, X
 from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDerivative22
 
 import gtsam_handeye as ghe
-from gtsam_handeye import components, residuals, variance
+from gtsam_handeye.geometry import residuals
+from gtsam_handeye.weighting import components, variance
 from helpers import gaussian_stations, perturbed_values
 
 ISO = np.array([np.deg2rad(0.1)] * 3 + [0.2e-3] * 3)  # per-axis sigmas of the robot's errors [rad], [m]

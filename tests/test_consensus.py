@@ -1,4 +1,4 @@
-"""Consensus starting values under gross outliers and planar-target flips (gtsam_handeye.consensus).
+"""Consensus starting values under gross outliers and planar-target flips (gtsam_handeye.start.consensus).
 
 Data: the paper's simulated set-up (18 stations, noise model #1: 0.15 deg / 0.35 mm per frame), both
 set-ups. Corruption: a fraction of the stations gets a gross random pose on the robot or on the camera
@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 import gtsam_handeye as ghe
-from gtsam_handeye import consensus, initialization
-from gtsam_handeye.consensus import Consensus, consensus_axxb, consensus_axzb
+from gtsam_handeye.geometry.poses import pose_difference, random_rotation, se3, se3_inv, so3_exp, so3_log
+from gtsam_handeye.geometry.residuals import metric_errors, predict_base_T_tcp, predict_tcp_motion
 from gtsam_handeye.paper import simulation as sim
-from gtsam_handeye.poses import pose_difference, random_rotation, se3, se3_inv, so3_exp, so3_log
-from gtsam_handeye.residuals import metric_errors, predict_base_T_tcp, predict_tcp_motion
+from gtsam_handeye.start import consensus, initialization
+from gtsam_handeye.start.consensus import Consensus, consensus_axxb, consensus_axzb
 from helpers import Data, make_data
 
 SEEDS = range(5)

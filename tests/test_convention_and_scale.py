@@ -24,8 +24,8 @@ from gtsam_handeye import calibrate
 from gtsam_handeye.files import ToolError, report, write_poses
 from gtsam_handeye.files import diagnostics as dg
 from gtsam_handeye.files.session import calibrate_files
+from gtsam_handeye.geometry.poses import pose_difference, se3, se3_inv, so3_exp, so3_log
 from gtsam_handeye.paper import geometries, noise_cases, simulation
-from gtsam_handeye.poses import pose_difference, se3, se3_inv, so3_exp, so3_log
 from helpers import run
 
 GAUSSIAN = noise_cases.CASES["robot_isotropic"]

@@ -1,5 +1,5 @@
 """calibrate() beyond a metric camera in a fixed world: an estimated scale, a drifting world, formulation
-"auto", and calibrate_streams() with a clock offset (gtsam_handeye.extended, gtsam_handeye.streams).
+"auto", and calibrate_streams() with a clock offset (gtsam_handeye.pipeline.extended, gtsam_handeye.pipeline.streams).
 
 The drift model takes seconds per call: its recordings are 2-3 s long and each is calibrated once (module
 fixtures); the whole file runs in about half a minute.
@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 
 import gtsam_handeye as ghe
+from gtsam_handeye.factors.terms import StationTerm
+from gtsam_handeye.geometry.poses import se3_inv
+from gtsam_handeye.geometry.residuals import scale_translations
 from gtsam_handeye.paper import simulation as sim
 from gtsam_handeye.paper.recordings import simulate_recording
-from gtsam_handeye.poses import se3_inv
-from gtsam_handeye.residuals import scale_translations
+from gtsam_handeye.pipeline.streams import EDGE_S
 from gtsam_handeye.results import CalibrationResult
-from gtsam_handeye.streams import EDGE_S
-from gtsam_handeye.terms import StationTerm
 
 TRUE_SCALE = 2.0  # metres per camera unit: the camera translations are halved
 #: Small VO and robot noise of the recordings [rad, m] (VO: camera frame, before the scale; robot: tcp frame).
@@ -292,7 +292,7 @@ def test_scale_must_be_metric_or_estimate() -> None:
 
 
 def test_the_drift_model_refuses_more_stations_than_it_can_hold() -> None:
-    from gtsam_handeye.extended import MAX_DRIFT_STATIONS
+    from gtsam_handeye.pipeline.extended import MAX_DRIFT_STATIONS
 
     rec = simulate_recording(0, duration=(MAX_DRIFT_STATIONS + 10) / 30.0)
     B, C = rec.stations()

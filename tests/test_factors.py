@@ -8,9 +8,10 @@ import pytest
 from gtsam.symbol_shorthand import C, W, X
 
 import gtsam_handeye as ghe
-from gtsam_handeye import factors, residuals
+from gtsam_handeye.factors import factories as factors
+from gtsam_handeye.geometry import residuals
+from gtsam_handeye.geometry.poses import se3_inv, to_pose3
 from gtsam_handeye.paper import simulation as sim
-from gtsam_handeye.poses import se3_inv, to_pose3
 from helpers import perturbed_values
 
 SIGMA_ROT, SIGMA_TRA = 0.003, 0.0008

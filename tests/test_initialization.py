@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gtsam_handeye.initialization import AXXB_METHODS, AXZB_METHODS
-from gtsam_handeye.poses import (
+from gtsam_handeye.geometry.poses import (
     pose_difference,
     random_rotation,
     random_unit_vector,
@@ -14,6 +13,7 @@ from gtsam_handeye.poses import (
     se3_inv,
     so3_exp,
 )
+from gtsam_handeye.start.initialization import AXXB_METHODS, AXZB_METHODS
 
 N_STATIONS = 10
 

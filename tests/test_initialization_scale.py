@@ -5,8 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gtsam_handeye.initialization_scale import _scaled_system, andreff_scaled, robot_world_scaled, scale_translations
-from gtsam_handeye.poses import pose_difference, random_rotation, random_unit_vector, se3, se3_inv, so3_exp
+from gtsam_handeye.geometry.poses import pose_difference, random_rotation, random_unit_vector, se3, se3_inv, so3_exp
+from gtsam_handeye.start.initialization_scale import (
+    _scaled_system,
+    andreff_scaled,
+    robot_world_scaled,
+    scale_translations,
+)
 
 N_STATIONS = 10
 

@@ -21,8 +21,8 @@ from gtsam_handeye.files import (
     write_poses,
     write_visp,
 )
+from gtsam_handeye.geometry.poses import matrix_to_quat_xyzw, quat_xyzw_to_matrix, se3, so3_exp
 from gtsam_handeye.paper.sample_data import load_sample
-from gtsam_handeye.poses import matrix_to_quat_xyzw, quat_xyzw_to_matrix, se3, so3_exp
 
 SAMPLE = load_sample()
 POSES = SAMPLE.base_T_tcp

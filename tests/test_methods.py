@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gtsam_handeye.geometry.poses import pose_difference
 from gtsam_handeye.paper import methods, simulation
 from gtsam_handeye.paper.methods import METHODS, MethodResult, common, horaud_dornaika
-from gtsam_handeye.poses import pose_difference
 
 SEEDS = (0, 1, 2)
 NAMES = list(METHODS)

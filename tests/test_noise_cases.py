@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from scipy import optimize, stats
 
+from gtsam_handeye.geometry.poses import pose_difference, random_rotation, random_unit_vector, se3, se3_inv
 from gtsam_handeye.paper import crb as cramer_rao
 from gtsam_handeye.paper import geometries as geo
 from gtsam_handeye.paper import noise_cases as nc
-from gtsam_handeye.poses import pose_difference, random_rotation, random_unit_vector, se3, se3_inv
 
 
 def _random_spd(rng: np.random.Generator, rot_std: float, tra_std: float) -> np.ndarray:

@@ -15,11 +15,11 @@ import sys
 import numpy as np
 import pytest
 
+from gtsam_handeye.geometry.poses import pose_difference
 from gtsam_handeye.paper import opencv as opencv_methods
 from gtsam_handeye.paper import simulation
 from gtsam_handeye.paper.methods import MethodResult
 from gtsam_handeye.paper.opencv import OPENCV_METHODS
-from gtsam_handeye.poses import pose_difference
 
 SEEDS = (0, 1, 2)
 NAMES = list(OPENCV_METHODS)

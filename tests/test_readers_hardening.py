@@ -25,8 +25,8 @@ from gtsam_handeye.files import (
 )
 from gtsam_handeye.files import session as tool
 from gtsam_handeye.files.covariances import read_covariances
+from gtsam_handeye.geometry.poses import matrix_to_quat_xyzw, se3, so3_exp
 from gtsam_handeye.paper.sample_data import load_sample
-from gtsam_handeye.poses import matrix_to_quat_xyzw, se3, so3_exp
 from gtsam_handeye.validation import as_pose_stack
 
 SAMPLE = load_sample()

@@ -25,7 +25,7 @@ from hypothesis import strategies as st
 from gtsam_handeye.files import FORMATS, InputError, PoseTable, pair_by_stamp, read_poses, write_poses, write_visp
 from gtsam_handeye.files.covariances import read_covariances
 from gtsam_handeye.files.table import ROUNDING_TOL
-from gtsam_handeye.poses import quat_xyzw_to_matrix, se3
+from gtsam_handeye.geometry.poses import quat_xyzw_to_matrix, se3
 
 FAST = settings(max_examples=60, deadline=timedelta(seconds=3), suppress_health_check=[HealthCheck.too_slow],
                 database=None)

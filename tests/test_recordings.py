@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from gtsam_handeye.initialization_scale import andreff_scaled, scale_translations
+from gtsam_handeye.geometry.poses import pose_difference, se3_inv, so3_log_stack
 from gtsam_handeye.paper.recordings import (
     FREQUENCY_RANGE_HZ,
     ROBOT_MARGIN_S,
@@ -17,7 +17,7 @@ from gtsam_handeye.paper.recordings import (
     simulate_recording,
     stride_motions,
 )
-from gtsam_handeye.poses import pose_difference, se3_inv, so3_log_stack
+from gtsam_handeye.start.initialization_scale import andreff_scaled, scale_translations
 
 
 def loop_error(

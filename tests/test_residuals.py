@@ -1,4 +1,4 @@
-"""Every analytic Jacobian of gtsam_handeye.residuals against gtsam.utils.numerical_derivative."""
+"""Every analytic Jacobian of gtsam_handeye.geometry.residuals against gtsam.utils.numerical_derivative."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ from gtsam.utils.numerical_derivative import (
     numericalDerivative33,
 )
 
-from gtsam_handeye import residuals
-from gtsam_handeye.poses import random_rotation
+from gtsam_handeye.geometry import residuals
+from gtsam_handeye.geometry.poses import random_rotation
 
 # Central differences with delta 1e-6 on functions with O(1) curvature: errors ~1e-9 are expected;
 # 1e-7 leaves two orders of margin while a wrong term (O(0.1..1)) fails by six.

@@ -13,13 +13,14 @@ import pytest
 from gtsam.symbol_shorthand import D, S, X, Z
 from gtsam.utils import numerical_derivative as nd
 
-from gtsam_handeye import factors, timing
+from gtsam_handeye.factors import factories as factors
+from gtsam_handeye.factors.sequence_terms import DriftTerm, StreamStationTerm
+from gtsam_handeye.factors.terms import MotionTerm, StationTerm
+from gtsam_handeye.geometry import timing
+from gtsam_handeye.geometry.poses import se3_inv
+from gtsam_handeye.geometry.residuals import scale_translations
 from gtsam_handeye.paper import simulation as sim
 from gtsam_handeye.paper.recordings import simulate_recording, stride_motions
-from gtsam_handeye.poses import se3_inv
-from gtsam_handeye.residuals import scale_translations
-from gtsam_handeye.sequence_terms import DriftTerm, StreamStationTerm
-from gtsam_handeye.terms import MotionTerm, StationTerm
 from gtsam_handeye.validation import ArgumentTypeError
 
 #: numericalDerivative<N><k>: the derivative in the k-th of N arguments.

@@ -7,6 +7,7 @@ from itertools import product
 import numpy as np
 import pytest
 
+from gtsam_handeye.geometry.poses import rotation_angle, se3, se3_inv, so3_exp, so3_log
 from gtsam_handeye.paper.simulation import (
     DEFAULT_ROLL_RANGE_RAD,
     PAPER_SIGMA_ROT_RAD,
@@ -21,7 +22,6 @@ from gtsam_handeye.paper.simulation import (
     simulate_stations,
     verification_stations,
 )
-from gtsam_handeye.poses import rotation_angle, se3, se3_inv, so3_exp, so3_log
 
 N_SAMPLES = 20000  # relative std of an RMS estimate ~ 1/sqrt(2 N) = 0.5 %: a 3 % margin is ~6 sigma
 

@@ -1,4 +1,4 @@
-"""gtsam_handeye.timing: stamp checks, interpolation of a pose stream with its body rate, angular speeds and
+"""gtsam_handeye.geometry.timing: stamp checks, interpolation of a pose stream with its body rate, angular speeds and
 the coarse clock offset from the cross-correlation of the robot's and the camera's angular speeds."""
 
 from __future__ import annotations
@@ -8,9 +8,9 @@ import time
 import numpy as np
 import pytest
 
-from gtsam_handeye import timing
 from gtsam_handeye.files.pairing import interpolate_pose
-from gtsam_handeye.poses import random_rotation, se3, se3_inv, so3_exp, so3_log
+from gtsam_handeye.geometry import timing
+from gtsam_handeye.geometry.poses import random_rotation, se3, se3_inv, so3_exp, so3_log
 
 
 def _random_stream(rng: np.random.Generator, m: int) -> tuple[np.ndarray, np.ndarray]:

@@ -13,8 +13,8 @@ import pytest
 
 from gtsam_handeye import cli
 from gtsam_handeye.files import write_poses
+from gtsam_handeye.geometry.poses import pose_difference, se3_inv
 from gtsam_handeye.paper.sample_data import load_sample
-from gtsam_handeye.poses import pose_difference, se3_inv
 from helpers import run
 
 SAMPLES = Path(__file__).resolve().parents[1] / "gtsam_handeye" / "data" / "samples"
@@ -167,7 +167,7 @@ def test_bad_input_is_refused(files: Path, capsys, case: str) -> None:
 def test_rotations_about_one_axis_are_refused(files: Path, capsys) -> None:
     truth = load_sample()
     angles = np.linspace(0.0, 2.0, 8)
-    from gtsam_handeye.poses import se3, so3_exp
+    from gtsam_handeye.geometry.poses import se3, so3_exp
 
     B = np.array([truth.base_T_tcp[0] @ se3(so3_exp([0, 0, a]), [0.02 * a, 0, 0]) for a in angles])
     C = se3_inv(se3_inv(truth.base_T_target) @ B @ truth.tcp_T_cam)

@@ -1,4 +1,5 @@
-"""Honest uncertainty (gtsam_handeye.uncertainty): sandwich, overlapping motions, robot-world after hand-eye, jackknife.
+"""Honest uncertainty (gtsam_handeye.covariance.uncertainty): sandwich, overlapping motions, robot-world after
+hand-eye, jackknife.
 
 Seeds are fixed; every number quoted in a docstring was measured with these seeds, and the margins are
 stated next to each assertion. NEES is the normalised estimation error squared ``e^T Cov^-1 e`` of a
@@ -15,10 +16,11 @@ import pytest
 from test_variance import ISO, ROT, TRA
 
 import gtsam_handeye as ghe
-from gtsam_handeye import components, overlap, variance
-from gtsam_handeye import uncertainty as unc
+from gtsam_handeye.covariance import overlap
+from gtsam_handeye.covariance import uncertainty as unc
+from gtsam_handeye.geometry.poses import to_pose3
 from gtsam_handeye.paper.simulation import simulate
-from gtsam_handeye.poses import to_pose3
+from gtsam_handeye.weighting import components, variance
 from helpers import gaussian_stations, make_data
 
 HAND_EYE, ROBOT_WORLD = gtsam.symbol("x", 0), gtsam.symbol("z", 0)

@@ -14,11 +14,11 @@ from gtsam.symbol_shorthand import W, X
 from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDerivative22
 
 import gtsam_handeye as ghe
-from gtsam_handeye import components, variance
+from gtsam_handeye.geometry.poses import pose_difference, se3_inv, to_pose3
 from gtsam_handeye.paper import geometries as geo
 from gtsam_handeye.paper import noise_cases as nc
 from gtsam_handeye.paper import simulation as sim
-from gtsam_handeye.poses import pose_difference, se3_inv, to_pose3
+from gtsam_handeye.weighting import components, variance
 from helpers import gaussian_stations, perturbed_values
 
 ROT, TRA = np.deg2rad(0.1), 0.2e-3  # per-axis sigmas of e_T and e_B [rad], [m]

@@ -8,8 +8,8 @@ import pytest
 from gtsam.symbol_shorthand import H, L, W
 
 import gtsam_handeye as ghe
+from gtsam_handeye.geometry.poses import pose_difference
 from gtsam_handeye.paper import simulation as sim
-from gtsam_handeye.poses import pose_difference
 from helpers import perturbed_values
 
 

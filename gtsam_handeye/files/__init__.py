@@ -10,14 +10,30 @@ covariances: :func:`read_covariances` / :func:`write_covariances` (:mod:`.covari
 
 from __future__ import annotations
 
-from .atomic import atomic_write_text, dump_result
-from .covariances import COVARIANCE_FORMATS, CovarianceTable, read_covariances, write_covariances
-from .errors import FileToolError, InputError, OutputError, ToolError
-from .formats.visp import write_visp
-from .pairing import pair_by_stamp
-from .registry import EXTENSIONS, FORMATS, PoseFormat, read_poses, write_poses
-from .samples import write_sample_files
-from .table import PoseTable
+from gtsam_handeye.files.atomic import atomic_write_text, dump_result
+from gtsam_handeye.files.covariances import (
+    COVARIANCE_FORMATS,
+    CovarianceTable,
+    read_covariances,
+    write_covariances,
+)
+from gtsam_handeye.files.errors import (
+    FileToolError,
+    InputError,
+    OutputError,
+    ToolError,
+)
+from gtsam_handeye.files.formats.visp import write_visp
+from gtsam_handeye.files.pairing import pair_by_stamp
+from gtsam_handeye.files.registry import (
+    EXTENSIONS,
+    FORMATS,
+    PoseFormat,
+    read_poses,
+    write_poses,
+)
+from gtsam_handeye.files.samples import write_sample_files
+from gtsam_handeye.files.table import PoseTable
 
 __all__ = [
     "COVARIANCE_FORMATS",

@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import OutputError
-from .table import PathLike
+from gtsam_handeye.files.errors import OutputError
+from gtsam_handeye.files.table import PathLike
 
 __all__ = ["RESULT_SUFFIXES", "atomic_write_bytes", "atomic_write_text", "atomic_write_with", "check_name_lengths",
            "check_target", "check_writable", "dump_result", "result_text", "to_builtin", "write_all"]

@@ -36,13 +36,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..conventions import MM
-from ..poses import adjoint, se3_inv
-from .atomic import atomic_write_bytes
-from .errors import InputError, OutputError
-from .formats import covariances as fc
-from .formats.covariances import CovarianceTable
-from .table import PathLike, PoseTable
+from gtsam_handeye.conventions import MM
+from gtsam_handeye.files.atomic import atomic_write_bytes
+from gtsam_handeye.files.errors import InputError, OutputError
+from gtsam_handeye.files.formats import covariances as fc
+from gtsam_handeye.files.formats.covariances import CovarianceTable
+from gtsam_handeye.files.table import PathLike, PoseTable
+from gtsam_handeye.geometry.poses import adjoint, se3_inv
 
 __all__ = [
     "COVARIANCE_EXTENSIONS",

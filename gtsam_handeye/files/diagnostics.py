@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..calibration import calibrate
-from ..conventions import MM
-from ..poses import se3_inv, so3_log
+from gtsam_handeye.conventions import MM
+from gtsam_handeye.geometry.poses import se3_inv, so3_log
+from gtsam_handeye.pipeline.calibration import calibrate
 
 #: A translation longer than this [m] is unusual for a robot reading or a camera-to-target distance:
 #: the file is probably in millimetres.
@@ -199,8 +199,8 @@ def check_convention(
     Args:
         base_T_tcp: (N, 4, 4) robot poses as used, i.e. after the user's ``robot_inverse`` [m].
         cam_T_target: (N, 4, 4) camera poses as used, after ``camera_inverse`` [m].
-        formulation: as for :func:`~gtsam_handeye.calibration.calibrate`.
-        setup: as for :func:`~gtsam_handeye.calibration.calibrate`.
+        formulation: as for :func:`~gtsam_handeye.pipeline.calibration.calibrate`.
+        setup: as for :func:`~gtsam_handeye.pipeline.calibration.calibrate`.
         robot_inverse: whether the user inverted the robot file (the message says "drop" that option).
         camera_inverse: whether the user inverted the camera file.
 

@@ -9,10 +9,10 @@ import math
 
 import numpy as np
 
-from ..poses import se3, so3_exp, so3_log
-from ..validation import MIN_STATIONS
-from .errors import InputError
-from .table import PoseTable
+from gtsam_handeye.files.errors import InputError
+from gtsam_handeye.files.table import PoseTable
+from gtsam_handeye.geometry.poses import se3, so3_exp, so3_log
+from gtsam_handeye.validation import MIN_STATIONS
 
 __all__ = ["interpolate_pose", "pair_by_index", "pair_by_stamp"]
 

@@ -38,12 +38,23 @@ from typing import Literal
 
 import numpy as np
 
-from ..conventions import MM
-from ..validation import as_pose_stack
-from .atomic import atomic_write_bytes
-from .errors import InputError, OutputError
-from .formats import csv_poses, matrices, matrices_txt, tum, visp
-from .table import PathLike, PoseTable, check_file, read_text
+from gtsam_handeye.conventions import MM
+from gtsam_handeye.files.atomic import atomic_write_bytes
+from gtsam_handeye.files.errors import InputError, OutputError
+from gtsam_handeye.files.formats import (
+    csv_poses,
+    matrices,
+    matrices_txt,
+    tum,
+    visp,
+)
+from gtsam_handeye.files.table import (
+    PathLike,
+    PoseTable,
+    check_file,
+    read_text,
+)
+from gtsam_handeye.validation import as_pose_stack
 
 __all__ = ["EXTENSIONS", "FORMATS", "PoseFormat", "read_poses", "write_poses"]
 

@@ -36,11 +36,11 @@ from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d import Axes3D
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-from ..conventions import DEG, MM, OUTLIER_SIGMAS
-from ..factors import fixed_T_mounted
-from ..poses import matrix_to_quat_xyzw, se3_inv, to_matrix
-from ..results import CalibrationResult
-from ..validation import as_pose_stack, check_station_pair
+from gtsam_handeye.conventions import DEG, MM, OUTLIER_SIGMAS
+from gtsam_handeye.factors.factories import fixed_T_mounted
+from gtsam_handeye.geometry.poses import matrix_to_quat_xyzw, se3_inv, to_matrix
+from gtsam_handeye.results import CalibrationResult
+from gtsam_handeye.validation import as_pose_stack, check_station_pair
 
 FIGSIZE = (14.0, 9.0)
 DPI = 100

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .formats.visp import write_visp
-from .registry import write_poses
-from .table import PathLike
+from gtsam_handeye.files.formats.visp import write_visp
+from gtsam_handeye.files.registry import write_poses
+from gtsam_handeye.files.table import PathLike
 
 __all__ = ["SAMPLE_CAMERA_DELAY_S", "SAMPLE_STATION_PERIOD_S", "write_sample_files"]
 

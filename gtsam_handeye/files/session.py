@@ -25,20 +25,30 @@ from typing import IO, Any
 
 import numpy as np
 
-from ..calibration import calibrate
-from ..conventions import DEG, MM, OUTLIER_SIGMAS
-from ..factors import fixed_T_mounted
-from ..poses import se3_inv, to_matrix
-from ..residuals import metric_errors, predict_base_T_tcp
-from ..results import CalibrationResult, WeightingRound, format_result
-from ..validation import as_pose_stack, check_station_pair
-from . import diagnostics
-from .atomic import RESULT_SUFFIXES, atomic_write_with, check_name_lengths, check_writable
-from .covariances import CovarianceTable, covariances_per_pose, read_covariances, station_covariances
-from .errors import InputError, OutputError, ToolError
-from .pairing import pair_by_stamp
-from .registry import read_poses
-from .table import PoseTable
+from gtsam_handeye.conventions import DEG, MM, OUTLIER_SIGMAS
+from gtsam_handeye.factors.factories import fixed_T_mounted
+from gtsam_handeye.files import diagnostics
+from gtsam_handeye.files.atomic import (
+    RESULT_SUFFIXES,
+    atomic_write_with,
+    check_name_lengths,
+    check_writable,
+)
+from gtsam_handeye.files.covariances import (
+    CovarianceTable,
+    covariances_per_pose,
+    read_covariances,
+    station_covariances,
+)
+from gtsam_handeye.files.errors import InputError, OutputError, ToolError
+from gtsam_handeye.files.pairing import pair_by_stamp
+from gtsam_handeye.files.registry import read_poses
+from gtsam_handeye.files.table import PoseTable
+from gtsam_handeye.geometry.poses import se3_inv, to_matrix
+from gtsam_handeye.geometry.residuals import metric_errors, predict_base_T_tcp
+from gtsam_handeye.pipeline.calibration import calibrate
+from gtsam_handeye.results import CalibrationResult, WeightingRound, format_result
+from gtsam_handeye.validation import as_pose_stack, check_station_pair
 
 #: Show progress on stderr from this many stations on.
 PROGRESS_FROM = 200
@@ -290,22 +300,23 @@ def calibrate_files(
     the source rows of every residual and the file tool's ``inputs``, ``options`` and
     ``convention_check``; its ``warnings`` hold the data's and the tool's warnings.
 
-    The other arguments are those of :func:`~gtsam_handeye.calibration.calibrate` and :func:`load_stations`.
+    The other arguments are those of :func:`~gtsam_handeye.pipeline.calibration.calibrate` and :func:`load_stations`.
 
     Args:
         camera_covariances_path: optional camera covariance file (:mod:`gtsam_handeye.files.covariances`):
             one 6x6 covariance per camera-file pose, rotation first [rad, m; mm with ``units="mm"``],
-            passed to :func:`~gtsam_handeye.calibration.calibrate` as ``camera_covariances`` (AX=ZB and a
+            passed to :func:`~gtsam_handeye.pipeline.calibration.calibrate` as ``camera_covariances`` (AX=ZB and a
             Gaussian noise model only); recorded in ``inputs["camera_covariances"]`` (None without):
             ``path``, ``format``, ``covariances`` (count), ``matched`` ("stamp" or "index") and
             ``transformed_to_cam_T_target`` (``camera_inverse``).
         accept_convention: keep the poses as given (with a warning) when another reading, robot and / or
             camera poses inverted, fits much better (:func:`~gtsam_handeye.files.diagnostics.check_convention`);
             by default such data are refused.
-        scale: "metric" or "estimate" (a camera known up to scale; :func:`~gtsam_handeye.calibration.calibrate`).
+        scale: "metric" or "estimate" (a camera known up to scale;
+            :func:`~gtsam_handeye.pipeline.calibration.calibrate`).
         time_offset: None (pair the files by stamp or index), or "estimate" / the offset [s] (camera clock
             minus robot clock): both files are streams with stamps, calibrated by
-            :func:`~gtsam_handeye.streams.calibrate_streams` (every camera pose a station, the robot stream
+            :func:`~gtsam_handeye.pipeline.streams.calibrate_streams` (every camera pose a station, the robot stream
             interpolated at its stamp minus the offset).
 
     Raises:
@@ -317,7 +328,7 @@ def calibrate_files(
         if camera_covariances_path is not None:
             raise ToolError(f"{camera_covariances_path}: camera covariances are not used with a time offset: leave out "
                             "`camera_covariances_path=...` or `time_offset=...`")
-        from .stream_session import calibrate_stream_files
+        from gtsam_handeye.files.stream_session import calibrate_stream_files
 
         return calibrate_stream_files(robot_path, camera_path, formulation, setup, units, robust, robot_inverse,
                                       camera_inverse, pairs, progress, noise, scale, time_offset, accept_convention)

@@ -2,7 +2,7 @@
 
 Frames: see docs/frames.md. Both files are streams with stamps (robot ``base_T_tcp``, camera
 ``cam_T_target``); every camera pose is a station, the robot stream interpolated at its stamp minus the
-clock offset (:func:`gtsam_handeye.streams.calibrate_streams`). The result payload is that of
+clock offset (:func:`gtsam_handeye.pipeline.streams.calibrate_streams`). The result payload is that of
 :func:`~gtsam_handeye.files.session.calibrate_files`.
 """
 
@@ -13,14 +13,19 @@ from typing import Any
 
 import numpy as np
 
-from .. import timing
-from ..poses import se3_inv
-from ..results import CalibrationResult, WeightingRound
-from ..streams import calibrate_streams
-from ..validation import as_pose_stack
-from . import diagnostics
-from .errors import ToolError
-from .session import Stations, payload_of, read_tables, row_text
+from gtsam_handeye.files import diagnostics
+from gtsam_handeye.files.errors import ToolError
+from gtsam_handeye.files.session import (
+    Stations,
+    payload_of,
+    read_tables,
+    row_text,
+)
+from gtsam_handeye.geometry import timing
+from gtsam_handeye.geometry.poses import se3_inv
+from gtsam_handeye.pipeline.streams import calibrate_streams
+from gtsam_handeye.results import CalibrationResult, WeightingRound
+from gtsam_handeye.validation import as_pose_stack
 
 
 def calibrate_stream_files(robot_path: str, camera_path: str, formulation: str, setup: str, units: str,

@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from ..poses import quat_xyzw_to_matrix, so3_exp
-from .errors import InputError
+from gtsam_handeye.files.errors import InputError
+from gtsam_handeye.geometry.poses import quat_xyzw_to_matrix, so3_exp
 
 __all__ = [
     "MAX_FILE_BYTES",

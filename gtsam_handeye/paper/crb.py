@@ -23,7 +23,7 @@ the unknown true station poses this way is exact for the linearised model, so th
 full errors-in-variables problem to first order. Its hand-eye block in the tangent of the truth gives the
 expected RMS error of an efficient estimator: ``sqrt(trace(rotation block))`` [rad] is the RMS rotation
 angle ``|Log(R_est^T R_true)|`` and ``sqrt(trace(translation block))`` [m] the RMS ``|t_est - t_true|``
-(both as in :func:`gtsam_handeye.poses.pose_difference`, to first order).
+(both as in :func:`gtsam_handeye.geometry.poses.pose_difference`, to first order).
 
 This module uses numpy and gtsam only (and the package's core, :mod:`.geometries` and :mod:`.noise_cases`).
 """
@@ -36,10 +36,15 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from .. import initialization
-from ..poses import se3_inv
-from .geometries import Truth, fixed_T_mounted_of, se3_exp
-from .noise_cases import NoiseCase, NoisyDataset, perturb_camera, perturb_robot
+from gtsam_handeye.geometry.poses import se3_inv
+from gtsam_handeye.paper.geometries import Truth, fixed_T_mounted_of, se3_exp
+from gtsam_handeye.paper.noise_cases import (
+    NoiseCase,
+    NoisyDataset,
+    perturb_camera,
+    perturb_robot,
+)
+from gtsam_handeye.start import initialization
 
 #: Central-difference step [rad or m] of every numerical derivative here.
 DIFF_STEP: float = 1e-6
@@ -339,7 +344,7 @@ def oracle_ml(
     while a step would not lower the cost and lowered tenfold after each accepted step) on the whitened
     residuals ``L_i^-1 r_i`` (``Cov_i = L_i L_i^T``), with the numerical Jacobians of
     :func:`parameter_jacobians` and the updates ``X Exp(dX)``, ``Z Exp(dZ)``.
-    Started by default from :func:`gtsam_handeye.initialization.shah`.
+    Started by default from :func:`gtsam_handeye.start.initialization.shah`.
 
     Args:
         base_T_tcp: (N, 4, 4) measured robot readings [m].

@@ -22,8 +22,8 @@ from typing import Literal
 import gtsam
 import numpy as np
 
-from ..poses import se3, se3_inv
-from . import simulation
+from gtsam_handeye.geometry.poses import se3, se3_inv
+from gtsam_handeye.paper import simulation
 
 Setup = Literal["eye_in_hand", "eye_to_hand"]
 

@@ -29,12 +29,12 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from .. import residuals
-from ..conventions import MM
-from ..factors import fixed_T_mounted, tcp_motion
-from ..poses import pose_difference, se3_inv
-from . import simulation
-from .methods import METHODS, Method, MethodResult
+from gtsam_handeye.conventions import MM
+from gtsam_handeye.factors.factories import fixed_T_mounted, tcp_motion
+from gtsam_handeye.geometry import residuals
+from gtsam_handeye.geometry.poses import pose_difference, se3_inv
+from gtsam_handeye.paper import simulation
+from gtsam_handeye.paper.methods import METHODS, Method, MethodResult
 
 #: sigma_tra / sigma_rot of the paper's noise [m/rad]: the centre of the default sweep.
 PAPER_RATIO = simulation.PAPER_SIGMA_TRA_M / simulation.PAPER_SIGMA_ROT_RAD
@@ -138,7 +138,7 @@ def lookup(name: str) -> Method:
     """
     if name in METHODS:
         return METHODS[name]
-    from .opencv import OPENCV_METHODS
+    from gtsam_handeye.paper.opencv import OPENCV_METHODS
 
     if name not in OPENCV_METHODS:
         raise KeyError(f"unknown method {name!r}; known: {', '.join([*METHODS, *OPENCV_METHODS])}")

@@ -72,8 +72,8 @@ from typing import Literal
 
 import numpy as np
 
-from ..poses import random_unit_vector, se3, so3_exp
-from .geometries import Truth, se3_exp_stack
+from gtsam_handeye.geometry.poses import random_unit_vector, se3, so3_exp
+from gtsam_handeye.paper.geometries import Truth, se3_exp_stack
 
 Distribution = Literal["gaussian", "student_t"]
 OutlierKind = Literal["flip", "gross"]

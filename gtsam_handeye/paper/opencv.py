@@ -55,9 +55,16 @@ from typing import Any
 
 import numpy as np
 
-from ..poses import pose_difference, se3, se3_inv
-from . import simulation
-from .methods.common import Method, MethodFunction, MethodResult, axxb_result, checked_stations, require_no_ratio
+from gtsam_handeye.geometry.poses import pose_difference, se3, se3_inv
+from gtsam_handeye.paper import simulation
+from gtsam_handeye.paper.methods.common import (
+    Method,
+    MethodFunction,
+    MethodResult,
+    axxb_result,
+    checked_stations,
+    require_no_ratio,
+)
 
 #: Largest rotation [rad] and translation [m] error :func:`check_conventions` allows on noise-free data.
 SELF_CHECK_TOL = 1e-7
@@ -214,7 +221,7 @@ def check_conventions(
 
     For each seed, ``simulation.simulate(seed, 0)`` (the paper's set-up without noise) is given to every
     method, and its ``tcp_T_cam`` and ``base_T_target`` are compared with the truth by
-    :func:`gtsam_handeye.poses.pose_difference`. A wrong frame convention or inversion shows as a large
+    :func:`gtsam_handeye.geometry.poses.pose_difference`. A wrong frame convention or inversion shows as a large
     error.
 
     Args:

@@ -13,7 +13,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from ..conventions import MM
+from gtsam_handeye.conventions import MM
 
 #: Matplotlib marker / colour per method, stable across figures.
 _STYLE = {

@@ -2,7 +2,7 @@
 
 Frames, the ``a_T_b`` convention and the letters: ``docs/frames.md``. Poses are (4, 4) float arrays, metres
 and radians, except the camera's translations, which are in *camera units* (metres / ``scale``; ``scale`` is
-metres per camera unit, as in :mod:`gtsam_handeye.initialization_scale`). Eye-in-hand: the camera rides on the
+metres per camera unit, as in :mod:`gtsam_handeye.start.initialization_scale`). Eye-in-hand: the camera rides on the
 tcp and looks at a target (the scene) about 0.5 m away. Ground truth at every time t::
 
     base_T_tcp(t) @ tcp_T_cam = base_T_target @ target_T_cam(t)
@@ -44,9 +44,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import timing
-from ..poses import random_rotation, se3, se3_inv, so3_exp_stack
-from .simulation import camera_looking_at_origin, random_hand_eye
+from gtsam_handeye.geometry import timing
+from gtsam_handeye.geometry.poses import (
+    random_rotation,
+    se3,
+    se3_inv,
+    so3_exp_stack,
+)
+from gtsam_handeye.paper.simulation import camera_looking_at_origin, random_hand_eye
 
 __all__ = [
     "ROBOT_MARGIN_S",
@@ -213,7 +218,7 @@ class Recording:
     def stations(self) -> tuple[np.ndarray, np.ndarray]:
         """Paired stations ``(base_T_tcp (n, 4, 4) [m], cam_T_target (n, 4, 4) [camera units])``, new arrays.
 
-        The robot readings interpolated (:func:`gtsam_handeye.timing.interpolate`) at each frame's *true*
+        The robot readings interpolated (:func:`gtsam_handeye.geometry.timing.interpolate`) at each frame's *true*
         capture time, i.e. with perfect time synchronisation; the camera poses as recorded.
         """
         readings = timing.interpolate(self.robot_stamps, self.base_T_tcp, self.capture_times)[0]

@@ -30,14 +30,14 @@ from typing import Any
 
 import numpy as np
 
-from .. import residuals
-from ..calibration import calibrate
-from ..conventions import MM
-from ..poses import se3_inv
-from . import montecarlo, plots, simulation
-from .methods import METHODS
-from .opencv import OPENCV_METHODS
-from .opencv import available as opencv_available
+from gtsam_handeye.conventions import MM
+from gtsam_handeye.geometry import residuals
+from gtsam_handeye.geometry.poses import se3_inv
+from gtsam_handeye.paper import montecarlo, plots, simulation
+from gtsam_handeye.paper.methods import METHODS
+from gtsam_handeye.paper.opencv import OPENCV_METHODS
+from gtsam_handeye.paper.opencv import available as opencv_available
+from gtsam_handeye.pipeline.calibration import calibrate
 
 #: Start ratios [m/rad] of the Fig. 2 curves: four decades around the paper's noise ratio.
 FIG2_START_RATIOS = tuple(montecarlo.PAPER_RATIO * np.logspace(-2, 2, 5))

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import simulation
+from gtsam_handeye.paper import simulation
 
 #: Simulation seed of the sample.
 SAMPLE_SEED = 2006

@@ -35,7 +35,14 @@ from itertools import product
 
 import numpy as np
 
-from ..poses import random_rotation, random_unit_vector, se3, se3_inv, so3_exp, to_matrices
+from gtsam_handeye.geometry.poses import (
+    random_rotation,
+    random_unit_vector,
+    se3,
+    se3_inv,
+    so3_exp,
+    to_matrices,
+)
 
 PAPER_SIGMA_ROT_RAD: float = float(np.deg2rad(0.15))
 """Paper's std of the rotation-noise angle, 0.15 deg, in rad (each of the two factors, in base and in tcp)."""

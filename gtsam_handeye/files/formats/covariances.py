@@ -38,8 +38,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
-from ..table import (
+from gtsam_handeye.files.errors import InputError
+from gtsam_handeye.files.formats.matrices import load_npy
+from gtsam_handeye.files.table import (
     cell,
     clip,
     content_lines,
@@ -52,7 +53,6 @@ from ..table import (
     read_text,
     read_yaml_document,
 )
-from .matrices import load_npy
 
 __all__ = [
     "CONDITION_TOL",

@@ -20,9 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ...poses import matrix_to_quat_xyzw, se3, so3_log
-from ..errors import InputError
-from ..table import (
+from gtsam_handeye.files.errors import InputError
+from gtsam_handeye.files.table import (
     QUAT_NORM_TOL,
     ROUNDING_TOL,
     PoseTable,
@@ -38,6 +37,7 @@ from ..table import (
     read_text,
     rotation_vector,
 )
+from gtsam_handeye.geometry.poses import matrix_to_quat_xyzw, se3, so3_log
 
 __all__ = ["CSV_FORMATS", "encode_csv", "read_csv"]
 

@@ -26,8 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
-from ..table import (
+from gtsam_handeye.files.errors import InputError
+from gtsam_handeye.files.formats.visp import is_visp, visp_table
+from gtsam_handeye.files.table import (
     PoseTable,
     Repairs,
     check_matrix,
@@ -40,7 +41,6 @@ from ..table import (
     read_text,
     read_yaml_document,
 )
-from .visp import is_visp, visp_table
 
 __all__ = ["encode_json", "encode_npy", "encode_yaml", "load_npy", "read_json", "read_npy", "read_yaml"]
 

@@ -30,8 +30,18 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..table import PoseTable, Repairs, check_matrix, clip, content_lines, float_text, make_table, number, read_text
+from gtsam_handeye.files.errors import InputError
+from gtsam_handeye.files.table import (
+    PoseTable,
+    Repairs,
+    check_matrix,
+    clip,
+    content_lines,
+    float_text,
+    make_table,
+    number,
+    read_text,
+)
 
 __all__ = ["encode_matrices_txt", "parse_matrices_txt", "read_matrices_txt", "sniff"]
 

@@ -12,9 +12,18 @@ from pathlib import Path
 
 import numpy as np
 
-from ...poses import matrix_to_quat_xyzw, se3
-from ..errors import InputError
-from ..table import PoseTable, Repairs, cell, content_lines, float_text, make_table, quat_matrix, read_text
+from gtsam_handeye.files.errors import InputError
+from gtsam_handeye.files.table import (
+    PoseTable,
+    Repairs,
+    cell,
+    content_lines,
+    float_text,
+    make_table,
+    quat_matrix,
+    read_text,
+)
+from gtsam_handeye.geometry.poses import matrix_to_quat_xyzw, se3
 
 __all__ = ["encode_tum", "parse_tum", "read_tum"]
 

@@ -30,11 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from ...poses import se3, so3_log
-from ...validation import as_pose_stack
-from ..atomic import atomic_write_text, check_target
-from ..errors import InputError, OutputError
-from ..table import (
+from gtsam_handeye.files.atomic import atomic_write_text, check_target
+from gtsam_handeye.files.errors import InputError, OutputError
+from gtsam_handeye.files.table import (
     PathLike,
     PoseTable,
     check_translation,
@@ -44,6 +42,8 @@ from ..table import (
     read_yaml_document,
     rotation_vector,
 )
+from gtsam_handeye.geometry.poses import se3, so3_log
+from gtsam_handeye.validation import as_pose_stack
 
 __all__ = ["is_visp", "natural_key", "read_visp_folder", "read_visp_pattern", "visp_table", "write_visp"]
 

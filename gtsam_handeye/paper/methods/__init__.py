@@ -51,10 +51,15 @@ for the baselines' metrics, Sec. IV for the comparison.
 
 from __future__ import annotations
 
-from .common import FORMULATIONS, Method, MethodFunction, MethodResult
-from .horaud_dornaika import FN, nl, nl_policy_ratio
-from .linear import LI, dq, li
-from .metric import SE, se
+from gtsam_handeye.paper.methods.common import (
+    FORMULATIONS,
+    Method,
+    MethodFunction,
+    MethodResult,
+)
+from gtsam_handeye.paper.methods.horaud_dornaika import FN, nl, nl_policy_ratio
+from gtsam_handeye.paper.methods.linear import LI, dq, li
+from gtsam_handeye.paper.methods.metric import SE, se
 
 #: The seven methods by the paper's names, in the paper's order (Figs. 3-7, Table I).
 METHODS: dict[str, Method] = {

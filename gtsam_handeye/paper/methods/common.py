@@ -26,9 +26,9 @@ from typing import Protocol
 
 import numpy as np
 
-from ... import initialization
-from ...factors import fixed_T_mounted, mounted_motion, tcp_motion
-from ...validation import as_pose_stack, check_rotations_determine, check_station_pair
+from gtsam_handeye.factors.factories import fixed_T_mounted, mounted_motion, tcp_motion
+from gtsam_handeye.start import initialization
+from gtsam_handeye.validation import as_pose_stack, check_rotations_determine, check_station_pair
 
 #: The two problem forms: "AX=ZB" (the stations; the robot-world Z is estimated jointly) and "AX=XB"
 #: (the motions between consecutive stations; Z is eliminated).
@@ -199,7 +199,7 @@ def axxb_result(
     AX = XB eliminates the robot-world pose, so for comparability it is computed afterwards in the same
     way for every AX = XB method: the chordal mean (rotation: SVD projection of the summed rotations;
     translation: arithmetic mean) of the poses ``base_T_tcp[i] @ tcp_T_cam @ cam_T_target[i]`` implied by
-    each station (:func:`gtsam_handeye.initialization.robot_world_from_stations`).
+    each station (:func:`gtsam_handeye.start.initialization.robot_world_from_stations`).
 
     Args:
         base_T_tcp: (N, 4, 4) checked robot readings [m].

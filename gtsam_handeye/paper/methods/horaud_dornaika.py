@@ -15,10 +15,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ... import initialization
-from ...factors import fixed_T_mounted
-from ...poses import matrix_to_quat_xyzw, quat_xyzw_to_matrix, se3, se3_inv, skew, so3_log
-from .common import (
+from gtsam_handeye.factors.factories import fixed_T_mounted
+from gtsam_handeye.geometry.poses import (
+    matrix_to_quat_xyzw,
+    quat_xyzw_to_matrix,
+    se3,
+    se3_inv,
+    skew,
+    so3_log,
+)
+from gtsam_handeye.paper.methods.common import (
     MethodResult,
     axxb_result,
     check_ratio,
@@ -27,6 +33,7 @@ from .common import (
     levenberg_marquardt,
     nearest_rotation,
 )
+from gtsam_handeye.start import initialization
 
 #: Penalty weight of FN on ``||R R^T - I||_F^2`` of each free 3x3 rotation (paper: lambda3 = lambda4 = 1e6).
 FN_ORTHONORMALITY_WEIGHT = 1e6
@@ -357,7 +364,7 @@ def nl(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: float | None = N
     made to agree with the start ``R(q_0) v_A_k``; motions with angle below :data:`NL_MIN_AXIS_ANGLE_RAD`
     are left out of the axis term (undefined axis). The translation residual is expressed in the camera
     frame. Minimised by :func:`~.common.levenberg_marquardt` (analytic Jacobian, 7 unknowns) from
-    :func:`gtsam_handeye.initialization.park_martin`; the result's q is normalised and inverted into X.
+    :func:`gtsam_handeye.start.initialization.park_martin`; the result's q is normalised and inverted into X.
 
     Weighting: ``lambda1 = 1, lambda2 = 1 / ratio^2``. ``ratio=None`` applies the paper's policy
     (:func:`nl_policy_ratio`: the ratio of the RMS translation and axis residuals at the start); the

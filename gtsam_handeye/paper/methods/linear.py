@@ -1,6 +1,6 @@
 """The closed-form baselines: "LI" (A X = Z B), "li" and "dq" (A X = X B); none has a weighting.
 
-Each wraps a closed-form solver of :mod:`gtsam_handeye.initialization` (Strobl & Hirzinger 2006,
+Each wraps a closed-form solver of :mod:`gtsam_handeye.start.initialization` (Strobl & Hirzinger 2006,
 Sec. III-a, III-d and IV). Letters and the registry: :mod:`gtsam_handeye.paper.methods`; frames:
 ``docs/frames.md``.
 """
@@ -9,15 +9,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from ... import initialization
-from ...factors import fixed_T_mounted
-from .common import MethodResult, axxb_result, checked_stations, consecutive_motions, require_no_ratio
+from gtsam_handeye.factors.factories import fixed_T_mounted
+from gtsam_handeye.paper.methods.common import (
+    MethodResult,
+    axxb_result,
+    checked_stations,
+    consecutive_motions,
+    require_no_ratio,
+)
+from gtsam_handeye.start import initialization
 
 
 def LI(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: float | None = None) -> MethodResult:
     """"LI": linear least-squares solution in rotation, then translation, within A X = Z B.
 
-    :func:`gtsam_handeye.initialization.linear_axzb`: the quaternion equations ``q_A q_X = q_Z q_B``
+    :func:`gtsam_handeye.start.initialization.linear_axzb`: the quaternion equations ``q_A q_X = q_Z q_B``
     (A_i = ``base_T_tcp[i]``, B_i = ``target_T_cam[i]``) of all stations as one homogeneous linear system
     (SVD), then both translations by linear least squares.
 
@@ -44,7 +50,7 @@ def LI(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: float | None = N
 def li(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: float | None = None) -> MethodResult:
     """"li": linear least-squares solution in rotation, then translation, within A X = X B.
 
-    :func:`gtsam_handeye.initialization.tsai_lenz` on the consecutive motions (A_k = ``tcp_i_T_tcp_j``,
+    :func:`gtsam_handeye.start.initialization.tsai_lenz` on the consecutive motions (A_k = ``tcp_i_T_tcp_j``,
     B_k = ``cam_i_T_cam_j``, j = i + 1): the rotation from the linear least-squares system
     ``[P_A + P_B]x P' = P_B - P_A`` in the modified Rodrigues parameters, then the translation from the
     linear least-squares system ``(R_A - I) t_X = R_X t_B - t_A``. Tsai-Lenz rather than Park-Martin
@@ -76,7 +82,7 @@ def li(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: float | None = N
 def dq(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: float | None = None) -> MethodResult:
     """"dq": Daniilidis's dual-quaternion solution of A X = X B (one SVD for rotation and translation).
 
-    :func:`gtsam_handeye.initialization.daniilidis` on the consecutive motions (A_k = ``tcp_i_T_tcp_j``,
+    :func:`gtsam_handeye.start.initialization.daniilidis` on the consecutive motions (A_k = ``tcp_i_T_tcp_j``,
     B_k = ``cam_i_T_cam_j``, j = i + 1).
 
     Reference: K. Daniilidis, "Hand-eye calibration using dual quaternions", IJRR 18(3):286-298, 1999;

@@ -10,8 +10,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from ...calibration import CalibrationResult, calibrate
-from .common import MethodResult, axxb_result, check_ratio, checked_stations
+from gtsam_handeye.paper.methods.common import (
+    MethodResult,
+    axxb_result,
+    check_ratio,
+    checked_stations,
+)
+from gtsam_handeye.pipeline.calibration import CalibrationResult, calibrate
 
 
 def _metric_sigmas(ratio: float | None) -> tuple[float, float] | None:

@@ -1,4 +1,4 @@
-"""Variables and the CustomFactor callback of the hand-eye terms (:mod:`gtsam_handeye.terms`).
+"""Variables and the CustomFactor callback of the hand-eye terms (:mod:`gtsam_handeye.factors.terms`).
 
 A term's variables are read from ``gtsam.Values`` as (4, 4) poses and (1,) floats (a scale [m per camera
 unit], a clock offset [s]); a stacked Jacobian holds 6 columns per pose and 1 per float
@@ -16,7 +16,7 @@ import gtsam
 import numpy as np
 
 if TYPE_CHECKING:
-    from .terms import HandEyeTerm
+    from gtsam_handeye.factors.terms import HandEyeTerm
 
 
 def point_key(poses: Sequence[np.ndarray]) -> bytes:

@@ -1,7 +1,7 @@
 """Overlapping AX=XB motions: their correlation through shared stations, and the honest hand-eye covariance.
 
 Frames and conventions: see docs/frames.md; the reasoning, and what was measured, in
-:mod:`gtsam_handeye.uncertainty`.
+:mod:`gtsam_handeye.covariance.uncertainty`.
 
     motion_clusters                       independent groups of motions (connected by shared stations)
     station_to_motion_map                 first-order map of station errors to motion residuals (6M, 6N)
@@ -19,11 +19,27 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from . import initialization, uncertainty, variance
-from .components import VarianceComponents
-from .factors import check_setup, motion_pairs, motion_term, mounted_motion, robot_world_term, station_term, tcp_motion
-from .poses import PoseLike, adjoint, se3_inv, to_matrix, to_pose3
-from .uncertainty import inverse_information, symmetric
+from gtsam_handeye.covariance import uncertainty
+from gtsam_handeye.covariance.uncertainty import inverse_information, symmetric
+from gtsam_handeye.factors.factories import (
+    check_setup,
+    motion_pairs,
+    motion_term,
+    mounted_motion,
+    robot_world_term,
+    station_term,
+    tcp_motion,
+)
+from gtsam_handeye.geometry.poses import (
+    PoseLike,
+    adjoint,
+    se3_inv,
+    to_matrix,
+    to_pose3,
+)
+from gtsam_handeye.start import initialization
+from gtsam_handeye.weighting import variance
+from gtsam_handeye.weighting.components import VarianceComponents
 
 #: The robot-world key of :func:`axxb_uncertainty`'s own small graph.
 _ROBOT_WORLD_KEY = gtsam.symbol("z", 0)
@@ -71,7 +87,7 @@ def station_to_motion_map(tcp_i_T_tcp_j: np.ndarray, pairs: Sequence[tuple[int, 
 
     A station error ``e_i`` (6) is a right perturbation of the robot reading, ``base_T_tcp[i] Exp(e_i)``,
     and equally whatever else enters the station residual ``r_i`` as ``+e_i`` (a camera error ``c_i``
-    enters eye-in-hand as ``e_i = -Ad(X) c_i``, as in :func:`gtsam_handeye.variance.group_maps`). The
+    enters eye-in-hand as ``e_i = -Ad(X) c_i``, as in :func:`gtsam_handeye.weighting.variance.group_maps`). The
     measured motion is then ``Exp(-e_i) M_ij Exp(e_j) = M_ij Exp(e_j - Ad(inv(M_ij)) e_i)``, so
 
         r_ij = e_j - Ad(inv(tcp_i_T_tcp_j)) e_i.
@@ -197,7 +213,7 @@ def station_variances_from_motions(
     """Variance components of the station errors, estimated from correlated motion residuals.
 
     The station errors have ``Cov(e_i) = sum_k theta_k Q_k,i`` (the components of
-    :func:`gtsam_handeye.variance.component_matrices` for a station term). At the estimate the motion
+    :func:`gtsam_handeye.weighting.variance.component_matrices` for a station term). At the estimate the motion
     residuals are, to first order, ``r = R e`` with ``R = (I - J (J^T W J)^-1 J^T W) L`` (the fit of the
     estimator actually used). Quadratic forms ``q_k = sum_m r_m^T D_k,m r_m`` with
     ``D_k,m = V_m^-1 (L Q_k L^T)_mm V_m^-1`` (V_m the current marginal covariance of motion m) have the
@@ -306,7 +322,7 @@ def motion_uncertainty(
     """Covariance of an AX=XB hand-eye when the motions share stations (``pairs="all"``, consecutive, ...).
 
     The errors are modelled per station (robot reading, camera pose) with the noise ``groups`` of
-    :mod:`gtsam_handeye.variance` applied to *stations* (robot_tcp: in the tcp frame; robot_base: in the
+    :mod:`gtsam_handeye.weighting.variance` applied to *stations* (robot_tcp: in the tcp frame; robot_base: in the
     base frame, ``Ad(inv(base_T_tcp[i]))``; camera: in the camera frame). Their variance components are
     estimated from the motion residuals with :func:`station_variances_from_motions`, the full motion
     covariance is propagated (:func:`motion_residual_covariance`) and the estimator's covariance is the
@@ -385,10 +401,10 @@ def axxb_uncertainty(
     """Honest AX=XB covariances: (hand-eye covariance, robot-world, robot-world covariance).
 
     Motions that share stations are correlated: the hand-eye's covariance is propagated from per-station
-    errors (:func:`gtsam_handeye.overlap.motion_uncertainty`) instead of counting the motions as
+    errors (:func:`gtsam_handeye.covariance.overlap.motion_uncertainty`) instead of counting the motions as
     independent. The robot-world is then estimated from the stations of the used motions with the
     hand-eye held, and its covariance includes the hand-eye's (and their correlation through the shared
-    stations: :func:`gtsam_handeye.uncertainty.robot_world_after_hand_eye_covariance`).
+    stations: :func:`gtsam_handeye.covariance.uncertainty.robot_world_after_hand_eye_covariance`).
     """
     mu = motion_uncertainty(base_T_tcp, cam_T_target, hand_eye, pairs, motion_covariances, setup)
     stations = np.array(sorted({i for pair in pairs for i in pair}))

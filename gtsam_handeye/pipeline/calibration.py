@@ -20,10 +20,8 @@ import gtsam
 import numpy as np
 from threadpoolctl import ThreadpoolController  # type: ignore[import-untyped]
 
-from . import fitting, initialization, overlap, uncertainty, variance
-from .components import VarianceComponents
-from .extended import check_options
-from .factors import (
+from gtsam_handeye.covariance import overlap, uncertainty
+from gtsam_handeye.factors.factories import (
     check_setup,
     fixed_T_mounted,
     motion_pairs,
@@ -33,11 +31,13 @@ from .factors import (
     station_term,
     tcp_motion,
 )
-from .noise import Robust, check_robust
-from .poses import PoseLike, PoseSequence, to_pose3
-from .results import CalibrationResult, WeightingRound
-from .terms import HandEyeTerm, MotionTerm
-from .validation import (
+from gtsam_handeye.factors.noise import Robust, check_robust
+from gtsam_handeye.factors.terms import HandEyeTerm, MotionTerm
+from gtsam_handeye.geometry.poses import PoseLike, PoseSequence, to_pose3
+from gtsam_handeye.pipeline.extended import check_options
+from gtsam_handeye.results import CalibrationResult, WeightingRound
+from gtsam_handeye.start import initialization
+from gtsam_handeye.validation import (
     ArgumentTypeError,
     as_count,
     as_pose,
@@ -51,7 +51,9 @@ from .validation import (
     check_station_pair,
     key_name,
 )
-from .weighting import AutoWeighting
+from gtsam_handeye.weighting import fitting, variance
+from gtsam_handeye.weighting.auto import AutoWeighting
+from gtsam_handeye.weighting.components import VarianceComponents
 
 FORMULATIONS = ("AX=ZB", "AX=XB", "drift", "auto")
 SCALES = ("metric", "estimate")
@@ -92,21 +94,21 @@ def calibrate(
             pose errors are independent per station), "AX=XB" (motions; best when the robot's errors
             accumulate over motions), "drift" (a camera world that drifts against the base, e.g. visual
             odometry: one robot-world pose per station linked by a random walk whose sigmas are
-            re-estimated with the others; :mod:`gtsam_handeye.extended`) or "auto" (AX=ZB, AX=XB or drift
-            chosen from the data; the rule: :mod:`gtsam_handeye.extended`; ``result.formulation_reason``
+            re-estimated with the others; :mod:`gtsam_handeye.pipeline.extended`) or "auto" (AX=ZB, AX=XB or drift
+            chosen from the data; the rule: :mod:`gtsam_handeye.pipeline.extended`; ``result.formulation_reason``
             says why). "drift" and "auto" need a Gaussian noise model and station order in time.
         setup: "eye_in_hand" (camera on the tcp) or "eye_to_hand" (camera fixed, target on the tcp).
         sigmas: None for the automatic weighting (Sec. III-D), or ``(sigma_rot [rad], sigma_tra [m])`` to
             fix them.
         robust: "auto" (default): a sample consensus start that survives up to half the stations being
             gross outliers, outliers rejected at the 99.9 % chi-square level of the fitted noise model and
-            a final maximum-likelihood solve on the inliers (:mod:`gtsam_handeye.fitting`); when the
+            a final maximum-likelihood solve on the inliers (:mod:`gtsam_handeye.weighting.fitting`); when the
             consensus finds no outlier this is the plain solve. None: no outlier handling. "huber",
             "cauchy" or a ``gtsam.noiseModel.mEstimator``: a robust kernel per station (motion). With
             ``noise="paper"``, "auto" means None (the paper's estimator as published).
         pairs: AX=XB only: "consecutive", "all" or a list of station pairs (i, j). For "drift", "auto" and
             ``scale="estimate"`` the start's motions: "consecutive" then means pairs (i, i + k), k the
-            smallest stride whose median rotation reaches 5 deg (:func:`gtsam_handeye.extended.start_pairs`).
+            smallest stride whose median rotation reaches 5 deg (:func:`gtsam_handeye.pipeline.extended.start_pairs`).
         initial: optional start ``(hand_eye, robot_world or None)``; default: the closed-form solution
             with the lowest cost among Tsai-Lenz, Park-Martin, Daniilidis (AX=XB) / Shah, linear (AX=ZB).
         max_rounds: maximum re-weighting rounds, >= 1.
@@ -115,13 +117,13 @@ def calibrate(
         progress: called with every :class:`WeightingRound` as it completes.
         noise: the noise model. "paper": the paper's metric (rotation angle, mean translation in both
             frames) with its two automatically weighted sigmas, exactly as published. "isotropic", "tool",
-            "camera", "axial" or "anisotropic" (:data:`gtsam_handeye.variance.MODELS`): a Gaussian model
+            "camera", "axial" or "anisotropic" (:data:`gtsam_handeye.weighting.variance.MODELS`): a Gaussian model
             whose variance components (the robot's errors in the tcp and base frames, isotropic, symmetric
             about the tool axis or per axis, and the camera's errors in the camera frame) are re-estimated
             between solves. "auto" (default): the model with the lowest Bayesian information criterion
-            ``-2 log L + k log(6 n)`` (:func:`gtsam_handeye.fitting.fit_auto`). The reported covariances of
+            ``-2 log L + k log(6 n)`` (:func:`gtsam_handeye.weighting.fitting.fit_auto`). The reported covariances of
             the Gaussian models include the uncertainty of the estimated components (AX=ZB:
-            :func:`gtsam_handeye.uncertainty.kenward_roger`).
+            :func:`gtsam_handeye.covariance.uncertainty.kenward_roger`).
         camera_covariances: optional (N, 6, 6) covariances of the camera's poses ``cam_T_target[i]`` in
             the camera frame (GTSAM tangent, rotation first, [rad^2, m^2]), e.g. from PnP; their common
             scale is estimated with the robot's noise (AX=ZB, Gaussian models).
@@ -183,7 +185,7 @@ def calibrate(
     with blas_threads(len(base_T_tcp)):
         try:
             if extended:
-                from .extended import calibrate_extended
+                from gtsam_handeye.pipeline.extended import calibrate_extended
 
                 return calibrate_extended(calibrate, base_T_tcp, cam_T_target, formulation, setup, robust, pairs,
                                           max_rounds, None if progress is None else report, noise, scale,

@@ -1,7 +1,7 @@
 """The owner of a calibration's hand-eye factors inside any GTSAM graph, and the paper's automatic
 weighting (Sec. III-D, Fig. 2).
 
-An :class:`AutoWeighting` holds the measurements as plain data (:class:`~gtsam_handeye.terms.HandEyeTerm`),
+An :class:`AutoWeighting` holds the measurements as plain data (:class:`~gtsam_handeye.factors.terms.HandEyeTerm`),
 adds its factors to a ``NonlinearFactorGraph`` or an ``ISAM2`` and remembers where they went. After a
 solve it re-estimates
 
@@ -26,10 +26,10 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from . import validation
-from .noise import Robust, check_robust, metric_noise_model
-from .results import WeightingRound
-from .terms import HandEyeTerm
+from gtsam_handeye import validation
+from gtsam_handeye.factors.noise import Robust, check_robust, metric_noise_model
+from gtsam_handeye.factors.terms import HandEyeTerm
+from gtsam_handeye.results import WeightingRound
 
 #: Median of the chi-square distribution with one degree of freedom.
 _CHI2_1_MEDIAN = 0.454936423119572
@@ -57,7 +57,7 @@ class AutoWeighting:
     """The hand-eye factors of one calibration, their noise model and its automatic re-weighting.
 
     Args:
-        terms: the factors as data, from the ``*_term`` functions of :mod:`gtsam_handeye.factors`.
+        terms: the factors as data, from the ``*_term`` functions of :mod:`gtsam_handeye.factors.factories`.
         sigmas: ``(sigma_rot [rad], sigma_tra [m])`` to start from; with ``fixed=True`` they are kept.
         fixed: keep the given sigmas (no re-weighting).
         robust: None, "huber", "cauchy" or a ``gtsam.noiseModel.mEstimator`` around the noise model.

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from .poses import rotation_angles, so3_exp_stack, so3_log_stack
+from gtsam_handeye.geometry.poses import rotation_angles, so3_exp_stack, so3_log_stack
 
 __all__ = ["angular_speeds", "check_stamps", "coarse_offset", "interpolate"]
 

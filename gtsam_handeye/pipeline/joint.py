@@ -5,14 +5,15 @@ eye-in-hand: the camera / the target or a visual odometry's map). What the model
 ``base_T_tcp[i] @ tcp_T_mounted = base_T_fixed @ fixed_T_mounted[i]``:
 
     scale        S(fixed_T_mounted[i]): the sensor's translations times s [m per sensor unit] (monocular VO)
-    drift        base_T_fixed[i] per station, a random walk (:class:`~gtsam_handeye.sequence_terms.DriftTerm`)
+    drift        base_T_fixed[i] per station, a random walk (:class:`~gtsam_handeye.factors.sequence_terms.DriftTerm`)
     clock        base_T_tcp(t_i - d): the robot's stream interpolated at the camera stamp minus the offset d
 
 Every added unknown is a variable of one graph beside the hand-eye (keys of the standalone graph:
 :data:`HAND_EYE_KEY`, :data:`SCALE_KEY`, :data:`OFFSET_KEY`, :func:`robot_world_key`), and every added noise
 (the drift's random walk, the camera stamps' jitter) is a variance component re-estimated between solves with
-the sensors' (the paper's automatic weighting, generalised: :class:`~gtsam_handeye.components.VarianceComponents`).
-The pipeline around it: :mod:`gtsam_handeye.extended`.
+the sensors' (the paper's automatic weighting, generalised:
+:class:`~gtsam_handeye.weighting.components.VarianceComponents`).
+The pipeline around it: :mod:`gtsam_handeye.pipeline.extended`.
 """
 
 from __future__ import annotations
@@ -25,14 +26,15 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from . import initialization, variance
-from .components import VarianceComponents
-from .factors import mounted_motion, tcp_motion
-from .poses import se3_inv, to_pose3
-from .residuals import scale_translations
-from .results import CalibrationResult, WeightingRound
-from .sequence_terms import DriftTerm, StreamStationTerm
-from .terms import HandEyeTerm, MotionTerm, StationTerm
+from gtsam_handeye.factors.factories import mounted_motion, tcp_motion
+from gtsam_handeye.factors.sequence_terms import DriftTerm, StreamStationTerm
+from gtsam_handeye.factors.terms import HandEyeTerm, MotionTerm, StationTerm
+from gtsam_handeye.geometry.poses import se3_inv, to_pose3
+from gtsam_handeye.geometry.residuals import scale_translations
+from gtsam_handeye.results import CalibrationResult, WeightingRound
+from gtsam_handeye.start import initialization
+from gtsam_handeye.weighting import variance
+from gtsam_handeye.weighting.components import VarianceComponents
 
 HAND_EYE_KEY = gtsam.symbol("x", 0)
 SCALE_KEY = gtsam.symbol("s", 0)
@@ -146,7 +148,7 @@ def solve_joint(
         base_T_tcp: (n, 4, 4) robot readings at the stations [m] (at the start offset with a stream).
         fixed_T_mounted: (n, 4, 4) the sensor's poses as measured [m, or sensor units].
         tcp_T_mounted0: (4, 4) the start hand-eye [m].
-        model: the noise model (a name of :data:`gtsam_handeye.variance.MODELS`).
+        model: the noise model (a name of :data:`gtsam_handeye.weighting.variance.MODELS`).
         start_sigmas: sigmas per component label to start from (e.g. the standard calibration's).
         camera_frame: "mounted" (eye-in-hand) or "fixed" (eye-to-hand).
         drift: the drift model (one robot-world pose per station) instead of one robot-world pose.

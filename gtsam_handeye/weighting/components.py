@@ -1,13 +1,13 @@
 """The Gaussian noise model's owner of hand-eye factors: whitened factors and re-estimated variance components.
 
-Frames: see docs/frames.md; the model and the re-estimation: :mod:`gtsam_handeye.variance` and
+Frames: see docs/frames.md; the model and the re-estimation: :mod:`gtsam_handeye.weighting.variance` and
 docs/noise.md.
 
 Speed: every linearisation point is evaluated once. The terms remember the residuals and Jacobians of
-their last points (:meth:`~gtsam_handeye.terms.HandEyeTerm.evaluate`: LM's ``error()`` at an accepted step,
+their last points (:meth:`~gtsam_handeye.factors.terms.HandEyeTerm.evaluate`: LM's ``error()`` at an accepted step,
 its ``linearize()``, the re-estimation and the cost of a round share one evaluation); a weighting
 remembers, per point, the stations of all its terms stacked (residuals, Jacobians, component matrices and
-the re-estimation's :class:`~gtsam_handeye.variance.RemlSums`), so that the fixed point's iterations are a
+the re-estimation's :class:`~gtsam_handeye.weighting.variance.RemlSums`), so that the fixed point's iterations are a
 few batched numpy products over all stations; the component matrices of the robot's groups, which do not
 depend on the poses, are computed once per term.
 """
@@ -21,12 +21,18 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from . import validation
-from .callback import key_columns, point_key, read_variables
-from .noise import check_robust, robust_estimator
-from .results import WeightingRound
-from .terms import HandEyeTerm
-from .variance import (
+from gtsam_handeye import validation
+from gtsam_handeye.factors.callback import key_columns, point_key, read_variables
+from gtsam_handeye.factors.noise import check_robust, robust_estimator
+from gtsam_handeye.factors.terms import HandEyeTerm
+from gtsam_handeye.results import WeightingRound
+from gtsam_handeye.weighting.auto import (
+    AutoWeighting,
+    check_solve_arguments,
+    check_terms,
+    default_lm_params,
+)
+from gtsam_handeye.weighting.variance import (
     CLOCK_START_S,
     FISHER_SCORING_LIMIT,
     MODELS,
@@ -40,7 +46,6 @@ from .variance import (
     scoring_step,
     sqrt_information,
 )
-from .weighting import AutoWeighting, check_solve_arguments, check_terms, default_lm_params
 
 #: Linearisation points whose residuals and component matrices a weighting remembers.
 _REMEMBERED_POINTS = 2
@@ -64,7 +69,7 @@ class _Point:
             in this order (:attr:`columns`).
         r: (N, 6) unwhitened residuals ``[phi; a]`` [rad, m] (read-only).
         J: (N, 6, 6 len(keys)) their Jacobians with respect to the keys (GTSAM's right tangent).
-        Q: (K, N, 6, 6) the component matrices ``Q_k,i`` (:func:`~gtsam_handeye.variance.component_matrices`).
+        Q: (K, N, 6, 6) the component matrices ``Q_k,i`` (:func:`~gtsam_handeye.weighting.variance.component_matrices`).
     """
 
     def __init__(self, terms: Sequence[HandEyeTerm], poses: dict[int, np.ndarray], groups: Sequence[NoiseGroup],
@@ -100,7 +105,8 @@ class _Point:
         return self._Q
 
     def _blocks(self, term: HandEyeTerm, camera_covariance: np.ndarray | None) -> np.ndarray:
-        """:func:`~gtsam_handeye.variance.component_matrices` of one term, the pose-free groups' once per term."""
+        """:func:`~gtsam_handeye.weighting.variance.component_matrices` of one term, the pose-free groups' once per
+        term."""
         blocks = []
         for group in self._groups:
             if group.name in POSE_FREE_GROUPS:
@@ -112,7 +118,7 @@ class _Point:
 
     @property
     def sums(self) -> RemlSums:
-        """The re-estimation's sums at this point (:class:`~gtsam_handeye.variance.RemlSums`)."""
+        """The re-estimation's sums at this point (:class:`~gtsam_handeye.weighting.variance.RemlSums`)."""
         if self._sums is None:
             self._sums = RemlSums(self.r, self.J, self.Q)
         return self._sums
@@ -154,7 +160,7 @@ class _PoseFreeBlocks:
 class VarianceComponents(AutoWeighting):
     """Hand-eye factors with a Gaussian noise model whose variance components are re-estimated.
 
-    A drop-in for :class:`~gtsam_handeye.weighting.AutoWeighting` (same placement in graphs, ISAM2,
+    A drop-in for :class:`~gtsam_handeye.weighting.auto.AutoWeighting` (same placement in graphs, ISAM2,
     :meth:`optimize`, history) for terms built with ``metric="gaussian"``.
 
     Args:
@@ -424,7 +430,7 @@ class VarianceComponents(AutoWeighting):
         """The joint covariance of the terms' keys including the estimated components' uncertainty.
 
         ``gtsam.Marginals`` at the estimated components, grown by
-        :func:`gtsam_handeye.uncertainty.kenward_roger`; the information of the graph's other factors is
+        :func:`gtsam_handeye.covariance.uncertainty.kenward_roger`; the information of the graph's other factors is
         included while :meth:`optimize` runs, or when the graph is passed through :meth:`marginals` first.
 
         Args:
@@ -434,7 +440,7 @@ class VarianceComponents(AutoWeighting):
             ``(keys, covariance)``: the keys, sorted, and their joint covariance [rad, m; a float key in its
             unit] with the block of each key at :meth:`columns` ``[key]`` (6 rows per pose, 1 per float).
         """
-        from .uncertainty import inverse_information, kenward_roger  # uncertainty builds terms: no cycle
+        from gtsam_handeye.covariance.uncertainty import inverse_information, kenward_roger
 
         point = self._point(values)
         N = self.information(values)
@@ -478,7 +484,7 @@ class VarianceComponents(AutoWeighting):
         Args:
             graph: the user's graph, holding these factors at :attr:`indices` (added if not yet).
             initial: initial values of every variable of ``graph``; not modified.
-            params: LM parameters (default: :func:`~gtsam_handeye.weighting.default_lm_params` with a
+            params: LM parameters (default: :func:`~gtsam_handeye.weighting.auto.default_lm_params` with a
                 relative tolerance of 1e-10).
             max_rounds: maximum number of solves.
             rtol: relative change of every component's sigma at which the weighting counts as settled.

@@ -27,9 +27,10 @@ from typing import Any, ClassVar, TypeVar
 import gtsam
 import numpy as np
 
-from . import residuals, validation
-from .callback import error_function, point_key, read_variables
-from .poses import PoseLike, se3_inv
+from gtsam_handeye import validation
+from gtsam_handeye.factors.callback import error_function, point_key, read_variables
+from gtsam_handeye.geometry import residuals
+from gtsam_handeye.geometry.poses import PoseLike, se3_inv
 
 TermT = TypeVar("TermT", bound="HandEyeTerm")
 #: The roles of keys whose variable is a float (``values.insert(key, 1.0)``), not a Pose3: a camera's scale

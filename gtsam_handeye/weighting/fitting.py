@@ -1,7 +1,7 @@
 """Fitting the Gaussian noise models: one model, the choice between models, and the robust pipeline.
 
 Frames: see docs/frames.md. :func:`fit` solves one calibration graph with a
-:class:`~gtsam_handeye.components.VarianceComponents` weighting; :func:`fit_auto` also tries the richer
+:class:`~gtsam_handeye.weighting.components.VarianceComponents` weighting; :func:`fit_auto` also tries the richer
 models (per-axis camera errors, then per-axis errors of every sensor) and keeps the one with the lowest
 Bayesian information criterion; :func:`fit_robust` is
 ``robust="auto"``:
@@ -9,7 +9,7 @@ Bayesian information criterion; :func:`fit_robust` is
 0. the plain fit on all stations is screened: no station's squared Mahalanobis distance above the
    outlier bound (more than the clean rate allows) and their lower quartile not below half of what the
    fit's redundancy predicts (outliers inflate the fitted variances: masking);
-1. a sample consensus over minimal station (motion) sets (:mod:`gtsam_handeye.consensus`) gives a start
+1. a sample consensus over minimal station (motion) sets (:mod:`gtsam_handeye.start.consensus`) gives a start
    that survives up to half the data being gross outliers, and a first inlier set;
 2. the Gaussian model is fitted on the inliers, every station's squared Mahalanobis distance
    ``d_i^2 = r_i^T inv(Cov_i) r_i`` is evaluated with the fitted covariances, and the inliers become the
@@ -32,13 +32,14 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from . import consensus, variance
-from .components import VarianceComponents
-from .conventions import OUTLIER_CHI2
-from .noise import Robust
-from .poses import to_pose3
-from .results import WeightingRound
-from .terms import HandEyeTerm, MotionTerm, StationTerm
+from gtsam_handeye.conventions import OUTLIER_CHI2
+from gtsam_handeye.factors.noise import Robust
+from gtsam_handeye.factors.terms import HandEyeTerm, MotionTerm, StationTerm
+from gtsam_handeye.geometry.poses import to_pose3
+from gtsam_handeye.results import WeightingRound
+from gtsam_handeye.start import consensus
+from gtsam_handeye.weighting import variance
+from gtsam_handeye.weighting.components import VarianceComponents
 
 #: The per-axis model is screened on at most this many stations (evenly spread over the data).
 SCREEN_SUBSET = 1000
@@ -127,7 +128,7 @@ def fit(term: HandEyeTerm, model: str, initial: gtsam.Values, options: Options,
 
     Args:
         term: the stations or motions, ``metric="gaussian"``.
-        model: a name of :data:`gtsam_handeye.variance.MODELS`.
+        model: a name of :data:`gtsam_handeye.weighting.variance.MODELS`.
         initial: start values of the term's keys.
         options: the calibration's shared options.
         start: optional start values of the variance components.
@@ -153,7 +154,7 @@ def bic(weighting: VarianceComponents, values: gtsam.Values) -> float:
 
 
 def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: Options, start: np.ndarray | None = None) -> Fit:
-    """The model of :data:`gtsam_handeye.variance.MODELS` with the lowest BIC, the isotropic one first.
+    """The model of :data:`gtsam_handeye.weighting.variance.MODELS` with the lowest BIC, the isotropic one first.
 
     The rule: every richer model (but see :data:`SCREEN_AFTER`) is screened at the isotropic solution
     (its components estimated with the poses held, from the isotropic fit; on :data:`SCREEN_SUBSET`

@@ -17,8 +17,9 @@ from the consensus pose::
 
 The algorithm (n items: stations or motions; m: the minimal set size):
 
-1. **Minimal sets.** AX=ZB: 3 stations, fitted by Shah's closed form (:func:`gtsam_handeye.initialization.shah`).
-   AX=XB: 2 motions, fitted by :func:`gtsam_handeye.initialization.park_martin`. A set is skipped when its relative
+1. **Minimal sets.** AX=ZB: 3 stations, fitted by Shah's closed form (:func:`gtsam_handeye.start.initialization.shah`).
+   AX=XB: 2 motions, fitted by :func:`gtsam_handeye.start.initialization.park_martin`. A set is skipped when its
+   relative
    robot rotations (AX=ZB: ``R_A0^T R_A1``, ``R_A0^T R_A2``; AX=XB: the two tcp motions) are nearly about one axis,
    i.e. ``sigma_min / sigma_max`` of the stacked ``R_k - I`` is below ``sin(MIN_AXIS_SPREAD_RAD / 2)`` (for two
    rotations of equal angle: axes less than 10 deg apart), or when the closed form raises ``ValueError``. When there
@@ -28,7 +29,8 @@ The algorithm (n items: stations or motions; m: the minimal set size):
 
 2. **Score: least k-th order statistic of one scale-free length.** Each hypothesis predicts the robot side as the
    paper's metric does (``Z B X^-1`` per station, ``X B X^-1`` per motion) and gets ``[theta, O_tra]`` per item
-   (:func:`gtsam_handeye.residuals.metric_errors`; all hypotheses and items at once). The two are put in one unit by a
+   (:func:`gtsam_handeye.geometry.residuals.metric_errors`; all hypotheses and items at once). The two are put in
+   one unit by a
    length taken from the data, ``d = O_tra + L theta`` [m], with ``L`` the median lever arm ``(|t_A| + |t_B|) / 2`` of
    the items: a rotation error ``theta`` of the prediction moves the far frame's origin by about ``L theta``, so the
    two terms are displacements of comparable size, and the ranking does not depend on the units or on the noise level.
@@ -84,12 +86,12 @@ from typing import Any
 
 import numpy as np
 
-from . import initialization
-from .conventions import OUTLIER_SIGMAS
-from .factors import motion_pairs
-from .poses import se3_inv, so3_log
-from .residuals import metric_errors, predict_base_T_tcp
-from .validation import as_pose_stack
+from gtsam_handeye.conventions import OUTLIER_SIGMAS
+from gtsam_handeye.factors.factories import motion_pairs
+from gtsam_handeye.geometry.poses import se3_inv, so3_log
+from gtsam_handeye.geometry.residuals import metric_errors, predict_base_T_tcp
+from gtsam_handeye.start import initialization
+from gtsam_handeye.validation import as_pose_stack
 
 #: A seed (int), a ``numpy.random.Generator``, or None for fresh OS entropy.
 SeedLike = int | np.random.Generator | None
@@ -130,7 +132,8 @@ class Consensus:
         tcp_T_mounted: (4, 4) hand-eye [m] (eye-in-hand ``tcp_T_cam``), refit on the inliers by the closed form (Shah
             for AX=ZB, Park-Martin for AX=XB).
         base_T_fixed: (4, 4) robot-world [m] (eye-in-hand ``base_T_target``). AX=ZB: from the same refit; AX=XB: the
-            chordal mean over the inlier stations (:func:`gtsam_handeye.initialization.robot_world_from_stations`).
+            chordal mean over the inlier stations
+                (:func:`gtsam_handeye.start.initialization.robot_world_from_stations`).
         inliers: (n,) bool, per station (AX=ZB) or per motion in the order of ``pairs`` (AX=XB).
         station_inliers: (N,) bool per station. AX=ZB: ``inliers``; AX=XB: the stations in at least one inlier motion
             (an outlier station spoils every motion it is part of).
@@ -363,7 +366,7 @@ def _combinations(n: int, m: int) -> np.ndarray:
 
 
 def _park_martin_sets(A: np.ndarray, B: np.ndarray, alpha: np.ndarray, beta: np.ndarray) -> tuple[np.ndarray, ...]:
-    """:func:`~gtsam_handeye.initialization.park_martin` on T sets of motions (T, k, 4, 4): X (T, 4, 4), ok (T,).
+    """:func:`~gtsam_handeye.start.initialization.park_martin` on T sets of motions (T, k, 4, 4): X (T, 4, 4), ok (T,).
 
     ``alpha``, ``beta`` (T, k, 3): the ``so3_log``. Near park_martin's rank tests (``|cof M|^2 <= 3e-9 |M|^4``, as
     ``e_0 e_1 >= |cof M|^2 / 3`` for the eigenvalues of ``M^T M``; ill-conditioned translations) park_martin decides.
@@ -385,7 +388,8 @@ def _park_martin_sets(A: np.ndarray, B: np.ndarray, alpha: np.ndarray, beta: np.
 
 
 def _errors(X: np.ndarray, L: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """:func:`~gtsam_handeye.residuals.metric_errors` (T, n, 2) of ``P = L_t B_i X_t^-1`` against ``A_i``, all pairs.
+    """:func:`~gtsam_handeye.geometry.residuals.metric_errors` (T, n, 2) of ``P = L_t B_i X_t^-1`` against ``A_i``,
+    all pairs.
 
     X, L (T, 4, 4) (AX=ZB: L = Z; AX=XB: L = X), A, B (n, 4, 4). Each term is bilinear in a hypothesis and an item:
     theta is the angle of ``(R_L R_B)^T R_A R_X`` (conjugate to ``E = P^-1 A``), ``t_E``, ``t_G`` rotated by R_L, R_X.

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .poses import adjoint
+from gtsam_handeye.geometry.poses import adjoint
 
 RESIDUAL_DIM = 9
 #: "paper": the paper's exact metric (9 rows); "rms": its smooth mean of squares (9 rows); "gaussian":

@@ -17,7 +17,7 @@ AX = ZB, from the stations themselves; :data:`AXZB_METHODS`::
 All functions use numpy only, never modify their inputs, and return new arrays whose rotation
 blocks are orthonormal with determinant +1. They raise ``ValueError`` when there is too little
 data or when the rotations do not determine the solution (e.g. all about one axis).
-Quaternions are ``[x, y, z, w]`` as in :mod:`gtsam_handeye.poses`.
+Quaternions are ``[x, y, z, w]`` as in :mod:`gtsam_handeye.geometry.poses`.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from gtsam_handeye.poses import quat_xyzw_to_matrix, quaternions_xyzw, se3, skew, so3_log
+from gtsam_handeye.geometry.poses import quat_xyzw_to_matrix, quaternions_xyzw, se3, skew, so3_log
 
 #: A singular value below this fraction of the largest one counts as zero (rank deficiency).
 RANK_RTOL = 1e-6

@@ -36,7 +36,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from gtsam_handeye.initialization import (
+from gtsam_handeye.geometry.poses import se3
+from gtsam_handeye.geometry.residuals import scale_translations
+from gtsam_handeye.start.initialization import (
     RANK_RTOL,
     _check_inputs,
     _hand_rotation_rows,
@@ -45,8 +47,6 @@ from gtsam_handeye.initialization import (
     _require_rank,
     robot_world_from_stations,
 )
-from gtsam_handeye.poses import se3
-from gtsam_handeye.residuals import scale_translations
 
 __all__ = ["andreff_scaled", "robot_world_scaled", "scale_translations"]
 
@@ -124,7 +124,7 @@ def robot_world_scaled(
     """The robot-world pose ``base_T_fixed`` (4, 4) [m] for sensor poses known up to scale.
 
     The translations of ``fixed_T_mounted`` are scaled to metres (:func:`scale_translations`), then
-    :func:`gtsam_handeye.initialization.robot_world_from_stations` gives the chordal mean of the stations'
+    :func:`gtsam_handeye.start.initialization.robot_world_from_stations` gives the chordal mean of the stations'
     ``base_T_tcp[i] @ tcp_T_mounted @ inv(scale_translations(fixed_T_mounted[i]))``.
 
     Args:

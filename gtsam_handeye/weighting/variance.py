@@ -35,7 +35,7 @@ variables and C their covariance (which includes the information of every other 
 The denominator is the expected value of the numerator (``E[r r^T] = Cov - J C J^T``): the redundancy
 correction, so that sigmas estimated from few stations are not too small. The owner of such factors in a
 graph, which re-estimates the components between solves, is
-:class:`gtsam_handeye.components.VarianceComponents`. For two isotropic components of
+:class:`gtsam_handeye.weighting.components.VarianceComponents`. For two isotropic components of
 one group it is the paper's rule ``sigma^2 = mean(e^2)`` with the degrees of freedom of the fit removed.
 """
 
@@ -46,9 +46,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .poses import adjoint, se3_inv
-from .sequence_terms import DriftTerm, StreamStationTerm
-from .terms import HandEyeTerm, MotionCameraTerm, MotionTerm, RobotWorldTerm, StationCameraTerm, StationTerm
+from gtsam_handeye.factors.sequence_terms import DriftTerm, StreamStationTerm
+from gtsam_handeye.factors.terms import (
+    HandEyeTerm,
+    MotionCameraTerm,
+    MotionTerm,
+    RobotWorldTerm,
+    StationCameraTerm,
+    StationTerm,
+)
+from gtsam_handeye.geometry.poses import adjoint, se3_inv
 
 GROUPS = ("robot_tcp", "robot_base", "camera", "drift", "clock")
 STRUCTURES = ("isotropic", "rotation", "axial", "diagonal", "given", "scalar")
@@ -137,12 +144,12 @@ MODELS: dict[str, tuple[NoiseGroup, ...]] = {
 
 #: The groups whose maps G_i depend on the measurements only, never on the poses of the keys.
 POSE_FREE_GROUPS = ("robot_tcp", "robot_base", "drift")
-#: The random walk of a drifting camera world (:class:`~gtsam_handeye.sequence_terms.DriftTerm` links).
+#: The random walk of a drifting camera world (:class:`~gtsam_handeye.factors.sequence_terms.DriftTerm` links).
 DRIFT = NoiseGroup("drift")
 #: The start of a clock's jitter [s] when nothing better is known.
 CLOCK_START_S = 1e-3
 #: The jitter of a camera's stamps against a robot stream [s]
-#: (:class:`~gtsam_handeye.sequence_terms.StreamStationTerm`).
+#: (:class:`~gtsam_handeye.factors.sequence_terms.StreamStationTerm`).
 CLOCK = NoiseGroup("clock", "scalar")
 
 

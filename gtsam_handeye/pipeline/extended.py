@@ -2,10 +2,10 @@
 
 Frames and the model (a scale, a per-station robot-world pose on a random walk, the robot stream at
 the camera stamp minus a clock offset, each a variable of one graph; the drift's walk and the stamps'
-jitter variance components re-estimated with the sensors'): :mod:`gtsam_handeye.joint`.
+jitter variance components re-estimated with the sensors'): :mod:`gtsam_handeye.pipeline.joint`.
 
 The pipeline (:func:`calibrate_extended`): a closed-form start with scale (Andreff et al. 2001,
-:func:`~gtsam_handeye.initialization_scale.andreff_scaled`, on the motions between neighbouring stations);
+:func:`~gtsam_handeye.start.initialization_scale.andreff_scaled`, on the motions between neighbouring stations);
 the standard robust calibration on the sensor poses scaled by it (AX=ZB, or AX=XB when the world may
 drift: motions between neighbours do not see a slow drift), which gives the noise model, the outliers and
 the start; then the joint solve of every unknown on the inliers.
@@ -28,10 +28,13 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from . import initialization_scale, timing, uncertainty, variance
-from .factors import fixed_T_mounted as fixed_T_mounted_of
-from .factors import motion_pairs, mounted_motion, tcp_motion
-from .joint import (
+from gtsam_handeye.covariance import uncertainty
+from gtsam_handeye.factors.factories import fixed_T_mounted as fixed_T_mounted_of
+from gtsam_handeye.factors.factories import motion_pairs, mounted_motion, tcp_motion
+from gtsam_handeye.geometry import timing
+from gtsam_handeye.geometry.poses import rotation_angles, se3_inv
+from gtsam_handeye.geometry.residuals import metric_errors, scale_translations
+from gtsam_handeye.pipeline.joint import (
     HAND_EYE_KEY,
     OFFSET_KEY,
     SCALE_KEY,
@@ -42,9 +45,9 @@ from .joint import (
     solve_axxb_scaled,
     solve_joint,
 )
-from .poses import rotation_angles, se3_inv
-from .residuals import metric_errors, scale_translations
-from .results import CalibrationResult, WeightingRound
+from gtsam_handeye.results import CalibrationResult, WeightingRound
+from gtsam_handeye.start import initialization_scale
+from gtsam_handeye.weighting import variance
 
 #: The most stations the drift model takes: it holds a pose per station and its re-estimation works on the
 #: dense covariance of all of them (measured, 2 cores: 121 stations 6-8 s, 241 stations 23 s and 0.27 GB).

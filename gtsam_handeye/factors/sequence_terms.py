@@ -2,9 +2,9 @@
 
 Frames: see docs/frames.md (``mounted`` = the sensor frame the tcp carries, ``fixed`` = the frame fixed in
 the base: the target, or the map of a visual odometry). Two term kinds beside those of
-:mod:`gtsam_handeye.terms`, both with the "gaussian" metric (6 rows per station: the rotation vector and
+:mod:`gtsam_handeye.factors.terms`, both with the "gaussian" metric (6 rows per station: the rotation vector and
 translation of ``inv(P) @ M``), both usable in a user's graph and with
-:class:`~gtsam_handeye.components.VarianceComponents`:
+:class:`~gtsam_handeye.weighting.components.VarianceComponents`:
 
 * :class:`DriftTerm` links the robot-world poses ``base_T_fixed`` of two stations, for a camera world that
   drifts against the robot base (visual odometry) as a random walk:
@@ -25,7 +25,7 @@ translation of ``inv(P) @ M``), both usable in a user's graph and with
       base_T_tcp(t_i - d) @ tcp_T_mounted = base_T_fixed @ S(fixed_T_mounted[i]),
 
   with the rotation interpolated on the geodesic and the translation linearly
-  (:func:`gtsam_handeye.timing.interpolate`), and the derivative in d from the stream's rate.
+  (:func:`gtsam_handeye.geometry.timing.interpolate`), and the derivative in d from the stream's rate.
 """
 
 from __future__ import annotations
@@ -35,9 +35,14 @@ from typing import ClassVar
 
 import numpy as np
 
-from . import residuals, timing
-from .poses import adjoint, se3_inv
-from .terms import HandEyeTerm, Jacobians, mark_checked, pose_stack
+from gtsam_handeye.factors.terms import (
+    HandEyeTerm,
+    Jacobians,
+    mark_checked,
+    pose_stack,
+)
+from gtsam_handeye.geometry import residuals, timing
+from gtsam_handeye.geometry.poses import adjoint, se3_inv
 
 
 @dataclass(frozen=True, eq=False)

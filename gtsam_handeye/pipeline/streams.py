@@ -7,10 +7,10 @@ e.g. 30 Hz, with jitter and dropped frames). The clock offset
     d = camera clock - robot clock [s]:  a camera frame stamped t was taken at robot time t - d
 
 is found coarsely by cross-correlating the two streams' angular speeds (the same in every frame rigidly
-attached to the tcp; :func:`gtsam_handeye.timing.coarse_offset`), then refined jointly with the calibration:
+attached to the tcp; :func:`gtsam_handeye.geometry.timing.coarse_offset`), then refined jointly with the calibration:
 every station's robot reading is the robot stream interpolated at ``t_i - d`` (rotation on the geodesic,
 translation linearly) and d is a variable of the graph
-(:class:`~gtsam_handeye.sequence_terms.StreamStationTerm`). Camera frames whose time ``t - d`` falls
+(:class:`~gtsam_handeye.factors.sequence_terms.StreamStationTerm`). Camera frames whose time ``t - d`` falls
 outside the robot stream (less :data:`EDGE_S` from its ends) are left out, with a warning.
 """
 
@@ -22,15 +22,21 @@ from typing import Any
 
 import numpy as np
 
-from . import timing
-from .calibration import FORMULATIONS, SCALES, blas_threads, calibrate, solver_error
-from .extended import amend, calibrate_extended
-from .factors import check_setup
-from .joint import Stream
-from .noise import Robust
-from .poses import PoseSequence
-from .results import CalibrationResult, WeightingRound
-from .validation import MIN_STATIONS, as_pose_stack, check_choice
+from gtsam_handeye.factors.factories import check_setup
+from gtsam_handeye.factors.noise import Robust
+from gtsam_handeye.geometry import timing
+from gtsam_handeye.geometry.poses import PoseSequence
+from gtsam_handeye.pipeline.calibration import (
+    FORMULATIONS,
+    SCALES,
+    blas_threads,
+    calibrate,
+    solver_error,
+)
+from gtsam_handeye.pipeline.extended import amend, calibrate_extended
+from gtsam_handeye.pipeline.joint import Stream
+from gtsam_handeye.results import CalibrationResult, WeightingRound
+from gtsam_handeye.validation import MIN_STATIONS, as_pose_stack, check_choice
 
 #: Camera frames closer than this to either end of the robot stream (at the coarse offset) are left out:
 #: the refined offset must not move them outside it [s].

@@ -3,14 +3,14 @@
 Frames and conventions: see docs/frames.md. Every covariance here is in GTSAM's Pose3 tangent
 ``[omega; v]`` (rad, m), right perturbation ``T * Exp(xi)``; Jacobians are ``d r / d xi`` of the
 "gaussian" residual ``r_i = [phi; a]`` (rotation vector and translation of ``inv(P_i) @ M_i``, 6 rows per
-station or motion, see :mod:`gtsam_handeye.variance`).
+station or motion, see :mod:`gtsam_handeye.weighting.variance`).
 
 ``gtsam.Marginals`` of a whitened graph is the inverse Fisher information ``(J^T W J)^-1``. It is the
 covariance of the estimate only when the noise model is the truth: the right covariance *and* independent
 stations (motions). This module gives the tools for when that is in doubt:
 
     sandwich_covariance                   Huber-White / cluster-robust ``A^-1 B A^-1`` from the residuals
-    (overlapping AX=XB motions: :mod:`gtsam_handeye.overlap`)
+    (overlapping AX=XB motions: :mod:`gtsam_handeye.covariance.overlap`)
     station_jacobians                     whitened station Jacobians for the robot-world step
     robot_world_after_hand_eye_covariance robot-world covariance with the hand-eye's uncertainty added
     hand_eye_station_cross_covariance     the correlation of that hand-eye with the station noise
@@ -23,7 +23,7 @@ stations i and j, so every two motions that share a station are correlated. Coun
 motions claim about N/2 times the information they hold; consecutive motions share a station too, with a
 negative correlation. The remedy here is exact first-order propagation (:func:`motion_uncertainty`):
 errors ``e_i`` per station (6, in the frame of the station residual, i.e. the tcp frame of the robot
-reading), their covariance modelled with the same noise groups as :mod:`gtsam_handeye.variance` and its
+reading), their covariance modelled with the same noise groups as :mod:`gtsam_handeye.weighting.variance` and its
 components estimated from the motion residuals with the correlation taken into account; then
 
     r_ij = e_j - Ad(inv(tcp_i_T_tcp_j)) e_i          (first order, :func:`station_to_motion_map`)
@@ -49,11 +49,11 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from . import variance
-from .callback import key_columns
-from .factors import station_term
-from .poses import PoseLike, to_matrix, to_pose3
-from .terms import HandEyeTerm
+from gtsam_handeye.factors.callback import key_columns
+from gtsam_handeye.factors.factories import station_term
+from gtsam_handeye.factors.terms import HandEyeTerm
+from gtsam_handeye.geometry.poses import PoseLike, to_matrix, to_pose3
+from gtsam_handeye.weighting import variance
 
 #: Small-sample corrections of :func:`sandwich_covariance`.
 SMALL_SAMPLE = ("CR2", "CR1", "none")
@@ -100,7 +100,7 @@ def stacked_jacobians(terms: Sequence[HandEyeTerm], values: gtsam.Values) -> tup
     Returns:
         ``(r, J, keys)``: r (n, k) residuals of all stations (motions) in term order, J (n, k, p) the
         Jacobians, keys sorted, with the columns of each key in that order (6 per pose, right perturbation;
-        1 per float: :func:`gtsam_handeye.callback.key_columns`).
+        1 per float: :func:`gtsam_handeye.factors.callback.key_columns`).
     """
     keys = sorted({k for t in terms for k in t.keys})
     col = key_columns(keys, {k: d for t in terms for k, d in zip(t.keys, t.key_dims)})
@@ -415,7 +415,8 @@ def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.n
 
     Args:
         jacobians: (n, 6, p) residual Jacobians of the stations (motions), unwhitened.
-        components: (K, n, 6, 6) the component matrices ``Q_k,i`` (:func:`gtsam_handeye.variance.component_matrices`).
+        components: (K, n, 6, 6) the component matrices ``Q_k,i``
+            (:func:`gtsam_handeye.weighting.variance.component_matrices`).
         variances: (K,) the estimated components theta.
         covariance: (p, p) ``Phi``, the covariance at the estimated components (it may include the
             information of other factors of the graph).

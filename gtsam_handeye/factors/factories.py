@@ -9,10 +9,10 @@ Frames: see docs/frames.md. Both set-ups share one loop, written with the sensor
     eye_in_hand   cam       target   tcp_T_cam            base_T_target           inv(cam_T_target[i])
     eye_to_hand   target    cam      tcp_T_target         base_T_cam              cam_T_target[i]
 
-Every factor's residual is the 9-row vector of :func:`gtsam_handeye.residuals.metric_residual`; with the
-noise model of :func:`gtsam_handeye.noise.metric_noise_model` its whitened squared norm is exactly the
+Every factor's residual is the 9-row vector of :func:`gtsam_handeye.geometry.residuals.metric_residual`; with the
+noise model of :func:`gtsam_handeye.factors.noise.metric_noise_model` its whitened squared norm is exactly the
 paper's ``theta^2/sigma_rot^2 + O_tra^2/sigma_tra^2``. The ``*_term`` functions return the typed terms
-of :mod:`gtsam_handeye.terms` (what :class:`~gtsam_handeye.weighting.AutoWeighting` re-weights); the
+of :mod:`gtsam_handeye.factors.terms` (what :class:`~gtsam_handeye.weighting.auto.AutoWeighting` re-weights); the
 ``*_factor`` functions build one factor directly. Measurements: robot pose first, then camera.
 
 The keys are yours: pass whatever your graph uses (``X(0)``, ``symbol('c', 0)``, ...); the keys of one
@@ -29,9 +29,8 @@ from collections.abc import Sequence
 import gtsam
 import numpy as np
 
-from .poses import PoseLike, se3_inv
-from .sequence_terms import DriftTerm, StreamStationTerm
-from .terms import (
+from gtsam_handeye.factors.sequence_terms import DriftTerm, StreamStationTerm
+from gtsam_handeye.factors.terms import (
     MotionCameraTerm,
     MotionTerm,
     RobotWorldTerm,
@@ -40,7 +39,13 @@ from .terms import (
     mark_checked,
     pose_stack,
 )
-from .validation import ArgumentTypeError, as_count, check_choice, check_same_count
+from gtsam_handeye.geometry.poses import PoseLike, se3_inv
+from gtsam_handeye.validation import (
+    ArgumentTypeError,
+    as_count,
+    check_choice,
+    check_same_count,
+)
 
 SETUPS = ("eye_in_hand", "eye_to_hand")
 #: One pose (``gtsam.Pose3`` or (4, 4)) or several (a sequence of them, or an (n, 4, 4) array).
@@ -133,7 +138,7 @@ def station_factor(
         base_T_tcp: the robot's reading (4, 4) or Pose3 [m]; or n of them, (n, 4, 4) or a sequence,
             for one batched factor of n stations.
         cam_T_target: the camera's pose of the target [m] (what PnP returns), shaped as ``base_T_tcp``.
-        noise_model: from :func:`~gtsam_handeye.noise.metric_noise_model` (9 rows; ``n=n`` for a batch).
+        noise_model: from :func:`~gtsam_handeye.factors.noise.metric_noise_model` (9 rows; ``n=n`` for a batch).
         setup: "eye_in_hand" or "eye_to_hand".
         metric: "paper" (exact O_tra) or "rms".
 
@@ -170,7 +175,7 @@ def station_camera_factor(
         robot_world_key: key of ``base_T_world`` (``base_T_target``; eye-to-hand ``base_T_cam``).
         camera_key: key of the camera pose ``world_T_cam[i]`` of this station.
         base_T_tcp: the robot's reading (4, 4) or Pose3 [m].
-        noise_model: from :func:`~gtsam_handeye.noise.metric_noise_model`.
+        noise_model: from :func:`~gtsam_handeye.factors.noise.metric_noise_model`.
         metric: "paper" or "rms".
     """
     return station_camera_term(hand_eye_key, robot_world_key, camera_key, base_T_tcp, metric).factor(noise_model)
@@ -210,7 +215,7 @@ def drift_term(robot_world_i_key: int, robot_world_j_key: int, steps: float = 1.
         robot_world_i_key: key of ``base_T_world`` (eye-in-hand; the VO map in the base) at station i (Pose3).
         robot_world_j_key: the same at station j.
         steps: the walk's length between them (frames or seconds): its covariance is ``steps`` times the
-            per-step one (the "drift" group of :class:`~gtsam_handeye.components.VarianceComponents`).
+            per-step one (the "drift" group of :class:`~gtsam_handeye.weighting.components.VarianceComponents`).
         scale_key: the camera's scale key when it is estimated (the walk is then in camera units).
     """
     return DriftTerm(robot_world_i_key, robot_world_j_key, steps, scale_key=scale_key)
@@ -264,7 +269,7 @@ def motion_factor(
             for one batched factor.
         mounted_i_T_mounted_j: the camera's motion ``cam_i_T_cam_j`` (eye-to-hand: the target's), see
             :func:`mounted_motion`, shaped as ``tcp_i_T_tcp_j``.
-        noise_model: from :func:`~gtsam_handeye.noise.metric_noise_model` (``n=n`` for a batch).
+        noise_model: from :func:`~gtsam_handeye.factors.noise.metric_noise_model` (``n=n`` for a batch).
         metric: "paper" or "rms".
     """
     return motion_term(hand_eye_key, tcp_i_T_tcp_j, mounted_i_T_mounted_j, metric).factor(noise_model)

@@ -7,7 +7,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from .validation import ArgumentTypeError, as_count, as_positive
+from gtsam_handeye.validation import ArgumentTypeError, as_count, as_positive
 
 ROBUST_KERNELS = ("huber", "cauchy")
 #: Default thresholds of the robust kernels, on the whitened residual norm of one factor. The norm of an

@@ -1,0 +1,1 @@
+"""Uncertainty of the estimate: sandwich, Kenward-Roger, jackknife and AX=XB overlap covariances."""

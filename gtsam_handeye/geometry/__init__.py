@@ -1,0 +1,1 @@
+"""Geometry: poses, residuals of the paper's metric, pose streams in time."""

@@ -1,0 +1,1 @@
+"""The start of the solve: closed-form solutions and the sample consensus."""
