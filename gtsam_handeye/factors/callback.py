@@ -43,6 +43,8 @@ def error_function(term: HandEyeTerm, whitening: np.ndarray | None) -> Any:
     are kept, so that ``linearize()`` after ``error()`` at the same values (an accepted LM step) and
     ``error()`` again (the cost of a round) cost a key comparison.
     """
+    if hasattr(term, "batch_evaluate"):
+        return _batch_error_function(term, whitening)
     n_keys = len(term.keys)
     rows = term.rows
     n = term.size
@@ -94,3 +96,40 @@ def _whitened_jacobians(J: Sequence[np.ndarray] | None, whitening: np.ndarray | 
         starts = np.cumsum([0, *dims])
         out = [white[:, :, a:b] for a, b in itertools.pairwise(starts)]
     return [np.ascontiguousarray(Ji.reshape(rows, d)) for Ji, d in zip(out, dims)]
+
+
+def _batch_error_function(term: Any, whitening: np.ndarray | None) -> Any:
+    """The callback of a batch of a drift model (:class:`~gtsam_handeye.factors.drift_batches.SparseKeysTerm`).
+
+    Its residuals and its Jacobians on each station's own keys come from the evaluation the batches share
+    (``term.batch_evaluate``); whitening acts per station, so the compact Jacobians are whitened before
+    they are spread over the factor's keys (``term.expand``).
+    """
+    rows, n, dims = term.rows, term.size, term.key_dims
+    last: dict[bytes, list[Any]] = {}
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
+        poses = read_variables(values, this.keys(), dims)
+        point = point_key(poses)
+        entry = last.get(point)
+        if entry is None:
+            r, J = term.batch_evaluate(values, poses, point)
+            if whitening is not None:
+                r = np.einsum("nij,nj->ni", whitening, r)
+                J = [whitening @ Jk for Jk in J]
+            r = r.reshape(rows)
+            if not np.all(np.isfinite(r)):
+                raise ValueError(f"hand-eye factor on keys {list(term.keys)[:4]}...: non-finite residual")
+            entry = [r, J, None]
+            last.clear()
+            last[point] = entry
+        if H is not None:
+            if len(H) != len(dims):
+                raise RuntimeError(f"hand-eye factor: {len(H)} Jacobian slots for {len(dims)} keys")
+            if entry[2] is None:
+                entry[2] = _whitened_jacobians(term.expand(entry[1]), None, dims, rows, n)
+            for i, Ji in enumerate(entry[2]):
+                H[i] = Ji
+        return entry[0]
+
+    return error

@@ -26,6 +26,9 @@ translation of ``inv(P) @ M``), both usable in a user's graph and with
 
   with the rotation interpolated on the geodesic and the translation linearly
   (:func:`gtsam_handeye.geometry.timing.interpolate`), and the derivative in d from the stream's rate.
+
+A drift model holds a robot-world pose per station, thousands of keys: its stations and links come in
+batches (:mod:`gtsam_handeye.factors.drift_batches`).
 """
 
 from __future__ import annotations
@@ -95,22 +98,8 @@ class DriftTerm(HandEyeTerm):
         return keys if self.scale_key is None else (*keys, self.scale_key)
 
     def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
-        base_T_fixed_i, base_T_fixed_j = poses[:2]
-        r, J = residuals.metric_residual(base_T_fixed_i[None], base_T_fixed_j[None], jacobians, "gaussian")
-        units = np.ones(6)
-        if self.scale_key is not None:  # the translation in sensor units
-            units[3:] = 1.0 / float(np.ravel(poses[2])[0])
-            r_metres = r
-            r = r * units
-        if J is None:
-            return r, None
-        # A right perturbation d of the "measured" j equals one of the "predicted" i by -Ad(E) d, E = inv(i) j.
-        E = se3_inv(base_T_fixed_i) @ base_T_fixed_j
-        out = [units[:, None] * J, -(units[:, None] * J) @ adjoint(E)]
-        if self.scale_key is not None:
-            s = float(np.ravel(poses[2])[0])
-            out.append(np.concatenate((np.zeros((1, 3)), -r_metres[:, 3:] / s**2), axis=1)[..., None])
-        return r, out
+        scale = None if self.scale_key is None else float(np.ravel(poses[2])[0])
+        return walk_residual(poses[0][None], poses[1][None], scale, jacobians)
 
     def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         return poses[0][None], poses[1][None]
@@ -225,3 +214,34 @@ class StreamStationTerm(HandEyeTerm):
     def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         M, _, F = self._parts(poses)
         return residuals.predict_base_T_tcp(poses[0], poses[1], F), M
+
+
+def walk_residual(base_T_fixed_i: np.ndarray, base_T_fixed_j: np.ndarray, scale: float | None,
+                  jacobians: bool) -> tuple[np.ndarray, Jacobians]:
+    """The random walk's residuals ``[phi; a]`` of ``inv(base_T_fixed_i) @ base_T_fixed_j`` for n links.
+
+    Args:
+        base_T_fixed_i: (n, 4, 4) the robot-world poses at the links' first stations [m].
+        base_T_fixed_j: (n, 4, 4) those at their second stations [m].
+        scale: None (the walk in metres), or the sensor's scale s [m per sensor unit]: the residual's
+            translation is then in sensor units (divided by s).
+        jacobians: also return the Jacobians.
+
+    Returns:
+        ``(r, [H_i, H_j, (H_s)])``: r (n, 6); H_i, H_j (n, 6, 6) with respect to the two poses (right
+        perturbation), H_s (n, 6, 1) with respect to the scale; or ``(r, None)``.
+    """
+    r, J = residuals.metric_residual(base_T_fixed_i, base_T_fixed_j, jacobians, "gaussian")
+    units = np.ones(6)
+    r_metres = r
+    if scale is not None:  # the translation in sensor units
+        units[3:] = 1.0 / scale
+        r = r * units
+    if J is None:
+        return r, None
+    # A right perturbation d of the "measured" j equals one of the "predicted" i by -Ad(E) d, E = inv(i) j.
+    E = se3_inv(base_T_fixed_i) @ base_T_fixed_j
+    out = [units[:, None] * J, -(units[:, None] * J) @ adjoint(E)]
+    if scale is not None:
+        out.append(np.concatenate((np.zeros((len(r), 3)), -r_metres[:, 3:] / scale**2), axis=1)[..., None])
+    return r, out

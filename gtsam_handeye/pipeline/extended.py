@@ -49,10 +49,6 @@ from gtsam_handeye.results import CalibrationResult, WeightingRound
 from gtsam_handeye.start import initialization_scale
 from gtsam_handeye.weighting import variance
 
-#: The most stations the drift model takes: it holds a pose per station and its re-estimation works on the
-#: dense covariance of all of them (measured, 2 cores: 121 stations 6-8 s, 241 stations 23 s and 0.27 GB).
-MAX_DRIFT_STATIONS = 300
-
 
 def check_options(noise: str, sigmas: Any, robust: Any, camera_covariances: Any, initial: Any,
                     start_sigmas: Any) -> None:
@@ -101,11 +97,6 @@ def calibrate_extended(
     """
     estimate_scale = scale == "estimate"
     n = len(base_T_tcp)
-    if formulation in ("drift", "auto") and n > MAX_DRIFT_STATIONS:
-        k = int(np.ceil(n / MAX_DRIFT_STATIONS))
-        raise ValueError(f"formulation {formulation!r} takes at most {MAX_DRIFT_STATIONS} stations (its drift model "
-                         f"holds a pose per station), got {n}: pass one station in {k} (base_T_tcp[::{k}], "
-                         f"cam_T_target[::{k}]; the random walk then steps {k} frames), or formulation 'AX=XB'")
     if formulation != "AX=XB" and isinstance(pairs, str) and pairs == "consecutive":
         pairs = start_pairs(base_T_tcp)  # a stream's neighbours barely rotate: longer motions for the start
     ij = motion_pairs(n, pairs)

@@ -18,14 +18,13 @@ The pipeline around it: :mod:`gtsam_handeye.pipeline.extended`.
 
 from __future__ import annotations
 
-import dataclasses
-import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
 
+from gtsam_handeye.factors.drift_batches import DriftChainTerm, DriftStationTerm, drift_terms
 from gtsam_handeye.factors.factories import mounted_motion, tcp_motion
 from gtsam_handeye.factors.sequence_terms import DriftTerm, StreamStationTerm
 from gtsam_handeye.factors.terms import HandEyeTerm, MotionTerm, StationTerm
@@ -109,7 +108,6 @@ def joint_terms(
     n = len(fixed_T_mounted)
     s_key = SCALE_KEY if scale else None
     z_keys = [robot_world_key(i) for i in range(n)] if drift else [robot_world_key(0)]
-    stations: list[HandEyeTerm]
     if stream is not None:  # the offset a variable, or held (the stream still gives the clock's noise map)
         batch: HandEyeTerm = StreamStationTerm(HAND_EYE_KEY, z_keys[0], OFFSET_KEY if stream.estimate else None,
                                                stream.robot_stamps,
@@ -119,12 +117,10 @@ def joint_terms(
         batch = StationTerm(HAND_EYE_KEY, z_keys[0], base_T_tcp, fixed_T_mounted, "gaussian", s_key)
     if not drift:
         return [batch], [], z_keys
-    stations = [dataclasses.replace(part, robot_world_key=z)  # type: ignore[type-var]
-                for part, z in zip(batch.split(), z_keys)]
     steps = np.ones(n - 1) if steps is None else np.asarray(steps, dtype=float)
-    links: list[HandEyeTerm] = [DriftTerm(z_keys[i], z_keys[i + 1], float(steps[i]), scale_key=s_key)
-                                for i in range(n - 1)]
-    return stations, links, z_keys
+    assert isinstance(batch, (StationTerm, StreamStationTerm))
+    station_terms, link_terms = drift_terms(batch, z_keys, steps, s_key)
+    return list(station_terms), list(link_terms), z_keys
 
 
 def solve_joint(
@@ -218,18 +214,18 @@ def _drift_start(stations: list[HandEyeTerm], links: list[HandEyeTerm], values: 
     labels = variance.component_labels(groups)
     own = [g for g in groups if g.name not in ("drift", "clock")]
     station_theta = np.array([v for lab, v in zip(labels, start) if not lab.startswith(("drift", "clock"))])
-    covs = VarianceComponents(stations, groups=tuple(own), camera_frame=camera_frame, variances=station_theta,
-                              fixed=True).covariances(values)
-    z_cov = []
-    for term, cov in zip(stations, covs):
-        J = np.asarray(term.residual(term.poses_at(values), True)[1][1]).reshape(6, 6)  # type: ignore[index]
-        J_inv = np.linalg.inv(J)
-        z_cov.append(J_inv @ cov[0] @ J_inv.T)
+    covs = np.concatenate(VarianceComponents(stations, groups=tuple(own), camera_frame=camera_frame,
+                                             variances=station_theta, fixed=True).covariances(values))
+    assert all(isinstance(t, DriftStationTerm) for t in stations)
+    J = np.concatenate([t.evaluate_compact(t.poses_at(values))[1][1]  # type: ignore[attr-defined]
+                        for t in stations])  # (n, 6, 6): each residual's Jacobian in its own robot-world pose
+    J_inv = np.linalg.inv(J)
+    z_cov = J_inv @ covs @ np.swapaxes(J_inv, -1, -2)
     diffs = np.concatenate([t.residual(t.poses_at(values), False)[0] for t in links])
     units = np.ones(6)
     if values.exists(SCALE_KEY):  # the links' translation is in camera units
         units[3:] = 1.0 / values.atDouble(SCALE_KEY) ** 2
-    share = np.mean([np.diag(a + b) for a, b in itertools.pairwise(z_cov)], axis=0) * units
+    share = np.mean(np.diagonal(z_cov[:-1] + z_cov[1:], axis1=1, axis2=2), axis=0) * units
     spread = np.mean(diffs**2, axis=0)
     walk = {"r": max(spread[:3].mean() - share[:3].mean(), 0.05 * spread[:3].mean()),
             "t": max(spread[3:].mean() - share[3:].mean(), 0.05 * spread[3:].mean())}
@@ -246,13 +242,13 @@ def log_evidence(weighting: VarianceComponents, values: gtsam.Values) -> float:
     AX=ZB and of the drift model of the same stations compare; a walk in camera units (with a scale s)
     is a density of the poses in metres times ``s^-3`` per link (its translation rows are divided by s).
     """
-    N = weighting.information(values)
-    sign, logdet = np.linalg.slogdet(N)
-    if sign <= 0:
+    logdet, p = weighting.information_logdet(values)
+    if not np.isfinite(logdet):
         return -np.inf
-    scaled_links = sum(1 for t in weighting.terms if isinstance(t, DriftTerm) and t.scale_key is not None)
+    scaled_links = sum(t.size for t in weighting.terms
+                       if isinstance(t, (DriftTerm, DriftChainTerm)) and t.scale_key is not None)
     units = 3.0 * scaled_links * np.log(values.atDouble(SCALE_KEY)) if scaled_links else 0.0
-    return float(weighting.log_likelihood(values) - 0.5 * logdet + 0.5 * len(N) * np.log(2 * np.pi) - units)
+    return float(weighting.log_likelihood(values) - 0.5 * logdet + 0.5 * p * np.log(2 * np.pi) - units)
 
 
 def joint_covariances(joint: Joint, keys: list[int], corrected: bool) -> dict[int, np.ndarray]:

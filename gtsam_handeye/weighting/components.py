@@ -24,7 +24,6 @@ import numpy as np
 from gtsam_handeye import validation
 from gtsam_handeye.factors.callback import key_columns, point_key, read_variables
 from gtsam_handeye.factors.noise import check_robust, robust_estimator
-from gtsam_handeye.factors.terms import HandEyeTerm
 from gtsam_handeye.results import WeightingRound
 from gtsam_handeye.weighting.auto import (
     AutoWeighting,
@@ -32,16 +31,14 @@ from gtsam_handeye.weighting.auto import (
     check_terms,
     default_lm_params,
 )
+from gtsam_handeye.weighting.point import Columns, Point
 from gtsam_handeye.weighting.variance import (
     CLOCK_START_S,
     FISHER_SCORING_LIMIT,
     MODELS,
-    POSE_FREE_GROUPS,
     VARIANCE_FLOOR,
     NoiseGroup,
-    RemlSums,
     component_labels,
-    component_matrices,
     covariances,
     scoring_step,
     sqrt_information,
@@ -57,103 +54,11 @@ INNER_PER_ROUND = 3
 #: at most this many of its standard errors (``sqrt(2 diag(S^-1))``): a component the data hardly determine
 #: (e.g. a station noise beside a drift) wanders within its uncertainty without changing the estimate.
 SETTLED_SE = 0.1
-
-
-class _Point:
-    """Everything the re-estimation needs at one linearisation point, over the stations of all terms.
-
-    N is the number of stations (or motions) of all terms, in term order; K the number of components.
-
-    Attributes:
-        keys: the terms' keys, sorted: the columns of ``J`` are the keys' tangents (6 per pose, 1 per float)
-            in this order (:attr:`columns`).
-        r: (N, 6) unwhitened residuals ``[phi; a]`` [rad, m] (read-only).
-        J: (N, 6, 6 len(keys)) their Jacobians with respect to the keys (GTSAM's right tangent).
-        Q: (K, N, 6, 6) the component matrices ``Q_k,i`` (:func:`~gtsam_handeye.weighting.variance.component_matrices`).
-    """
-
-    def __init__(self, terms: Sequence[HandEyeTerm], poses: dict[int, np.ndarray], groups: Sequence[NoiseGroup],
-                 camera_frame: str, camera_covariances: Sequence[np.ndarray | None]) -> None:
-        self.keys = sorted(poses)
-        self.columns = key_columns(self.keys, {k: d for t in terms for k, d in zip(t.keys, t.key_dims)})
-        self._terms, self._poses = terms, poses
-        self._groups, self._camera_frame, self._camera_covariances = groups, camera_frame, camera_covariances
-        self._r: np.ndarray | None = None
-        self._J: np.ndarray | None = None
-        self._Q: np.ndarray | None = None
-        self._sums: RemlSums | None = None
-
-    @property
-    def r(self) -> np.ndarray:
-        if self._r is None:
-            self._evaluate()
-        assert self._r is not None
-        return self._r
-
-    @property
-    def J(self) -> np.ndarray:
-        if self._J is None:
-            self._evaluate()
-        assert self._J is not None
-        return self._J
-
-    @property
-    def Q(self) -> np.ndarray:
-        if self._Q is None:
-            Qs = [self._blocks(t, c) for t, c in zip(self._terms, self._camera_covariances)]
-            self._Q = Qs[0] if len(Qs) == 1 else np.concatenate(Qs, axis=1)
-        return self._Q
-
-    def _blocks(self, term: HandEyeTerm, camera_covariance: np.ndarray | None) -> np.ndarray:
-        """:func:`~gtsam_handeye.weighting.variance.component_matrices` of one term, the pose-free groups' once per
-        term."""
-        blocks = []
-        for group in self._groups:
-            if group.name in POSE_FREE_GROUPS:
-                key = ("component_matrices", group, self._camera_frame)
-                blocks.append(term.remember(key, _PoseFreeBlocks(term, group, self._camera_frame)))
-            else:
-                blocks.append(component_matrices(term, self._poses, [group], self._camera_frame, camera_covariance))
-        return blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
-
-    @property
-    def sums(self) -> RemlSums:
-        """The re-estimation's sums at this point (:class:`~gtsam_handeye.weighting.variance.RemlSums`)."""
-        if self._sums is None:
-            self._sums = RemlSums(self.r, self.J, self.Q)
-        return self._sums
-
-    def _evaluate(self) -> None:
-        col = self.columns
-        n = sum(t.size for t in self._terms)
-        r = np.empty((n, 6))
-        J = np.zeros((n, 6, max(c.stop for c in col.values())))
-        start = 0
-        for term in self._terms:
-            rt, H = term.evaluate([self._poses[k] for k in term.keys])
-            stop = start + term.size
-            r[start:stop] = rt.reshape(term.size, 6)
-            for k, Hk in zip(term.keys, H):
-                J[start:stop, :, col[k]] = Hk.reshape(term.size, 6, -1)
-            start = stop
-        r.setflags(write=False)
-        J.setflags(write=False)
-        self._r, self._J = r, J
-
-
-@dataclass(frozen=True)
-class _PoseFreeBlocks:
-    """``component_matrices`` (read-only) of a group whose maps do not depend on the poses."""
-
-    term: HandEyeTerm
-    group: NoiseGroup
-    camera_frame: str
-
-    def __call__(self) -> np.ndarray:
-        poses = {k: np.eye(4) for k in self.term.keys}  # unused by these groups' maps
-        Q = component_matrices(self.term, poses, [self.group], self.camera_frame)
-        Q.setflags(write=False)
-        return Q
+RESOLVE_DENSE = False
+#: Fixed-point iterations per round with the linearised re-solve: each is a step of restricted maximum
+#: likelihood of the linearised model, so they converge within a round (measured, drift model of 1,000
+#: stations: 4 rounds; 3 iterations per round took 13 rounds, iterations at poses held 20 and more).
+INNER_RESOLVED = 30
 
 
 @dataclass
@@ -184,7 +89,8 @@ class VarianceComponents(AutoWeighting):
     #: (N, 6, 6) ``S_i`` of every station of every term (``S_i^T S_i = inv(Cov_i)``): the factors' whitening.
     _sqrt_information: np.ndarray | None = field(default=None, repr=False)
     _graph: gtsam.NonlinearFactorGraph | None = field(default=None, repr=False)
-    _points: dict[Any, _Point] = field(default_factory=dict, repr=False)
+    _points: dict[Any, Point] = field(default_factory=dict, repr=False)
+    _columns: Columns | None = field(default=None, repr=False)
     _keys: list[int] = field(default_factory=list, repr=False)
     _dims: dict[int, int] = field(default_factory=dict, repr=False)
     #: The last re-estimation's S (the components' information is S / 2), or None.
@@ -246,14 +152,16 @@ class VarianceComponents(AutoWeighting):
                 term.poses_at(values)
             raise
 
-    def _point(self, values: gtsam.Values | None) -> _Point:
+    def _point(self, values: gtsam.Values | None) -> Point:
         """The residuals and component matrices at ``values`` (identity poses for None), remembered."""
         poses = self._poses(values)
         key = (point_key(list(poses.values())), self.groups, self.camera_frame, id(self.camera_covariances))
         point = self._points.pop(key, None)  # re-inserted below: the most recently used point comes last
         if point is None:
             assert self.camera_covariances is not None
-            point = _Point(self.terms, poses, self.groups, self.camera_frame, self.camera_covariances)
+            if self._columns is None:
+                self._columns = Columns(self.terms)
+            point = Point(self.terms, poses, self.groups, self.camera_frame, self.camera_covariances, self._columns)
             while len(self._points) >= _REMEMBERED_POINTS:
                 self._points.pop(next(iter(self._points)))
         self._points[key] = point
@@ -338,8 +246,14 @@ class VarianceComponents(AutoWeighting):
             within |= np.abs(np.asarray(new) - np.asarray(old)) <= SETTLED_SE * se
         return bool(np.all(within[live]))
 
-    def _estimate(self, values: gtsam.Values, inner: int = 8, tol: float = 1e-4) -> Any:
-        """Variance components re-estimated at ``values`` (the fixed point above, iterated at this point)."""
+    def _estimate(self, values: gtsam.Values, inner: int = 8, tol: float = 1e-4, resolve: bool = False) -> Any:
+        """Variance components re-estimated at ``values`` (the fixed point above, iterated at this point).
+
+        ``resolve``: each iteration takes the residuals of the linearised re-solve with its weights
+        (:class:`~gtsam_handeye.weighting.variance.RemlSums` ``shift_from``), as the rounds of
+        :meth:`optimize` do for many keys (a drift model, whose track moves with the weights); else the
+        residuals at ``values`` as they are.
+        """
         point = self._point(values)
         r, Q = point.r, point.Q
         if self.variances is None:
@@ -350,8 +264,9 @@ class VarianceComponents(AutoWeighting):
         n_other = self._other_information(values, point)
         scoring = len(theta) * len(r) <= FISHER_SCORING_LIMIT
         sums = point.sums
+        shift_from = sums.gradient(covariances(Q, self._current())) if resolve else None
         for _ in range(inner):
-            q, trace, S = sums(covariances(Q, theta), n_other, scoring)
+            q, trace, S = sums(covariances(Q, theta), n_other, scoring, shift_from)
             new = scoring_step(theta, q, trace, S, quasi=not sums.exact_fisher)
             if self.minimum is not None:
                 new = np.maximum(new, self.minimum)
@@ -362,19 +277,28 @@ class VarianceComponents(AutoWeighting):
         self._fisher = S
         return theta
 
-    def _other_information(self, values: gtsam.Values, point: _Point) -> np.ndarray:
-        """The information (6p, 6p) about the point's keys from the graph's other factors (zero without)."""
-        p = point.J.shape[2]
+    def _round_estimate(self, values: gtsam.Values) -> Any:
+        """The re-estimation of a round of :meth:`optimize`: with the linearised re-solve for many keys (a
+        drift model's track moves with the weights: iterated at poses held, the rounds would creep)."""
+        if RESOLVE_DENSE or self._point(values).columns.sparse:
+            return self._estimate(values, inner=INNER_RESOLVED, resolve=True)
+        return self._estimate(values, inner=INNER_PER_ROUND)
+
+    def _other_information(self, values: gtsam.Values, point: Point) -> np.ndarray | None:
+        """The information about the point's coordinates from the graph's other factors: None without any,
+        else (p, p), or packed in the chain layout (:meth:`~gtsam_handeye.weighting.selected.ChainLayout.pack`)
+        when the other factors see only these keys, in the chain's pattern."""
         graph = self._graph
         if graph is None or len(self.indices) != len(self.terms) or graph.size() == len(self.indices):
-            return np.zeros((p, p))
-        others = gtsam.NonlinearFactorGraph()
+            return None
         own = set(self.indices)
-        for i in range(graph.size()):
-            if i not in own and graph.at(i) is not None:
-                others.add(graph.at(i))
-        if others.size() == 0:
-            return np.zeros((p, p))
+        others = [graph.at(i) for i in range(graph.size()) if i not in own and graph.at(i) is not None]
+        if not others:
+            return None
+        packed = self._other_packed(values, point, others)
+        if packed is not None:
+            return packed
+        p = point.columns.p
         # Condition the other factors' information on these keys: the joint information of the whole graph
         # minus this owner's own (at the current whitening).
         try:
@@ -387,6 +311,28 @@ class VarianceComponents(AutoWeighting):
         n_own = np.tensordot(SJ, SJ, axes=([0, 1], [0, 1]))
         other = np.linalg.inv(C_all) - n_own
         return 0.5 * (other + other.T)
+
+    @staticmethod
+    def _other_packed(values: gtsam.Values, point: Point, others: list) -> np.ndarray | None:
+        """The other factors' information packed in the chain layout, or None (no layout, or a factor on
+        another key or outside the chain's pattern: its information must then be conditioned densely)."""
+        cols = point.columns
+        layout = cols.layout
+        if layout is None:
+            return None
+        starts = {k: c.start for k, c in cols.columns.items()}
+        packed = np.zeros(layout.size)
+        for factor in others:
+            keys = list(factor.keys())
+            if any(k not in starts for k in keys):
+                return None
+            support = np.concatenate([np.arange(starts[k], cols.columns[k].stop) for k in keys])
+            block = layout.pack_block(support)
+            if block is None:
+                return None
+            packed += np.bincount(block.ravel(), weights=factor.linearize(values).information().ravel(),
+                                  minlength=layout.size)
+        return packed
 
     # ---- records, cost, uncertainty ----------------------------------------------------------------
 
@@ -448,12 +394,38 @@ class VarianceComponents(AutoWeighting):
 
     def information(self, values: gtsam.Values) -> np.ndarray:
         """The information ``sum_i J_i^T inv(Cov_i) J_i`` (p, p) about the terms' keys at ``values`` (columns:
-        :meth:`columns`), with the graph's other factors' while :meth:`optimize` runs."""
+        :meth:`columns`), with the graph's other factors' while :meth:`optimize` runs. Dense: for few keys
+        (:meth:`information_logdet` holds its determinant for many)."""
         point = self._point(values)
         W = np.linalg.inv(covariances(point.Q, self._current()))
         J = point.J
         p = J.shape[2]
-        return J.reshape(-1, p).T @ (W @ J).reshape(-1, p) + self._other_information(values, point)
+        other = self._other_information(values, point)
+        if other is not None and other.ndim == 1:
+            other = self._other_information_dense(values, point)
+        N = J.reshape(-1, p).T @ (W @ J).reshape(-1, p)
+        return N if other is None else N + other
+
+    def _other_information_dense(self, values: gtsam.Values, point: Point) -> np.ndarray:
+        graph = self._graph
+        assert graph is not None
+        lin = gtsam.NonlinearFactorGraph()
+        own = set(self.indices)
+        for i in range(graph.size()):
+            if i not in own and graph.at(i) is not None:
+                lin.add(graph.at(i))
+        H = lin.linearize(values).hessian(gtsam.Ordering(point.keys))[0]
+        return 0.5 * (H + H.T)
+
+    def information_logdet(self, values: gtsam.Values) -> tuple[float, int]:
+        """``(log det N, p)`` of the information about the terms' p coordinates at ``values`` (that of
+        :meth:`information`; sparse for many keys: the chain's selected inverse, never a p x p matrix)."""
+        point = self._point(values)
+        cov = covariances(point.Q, self._current())
+        if not point.columns.sparse:
+            sign, logdet = np.linalg.slogdet(self.information(values))
+            return (float(logdet) if sign > 0 else -np.inf), point.columns.p
+        return point.sums.information_logdet(cov, self._other_information(values, point)), point.columns.p
 
     def columns(self) -> dict[int, slice]:
         """The rows / columns of each key in :meth:`corrected_covariance` (6 per pose, 1 per float)."""
@@ -504,13 +476,13 @@ class VarianceComponents(AutoWeighting):
         try:
             values = initial
             if not self.fixed:
-                self._set_state(self._estimate(values, inner=INNER_PER_ROUND), values)
+                self._set_state(self._round_estimate(values), values)
                 self.replace_in(graph)
             self.converged = self.fixed
             for _ in range(1 if self.fixed else max_rounds):
                 optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
                 values = optimizer.optimize()
-                new = self._state() if self.fixed else self._estimate(values, inner=INNER_PER_ROUND)
+                new = self._state() if self.fixed else self._round_estimate(values)
                 rnd = self._round(values, int(optimizer.iterations()), new)
                 self.history.append(rnd)
                 if progress:

@@ -46,6 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gtsam_handeye.factors.drift_batches import DriftChainTerm, DriftStationTerm
 from gtsam_handeye.factors.sequence_terms import DriftTerm, StreamStationTerm
 from gtsam_handeye.factors.terms import (
     HandEyeTerm,
@@ -56,6 +57,7 @@ from gtsam_handeye.factors.terms import (
     StationTerm,
 )
 from gtsam_handeye.geometry.poses import adjoint, se3_inv
+from gtsam_handeye.weighting.selected import ChainLayout
 
 GROUPS = ("robot_tcp", "robot_base", "camera", "drift", "clock")
 STRUCTURES = ("isotropic", "rotation", "axial", "diagonal", "given", "scalar")
@@ -162,9 +164,12 @@ def group_maps(term: HandEyeTerm, poses: dict[int, np.ndarray], camera_frame: st
         camera_frame: "mounted" (eye-in-hand: the camera is the mounted frame) or "fixed" (eye-to-hand).
     """
     n = term.size
-    if isinstance(term, DriftTerm):
-        walk = np.broadcast_to(np.sqrt(term.steps) * np.eye(6), (1, 6, 6))
+    if isinstance(term, (DriftTerm, DriftChainTerm)):
+        walk = np.sqrt(np.atleast_1d(term.steps))[:, None, None] * np.eye(6)
         return {"robot_tcp": None, "robot_base": None, "camera": None, "drift": walk, "clock": None}
+    if isinstance(term, DriftStationTerm):  # the stations' maps, each on its own robot-world pose
+        base = term.base_poses([poses[k] for k in term.keys])
+        return group_maps(term.stations, dict(zip(term.stations.keys, base)), camera_frame)
     if isinstance(term, (StationTerm, StationCameraTerm, RobotWorldTerm, StreamStationTerm)):
         measured = term.base_T_tcp
     elif isinstance(term, (MotionTerm, MotionCameraTerm)):
@@ -294,22 +299,31 @@ class RemlSums:
 
     Args:
         r: (N, 6) residuals [rad, m].
-        J: (N, 6, p) their Jacobians with respect to the p estimated tangent coordinates.
+        J: (N, 6, p) their Jacobians with respect to the p estimated tangent coordinates; with ``support``,
+            (N, 6, m) each station's Jacobian on its own m columns.
         Q: (K, N, 6, 6) component matrices (:func:`component_matrices`), symmetric.
+        support: None, or (N, m) the columns of each station (``p`` for padding, whose Jacobian is zero).
+        p: the number of coordinates (needed with ``support``).
+        layout: with ``support``: the chain layout of the columns
+            (:class:`~gtsam_handeye.weighting.selected.ChainLayout`), or None.
 
-    With more than :data:`SPARSE_COLUMNS` coordinates whose stations each see a few of them (a drift
-    model's pose per station), J is held per station on its own columns (:attr:`support`, (N, m)), the
-    information is summed from the stations' (m, m) blocks, and S's ``tr(C A_k C A_l)`` (O(K p^3)) is
-    summed over the pairs of each station with itself (``exact_fisher`` false: the step is then the
+    The sparse form: with ``support`` (or more than :data:`SPARSE_COLUMNS` coordinates of which each
+    station sees a few: then found from J), only each station's block of C is used. With a ``layout`` they
+    come from the selected inverse of the information summed from the stations' (m, m) blocks (sparse:
+    never a p x p matrix); without, from the dense inverse. S's ``tr(C A_k C A_l)`` (O(K p^3) densely) is
+    then summed over the pairs of each station with itself (``exact_fisher`` false: the step is the
     quasi-Newton one of :func:`scoring_step`, whose fixed point is unchanged).
     """
 
-    def __init__(self, r: np.ndarray, J: np.ndarray, Q: np.ndarray) -> None:
-        self.K, self.n, self.p = Q.shape[0], Q.shape[1], J.shape[2]
+    def __init__(self, r: np.ndarray, J: np.ndarray, Q: np.ndarray, support: np.ndarray | None = None,
+                 p: int | None = None, layout: ChainLayout | None = None) -> None:
+        self.K, self.n = Q.shape[0], Q.shape[1]
+        self.p = J.shape[2] if support is None else int(p if p is not None else support.max())
         self.Q = Q
         self.Qf_t = Q.reshape(self.K, self.n * 36).T
-        self.support: np.ndarray | None = None
-        if self.p > SPARSE_COLUMNS:  # each station's columns (padded with the zero column p)
+        self.support = support
+        self.layout = layout if support is not None else None
+        if support is None and self.p > SPARSE_COLUMNS:  # each station's columns (padded with the zero column p)
             live = np.any(J != 0.0, axis=1)  # (N, p)
             m = int(live.sum(axis=1).max())
             if 3 * m < self.p:
@@ -321,6 +335,8 @@ class RemlSums:
         self.exact_fisher = self.support is None
         self.cols = np.concatenate((J, r[:, :, None]), axis=2)  # [J | r]: W [J | r] = [U | W r]
         self.J_t = self.cols.reshape(self.n * 6, self.width + 1)[:, :self.width].T  # (p, 6N)
+        #: log det of the information at the last call's covariances.
+        self.logdet = float("nan")
 
     def _scatter(self, blocks: np.ndarray) -> np.ndarray:
         """The (p + 1, p + 1) sum of the stations' (n, m, m) blocks at their columns (:attr:`support`)."""
@@ -329,14 +345,72 @@ class RemlSums:
         flat = (self.support[:, :, None] * size + self.support[:, None, :]).ravel()
         return np.bincount(flat, weights=blocks.ravel(), minlength=size * size).reshape(size, size)
 
-    def __call__(self, cov: np.ndarray, n_other: np.ndarray, scoring: bool
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    def _own_covariance(self, blocks: np.ndarray, n_other: np.ndarray | None, rhs: np.ndarray | None = None
+                        ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Each station's (m, m) block of C, and ``C rhs`` (None without ``rhs``), from the stations'
+        information blocks (n, m, m) and ``n_other``.
+
+        ``n_other``: None, (p, p) dense, or packed in the :attr:`layout` (its selected inverse is used
+        unless ``n_other`` is dense).
+        """
+        assert self.support is not None
+        if self.layout is not None and (n_other is None or n_other.ndim == 1):
+            packed = self.layout.pack(blocks)
+            if n_other is not None:
+                packed += n_other
+            try:
+                C_own, x, self.logdet = self.layout.covariance_blocks(packed, rhs)
+                return C_own, x
+            except np.linalg.LinAlgError:  # a direction without information: the pseudo-inverse below
+                pass
+        p, idx = self.p, self.support
+        N = self._scatter(blocks)[:p, :p]
+        if n_other is not None and n_other.ndim == 2:
+            N = N + n_other
+        elif n_other is not None:
+            raise ValueError("a packed n_other needs the chain layout")
+        C = np.zeros((p + 1, p + 1))  # with the zero row and column of the padding
+        C[:p, :p] = inverse_information(N)
+        sign, logdet = np.linalg.slogdet(N)
+        self.logdet = float(logdet) if sign > 0 else -np.inf
+        return C[idx[:, :, None], idx[:, None, :]], None if rhs is None else C[:p, :p] @ rhs
+
+    def gradient(self, cov: np.ndarray) -> np.ndarray:
+        """``g = sum_i J_i^T W_i r_i`` (p,): the gradient of half the stations' cost at the covariances ``cov``."""
+        W = np.linalg.inv(cov)
+        return self._gradient(W @ self.cols[:, :, :self.width])
+
+    def _gradient(self, U: np.ndarray) -> np.ndarray:
+        g = np.swapaxes(U, -1, -2) @ self.cols[:, :, self.width, None]  # (n, w, 1): U_i^T r_i
+        if self.support is None:
+            return g.sum(axis=0)[:, 0]
+        return np.bincount(self.support.ravel(), weights=g.ravel(), minlength=self.p + 1)[:self.p]
+
+    def information_logdet(self, cov: np.ndarray, n_other: np.ndarray | None) -> float:
+        """``log det N`` of the information ``n_other + sum_i J_i^T W_i J_i`` at the covariances ``cov``."""
+        W = np.linalg.inv(cov)
+        U = W @ self.cols[:, :, :self.width]
+        if self.support is not None:
+            self._own_covariance(np.swapaxes(self.cols[:, :, :self.width], -1, -2) @ U, n_other)
+            return self.logdet
+        sign, logdet = np.linalg.slogdet(self.J_t @ U.reshape(self.n * 6, self.width) + (
+            0.0 if n_other is None else n_other))
+        return float(logdet) if sign > 0 else -np.inf
+
+    def __call__(self, cov: np.ndarray, n_other: np.ndarray | None, scoring: bool,
+                 shift_from: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """``(q, trace, S)``: (K,), (K,) and (K, K) (None unless ``scoring``) at the covariances ``cov``.
 
         Args:
             cov: (N, 6, 6) the covariances at the current components (:func:`covariances`).
-            n_other: (p, p) information about the same coordinates from other factors (zeros if none).
+            n_other: information about the same coordinates from other factors: None, (p, p), or packed in
+                the :attr:`layout` (:meth:`~gtsam_handeye.weighting.selected.ChainLayout.pack`).
             scoring: also form S.
+            shift_from: None (q from the residuals as they are), or the :meth:`gradient` ``g_0`` at the
+                covariances the point was solved with: q then takes the residuals of the linearised
+                re-solve at ``cov``, ``r_i + J_i dx`` with ``dx = -C (g - g_0)`` (the Gauss-Newton step the
+                changed weights ask for; zero at a solution with these weights): each step is then the
+                restricted-likelihood step of the linearised model, not one at poses held fixed.
         """
         K, n, p, Q = self.K, self.n, self.p, self.Q
         w = self.width
@@ -344,17 +418,19 @@ class RemlSums:
         WC = W @ self.cols  # (n, 6, w + 1): [U | W r]
         U = WC[:, :, :w]
         Wr = WC[:, :, w]
-        if self.support is not None:  # N summed from each station's own blocks, C gathered per station
-            idx = self.support
-            N = self._scatter(np.swapaxes(self.cols[:, :, :w], -1, -2) @ U)  # from the (n, m, m) blocks
-            C = np.zeros((p + 1, p + 1))  # with the zero row and column of the padding
-            C[:p, :p] = inverse_information(n_other + N[:p, :p])
-            C_own = C[idx[:, :, None], idx[:, None, :]]  # (n, m, m): each station's block of C
+        rhs = None if shift_from is None else self._gradient(U) - shift_from
+        if self.support is not None:  # N summed from each station's own blocks, C's blocks per station
+            C_own, dx = self._own_covariance(np.swapaxes(self.cols[:, :, :w], -1, -2) @ U, n_other, rhs)
             V = (U @ C_own) @ np.swapaxes(U, -1, -2)
+            if dx is not None:  # W (r + J dx) = W r + U dx at each station's columns
+                Wr = Wr - (U @ np.append(dx, 0.0)[self.support][:, :, None])[:, :, 0]
         else:
             U_flat = WC.reshape(n * 6, w + 1)[:, :w]
-            C = inverse_information(n_other + self.J_t @ U_flat)
+            N = self.J_t @ U_flat
+            C = inverse_information(N if n_other is None else n_other + N)
             V = (U @ C) @ np.swapaxes(U, -1, -2)  # (n, 6, 6): the fitted part of W
+            if rhs is not None:
+                Wr = Wr - U @ (C @ rhs)
         Y = np.empty((2, n, 6, 6))
         np.multiply(Wr[:, :, None], Wr[:, None, :], out=Y[0])
         np.subtract(W, V, out=Y[1])  # P_i = W_i - V_i
@@ -363,13 +439,12 @@ class RemlSums:
             return q, trace, None
         # sum_i tr((W - 2V) Q_k W Q_l) = <(W - 2V) Q_k, (W Q_l)^T> and (W Q_l)^T = Q_l W (both symmetric).
         S = (np.subtract(Y[1], V)[None] @ Q).reshape(K, n * 36) @ (Q @ W[None]).reshape(K, n * 36).T
-        U_flat = WC.reshape(n * 6, w + 1)[:, :w]
         QU = Q @ U[None]  # (K, n, 6, p)
         if self.support is not None:  # tr(C A_k C A_l) over the pairs of a station with itself
             CB = C_own[None] @ (np.swapaxes(U, -1, -2)[None] @ QU)  # (K, n, m, m)
             return q, trace, S + np.einsum("knab,lnba->kl", CB, CB)
-        else:
-            CA = C @ (U_flat.T @ QU.reshape(K, n * 6, p))  # (K, p, p): C A_k
+        U_flat = WC.reshape(n * 6, w + 1)[:, :w]
+        CA = C @ (U_flat.T @ QU.reshape(K, n * 6, p))  # (K, p, p): C A_k
         return q, trace, S + CA.reshape(K, -1) @ np.swapaxes(CA, -1, -2).reshape(K, -1).T
 
 
