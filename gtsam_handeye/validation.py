@@ -16,7 +16,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from gtsam_handeye.geometry.poses import PoseSequence, so3_log
+from gtsam_handeye.geometry.poses import PoseSequence, so3_log_stack
 
 #: Largest accepted deviation of a rotation block from orthonormality, max |R^T R - I|.
 ORTHONORMAL_TOL = 1e-6
@@ -403,12 +403,12 @@ def rotation_spread(base_T_tcp: np.ndarray) -> tuple[float, np.ndarray]:
         ``R_0^T R_i`` (tcp frame) off their dominant axis, and that axis.
     """
     R = base_T_tcp[:, :3, :3]
-    return _off_axis(np.array([so3_log(R[0].T @ Ri) for Ri in R[1:]]).reshape(-1, 3))
+    return _off_axis(so3_log_stack(R[0].T @ R[1:]))
 
 
 def _distinct(T: np.ndarray) -> tuple[int, int]:
     """How many distinct rotations and distinct poses the stack (N, 4, 4) holds."""
-    w = np.array([so3_log(T[0, :3, :3].T @ R) for R in T[:, :3, :3]])
+    w = so3_log_stack(T[0, :3, :3].T @ T[:, :3, :3])
     rotations = len(np.unique(np.round(w / _SAME_ROTATION_RAD), axis=0))
     poses = len(np.unique(np.round(np.concatenate((w, T[:, :3, 3]), axis=1) / _SAME_ROTATION_RAD), axis=0))
     return rotations, poses
@@ -460,7 +460,7 @@ def check_camera_rotations_determine(cam_T_target: np.ndarray, base_T_tcp: np.nd
         base_T_tcp: (N, 4, 4) the robot's poses, already checked by :func:`check_rotations_determine`.
     """
     R = cam_T_target[:, :3, :3]
-    off, axis = _off_axis(np.array([so3_log(R[0] @ Ri.T) for Ri in R[1:]]).reshape(-1, 3))  # camera frame
+    off, axis = _off_axis(so3_log_stack(R[0] @ np.swapaxes(R[1:], 1, 2)))  # camera frame
     robot_off, _ = rotation_spread(base_T_tcp)
     pairing = ("the camera poses do not follow the robot's: check that cam_T_target[i] is the camera's pose of "
                "the target at station i (not one pose repeated, not paired with another station's robot pose)")
@@ -492,7 +492,7 @@ def check_motions_determine(tcp_i_T_tcp_j: np.ndarray, mounted_i_T_mounted_j: np
     The stations may spread while the chosen ``pairs`` do not (e.g. one pair repeated).
     """
     for who, motions in (("robot", tcp_i_T_tcp_j), ("camera", mounted_i_T_mounted_j)):
-        w = np.array([so3_log(T[:3, :3]) for T in motions]).reshape(-1, 3)
+        w = so3_log_stack(motions[:, :3, :3]).reshape(-1, 3)
         off, _ = _off_axis(w)
         size = float(np.sqrt(np.mean(np.sum(w**2, axis=1))))
         # Small motions (a 30 Hz stream's neighbours: a degree each) are spread when their off-axis part is
