@@ -30,6 +30,7 @@ from gtsam_handeye.factors.factories import (
     station_term,
     tcp_motion,
 )
+from gtsam_handeye.factors.keys import ROBOT_WORLD_KEY
 from gtsam_handeye.geometry.poses import (
     PoseLike,
     adjoint,
@@ -42,7 +43,7 @@ from gtsam_handeye.weighting import variance
 from gtsam_handeye.weighting.components import VarianceComponents
 
 #: The robot-world key of :func:`axxb_uncertainty`'s own small graph.
-_ROBOT_WORLD_KEY = gtsam.symbol("z", 0)
+_ROBOT_WORLD_KEY = ROBOT_WORLD_KEY
 
 # Keys of the temporary terms built here (never seen by a user's graph).
 _HAND_EYE_KEY, __ROBOT_WORLD_KEY = 0, 1

@@ -51,6 +51,7 @@ import numpy as np
 
 from gtsam_handeye.factors.callback import key_columns
 from gtsam_handeye.factors.factories import station_term
+from gtsam_handeye.factors.keys import HAND_EYE_KEY, ROBOT_WORLD_KEY
 from gtsam_handeye.factors.terms import HandEyeTerm
 from gtsam_handeye.geometry.poses import PoseLike, to_matrix, to_pose3
 from gtsam_handeye.weighting import variance
@@ -58,8 +59,7 @@ from gtsam_handeye.weighting import variance
 #: Small-sample corrections of :func:`sandwich_covariance`.
 SMALL_SAMPLE = ("CR2", "CR1", "none")
 # Keys of the temporary terms built here (never seen by a user's graph).
-_HAND_EYE_KEY = gtsam.symbol("x", 0)
-_ROBOT_WORLD_KEY = gtsam.symbol("z", 0)
+_HAND_EYE_KEY, _ROBOT_WORLD_KEY = HAND_EYE_KEY, ROBOT_WORLD_KEY
 
 
 # --------------------------------------------------------------------------------------------------

@@ -36,8 +36,9 @@ from gtsam_handeye.factors.terms import (
     RobotWorldTerm,
     StationCameraTerm,
     StationTerm,
-    mark_checked,
+    checked_inputs,
     pose_stack,
+    read_only,
 )
 from gtsam_handeye.geometry.poses import PoseLike, se3_inv
 from gtsam_handeye.validation import (
@@ -72,10 +73,10 @@ def fixed_T_mounted(cam_T_target: Poses, setup: str) -> np.ndarray:
 
 
 def _mounted(cam_T_target: Poses, setup: str) -> np.ndarray:
-    """:func:`fixed_T_mounted` as a read-only checked stack (the terms take it without checking it again)."""
+    """:func:`fixed_T_mounted` as a read-only checked stack (a term built in :func:`checked_inputs` takes it)."""
     check_setup(setup)
     stack = pose_stack(cam_T_target, "cam_T_target")
-    return mark_checked(se3_inv(stack)) if setup == "eye_in_hand" else stack
+    return read_only(se3_inv(stack)) if setup == "eye_in_hand" else stack
 
 
 def mounted_motion(cam_T_target_i: Poses, cam_T_target_j: Poses, setup: str) -> np.ndarray:
@@ -118,7 +119,8 @@ def station_term(
     """
     robot, mounted = pose_stack(base_T_tcp, "base_T_tcp"), _mounted(cam_T_target, setup)
     check_same_count({"base_T_tcp": robot, "cam_T_target": mounted})
-    return StationTerm(hand_eye_key, robot_world_key, robot, mounted, metric, scale_key)
+    with checked_inputs():  # checked above
+        return StationTerm(hand_eye_key, robot_world_key, robot, mounted, metric, scale_key)
 
 
 def station_factor(
@@ -153,7 +155,9 @@ def station_camera_term(
     hand_eye_key: int, robot_world_key: int, camera_key: int, base_T_tcp: PoseLike, metric: str = "paper"
 ) -> StationCameraTerm:
     """One AX=ZB station with the sensor pose as a variable, as a term; see :func:`station_camera_factor`."""
-    return StationCameraTerm(hand_eye_key, robot_world_key, camera_key, pose_stack(base_T_tcp, "base_T_tcp"), metric)
+    robot = pose_stack(base_T_tcp, "base_T_tcp")
+    with checked_inputs():  # checked above
+        return StationCameraTerm(hand_eye_key, robot_world_key, camera_key, robot, metric)
 
 
 def station_camera_factor(
@@ -195,7 +199,9 @@ def robot_world_term(
     """
     robot, mounted = pose_stack(base_T_tcp, "base_T_tcp"), _mounted(cam_T_target, setup)
     check_same_count({"base_T_tcp": robot, "cam_T_target": mounted})
-    return RobotWorldTerm(robot_world_key, pose_stack(tcp_T_mounted, "tcp_T_mounted"), robot, mounted, metric)
+    hand_eye = pose_stack(tcp_T_mounted, "tcp_T_mounted")
+    with checked_inputs():  # checked above
+        return RobotWorldTerm(robot_world_key, hand_eye, robot, mounted, metric)
 
 
 def motion_term(
@@ -203,8 +209,10 @@ def motion_term(
     scale_key: int | None = None,
 ) -> MotionTerm:
     """AX=XB motions as a term; see :func:`motion_factor` (``scale_key``: as :func:`station_term`)."""
-    return MotionTerm(hand_eye_key, pose_stack(tcp_i_T_tcp_j, "tcp_i_T_tcp_j", "motion"),
-                      pose_stack(mounted_i_T_mounted_j, "mounted_i_T_mounted_j", "motion"), metric, scale_key)
+    robot = pose_stack(tcp_i_T_tcp_j, "tcp_i_T_tcp_j", "motion")
+    sensor = pose_stack(mounted_i_T_mounted_j, "mounted_i_T_mounted_j", "motion")
+    with checked_inputs():  # checked above
+        return MotionTerm(hand_eye_key, robot, sensor, metric, scale_key)
 
 
 def drift_term(robot_world_i_key: int, robot_world_j_key: int, steps: float = 1.0,
@@ -249,9 +257,10 @@ def stream_station_term(
         reference_offset: the offset at which the noise model's robot frames are taken (the start of d; the
             offset itself without ``offset_key``) [s].
     """
-    return StreamStationTerm(hand_eye_key, robot_world_key, offset_key, robot_stamps,
-                             pose_stack(base_T_tcp, "base_T_tcp", "robot sample"), camera_stamps,
-                             _mounted(cam_T_target, setup), "gaussian", scale_key, reference_offset)
+    robot, mounted = pose_stack(base_T_tcp, "base_T_tcp", "robot sample"), _mounted(cam_T_target, setup)
+    with checked_inputs():  # checked above
+        return StreamStationTerm(hand_eye_key, robot_world_key, offset_key, robot_stamps, robot, camera_stamps,
+                                 mounted, "gaussian", scale_key, reference_offset)
 
 
 def motion_factor(
@@ -280,7 +289,8 @@ def motion_camera_term(
 ) -> MotionCameraTerm:
     """One AX=XB motion with both sensor poses as variables, as a term; see :func:`motion_camera_factor`."""
     tcp_motion = pose_stack(tcp_i_T_tcp_j, "tcp_i_T_tcp_j", "motion")
-    return MotionCameraTerm(hand_eye_key, camera_i_key, camera_j_key, tcp_motion, metric)
+    with checked_inputs():  # checked above
+        return MotionCameraTerm(hand_eye_key, camera_i_key, camera_j_key, tcp_motion, metric)
 
 
 def motion_camera_factor(

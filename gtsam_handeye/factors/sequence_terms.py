@@ -38,8 +38,8 @@ import numpy as np
 from gtsam_handeye.factors.terms import (
     HandEyeTerm,
     Jacobians,
-    mark_checked,
     pose_stack,
+    read_only,
 )
 from gtsam_handeye.geometry import residuals, timing
 from gtsam_handeye.geometry.poses import adjoint, se3_inv
@@ -181,7 +181,7 @@ class StreamStationTerm(HandEyeTerm):
     @property
     def base_T_tcp(self) -> np.ndarray:
         """(n, 4, 4) the robot readings interpolated at ``camera_stamps - reference_offset`` [m] (read-only)."""
-        return self.remember(("base_T_tcp", self.reference_offset), lambda: mark_checked(
+        return self.remember(("base_T_tcp", self.reference_offset), lambda: read_only(
             timing.interpolate(self.robot_stamps, self.robot_poses, self.camera_stamps - self.reference_offset,
                                extrapolate=True)[0]))
 

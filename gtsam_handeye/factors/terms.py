@@ -17,10 +17,11 @@ Terms compare and hash by identity (``eq=False``): two terms with equal data are
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
-import weakref
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Hashable, Sequence
+from collections.abc import Callable, Hashable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
 
@@ -42,14 +43,41 @@ Jacobians = list[np.ndarray] | None
 _REMEMBERED_POINTS = 3
 
 
-#: The read-only stacks :func:`pose_stack` returned (by id, while they live): already checked.
-_CHECKED: weakref.WeakValueDictionary[int, np.ndarray] = weakref.WeakValueDictionary()
+#: True while library code builds terms from pose stacks it has checked already (:func:`checked_inputs`).
+_CHECKED_INPUTS: contextvars.ContextVar[bool] = contextvars.ContextVar("gtsam_handeye_checked_inputs", default=False)
+
+
+@contextlib.contextmanager
+def checked_inputs(checked: bool = True) -> Iterator[None]:
+    """Within the context, :func:`pose_stack` (and so every term and factory) takes its poses as checked.
+
+    For library code only, whose stacks come from :func:`gtsam_handeye.validation.as_pose_stack` or from
+    rigid operations on such (inverses, products, slices): the pipeline checks its inputs once, at its
+    front door, and builds every term inside this context. ``checked=False`` restores the checks (e.g.
+    around a user's callback). The setting is per thread (a ``contextvars.ContextVar``).
+    """
+    token = _CHECKED_INPUTS.set(checked)
+    try:
+        yield
+    finally:
+        _CHECKED_INPUTS.reset(token)
+
+
+def read_only(stack: np.ndarray) -> np.ndarray:
+    """``stack`` made read-only (the terms hold their measurements read-only)."""
+    stack.setflags(write=False)
+    return stack
+
+
+#: The former name of :func:`read_only`.
+mark_checked = read_only
 
 
 def pose_stack(poses: PoseLike | Sequence[PoseLike], name: str, item: str = "station") -> np.ndarray:
-    """A new read-only (n, 4, 4) float array of one pose or of a sequence / stack of poses, checked.
+    """A read-only (n, 4, 4) float array of one pose or of a sequence / stack of poses, checked.
 
-    A read-only stack this function returned before is returned as it is (checked once, immutable).
+    A new array, unless inside :func:`checked_inputs`, where a read-only float (n, 4, 4) array is taken
+    as it is (already checked by the caller) and any other is copied without the rigidity check.
 
     Args:
         poses: a ``gtsam.Pose3``, a (4, 4) array, a sequence of either, or an (n, 4, 4) array [m].
@@ -61,20 +89,9 @@ def pose_stack(poses: PoseLike | Sequence[PoseLike], name: str, item: str = "sta
             rotation, ...; :func:`gtsam_handeye.validation.as_pose_stack`);
             :class:`~gtsam_handeye.validation.ArgumentTypeError` for input that is not poses at all.
     """
-    if isinstance(poses, np.ndarray) and _CHECKED.get(id(poses)) is poses and not poses.flags.writeable:
-        return poses
-    stack = validation.as_pose_stack(poses, name, single=True, item=item)
-    stack.setflags(write=False)
-    _CHECKED[id(stack)] = stack
-    return stack
-
-
-def mark_checked(stack: np.ndarray) -> np.ndarray:
-    """``stack`` (n, 4, 4), made read-only and taken by :func:`pose_stack` without a check: for library code
-    whose stack is computed from checked ones by rigid operations (e.g. their inverses)."""
-    stack.setflags(write=False)
-    _CHECKED[id(stack)] = stack
-    return stack
+    if _CHECKED_INPUTS.get() and isinstance(poses, np.ndarray) and poses.dtype == float and poses.ndim == 3:
+        return poses if not poses.flags.writeable else read_only(np.array(poses))
+    return read_only(validation.as_pose_stack(poses, name, single=True, item=item))
 
 
 class HandEyeTerm(ABC):
@@ -195,19 +212,20 @@ class HandEyeTerm(ABC):
 
     def split(self: TermT) -> list[TermT]:
         """One term per station or motion (e.g. for a robust kernel on each), on the same keys."""
-        return [
-            dataclasses.replace(self, **{name: getattr(self, name)[k : k + 1]  # type: ignore[type-var]
-                                         for name in self._BATCHED + self._PER_STATION})
-            for k in range(self.size)
-        ]
+        fields = self._BATCHED + self._PER_STATION
+        with checked_inputs():  # slices of this term's checked stacks
+            return [dataclasses.replace(self, **{name: getattr(self, name)[k : k + 1]  # type: ignore[type-var]
+                                                 for name in fields})
+                    for k in range(self.size)]
 
     def select(self: TermT, mask: np.ndarray) -> TermT:
         """The same term with only the stations or motions where the (n,) bool ``mask`` is true."""
         mask = np.asarray(mask, dtype=bool)
         if mask.shape != (self.size,) or not mask.any():
             raise ValueError(f"mask must be (n,) = ({self.size},) booleans with at least one true, got {mask.shape}")
-        return dataclasses.replace(self, **{name: getattr(self, name)[mask]  # type: ignore[type-var]
-                                            for name in self._BATCHED + self._PER_STATION})
+        with checked_inputs():  # a selection of this term's checked stacks
+            return dataclasses.replace(self, **{name: getattr(self, name)[mask]  # type: ignore[type-var]
+                                                for name in self._BATCHED + self._PER_STATION})
 
     def with_metric(self: TermT, metric: str) -> TermT:
         """The same term with another metric ("paper" or "rms")."""

@@ -27,6 +27,7 @@ import gtsam
 import numpy as np
 
 from gtsam_handeye.factors.factories import mounted_motion, tcp_motion
+from gtsam_handeye.factors.keys import HAND_EYE_KEY, OFFSET_KEY, SCALE_KEY, robot_world_key
 from gtsam_handeye.factors.sequence_terms import DriftTerm, StreamStationTerm
 from gtsam_handeye.factors.terms import HandEyeTerm, MotionTerm, StationTerm
 from gtsam_handeye.geometry.poses import se3_inv, to_pose3
@@ -36,20 +37,12 @@ from gtsam_handeye.start import initialization
 from gtsam_handeye.weighting import variance
 from gtsam_handeye.weighting.components import VarianceComponents
 
-HAND_EYE_KEY = gtsam.symbol("x", 0)
-SCALE_KEY = gtsam.symbol("s", 0)
-OFFSET_KEY = gtsam.symbol("d", 0)
 #: Lower bound of a drift component, as a fraction of the station noise's variance of its block: a drift
 #: estimated at zero would otherwise whiten its links by ~1e12 and spoil the solver's conditioning (the
 #: bound's sigma is 1e-3 of the station noise: tighter than any effect on the estimate).
 DRIFT_FLOOR = 1e-6
 #: The joint solve's round limit and tolerance (the start is the standard calibration's solution).
 JOINT_RTOL = 1e-2
-
-
-def robot_world_key(i: int) -> int:
-    """The key of the robot-world pose of station i in the drift model (``z`` i; AX=ZB uses ``z`` 0)."""
-    return int(gtsam.symbol("z", i))
 
 
 @dataclass(frozen=True)
