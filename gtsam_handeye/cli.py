@@ -3,9 +3,10 @@
     gtsam-handeye demo [--formulation AX=ZB|AX=XB] [--robust huber|cauchy] [--json]
     gtsam-handeye paper [--trials N] [--ratios K] [--out DIR] [--json FILE] [--seed S] [--workers W]
     gtsam-handeye calibrate ROBOT CAMERA [-o OUT.json] [--formulation ...] [--setup ...] [--units m|mm]
-                            [--robust huber|cauchy] [--camera-covariances COV] [--report REPORT.png]
-                            [--scale metric|estimate] [--time-offset estimate|SECONDS] [--force] [--json] [-q]
-    gtsam-handeye verify RESULT.json ROBOT CAMERA [--json]
+                            [--robust none|auto|huber|cauchy] [--camera-covariances COV] [--report REPORT.png]
+                            [--scale metric|estimate] [--time-offset estimate|SECONDS] [--max-offset SECONDS]
+                            [--stride K] [--force] [--json] [-q]
+    gtsam-handeye verify RESULT.json ROBOT CAMERA [--stride K] [--json]
 
 ``paper`` regenerates the paper's figures and tables (:mod:`gtsam_handeye.paper.reproduction`).
 ``demo`` calibrates the sample data shipped with the package (18 stations of the paper's set-up, see
@@ -32,7 +33,7 @@ import sys
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -131,9 +132,10 @@ NOISE_HELP = ("noise model: 'auto' (default: a Gaussian model of the robot's err
 #: The flag of each keyword argument that library messages name in backticks (`force=True`, `robust='cauchy'`).
 CLI_FLAGS = {"force": "--force", "robot_inverse": "--robot-inverse", "camera_inverse": "--camera-inverse",
              "robust": "--robust", "noise": "--noise", "units": "--units", "tolerance_s": "--tolerance",
-             "interpolate": "--interpolate",
-             "setup": "--setup", "formulation": "--formulation", "pairs": "--pairs",
-             "camera_covariances_path": "--camera-covariances", "accept_convention": "--accept-convention",
+             "interpolate": "--interpolate", "stride": "--stride", "scale": "--scale", "time_offset": "--time-offset",
+             "max_offset": "--max-offset", "setup": "--setup", "formulation": "--formulation", "pairs": "--pairs",
+             "camera_covariances_path": "--camera-covariances", "camera_covariances": "--camera-covariances",
+             "accept_convention": "--accept-convention",
              "trials": "--trials", "ratios": "--ratios", "workers": "--workers", "out": "--out", "json_path": "--json"}
 #: Set to 1 for tracebacks of internal errors and numpy's floating-point warnings.
 DEBUG_ENV = "GTSAM_HANDEYE_DEBUG"
@@ -143,15 +145,17 @@ _API_OPTION = re.compile(r"`(\w+)=([^`]*)`")
 def cli_flags(message: str) -> str:
     """A library message with its API options as this command's flags.
 
-    `force=True` -> --force, `robust='cauchy'` -> --robust cauchy, `tolerance_s=...` -> --tolerance;
-    options without a flag (see :data:`CLI_FLAGS`) are left as they are.
+    `force=True` -> --force, `robust='cauchy'` -> --robust cauchy, `robust=None` -> --robust none,
+    `tolerance_s=...` -> --tolerance; options without a flag (see :data:`CLI_FLAGS`) are left as they are.
     """
 
     def flag(m: re.Match[str]) -> str:
         name, value = m.group(1), m.group(2).strip("'\"")
         if name not in CLI_FLAGS:
             return m.group(0)
-        return CLI_FLAGS[name] if value in ("True", "...") else f"{CLI_FLAGS[name]} {value}"
+        if value in ("True", "..."):
+            return CLI_FLAGS[name]
+        return f"{CLI_FLAGS[name]} {'none' if value == 'None' else value}"
 
     return _API_OPTION.sub(flag, message)
 
@@ -194,10 +198,10 @@ def calibrate_command(args: argparse.Namespace) -> int:
                                   inputs=[args.robot, args.camera, args.camera_covariances])
     progress = None if args.quiet or args.json else tool.Progress()
     payload, result, st = tool.calibrate_files(
-        args.robot, args.camera, args.formulation, args.setup, args.units, args.robust, args.robot_inverse,
-        args.camera_inverse, args.tolerance, args.interpolate, args.pairs, progress=progress, noise=args.noise,
-        camera_covariances_path=args.camera_covariances, accept_convention=args.accept_convention, scale=args.scale,
-        time_offset=args.time_offset)
+        args.robot, args.camera, formulation=args.formulation, setup=args.setup, noise=args.noise,
+        robust=_robust(args.robust), pairs=args.pairs, scale=args.scale, time_offset=args.time_offset,
+        max_offset=args.max_offset, progress=progress, **_files(args),
+        camera_covariances_path=args.camera_covariances, accept_convention=args.accept_convention)
     if progress:
         progress.done()
     payload["warnings"] = [cli_flags(w) for w in payload["warnings"]]
@@ -234,10 +238,20 @@ def verify_command(args: argparse.Namespace) -> int:
     """Predict further stations from a saved result and report the errors."""
     from gtsam_handeye.files import session as tool
 
-    v = tool.verify_files(args.result, args.robot, args.camera, args.units, args.robot_inverse,
-                          args.camera_inverse, args.tolerance, args.interpolate)
+    v = tool.verify_files(args.result, args.robot, args.camera, **_files(args))
     print(json.dumps(v, indent=2) if args.json else tool.format_verification(v))
     return 0
+
+
+def _robust(name: str | None) -> str | None:
+    """``--robust``: None (default) and "none" are no outlier handling, the others the library's names."""
+    return None if name in (None, "none") else name
+
+
+def _files(args: argparse.Namespace) -> dict[str, Any]:
+    """The reading and pairing options of ``calibrate`` and ``verify`` (:class:`~.files.stations.FileOptions`)."""
+    return {"units": args.units, "robot_inverse": args.robot_inverse, "camera_inverse": args.camera_inverse,
+            "tolerance_s": args.tolerance, "interpolate": args.interpolate, "stride": args.stride}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -258,6 +272,22 @@ def _positive_seconds(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a positive, finite number of seconds: give the largest "
                                          "stamp difference of one station's robot and camera poses, e.g. 0.01")
     return value
+
+
+def _positive_seconds_of(what: str) -> Callable[[str], float]:
+    """A positive, finite number of seconds: ``what`` says what it is."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds ({what}): give e.g. 1.0") from None
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a positive, finite number of seconds ({what})")
+        return value
+
+    parse.__name__ = "seconds"
+    return parse
 
 
 def _int_at_least(low: int, what: str) -> Callable[[str], int]:
@@ -293,9 +323,12 @@ def _file_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--units", choices=("m", "mm"), default="m", help="translation unit of both files (default m)")
     p.add_argument("--robot-inverse", action="store_true", help="ROBOT holds tcp_T_base (inverted): invert it")
     p.add_argument("--camera-inverse", action="store_true", help="CAMERA holds target_T_cam (inverted): invert it")
-    p.add_argument("--tolerance", type=_positive_seconds, default=0.01,
-                   help="stamp pairing tolerance [s], positive (default 0.01)")
-    p.add_argument("--interpolate", action="store_true", help="interpolate robot poses at the camera stamps")
+    p.add_argument("--tolerance", type=_positive_seconds, default=None,
+                   help="stamp pairing tolerance [s], positive (default 0.01; not with --time-offset)")
+    p.add_argument("--interpolate", action="store_true",
+                   help="interpolate robot poses at the camera stamps (not with --time-offset)")
+    p.add_argument("--stride", metavar="K", type=_int_at_least(1, "stations"), default=1,
+                   help="use every K-th station (with --time-offset every K-th camera frame; default 1: all)")
     p.add_argument("--json", action="store_true", help="machine-readable output on stdout")
 
 
@@ -337,12 +370,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="AX=ZB (stations), AX=XB (motions), drift (a camera world drifting against the base, e.g. "
                         "visual odometry) or auto (chosen from the data; the result says why)")
     p.add_argument("--setup", choices=("eye_in_hand", "eye_to_hand"), default="eye_in_hand")
-    p.add_argument("--robust", choices=("huber", "cauchy"), default=None, help="robust kernel per station")
+    p.add_argument("--robust", choices=("none", "auto", "huber", "cauchy"), default=None,
+                   help="outliers: none (default: every station used as it is), auto (a consensus start and "
+                        "chi-square rejection, the library's default) or a robust kernel per station (huber, cauchy)")
     p.add_argument("--scale", choices=SCALES, default="metric",
                    help="metric (CAMERA in metres) or estimate (CAMERA known up to one scale, e.g. monocular VO)")
     p.add_argument("--time-offset", metavar="estimate|SECONDS", type=_time_offset, default=None,
                    help="both files are stamped streams on different clocks: estimate the offset (camera clock minus "
                         "robot clock) or give it in seconds; every CAMERA pose is a station")
+    p.add_argument("--max-offset", metavar="SECONDS", type=_positive_seconds_of("the widest offset searched"),
+                   default=None, help="with --time-offset estimate: the widest offset searched [s] (default 0.5)")
     p.add_argument("--noise", choices=NOISE_MODELS, default="auto", help=NOISE_HELP)
     p.add_argument("--pairs", choices=("consecutive", "all"), default="consecutive", help="AX=XB motions")
     p.add_argument("--camera-covariances", metavar="COV", default=None,

@@ -19,7 +19,8 @@ def test_noise_free_recovers_truth_from_a_perturbed_start(setup_name: str, formu
     rng = np.random.default_rng(0)
     start_x = to_pose3(d.hand_eye).retract(np.concatenate((rng.normal(size=3) * 0.1, rng.normal(size=3) * 0.02)))
     start_z = to_pose3(d.robot_world).retract(np.concatenate((rng.normal(size=3) * 0.1, rng.normal(size=3) * 0.02)))
-    for initial in (None, (start_x, start_z)):  # closed-form start, and a start 6 deg / 2 cm off
+    # Closed-form start, and a start 6 deg / 2 cm off (AX=XB takes no robot-world start: it follows from the hand-eye).
+    for initial in (None, (start_x, start_z if formulation == "AX=ZB" else None)):
         r = ghe.calibrate(d.base_T_tcp, d.cam_T_target, formulation=formulation, setup=setup_name, initial=initial)
         for est, truth in ((r.hand_eye, d.hand_eye), (r.robot_world, d.robot_world)):
             dr, dt = pose_difference(est, truth)

@@ -21,6 +21,7 @@ from hypothesis import strategies as st
 from gtsam_handeye import cli
 from gtsam_handeye.files import atomic
 from gtsam_handeye.files import session as tool
+from gtsam_handeye.files import stations
 from gtsam_handeye.files.errors import OutputError, ToolError
 from gtsam_handeye.paper import montecarlo, reproduction
 from gtsam_handeye.results import CalibrationResult
@@ -53,13 +54,13 @@ ROOT = not _permissions_apply()  # root (or a process that may ignore permission
 def no_calibration(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     """Record whether the calibration ran (it must not, when an output is refused up front)."""
     calls: list[int] = []
-    real = tool.calibrate
+    real = tool.run  # the pipeline the session calls
 
     def spy(*args, **kwargs):
         calls.append(1)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(tool, "calibrate", spy)
+    monkeypatch.setattr(tool, "run", spy)
     return calls
 
 
@@ -115,14 +116,14 @@ def test_input_without_read_permission_is_refused_before_reading(files: Path, ca
 def test_system_error_while_reading_is_one_line(files: Path, capsys, monkeypatch) -> None:
     """A reader's OSError (a disk error, a permission lost meanwhile) names the file, no traceback."""
     camera = str(files / "in/camera.csv")
-    real = tool.read_poses
+    real = stations.read_poses
 
     def read(path, units="m"):
         if str(path) == camera:
             raise PermissionError(errno.EACCES, "Permission denied", camera)
         return real(path, units)
 
-    monkeypatch.setattr(tool, "read_poses", read)
+    monkeypatch.setattr(stations, "read_poses", read)  # what the session's reader calls
     line = one_error(*run(calibrate_args(files), capsys))
     assert "camera.csv" in line and "Permission denied" in line
 
@@ -481,6 +482,6 @@ def test_library_station_index_in_an_error_is_named_as_the_files_do(files: Path,
     def refuse(*args, **kwargs):
         raise ValueError("camera_covariances of station 2 is not positive definite: give a covariance matrix")
 
-    monkeypatch.setattr(tool, "calibrate", refuse)
+    monkeypatch.setattr(tool, "run", refuse)  # the pipeline the session calls
     line = one_error(*run(calibrate_args(files), capsys))
     assert "station 3 (robot row 4, camera row 4) is not positive definite" in line

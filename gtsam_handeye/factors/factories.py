@@ -310,20 +310,19 @@ def motion_camera_factor(
     return motion_camera_term(hand_eye_key, camera_i_key, camera_j_key, tcp_i_T_tcp_j, metric).factor(noise_model)
 
 
-def motion_pairs(n_stations: int, pairs: str | Sequence[tuple[int, int]] = "consecutive") -> list[tuple[int, int]]:
-    """Station index pairs (i, j) forming AX=XB motions.
+def check_pairs(pairs: str | Sequence[tuple[int, int]]) -> str | list[tuple[int, int]]:
+    """``pairs`` checked in form: "consecutive", "all", or the list of (i, j) station indices as ints.
 
-    Args:
-        n_stations: number of stations N.
-        pairs: "consecutive" ((0,1), (1,2), ...), "all" (every i < j), or an explicit list of pairs.
+    The indices are checked against the stations by :func:`motion_pairs`.
+
+    Raises:
+        ValueError: neither of the names nor an (m, 2) list of integers, m >= 1
+            (:class:`~gtsam_handeye.validation.ArgumentTypeError` for indices that are not integers).
     """
-    n_stations = as_count(n_stations, "n_stations")
     message = f"pairs must be 'consecutive', 'all' or a list of (i, j) station indices, got {pairs!r:.80}"
     if isinstance(pairs, str):
-        if pairs == "consecutive":
-            return [(i, i + 1) for i in range(n_stations - 1)]
-        if pairs == "all":
-            return [(i, j) for i in range(n_stations) for j in range(i + 1, n_stations)]
+        if pairs in ("consecutive", "all"):
+            return pairs
         raise ValueError(message)
     try:
         given = np.asarray(pairs)
@@ -333,8 +332,23 @@ def motion_pairs(n_stations: int, pairs: str | Sequence[tuple[int, int]] = "cons
         raise ArgumentTypeError(f"{message}: station indices are integers")
     if given.ndim != 2 or given.shape[1] != 2 or len(given) == 0:
         raise ValueError(f"{message}: expected shape (m, 2) with m >= 1, got {given.shape}")
-    out = [(int(i), int(j)) for i, j in given]
-    for i, j in out:
+    return [(int(i), int(j)) for i, j in given]
+
+
+def motion_pairs(n_stations: int, pairs: str | Sequence[tuple[int, int]] = "consecutive") -> list[tuple[int, int]]:
+    """Station index pairs (i, j) forming AX=XB motions.
+
+    Args:
+        n_stations: number of stations N.
+        pairs: "consecutive" ((0,1), (1,2), ...), "all" (every i < j), or an explicit list of pairs.
+    """
+    n_stations = as_count(n_stations, "n_stations")
+    checked = check_pairs(pairs)
+    if isinstance(checked, str):
+        if checked == "consecutive":
+            return [(i, i + 1) for i in range(n_stations - 1)]
+        return [(i, j) for i in range(n_stations) for j in range(i + 1, n_stations)]
+    for i, j in checked:
         if not (0 <= i < n_stations and 0 <= j < n_stations and i != j):
             raise ValueError(f"motion pair ({i}, {j}) is not a pair of distinct stations in 0..{n_stations - 1}")
-    return out
+    return list(checked)

@@ -12,6 +12,8 @@ that builds or reads the standalone graph (the pipeline, the joint model, the co
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gtsam
 
 HAND_EYE_KEY = int(gtsam.symbol("x", 0))
@@ -23,3 +25,17 @@ OFFSET_KEY = int(gtsam.symbol("d", 0))
 def robot_world_key(i: int) -> int:
     """The key of the robot-world pose of station i in the drift model (``z`` i; AX=ZB uses ``z`` 0)."""
     return int(gtsam.symbol("z", i))
+
+
+@dataclass(frozen=True)
+class Keys:
+    """The keys of one graph's calibration variables (:data:`STANDALONE`: the standalone graph's)."""
+
+    hand_eye: int
+    robot_world: int
+    scale: int
+    offset: int
+
+
+#: The standalone calibration's keys.
+STANDALONE = Keys(HAND_EYE_KEY, ROBOT_WORLD_KEY, SCALE_KEY, OFFSET_KEY)

@@ -6,6 +6,10 @@
 ROBOT holds ``base_T_tcp`` per station (the robot's tool flange in its base), CAMERA ``cam_T_target``
 per station (the target in the camera, what PnP returns), in any format of :mod:`gtsam_handeye.files.registry`;
 optionally a camera covariance file with one 6x6 covariance per camera pose (:mod:`gtsam_handeye.files.covariances`).
+:func:`calibrate_files` is a front door of the pipeline: it builds the checked
+:class:`~gtsam_handeye.pipeline.options.CalibrationOptions` and the :class:`~gtsam_handeye.files.stations.FileOptions`
+(reading and pairing) once, reads the stations (:mod:`gtsam_handeye.files.stations`) and calibrates them; two
+stamped streams on different clocks go to :mod:`gtsam_handeye.files.stream_session`.
 Bad input raises :class:`ToolError` with one line naming the file, the row and what to do; the command
 layer turns it into ``error: ...`` on stderr and exit status 2. Nothing is written unless everything
 succeeded, and nothing existing is overwritten without ``force``.
@@ -13,159 +17,59 @@ succeeded, and nothing existing is overwritten without ``force``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
-import math
 import os
-import re
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 
-from gtsam_handeye.conventions import DEG, MM, OUTLIER_SIGMAS
+from gtsam_handeye.conventions import DEG, MM
 from gtsam_handeye.factors.factories import fixed_T_mounted
-from gtsam_handeye.files import diagnostics
+from gtsam_handeye.files import diagnostics, stream_session
 from gtsam_handeye.files.atomic import (
     RESULT_SUFFIXES,
     atomic_write_with,
     check_name_lengths,
     check_writable,
 )
-from gtsam_handeye.files.covariances import (
-    CovarianceTable,
-    covariances_per_pose,
-    read_covariances,
-    station_covariances,
+from gtsam_handeye.files.errors import OutputError, ToolError
+from gtsam_handeye.files.stations import (
+    FILE_FIELDS,
+    FileOptions,
+    Stations,
+    cannot_read,
+    check_readable,
+    load_stations,
+    name_stations,
+    payload_of,
+    read_tables,
+    recorded_options,
+    row_text,
+    station_labels,
+    station_text,
+    strided,
 )
-from gtsam_handeye.files.errors import InputError, OutputError, ToolError
-from gtsam_handeye.files.pairing import pair_by_stamp
-from gtsam_handeye.files.registry import read_poses
-from gtsam_handeye.files.table import PoseTable
-from gtsam_handeye.geometry.poses import se3_inv, to_matrix
+from gtsam_handeye.geometry.poses import to_matrix
 from gtsam_handeye.geometry.residuals import metric_errors, predict_base_T_tcp
-from gtsam_handeye.pipeline.calibration import calibrate
+from gtsam_handeye.pipeline.calibration import check_stations, run
+from gtsam_handeye.pipeline.options import CalibrationOptions, build, refuse_combinations
 from gtsam_handeye.results import CalibrationResult, WeightingRound, format_result
-from gtsam_handeye.validation import as_pose_stack, check_station_pair
+
+__all__ = ["FileOptions", "Progress", "Stations", "ToolError", "calibrate_files", "check_output", "check_outputs",
+           "format_calibration", "format_verification", "load_result", "load_stations", "payload_of", "read_tables",
+           "row_text", "station_labels", "station_text", "verify_files", "write_png_atomic"]
 
 #: Show progress on stderr from this many stations on.
 PROGRESS_FROM = 200
-#: A 0-based station index in a library message.
-_STATION = re.compile(r"\bstation (\d+)\b")
-
-
-@dataclass(frozen=True)
-class Stations:
-    """Paired, checked stations read from two files (and, optionally, the camera covariance file).
-
-    Attributes:
-        base_T_tcp: (N, 4, 4) robot poses in the library's convention (after ``robot_inverse``) [m].
-        cam_T_target: (N, 4, 4) camera poses in the library's convention (after ``camera_inverse``) [m].
-        robot: the robot file as read.
-        camera: the camera file as read.
-        robot_rows: source row of each station's robot pose ([before, after] when interpolated).
-        camera_rows: source row of each station's camera pose.
-        pairing: the pairing report (:func:`~gtsam_handeye.files.pairing.pair_by_stamp`).
-        covariances: the camera covariance file as read, or None.
-        camera_covariances: (N, 6, 6) covariance of each station's ``cam_T_target``, camera axes, rotation
-            first [rad^2, m^2] (transformed when ``camera_inverse``), or None.
-    """
-
-    base_T_tcp: np.ndarray
-    cam_T_target: np.ndarray
-    robot: PoseTable
-    camera: PoseTable
-    robot_rows: list[int]
-    camera_rows: list[int]
-    pairing: dict
-    covariances: CovarianceTable | None = None
-    camera_covariances: np.ndarray | None = None
-
-
-def load_stations(robot_path: str, camera_path: str, units: str = "m", robot_inverse: bool = False,
-                  camera_inverse: bool = False, tolerance_s: float = 0.01, interpolate: bool = False,
-                  camera_covariances_path: str | None = None) -> Stations:
-    """Read, pair and check the files (see the module docstring); raise :class:`ToolError`.
-
-    The camera covariance file (``camera_covariances_path``) gives one covariance per camera-file pose
-    (by stamp or by order, :func:`~gtsam_handeye.files.covariances.covariances_per_pose`); each paired
-    station takes that of its camera row, transformed to ``cam_T_target`` when ``camera_inverse``.
-    """
-    if not (isinstance(tolerance_s, (int, float)) and math.isfinite(tolerance_s) and tolerance_s > 0):
-        raise ToolError(f"`tolerance_s=...` must be a positive number of seconds, got {tolerance_s!r}: pass the "
-                        "largest stamp difference of a robot and a camera pose of one station, e.g. 0.01")
-    if camera_covariances_path is not None:
-        _check_readable(camera_covariances_path)
-    robot, camera = read_tables(robot_path, camera_path, units)
-    reading = camera_covariances_path or camera_path
-    try:
-        table, per_pose = None, None
-        if camera_covariances_path is not None:
-            table = read_covariances(camera_covariances_path, units)
-            per_pose = covariances_per_pose(table, camera)
-        B, C, pairing = pair_by_stamp(robot, camera, tolerance_s, interpolate)
-    except (InputError, OutputError) as exc:
-        raise ToolError(str(exc)) from None
-    except OSError as exc:
-        raise ToolError(_cannot_read(exc, reading)) from None
-    robot_rows, camera_rows = _paired_rows(robot, camera, pairing, len(B))
-    try:
-        B = as_pose_stack(B, robot.path, [f"row {row_text(r)}" for r in robot_rows])
-        C = as_pose_stack(C, camera.path, [f"row {row_text(r)}" for r in camera_rows])
-        check_station_pair(B, C)
-    except ValueError as exc:
-        raise ToolError(f"{robot.path}, {camera.path}: {exc}" if "stations" in str(exc) else str(exc)) from None
-    if robot_inverse:
-        B = se3_inv(B)
-    if camera_inverse:
-        C = se3_inv(C)
-    cov = None if per_pose is None else station_covariances(per_pose, camera, camera_rows, camera_inverse)
-    return Stations(B, C, robot, camera, robot_rows, camera_rows, pairing, table, cov)
-
-
-def read_tables(robot_path: str, camera_path: str, units: str) -> tuple[PoseTable, PoseTable]:
-    """The robot and the camera pose files as read; raise :class:`ToolError` naming the file."""
-    for path in (robot_path, camera_path):
-        _check_readable(path)
-    reading = robot_path
-    try:
-        robot = read_poses(robot_path, units)
-        reading = camera_path
-        return robot, read_poses(camera_path, units)
-    except (InputError, OutputError) as exc:
-        raise ToolError(str(exc)) from None
-    except OSError as exc:
-        raise ToolError(_cannot_read(exc, reading)) from None
-
-
-def _paired_rows(robot: PoseTable, camera: PoseTable, pairing: dict, n: int) -> tuple[list, list]:
-    """Source rows of each paired station (robot, camera); an interpolated robot pose has [before, after]."""
-    return list(pairing.get("robot_rows") or robot.rows[:n]), list(pairing.get("camera_rows") or camera.rows[:n])
-
-
-def _check_readable(path: str) -> None:
-    """Refuse an input file or folder that exists but cannot be read (before the readers look at it)."""
-    try:
-        p = Path(path)
-        if not p.exists():
-            return  # a glob pattern, or missing: the readers say which
-        mode = os.R_OK | os.X_OK if p.is_dir() else os.R_OK
-        readable = os.access(p, mode)
-    except (OSError, ValueError) as exc:
-        raise ToolError(_cannot_read(exc, path)) from None
-    if not readable:
-        what = "folder" if p.is_dir() else "file"
-        raise ToolError(f"{p}: cannot read the {what} (permission denied): check its permissions (chmod u+r), "
-                        "or copy it somewhere readable")
-
-
-def _cannot_read(exc: BaseException, path: str) -> str:
-    """The one-line message of an input that the system refused to read (``exc`` an ``OSError``)."""
-    where = getattr(exc, "filename", None) or path
-    why = getattr(exc, "strerror", None) or str(exc)
-    return f"{where}: cannot read it ({why}): check the path and its permissions"
+#: The calibration options the file tool takes (the others need Python objects: sigmas, initial, ...).
+CALIBRATION_SETTINGS = ("formulation", "setup", "noise", "robust", "pairs", "scale", "time_offset", "max_offset",
+                        "progress")
+#: The file tool's default calibration options, where they differ from ``calibrate()``'s: no outlier handling.
+SESSION_DEFAULTS: dict[str, Any] = {"robust": None}
 
 
 def check_output(path: str | None, force: bool) -> Path | None:
@@ -222,77 +126,51 @@ def check_outputs(outputs: Sequence[tuple[str, str | None]], force: bool,
     return paths
 
 
-def row_text(row: int | Sequence[int]) -> str:
-    """A source row as the messages give it: ``"7"``, or ``"7-8"`` for an interpolated robot pose."""
-    return str(row) if isinstance(row, int) else "-".join(str(r) for r in row)
+def session_options(options: CalibrationOptions | None, files: FileOptions | None,
+                    settings: dict[str, Any]) -> tuple[CalibrationOptions, FileOptions]:
+    """The checked calibration and file options of :func:`calibrate_files`; raise :class:`ToolError`.
 
-
-def _source_rows(result: CalibrationResult, st: Stations) -> list[dict[str, Any]]:
-    """The file rows behind each residual row of ``result``: station (or motion) to robot and camera rows."""
-    rows: list[dict[str, Any]] = []
-    for k in range(len(result.residuals)):
-        if result.motion_pairs:
-            i, j = result.motion_pairs[k]
-            rows.append({"robot_rows": [st.robot_rows[i], st.robot_rows[j]],
-                         "camera_rows": [st.camera_rows[i], st.camera_rows[j]]})
-        else:
-            rows.append({"robot_row": st.robot_rows[k], "camera_row": st.camera_rows[k]})
-    return rows
-
-
-def station_labels(result: CalibrationResult, st: Stations) -> list[str]:
-    """How the text names each residual row: the station (motion), numbered from 1, and its rows in the files.
-
-    E.g. ``"station 3 (robot row 4, camera row 4)"``, ``"motion 3-4 (robot rows 4, 5; camera rows 4, 5)"``;
-    an interpolated robot pose has the two rows around it (``"robot row 4-5"``).
+    ``settings``: keyword options, each a field of either (they replace those of ``options`` / ``files``).
     """
-    labels = []
-    for k, src in enumerate(_source_rows(result, st)):
-        if result.motion_pairs:
-            i, j = result.motion_pairs[k]
-            (ri, rj), (ci, cj) = src["robot_rows"], src["camera_rows"]
-            labels.append(f"motion {i + 1}-{j + 1} (robot rows {row_text(ri)}, {row_text(rj)}; camera rows "
-                          f"{row_text(ci)}, {row_text(cj)})")
-        else:
-            labels.append(station_text(k, src["robot_row"], src["camera_row"]))
-    return labels
+    file_settings = {k: v for k, v in settings.items() if k in FILE_FIELDS}
+    calibration = {k: v for k, v in settings.items() if k not in FILE_FIELDS}
+    if options is None:
+        calibration = {**SESSION_DEFAULTS, **calibration}
+    try:
+        opts = build("calibrate_files", CALIBRATION_SETTINGS, options, calibration)
+    except ValueError as exc:
+        raise ToolError(str(exc)) from None
+    if files is not None and not isinstance(files, FileOptions):
+        raise ToolError(f"files must be None or a FileOptions, got {type(files).__name__}")
+    try:
+        fopts = FileOptions(**file_settings) if files is None else FileOptions(**{**vars(files), **file_settings})
+    except TypeError as exc:
+        raise ToolError(f"calibrate_files: {exc}") from None
+    _refuse_file_combinations(opts, fopts)
+    return opts, fopts
 
 
-def station_text(k: int, robot_row: int | Sequence[int], camera_row: int | Sequence[int]) -> str:
-    """``"station {k + 1} (robot row R, camera row C)"``: station index ``k`` (0-based) as the text numbers it."""
-    return f"station {k + 1} (robot row {row_text(robot_row)}, camera row {row_text(camera_row)})"
-
-
-def _name_stations(message: str, st: Stations) -> str:
-    """A library message with its 0-based "station k" as :func:`station_text` (numbered from 1, with the rows)."""
-
-    def name(m: re.Match[str]) -> str:
-        k = int(m.group(1))
-        if not 0 <= k < len(st.robot_rows):
-            return m.group(0)
-        return station_text(k, st.robot_rows[k], st.camera_rows[k])
-
-    return _STATION.sub(name, message)
+def _refuse_file_combinations(options: CalibrationOptions, files: FileOptions) -> None:
+    """Refuse file options that the calibration options leave unused (before any file is read)."""
+    if options.time_offset is not None:
+        for name, given in (("tolerance_s", files.tolerance_s is not None), ("interpolate", files.interpolate)):
+            if given:
+                raise ToolError(f"`{name}=...` pairs the files by stamp; with `time_offset=...` every camera pose "
+                                f"is a station and the robot stream is interpolated at it: leave out `{name}=...`, "
+                                "or `time_offset=...`")
+    if files.camera_covariances_path is not None:
+        try:
+            refuse_combinations(options, also_given=("camera_covariances",))
+        except ValueError as exc:
+            raise ToolError(f"{files.camera_covariances_path}: {exc}") from None
 
 
 def calibrate_files(
     robot_path: str,
     camera_path: str,
-    formulation: str = "AX=ZB",
-    setup: str = "eye_in_hand",
-    units: str = "m",
-    robust: str | None = None,
-    robot_inverse: bool = False,
-    camera_inverse: bool = False,
-    tolerance_s: float = 0.01,
-    interpolate: bool = False,
-    pairs: str = "consecutive",
-    progress: Callable[[WeightingRound], None] | None = None,
-    noise: str = "auto",
-    camera_covariances_path: str | None = None,
-    accept_convention: bool = False,
-    scale: str = "metric",
-    time_offset: str | float | None = None,
+    options: CalibrationOptions | None = None,
+    files: FileOptions | None = None,
+    **settings: Any,
 ) -> tuple[dict[str, Any], CalibrationResult, Stations]:
     """Calibrate from two files; return the result payload (JSON-ready), the result and the stations.
 
@@ -300,100 +178,61 @@ def calibrate_files(
     the source rows of every residual and the file tool's ``inputs``, ``options`` and
     ``convention_check``; its ``warnings`` hold the data's and the tool's warnings.
 
-    The other arguments are those of :func:`~gtsam_handeye.pipeline.calibration.calibrate` and :func:`load_stations`.
-
     Args:
-        camera_covariances_path: optional camera covariance file (:mod:`gtsam_handeye.files.covariances`):
-            one 6x6 covariance per camera-file pose, rotation first [rad, m; mm with ``units="mm"``],
-            passed to :func:`~gtsam_handeye.pipeline.calibration.calibrate` as ``camera_covariances`` (AX=ZB and a
-            Gaussian noise model only); recorded in ``inputs["camera_covariances"]`` (None without):
-            ``path``, ``format``, ``covariances`` (count), ``matched`` ("stamp" or "index") and
-            ``transformed_to_cam_T_target`` (``camera_inverse``).
-        accept_convention: keep the poses as given (with a warning) when another reading, robot and / or
-            camera poses inverted, fits much better (:func:`~gtsam_handeye.files.diagnostics.check_convention`);
-            by default such data are refused.
-        scale: "metric" or "estimate" (a camera known up to scale;
-            :func:`~gtsam_handeye.pipeline.calibration.calibrate`).
-        time_offset: None (pair the files by stamp or index), or "estimate" / the offset [s] (camera clock
-            minus robot clock): both files are streams with stamps, calibrated by
-            :func:`~gtsam_handeye.pipeline.streams.calibrate_streams` (every camera pose a station, the robot stream
-            interpolated at its stamp minus the offset).
+        robot_path: the robot pose file (``base_T_tcp`` per station, or a stamped stream).
+        camera_path: the camera pose file (``cam_T_target`` per station, or a stamped stream).
+        options: the calibration's options (:class:`~gtsam_handeye.pipeline.options.CalibrationOptions`;
+            default: ``calibrate()``'s, but without outlier handling, ``robust=None``). The file tool takes
+            ``formulation``, ``setup``, ``noise``, ``robust``, ``pairs``, ``scale``, ``time_offset`` (None:
+            pair the files by stamp or index; "estimate" or the offset [s], camera clock minus robot
+            clock: both files are streams with stamps, calibrated by
+            :func:`~gtsam_handeye.pipeline.streams.calibrate_streams`, every camera pose a station),
+            ``max_offset`` and ``progress``; the camera covariances come from ``files``.
+        files: how the files are read and paired (:class:`~gtsam_handeye.files.stations.FileOptions`: units,
+            inverted poses, the stamp tolerance, interpolation, the camera covariance file, the convention
+            check, the stride).
+        **settings: keyword options, fields of either object (they replace theirs), e.g.
+            ``calibrate_files(robot, camera, formulation="AX=XB", units="mm")``.
+
+    The camera covariance file (``camera_covariances_path``, :mod:`gtsam_handeye.files.covariances`) holds
+    one 6x6 covariance per camera-file pose, rotation first [rad, m; mm with ``units="mm"``], passed to the
+    calibration as ``camera_covariances`` (AX=ZB and a Gaussian noise model only); recorded in
+    ``inputs["camera_covariances"]`` (None without): ``path``, ``format``, ``covariances`` (count),
+    ``matched`` ("stamp" or "index") and ``transformed_to_cam_T_target`` (``camera_inverse``). With
+    ``accept_convention`` the poses are kept as given (with a warning) when another reading, robot and / or
+    camera poses inverted, fits much better (:func:`~gtsam_handeye.files.diagnostics.check_convention`); by
+    default such data are refused.
 
     Raises:
-        ToolError: any problem with the input, as one line naming file, row and remedy; also when another
-            reading fits much better and ``accept_convention`` is false (the line names the options to
-            change and both fits).
+        ToolError: any problem with the input or the options, as one line naming file, row and remedy; also
+            when another reading fits much better and ``accept_convention`` is false (the line names the
+            options to change and both fits).
     """
-    if time_offset is not None:
-        if camera_covariances_path is not None:
-            raise ToolError(f"{camera_covariances_path}: camera covariances are not used with a time offset: leave out "
-                            "`camera_covariances_path=...` or `time_offset=...`")
-        from gtsam_handeye.files.stream_session import calibrate_stream_files
-
-        return calibrate_stream_files(robot_path, camera_path, formulation, setup, units, robust, robot_inverse,
-                                      camera_inverse, pairs, progress, noise, scale, time_offset, accept_convention)
-    if camera_covariances_path is not None and formulation != "AX=ZB":
-        raise ToolError(f"{camera_covariances_path}: camera covariances are used by the AX=ZB formulation only: pass "
-                        "`formulation='AX=ZB'`, or leave out `camera_covariances_path=...`")
-    if camera_covariances_path is not None and noise == "paper":
-        raise ToolError(f"{camera_covariances_path}: the paper's noise model takes no camera covariances: pass "
-                        "`noise='auto'` (or 'isotropic', 'anisotropic'), or leave out `camera_covariances_path=...`")
-    st = load_stations(robot_path, camera_path, units, robot_inverse, camera_inverse, tolerance_s, interpolate,
-                       camera_covariances_path)
+    opts, fopts = session_options(options, files, settings)
+    if opts.time_offset is not None:
+        return stream_session.calibrate_stream_files(robot_path, camera_path, opts, fopts)
+    st = strided(load_stations(robot_path, camera_path, fopts.units, fopts.robot_inverse, fopts.camera_inverse,
+                               fopts.tolerance, fopts.interpolate, fopts.camera_covariances_path), fopts.stride)
     warnings = [*st.robot.warnings, *st.camera.warnings]  # e.g. rotations re-orthonormalised
     warnings += diagnostics.unit_warnings(st.base_T_tcp, st.cam_T_target, st.robot.path, st.camera.path)
     warnings += diagnostics.data_warnings(st.base_T_tcp)
-    check = diagnostics.check_convention(st.base_T_tcp, st.cam_T_target, formulation, setup, robot_inverse,
-                                         camera_inverse)
-    if check.suspicious and not accept_convention:
+    check = diagnostics.check_convention(st.base_T_tcp, st.cam_T_target, opts.formulation, opts.setup,
+                                         fopts.robot_inverse, fopts.camera_inverse)
+    if check.suspicious and not fopts.accept_convention:
         raise ToolError(f"{st.robot.path}, {st.camera.path}: {check.message}; nothing written: rerun with that "
                         "option if a file holds the inverse poses, or pass `accept_convention=True` to keep the "
                         "poses as given")
+    changes: dict[str, Any] = {"camera_covariances": st.camera_covariances}
     if len(st.base_T_tcp) < PROGRESS_FROM:
-        progress = None  # quick: no display
+        changes["progress"] = None  # quick: no display
     try:
-        result = calibrate(st.base_T_tcp, st.cam_T_target, formulation=formulation, setup=setup, robust=robust,
-                           pairs=pairs, progress=progress, noise=noise, camera_covariances=st.camera_covariances,
-                           scale=scale)
+        calibration = dataclasses.replace(opts, **changes)  # the covariances checked with the other options
+        B, C = check_stations(st.base_T_tcp, st.cam_T_target, calibration)
+        result = run(B, C, calibration)
     except ValueError as exc:
-        raise ToolError(f"{st.robot.path}, {st.camera.path}: {_name_stations(str(exc), st)}") from None
+        raise ToolError(f"{st.robot.path}, {st.camera.path}: {name_stations(str(exc), st)}") from None
     conv = [f"{check.message} (kept as given: `accept_convention=True`)"] if check.suspicious else []
-    options = {"formulation": formulation, "setup": setup, "noise": noise, "units": units, "robust": robust,
-               "robot_inverse": robot_inverse, "camera_inverse": camera_inverse, "pairs": pairs,
-               "tolerance_s": tolerance_s, "interpolate": interpolate, "scale": scale}
-    return payload_of(result, st, warnings + conv, check.fits, options), result, st
-
-
-def payload_of(result: CalibrationResult, st: Stations, warnings: list[str], fits: Any,
-             options: dict[str, Any]) -> dict[str, Any]:
-    """The result file's payload: the result, the file rows of each residual, inputs, options and warnings."""
-    camera_inverse = bool(options["camera_inverse"])
-    warnings = warnings + result.warnings
-    outliers = result.outliers
-    if outliers.any():
-        unit = "motions" if result.motion_pairs else "stations"
-        warnings.append(f"{int(outliers.sum())} {unit} exceed {OUTLIER_SIGMAS:g} sigma (flagged 'outlier'); "
-                        "check them, or try `robust='cauchy'`")
-    payload = result.to_dict()
-    for row, src in zip(payload["residuals"], _source_rows(result, st)):
-        row.update(src)
-    payload.update({
-        "inputs": {
-            "robot": {"path": st.robot.path, "format": st.robot.format, "poses": len(st.robot.poses)},
-            "camera": {"path": st.camera.path, "format": st.camera.format, "poses": len(st.camera.poses)},
-            "pairing": {k: v for k, v in st.pairing.items() if k not in ("robot_rows", "camera_rows")},
-            "stations": len(st.base_T_tcp),
-            "camera_covariances": None if st.covariances is None else {
-                "path": st.covariances.path, "format": st.covariances.format,
-                "covariances": len(st.covariances),
-                "matched": "stamp" if st.covariances.stamps is not None else "index",
-                "transformed_to_cam_T_target": camera_inverse},
-        },
-        "options": options,
-        "convention_check": fits,
-        "warnings": warnings,
-    })
-    return payload
+    return payload_of(result, st, warnings + conv, check.fits, recorded_options(opts, fopts)), result, st
 
 
 def write_png_atomic(path: Path, draw: Callable[[Path], None], force: bool) -> None:
@@ -422,17 +261,30 @@ def format_calibration(payload: dict[str, Any], result: CalibrationResult, st: S
     return "\n".join([head] + [line for line in body if not line.startswith("warning: ")])
 
 
-def verify_files(result_path: str, robot_path: str, camera_path: str, units: str = "m",
-                 robot_inverse: bool = False, camera_inverse: bool = False, tolerance_s: float = 0.01,
-                 interpolate: bool = False, worst: int = 5) -> dict[str, Any]:
+def verify_files(result_path: str, robot_path: str, camera_path: str, files: FileOptions | None = None,
+                 worst: int = 5, **settings: Any) -> dict[str, Any]:
     """Predict ``base_T_tcp`` at further stations from a saved result; statistics of theta and O_tra.
+
+    Args:
+        result_path: a result file of :func:`calibrate_files` (or ``demo --json``).
+        robot_path: the robot pose file of the further stations.
+        camera_path: the camera pose file of the further stations.
+        files: how the files are read and paired (:class:`~gtsam_handeye.files.stations.FileOptions`).
+        worst: how many of the worst stations to list.
+        **settings: fields of :class:`~gtsam_handeye.files.stations.FileOptions` (they replace those of
+            ``files``), e.g. ``units="mm"``.
 
     Returns:
         ``{"stations", "theta_deg": {rms, mean, max}, "o_tra_mm": {...}, "worst": [...], "per_station": [...],
         "calibration_sigmas": {...}, "ratio_to_calibration": {...}}``.
     """
+    try:
+        fopts = FileOptions(**{**(vars(files) if files is not None else {}), **settings})
+    except TypeError as exc:
+        raise ToolError(f"verify_files: {exc}") from None
     saved = load_result(result_path)
-    st = load_stations(robot_path, camera_path, units, robot_inverse, camera_inverse, tolerance_s, interpolate)
+    st = strided(load_stations(robot_path, camera_path, fopts.units, fopts.robot_inverse, fopts.camera_inverse,
+                               fopts.tolerance, fopts.interpolate), fopts.stride)
     predicted = predict_base_T_tcp(to_matrix(saved.hand_eye), to_matrix(saved.robot_world),
                                    fixed_T_mounted(st.cam_T_target, saved.setup))
     e = metric_errors(predicted, st.base_T_tcp)
@@ -458,17 +310,17 @@ def load_result(path: str) -> CalibrationResult:
         ToolError: no such file, not JSON / YAML, or not a calibration result (the message says which field).
     """
     p = Path(path)
-    _check_readable(path)
+    check_readable(path)
     try:
         is_file = p.is_file()
     except OSError as exc:
-        raise ToolError(_cannot_read(exc, path)) from None
+        raise ToolError(cannot_read(exc, path)) from None
     if not is_file:
         raise ToolError(f"{p}: no such file: pass a result file written by calibrate_files")
     try:
         raw = p.read_bytes()
     except OSError as exc:
-        raise ToolError(_cannot_read(exc, path)) from None
+        raise ToolError(cannot_read(exc, path)) from None
     try:
         text = raw.decode("utf-8-sig")
         if p.suffix.lower() in (".yaml", ".yml"):

@@ -22,7 +22,7 @@ motions would bias the scale low, as errors in the variables: measured 1.66 for 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import gtsam
@@ -31,13 +31,12 @@ import numpy as np
 from gtsam_handeye.covariance import uncertainty
 from gtsam_handeye.factors.factories import fixed_T_mounted as fixed_T_mounted_of
 from gtsam_handeye.factors.factories import motion_pairs, mounted_motion, tcp_motion
+from gtsam_handeye.factors.keys import HAND_EYE_KEY, OFFSET_KEY, SCALE_KEY
 from gtsam_handeye.geometry import timing
 from gtsam_handeye.geometry.poses import rotation_angles, se3_inv
 from gtsam_handeye.geometry.residuals import metric_errors, scale_translations
+from gtsam_handeye.pipeline import standard
 from gtsam_handeye.pipeline.joint import (
-    HAND_EYE_KEY,
-    OFFSET_KEY,
-    SCALE_KEY,
     Joint,
     Stream,
     implied_sigmas,
@@ -45,8 +44,10 @@ from gtsam_handeye.pipeline.joint import (
     solve_axxb_scaled,
     solve_joint,
 )
-from gtsam_handeye.results import CalibrationResult, WeightingRound
+from gtsam_handeye.pipeline.options import DEFAULT_PAIRS, CalibrationOptions
+from gtsam_handeye.results import CalibrationResult
 from gtsam_handeye.start import initialization_scale
+from gtsam_handeye.validation import check_motions_determine
 from gtsam_handeye.weighting import variance
 
 #: The most stations the drift model takes: it holds a pose per station and its re-estimation works on the
@@ -54,131 +55,176 @@ from gtsam_handeye.weighting import variance
 MAX_DRIFT_STATIONS = 300
 
 
-def check_options(noise: str, sigmas: Any, robust: Any, camera_covariances: Any, initial: Any,
-                    start_sigmas: Any) -> None:
-    """Refuse what a scale, drift or "auto" formulation does not take (it needs the Gaussian noise models)."""
-    given = {"sigmas": sigmas, "camera_covariances": camera_covariances, "initial": initial,
-             "start_sigmas": start_sigmas}
-    if noise == "paper":
-        raise ValueError("scale='estimate' and formulation 'drift' / 'auto' need a Gaussian noise model: pass "
-                         "noise='auto' (or a model name), not 'paper'")
-    if not (robust is None or robust == "auto"):
-        raise ValueError("scale='estimate' and formulation 'drift' / 'auto' reject outliers themselves: pass "
-                         "robust='auto' or None, not a robust kernel")
-    for name, value in given.items():
-        if value is not None:
-            raise ValueError(f"{name} is not used with scale='estimate' or formulation 'drift' / 'auto': leave it "
-                             "out (the start and the noise come from the data)")
+@dataclass
+class Start:
+    """A joint calibration's data and its start: the standard calibration of the scaled sensor poses.
+
+    Attributes:
+        base_T_tcp: (n, 4, 4) robot readings at the stations [m] (with a stream: at its start offset).
+        cam_T_target: (n, 4, 4) the camera's poses [m, or camera units with a scale].
+        fixed: (n, 4, 4) the sensor frame in the fixed frame, as measured (``fixed_T_mounted``).
+        options: the calibration's checked options.
+        stream: the robot stream (stamped streams), or None.
+        warnings: the data's warnings, for the result.
+        first: the standard calibration (AX=ZB, or AX=XB when the world may drift) it starts from.
+        keep: (n,) bool, the stations the first calibration kept (an AX=XB inlier's two stations).
+        scale0: the closed form's scale [m per camera unit], or None for a metric camera.
+    """
+
+    base_T_tcp: np.ndarray
+    cam_T_target: np.ndarray
+    fixed: np.ndarray
+    options: CalibrationOptions
+    stream: Stream | None
+    warnings: list[str]
+    first: CalibrationResult
+    keep: np.ndarray
+    scale0: float | None
+
+    @property
+    def kept(self) -> np.ndarray:
+        """The indices of the stations kept."""
+        return np.flatnonzero(self.keep)
+
+    @property
+    def time_offset(self) -> tuple[float, float] | None:
+        """A stream's clock offset as given (its 1-sigma 0), or None."""
+        return None if self.stream is None else (self.stream.offset, 0.0)
 
 
-def calibrate_extended(
-    calibrate: Callable[..., CalibrationResult],
-    base_T_tcp: np.ndarray,
-    cam_T_target: np.ndarray,
-    formulation: str,
-    setup: str,
-    robust: Any,
-    pairs: Any,
-    max_rounds: int,
-    progress: Callable[[WeightingRound], None] | None,
-    noise: str,
-    scale: str,
-    stream: Stream | None = None,
-    warnings: list[str] | None = None,
-) -> CalibrationResult:
-    """:func:`gtsam_handeye.calibrate` with a scale, a drifting world or a robot stream (module docstring).
+def solve(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOptions, stream: Stream | None,
+          warnings: list[str]) -> CalibrationResult:
+    """The joint calibration (module docstring): a scale, a drifting world, a robot stream, or "auto".
 
     Args:
-        calibrate: the standard calibration (``gtsam_handeye.calibrate``), for the start.
-        base_T_tcp: (n, 4, 4) robot readings at the stations [m] (with a stream: at its start offset).
-        cam_T_target: (n, 4, 4) the camera's poses of the target (or of the VO map) [m or camera units].
-        formulation: "AX=ZB", "AX=XB", "drift" or "auto".
-        setup: "eye_in_hand" or "eye_to_hand".
-        robust, pairs, max_rounds, progress, noise: as :func:`gtsam_handeye.calibrate`.
-        scale: "metric" or "estimate".
-        stream: the robot stream for a clock offset.
-        warnings: messages to pass on (e.g. the stations left out of a stream).
+        base_T_tcp: (n, 4, 4) robot readings at the stations [m] (with a stream: at its start offset), checked.
+        cam_T_target: (n, 4, 4) the camera's poses of the target (or of the VO map) [m or camera units], checked.
+        options: the checked options (``options.pipeline == "joint"``).
+        stream: the robot stream for a clock offset, or None.
+        warnings: the data's warnings, for the result.
     """
-    estimate_scale = scale == "estimate"
-    n = len(base_T_tcp)
+    check_size(len(base_T_tcp), options.formulation)
+    start = first_calibration(base_T_tcp, cam_T_target, options, stream, warnings)
+    if options.formulation == "auto":
+        return _auto(start)
+    if options.formulation == "AX=XB":
+        return _axxb(start, "")
+    joint = solve_joint(start.base_T_tcp[start.kept], start.fixed[start.kept], start.first.hand_eye.matrix(),
+                        drift=options.formulation == "drift", steps=_steps(start), **_common(start))
+    return _result(start, joint, options.formulation, "")
+
+
+def check_size(n: int, formulation: str) -> None:
+    """Refuse more stations than the drift model takes (:data:`MAX_DRIFT_STATIONS`)."""
     if formulation in ("drift", "auto") and n > MAX_DRIFT_STATIONS:
         k = int(np.ceil(n / MAX_DRIFT_STATIONS))
         raise ValueError(f"formulation {formulation!r} takes at most {MAX_DRIFT_STATIONS} stations (its drift model "
                          f"holds a pose per station), got {n}: pass one station in {k} (base_T_tcp[::{k}], "
-                         f"cam_T_target[::{k}]; the random walk then steps {k} frames), or formulation 'AX=XB'")
-    if formulation != "AX=XB" and isinstance(pairs, str) and pairs == "consecutive":
+                         f"cam_T_target[::{k}]; the file tool's `stride={k}`; the random walk then steps {k} "
+                         "frames), or `formulation='AX=XB'`")
+
+
+def first_calibration(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOptions,
+                      stream: Stream | None, warnings: list[str]) -> Start:
+    """The closed-form scale (Andreff et al.) and the standard calibration of the scaled sensor poses.
+
+    AX=ZB for ``formulation="AX=ZB"``, else AX=XB on the start's motions (:func:`start_pairs`): motions
+    between neighbours do not see a slow drift.
+    """
+    n = len(base_T_tcp)
+    pairs = options.pairs
+    if options.formulation != "AX=XB" and isinstance(pairs, str) and pairs == DEFAULT_PAIRS:
         pairs = start_pairs(base_T_tcp)  # a stream's neighbours barely rotate: longer motions for the start
     ij = motion_pairs(n, pairs)
-    fixed = fixed_T_mounted_of(cam_T_target, setup)
-    scale0, initializer = None, None
-    if estimate_scale:
-        i, j = np.array(ij).T
+    i, j = np.array(ij).T
+    scale0 = None
+    if options.scale == "estimate":
         _, scale0 = initialization_scale.andreff_scaled(tcp_motion(base_T_tcp[i], base_T_tcp[j]),
-                                                        mounted_motion(cam_T_target[i], cam_T_target[j], setup))
-        initializer = "andreff-scaled"
+                                                        mounted_motion(cam_T_target[i], cam_T_target[j],
+                                                                       options.setup))
     metric_cam = cam_T_target if scale0 is None else scale_translations(cam_T_target, scale0)
-    first_formulation = "AX=ZB" if formulation == "AX=ZB" else "AX=XB"
-    first = calibrate(base_T_tcp, metric_cam, formulation=first_formulation, setup=setup, robust=robust, pairs=pairs,
-                      max_rounds=max_rounds, progress=progress, noise=noise)
-    model = first.noise_model
-    if model not in variance.MODELS:
-        raise ValueError(f"scale, drift and clock offset need a Gaussian noise model, got {model!r}: pass noise='auto'")
-    camera_frame = "mounted" if setup == "eye_in_hand" else "fixed"
-    if first_formulation == "AX=ZB":
-        keep = first.inliers.copy()
-    else:
-        keep = np.zeros(n, dtype=bool)
-        for (a, b), ok in zip(first.motion_pairs, first.inliers):
-            keep[[a, b]] |= bool(ok)
-    kept = np.flatnonzero(keep)
-    sub_stream = None
-    if stream is not None:
-        sub_stream = Stream(stream.robot_stamps, stream.robot_poses, stream.camera_stamps[kept], stream.offset,
-                            stream.estimate)
-    steps = np.diff(kept).astype(float)
-    if stream is not None:
-        period = float(np.median(np.diff(stream.camera_stamps))) if n > 1 else 1.0
-        steps = np.maximum(np.diff(stream.camera_stamps[kept]) / period, 1e-3)
-    X1 = first.hand_eye.matrix()
-    common: dict[str, Any] = {"model": model, "start_sigmas": first.noise_components, "camera_frame": camera_frame,
-                              "scale0": scale0, "stream": sub_stream, "max_rounds": max_rounds, "progress": progress}
-    B, F = base_T_tcp[kept], fixed[kept]
-    reason = ""
-    candidates: dict[str, Joint] = {}
-    if formulation in ("AX=ZB", "auto"):
-        candidates["AX=ZB"] = solve_joint(B, F, X1, drift=False, **common)
-    if formulation in ("drift", "auto"):
-        candidates["drift"] = solve_joint(B, F, X1, drift=True, steps=steps, **common)
-    chosen = formulation
-    if formulation == "auto":
-        chosen, reason = _choose(candidates, first, n)
-        if chosen == "AX=ZB":  # the noise model and the outliers of the stations, not of AX=XB's motions
-            zb = candidates["AX=ZB"]
-            s1 = zb.values.atDouble(SCALE_KEY) if zb.values.exists(SCALE_KEY) else None
-            first = calibrate(base_T_tcp, cam_T_target if s1 is None else scale_translations(cam_T_target, s1),
-                              formulation="AX=ZB", setup=setup, robust=robust, max_rounds=max_rounds,
-                              progress=progress, noise=noise)
-            keep = first.inliers.copy()
-            kept = np.flatnonzero(keep)
-            common.update(model=first.noise_model, start_sigmas=first.noise_components, scale0=s1)
-            if stream is not None:
-                common["stream"] = Stream(stream.robot_stamps, stream.robot_poses, stream.camera_stamps[kept],
-                                          zb.values.atDouble(OFFSET_KEY) if zb.values.exists(OFFSET_KEY)
-                                          else stream.offset, stream.estimate)
-            candidates["AX=ZB"] = solve_joint(base_T_tcp[kept], fixed[kept], first.hand_eye.matrix(), drift=False,
-                                              **common)
+    formulation = "AX=ZB" if options.formulation == "AX=ZB" else "AX=XB"
+    if formulation == "AX=XB" and options.formulation != "AX=XB":  # AX=XB's own pairs: checked by the front door
+        check_motions_determine(tcp_motion(base_T_tcp[i], base_T_tcp[j]),
+                                mounted_motion(metric_cam[i], metric_cam[j], options.setup))
+    first_options = options.replaced(formulation=formulation, scale="metric", pairs=pairs, time_offset=None)
+    first = standard.solve(base_T_tcp, metric_cam, first_options, []).result
+    if first.noise_model not in variance.MODELS:
+        raise ValueError(f"scale, drift and clock offset need a Gaussian noise model, got {first.noise_model!r}: "
+                         "pass `noise='auto'`")
+    return Start(base_T_tcp, cam_T_target, fixed_T_mounted_of(cam_T_target, options.setup), options, stream,
+                 warnings, first, _kept(first, n), scale0)
+
+
+def _kept(first: CalibrationResult, n: int) -> np.ndarray:
+    """(n,) bool: the stations of the first calibration's inliers (both stations of an AX=XB motion)."""
+    if first.formulation == "AX=ZB":
+        return first.inliers.copy()
+    keep = np.zeros(n, dtype=bool)
+    for (a, b), ok in zip(first.motion_pairs, first.inliers):
+        keep[[a, b]] |= bool(ok)
+    return keep
+
+
+def _steps(start: Start) -> np.ndarray:
+    """The random walk's length between neighbouring kept stations: frames (camera periods with a stream)."""
+    kept = start.kept
+    if start.stream is None:
+        return np.diff(kept).astype(float)
+    stamps = start.stream.camera_stamps
+    period = float(np.median(np.diff(stamps))) if len(stamps) > 1 else 1.0
+    return np.maximum(np.diff(stamps[kept]) / period, 1e-3)
+
+
+def _common(start: Start, **changes: Any) -> dict[str, Any]:
+    """The keyword arguments of :func:`~gtsam_handeye.pipeline.joint.solve_joint` that every joint solve of
+    ``start`` shares (``changes`` replace some)."""
+    stream = start.stream
+    sub = None if stream is None else Stream(stream.robot_stamps, stream.robot_poses,
+                                             stream.camera_stamps[start.kept], stream.offset, stream.estimate)
+    common: dict[str, Any] = {"model": start.first.noise_model, "start_sigmas": start.first.noise_components,
+                              "camera_frame": start.options.camera_frame, "scale0": start.scale0, "stream": sub,
+                              "max_rounds": start.options.max_rounds, "progress": start.options.progress}
+    return {**common, **changes}
+
+
+def _axxb(start: Start, reason: str) -> CalibrationResult:
+    """The AX=XB result: the first calibration, with the scale a variable of the inliers' motions."""
+    first, o = start.first, start.options
+    if start.scale0 is None:
+        return amend(first, reason, start.warnings, start.time_offset)
+    joint = solve_axxb_scaled(first, start.base_T_tcp, start.cam_T_target, o.setup, start.scale0, first.noise_model,
+                              o.camera_frame, o.max_rounds, o.progress)
+    return amend(_result_axxb(first, joint, reason, start.warnings), reason, None, start.time_offset)
+
+
+def _auto(start: Start) -> CalibrationResult:
+    """``formulation="auto"``: the AX=ZB and the drift model fitted, the one of higher evidence kept."""
+    B, F = start.base_T_tcp[start.kept], start.fixed[start.kept]
+    X1 = start.first.hand_eye.matrix()
+    candidates = {"AX=ZB": solve_joint(B, F, X1, drift=False, **_common(start)),
+                  "drift": solve_joint(B, F, X1, drift=True, steps=_steps(start), **_common(start))}
+    chosen, reason = _choose(candidates, start.first, len(start.base_T_tcp))
     if chosen == "AX=XB":
-        joint = solve_axxb_scaled(first, base_T_tcp, cam_T_target, setup, scale0, model, camera_frame, max_rounds,
-                                  progress) if scale0 is not None else None
-        if joint is None and stream is None:
-            return amend(first, reason=reason, warnings=warnings)
-        if joint is None:  # AX=XB with a stream: the offset is the one given
-            return amend(first, reason=reason, warnings=warnings, time_offset=(stream.offset if stream else None, 0.0))
-        return amend(_result_axxb(first, joint, reason, warnings), reason, None,
-                     None if stream is None else (stream.offset, 0.0))
-    joint = candidates[chosen]
-    return _result(first, joint, chosen, setup, reason, initializer, warnings, keep,
-                   None if stream is None else (stream.offset, 0.0), base_T_tcp, fixed, stream)
+        return _axxb(start, reason)
+    if chosen == "drift":
+        return _result(start, candidates["drift"], "drift", reason)
+    # AX=ZB: the noise model and the outliers of the stations, not of AX=XB's motions
+    zb = candidates["AX=ZB"]
+    s1 = zb.values.atDouble(SCALE_KEY) if zb.values.exists(SCALE_KEY) else None
+    o = start.options
+    metric_cam = start.cam_T_target if s1 is None else scale_translations(start.cam_T_target, s1)
+    first = standard.solve(start.base_T_tcp, metric_cam,
+                           o.replaced(formulation="AX=ZB", scale="metric", pairs=DEFAULT_PAIRS, time_offset=None),
+                           []).result
+    start = dataclasses.replace(start, first=first, keep=first.inliers.copy(), scale0=s1)
+    stream = start.stream
+    if stream is not None:
+        offset = zb.values.atDouble(OFFSET_KEY) if zb.values.exists(OFFSET_KEY) else stream.offset
+        stream = dataclasses.replace(stream, offset=offset)
+    joint = solve_joint(start.base_T_tcp[start.kept], start.fixed[start.kept], first.hand_eye.matrix(), drift=False,
+                        **_common(dataclasses.replace(start, stream=stream)))
+    return _result(start, joint, "AX=ZB", reason)
 
 
 #: The start's motions (the closed form with scale, the first AX=XB solve) rotate by about this much [deg]:
@@ -252,13 +298,12 @@ def _result_axxb(first: CalibrationResult, joint: Joint, reason: str, warnings: 
     )
 
 
-def _all_residuals(joint: Joint, keep: np.ndarray, base_T_tcp: np.ndarray, fixed: np.ndarray,
-                   stream: Stream | None) -> np.ndarray:
+def _all_residuals(start: Start, joint: Joint) -> np.ndarray:
     """The paper's errors ``[theta, O_tra]`` (n, 2) of every station at the joint solution, outliers included.
 
     A station left out of the drift model takes the robot-world pose of the nearest station kept.
     """
-    values = joint.values
+    values, keep, stream = joint.values, start.keep, start.stream
     kept = np.flatnonzero(keep)
     nearest = kept[np.clip(np.searchsorted(kept, np.arange(len(keep))), 0, len(kept) - 1)]
     earlier = kept[np.clip(np.searchsorted(kept, np.arange(len(keep))) - 1, 0, len(kept) - 1)]
@@ -267,8 +312,8 @@ def _all_residuals(joint: Joint, keep: np.ndarray, base_T_tcp: np.ndarray, fixed
     slot = {int(k): q for q, k in enumerate(kept)}
     keys = joint.robot_world_keys
     Z = np.array([values.atPose3(keys[slot[int(k)]] if len(keys) > 1 else keys[0]).matrix() for k in nearest])
-    F = fixed if not values.exists(SCALE_KEY) else scale_translations(fixed, values.atDouble(SCALE_KEY))
-    M = base_T_tcp
+    F = start.fixed if not values.exists(SCALE_KEY) else scale_translations(start.fixed, values.atDouble(SCALE_KEY))
+    M = start.base_T_tcp
     if stream is not None and values.exists(OFFSET_KEY):
         M = timing.interpolate(stream.robot_stamps, stream.robot_poses,
                                stream.camera_stamps - values.atDouble(OFFSET_KEY), extrapolate=True)[0]
@@ -276,12 +321,9 @@ def _all_residuals(joint: Joint, keep: np.ndarray, base_T_tcp: np.ndarray, fixed
     return metric_errors(Z @ F @ se3_inv(X), M)
 
 
-def _result(first: CalibrationResult, joint: Joint, formulation: str, setup: str, reason: str,
-            initializer: str | None, warnings: list[str] | None, keep: np.ndarray,
-            time_offset: tuple[float, float] | None, base_T_tcp: np.ndarray, fixed: np.ndarray,
-            stream: Stream | None) -> CalibrationResult:
-    """The result of a joint solve (AX=ZB or drift) on the stations ``keep`` of the ``first`` calibration."""
-    values, weighting = joint.values, joint.weighting
+def _result(start: Start, joint: Joint, formulation: str, reason: str) -> CalibrationResult:
+    """The result of a joint solve (AX=ZB or drift) on the stations ``start.keep`` of ``start.first``."""
+    values, weighting, first = joint.values, joint.weighting, start.first
     drift = formulation == "drift"
     z0 = joint.robot_world_keys[0]
     scalars = [k for k in (SCALE_KEY, OFFSET_KEY) if values.exists(k)]
@@ -292,10 +334,8 @@ def _result(first: CalibrationResult, joint: Joint, formulation: str, setup: str
     if drift and SCALE_KEY in scalars:  # the walk's translation was in camera units
         components["drift.tra"] *= values.atDouble(SCALE_KEY)
     track = np.array([values.atPose3(k).matrix() for k in joint.robot_world_keys]) if drift else np.zeros((0, 4, 4))
-    residuals = _all_residuals(joint, keep, base_T_tcp, fixed, stream)
     scale = _scalar(values, covs, SCALE_KEY) if SCALE_KEY in scalars else (1.0, None)
-    if OFFSET_KEY in scalars:
-        time_offset = _scalar(values, covs, OFFSET_KEY)
+    time_offset = _scalar(values, covs, OFFSET_KEY) if OFFSET_KEY in scalars else start.time_offset
     return CalibrationResult(
         hand_eye=values.atPose3(HAND_EYE_KEY),
         robot_world=values.atPose3(z0),
@@ -304,18 +344,18 @@ def _result(first: CalibrationResult, joint: Joint, formulation: str, setup: str
         weighting_history=list(first.weighting_history) + list(weighting.history),
         covariance_hand_eye=covs[HAND_EYE_KEY],
         covariance_robot_world=covs[z0],
-        residuals=residuals,
+        residuals=_all_residuals(start, joint),
         formulation=formulation,
-        setup=setup,
-        initializer=initializer or first.initializer,
+        setup=start.options.setup,
+        initializer="andreff-scaled" if start.options.scale == "estimate" else first.initializer,
         initial_costs=first.initial_costs,
         converged=first.converged and weighting.converged,
-        warnings=list(first.warnings) + list(warnings or []),
+        warnings=list(first.warnings) + list(start.warnings),
         sigmas_estimated=True,
         noise_model=first.noise_model,
         noise_components=components,
         model_selection=first.model_selection,
-        inliers=keep,
+        inliers=start.keep,
         scale=scale[0],
         scale_std=scale[1],
         time_offset=None if time_offset is None else time_offset[0],

@@ -17,32 +17,28 @@ outside the robot stream (less :data:`EDGE_S` from its ends) are left out, with 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gtsam_handeye.factors.factories import check_setup
-from gtsam_handeye.factors.noise import Robust
 from gtsam_handeye.geometry import timing
 from gtsam_handeye.geometry.poses import PoseSequence
-from gtsam_handeye.pipeline.calibration import (
-    FORMULATIONS,
-    SCALES,
-    blas_threads,
-    calibrate,
-    solver_error,
-)
-from gtsam_handeye.pipeline.extended import amend, calibrate_extended
+from gtsam_handeye.pipeline.calibration import blas_threads, run
 from gtsam_handeye.pipeline.joint import Stream
-from gtsam_handeye.results import CalibrationResult, WeightingRound
-from gtsam_handeye.validation import MIN_STATIONS, as_pose_stack, check_choice
+from gtsam_handeye.pipeline.options import MAX_OFFSET_S, CalibrationOptions, StreamSettings, build
+from gtsam_handeye.results import CalibrationResult
+from gtsam_handeye.validation import MIN_STATIONS, as_pose_stack
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
+
+__all__ = ["EDGE_S", "MAX_OFFSET_S", "calibrate_streams"]
 
 #: Camera frames closer than this to either end of the robot stream (at the coarse offset) are left out:
 #: the refined offset must not move them outside it [s].
 EDGE_S = 0.02
-#: The widest offset searched by default [s].
-MAX_OFFSET_S = 0.5
+#: The keyword options of :func:`calibrate_streams` (its ``**settings``).
+OPTIONS = tuple(StreamSettings.__annotations__)
 
 
 def calibrate_streams(
@@ -50,16 +46,10 @@ def calibrate_streams(
     base_T_tcp: PoseSequence,
     camera_stamps: np.ndarray,
     cam_T_target: PoseSequence,
-    time_offset: str | float = "estimate",
-    max_offset: float = MAX_OFFSET_S,
-    formulation: str = "AX=ZB",
-    setup: str = "eye_in_hand",
-    scale: str = "metric",
-    noise: str = "auto",
-    robust: Robust | str = "auto",
-    pairs: str | Sequence[tuple[int, int]] = "consecutive",
-    max_rounds: int = 20,
-    progress: Callable[[WeightingRound], None] | None = None,
+    time_offset: str | float | None = None,
+    *,
+    options: CalibrationOptions | None = None,
+    **settings: Unpack[StreamSettings],
 ) -> CalibrationResult:
     """Hand-eye calibration from two stamped streams, with their clock offset estimated (or given).
 
@@ -69,13 +59,16 @@ def calibrate_streams(
         camera_stamps: (n,) camera stamps [s, camera clock], increasing; frames may be missing.
         cam_T_target: (n, 4, 4) the camera's poses of the target (or of a VO map) at those stamps [m, or
             camera units with ``scale="estimate"``].
-        time_offset: "estimate" (coarse, then refined as a variable) or the known offset d [s], camera
-            clock minus robot clock.
-        max_offset: the largest |d| searched by the coarse estimate [s].
-        formulation: "AX=ZB", "drift" or "auto" (AX=XB too when the offset is given):
-            see :func:`gtsam_handeye.calibrate`.
-        setup: "eye_in_hand" or "eye_to_hand".
-        scale, noise, robust, pairs, max_rounds, progress: as :func:`gtsam_handeye.calibrate`.
+        time_offset: "estimate" (the default: coarse, then refined as a variable) or the known offset d
+            [s], camera clock minus robot clock.
+        options: a :class:`~gtsam_handeye.pipeline.options.CalibrationOptions` holding the options (its
+            ``time_offset`` unless given here); the keyword options replace its own.
+        **settings: the keyword options: ``max_offset`` (the largest |d| searched by the coarse estimate
+            [s], default :data:`~gtsam_handeye.pipeline.options.MAX_OFFSET_S`; ``time_offset="estimate"``
+            only), ``formulation`` ("AX=ZB", "drift" or "auto"; AX=XB too when the offset is given),
+            ``setup``, ``scale``, ``noise``, ``robust``, ``pairs``, ``max_rounds``, ``progress``, ``sigmas``,
+            ``start_sigmas``, ``initial``: as :func:`gtsam_handeye.calibrate` (the combinations refused:
+            docs/options.md).
 
     Returns:
         A :class:`CalibrationResult` whose ``time_offset`` is d [s] and ``time_offset_std`` its 1-sigma
@@ -85,9 +78,10 @@ def calibrate_streams(
         ValueError: bad input (stamps not increasing, shapes, too few frames inside the robot stream, a
             motion too uniform to fix the offset, ...), with a message saying what to change.
     """
-    formulation = check_choice(formulation, "formulation", FORMULATIONS)
-    check_setup(setup)
-    scale = check_choice(scale, "scale", SCALES)
+    given = {} if time_offset is None else {"time_offset": time_offset}
+    opts = build("calibrate_streams", ("time_offset", *OPTIONS), options, {**given, **settings})
+    if opts.time_offset is None:
+        opts = dataclasses.replace(opts, time_offset="estimate")
     robot_t = timing.check_stamps(robot_stamps, "robot_stamps")
     camera_t = timing.check_stamps(camera_stamps, "camera_stamps")
     robot = as_pose_stack(base_T_tcp, "base_T_tcp")
@@ -95,53 +89,30 @@ def calibrate_streams(
     for name, poses, stamps in (("base_T_tcp", robot, robot_t), ("cam_T_target", camera, camera_t)):
         if len(poses) != len(stamps):
             raise ValueError(f"{name} has {len(poses)} poses for {len(stamps)} stamps: give one pose per stamp")
-    estimate = _check_offset(time_offset)
-    if estimate and formulation == "AX=XB":
-        raise ValueError("time_offset='estimate' refines the offset with the stations: pass formulation 'AX=ZB', "
-                         "'drift' or 'auto', or give the offset (time_offset=0.05)")
-    if not (isinstance(max_offset, (int, float)) and np.isfinite(max_offset) and max_offset > 0):
-        raise ValueError(f"max_offset must be a positive number of seconds, got {max_offset!r}")
     with blas_threads(len(camera_t)):
-        offset = (timing.coarse_offset(robot_t, robot, camera_t, camera, max_offset=float(max_offset))
-                  if estimate else float(time_offset))
-        inside = (camera_t - offset >= robot_t[0] + EDGE_S) & (camera_t - offset <= robot_t[-1] - EDGE_S)
-        kept = np.flatnonzero(inside)
-        if len(kept) < MIN_STATIONS:
-            raise ValueError(f"only {len(kept)} camera frames fall inside the robot stream at the offset "
-                             f"{offset * 1e3:.1f} ms: record the robot over the whole camera recording")
+        offset = (timing.coarse_offset(robot_t, robot, camera_t, camera, max_offset=opts.max_offset or MAX_OFFSET_S)
+                  if opts.estimate_offset else float(opts.time_offset))  # type: ignore[arg-type]
+        kept = _inside(robot_t, camera_t, offset)
         warnings = []
         if len(kept) < len(camera_t):
             warnings.append(f"{len(camera_t) - len(kept)} camera frames outside the robot stream (at the offset "
                             f"{offset * 1e3:.1f} ms) were left out")
         stamps = camera_t[kept]
         readings = timing.interpolate(robot_t, robot, stamps - offset)[0]
-        stream = Stream(robot_t, robot, stamps, offset, estimate)
         # A given offset with the Gaussian AX=ZB model still takes the stream: the stamps' jitter is a
         # variance component there (its map is each station's rate); AX=XB and "paper" pair the stations.
-        plain = formulation == "AX=ZB" and (noise == "paper" or not (robust is None or robust == "auto"))
-        extended = estimate or scale == "estimate" or formulation in ("drift", "auto") or not (
-            plain or formulation == "AX=XB")
-        try:
-            if extended:
-                result = calibrate_extended(calibrate, readings, camera[kept], formulation, setup, robust, pairs,
-                                            max_rounds, progress, noise, scale, stream=stream, warnings=warnings)
-            else:  # a given offset, AX=XB or the paper's noise: the standard calibration of the pairs
-                result = amend(calibrate(readings, camera[kept], formulation=formulation, setup=setup, noise=noise,
-                                         robust=robust, pairs=pairs, max_rounds=max_rounds, progress=progress),
-                               "", warnings, (offset, 0.0))
-        except RuntimeError as exc:
-            raise solver_error(exc) from exc
+        result = run(readings, camera[kept], opts, Stream(robot_t, robot, stamps, offset, opts.estimate_offset),
+                     warnings)
     return dataclasses.replace(result, station_frames=kept)
 
 
-def _check_offset(time_offset: Any) -> bool:
-    """Whether the offset is to be estimated; raise ValueError for anything but "estimate" or seconds."""
-    if isinstance(time_offset, str):
-        if time_offset != "estimate":
-            raise ValueError(f"time_offset must be 'estimate' or the offset in seconds, got {time_offset!r}")
-        return True
-    if isinstance(time_offset, bool) or not isinstance(time_offset, (int, float, np.floating, np.integer)):
-        raise ValueError(f"time_offset must be 'estimate' or the offset in seconds, got {type(time_offset).__name__}")
-    if not np.isfinite(time_offset):
-        raise ValueError(f"time_offset must be finite, got {time_offset!r}")
-    return False
+def _inside(robot_stamps: np.ndarray, camera_stamps: np.ndarray, offset: float) -> np.ndarray:
+    """The camera frames whose robot time ``t - offset`` lies inside the robot stream (:data:`EDGE_S` from its
+    ends); raise ``ValueError`` for fewer than 3."""
+    inside = ((camera_stamps - offset >= robot_stamps[0] + EDGE_S)
+              & (camera_stamps - offset <= robot_stamps[-1] - EDGE_S))
+    kept = np.flatnonzero(inside)
+    if len(kept) < MIN_STATIONS:
+        raise ValueError(f"only {len(kept)} camera frames fall inside the robot stream at the offset "
+                         f"{offset * 1e3:.1f} ms: record the robot over the whole camera recording")
+    return kept

@@ -25,21 +25,21 @@ far that its own residuals do not show them.)
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import gtsam
 import numpy as np
 
 from gtsam_handeye.conventions import OUTLIER_CHI2
-from gtsam_handeye.factors.noise import Robust
 from gtsam_handeye.factors.terms import HandEyeTerm, MotionTerm, StationTerm
 from gtsam_handeye.geometry.poses import to_pose3
-from gtsam_handeye.results import WeightingRound
 from gtsam_handeye.start import consensus
 from gtsam_handeye.weighting import variance
 from gtsam_handeye.weighting.components import VarianceComponents
+
+if TYPE_CHECKING:  # the pipeline's options: read here, built and checked by the pipeline's front doors
+    from gtsam_handeye.pipeline.options import CalibrationOptions
 
 #: The per-axis model is screened on at most this many stations (evenly spread over the data).
 SCREEN_SUBSET = 1000
@@ -83,46 +83,25 @@ class Fit:
     inliers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 
-@dataclass(frozen=True)
-class Options:
-    """What every fit of one calibration shares.
-
-    Attributes:
-        camera_frame: "mounted" (eye-in-hand) or "fixed" (eye-to-hand).
-        camera_covariance: optional (n, 6, 6) per-station camera covariances (camera frame, [rad, m]).
-        sigmas: optional fixed ``(sigma_rot, sigma_tra)`` of theta and O_tra (one tcp-frame group).
-        robust: a robust kernel per station (terms split), or None.
-        max_rounds: maximum solves of a weighting.
-        progress: called with each weighting round.
-    """
-
-    camera_frame: str = "mounted"
-    camera_covariance: np.ndarray | None = None
-    sigmas: tuple[float, float] | None = None
-    robust: Robust = None
-    max_rounds: int = 20
-    progress: Callable[[WeightingRound], None] | None = None
-
-
-def groups_of(model: str, options: Options) -> tuple[variance.NoiseGroup, ...]:
+def groups_of(model: str, options: CalibrationOptions) -> tuple[variance.NoiseGroup, ...]:
     """The noise groups of ``model``, with a given-covariance camera group when the caller has them."""
     groups = variance.MODELS[model]
-    if options.camera_covariance is not None:
+    if options.camera_covariances is not None:
         groups = tuple(g for g in groups if g.name != "camera") + (variance.NoiseGroup("camera", "given"),)
     return groups
 
 
-def _split(term: HandEyeTerm, options: Options) -> tuple[list[HandEyeTerm], list[np.ndarray | None]]:
+def _split(term: HandEyeTerm, options: CalibrationOptions) -> tuple[list[HandEyeTerm], list[np.ndarray | None]]:
     """The terms of one fit (one batched term, or one per station with a robust kernel) and their camera
     covariances."""
-    cov = options.camera_covariance
-    if options.robust is None:
+    cov = options.camera_covariances
+    if options.kernel is None:
         return [term], [cov]
     parts = term.split()
     return list(parts), [None if cov is None else cov[k : k + 1] for k in range(len(parts))]
 
 
-def fit(term: HandEyeTerm, model: str, initial: gtsam.Values, options: Options,
+def fit(term: HandEyeTerm, model: str, initial: gtsam.Values, options: CalibrationOptions,
         start: np.ndarray | None = None) -> Fit:
     """Fit the Gaussian ``model`` to ``term`` (all its stations) from ``initial``.
 
@@ -138,7 +117,7 @@ def fit(term: HandEyeTerm, model: str, initial: gtsam.Values, options: Options,
         groups = (variance.NoiseGroup("robot_tcp"),)
         fixed = np.array([options.sigmas[0] ** 2 / 3.0, options.sigmas[1] ** 2 / 3.0])
     terms, covs = _split(term, options)
-    weighting = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.robust,
+    weighting = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.kernel,
                                    variances=fixed if fixed is not None else start, fixed=fixed is not None,
                                    camera_covariances=covs)
     graph = gtsam.NonlinearFactorGraph()
@@ -153,7 +132,8 @@ def bic(weighting: VarianceComponents, values: gtsam.Values) -> float:
     return float(-2.0 * weighting.log_likelihood(values) + len(weighting.labels) * np.log(rows))
 
 
-def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: Options, start: np.ndarray | None = None) -> Fit:
+def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptions,
+             start: np.ndarray | None = None) -> Fit:
     """The model of :data:`gtsam_handeye.weighting.variance.MODELS` with the lowest BIC, the isotropic one first.
 
     The rule: every richer model (but see :data:`SCREEN_AFTER`) is screened at the isotropic solution
@@ -194,7 +174,7 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: Options, start: 
         if model in SCREEN_AFTER and not passed.intersection(SCREEN_AFTER[model]):
             continue
         tried.append(groups)
-        screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.robust,
+        screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.kernel,
                                     camera_covariances=covs,
                                     variances=variance.refine(known, groups))
         screen.reestimate(simple.values, inner=SCREEN_INNER)
@@ -213,29 +193,28 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: Options, start: 
     return best
 
 
-def mahalanobis(term: HandEyeTerm, fitted: Fit, options: Options) -> np.ndarray:
+def mahalanobis(term: HandEyeTerm, fitted: Fit, options: CalibrationOptions) -> np.ndarray:
     """``d_i^2`` (n,) of every station of ``term`` with ``fitted``'s covariances at its solution."""
     check = VarianceComponents([term], groups=fitted.weighting.groups, camera_frame=options.camera_frame,
                                variances=fitted.weighting.variances, fixed=True,
-                               camera_covariances=[options.camera_covariance])
+                               camera_covariances=[options.camera_covariances])
     check.set_point(fitted.values)
     return check.mahalanobis(fitted.values)
 
 
-def fit_robust(term: HandEyeTerm, noise: str, initial: gtsam.Values, options: Options, fixed_T_mounted: np.ndarray,
-               base_T_tcp: np.ndarray, pairs: list[tuple[int, int]], keys: tuple[int, int]) -> Fit:
+def fit_robust(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptions, fixed_T_mounted: np.ndarray,
+               base_T_tcp: np.ndarray, pairs: list[tuple[int, int]]) -> Fit:
     """``robust="auto"``: consensus start, hard-redescending M-estimation, ML on the inliers (module doc).
 
     Args:
-        term: all stations (or motions), ``metric="gaussian"``.
-        noise: "auto" or a model name.
+        term: all stations (or motions), ``metric="gaussian"``, on the keys ``options.keys``.
         initial: the closed-form start, for the plain fit that is screened first.
-        options: shared options (``robust`` must be None: the pipeline rejects instead of down-weighting).
+        options: the calibration's options (``noise``: "auto" or a model name; no robust kernel: the
+            pipeline rejects instead of down-weighting).
         fixed_T_mounted: (N, 4, 4) sensor poses; base_T_tcp: (N, 4, 4) robot readings.
         pairs: the motions' station pairs (AX=XB), empty for stations.
-        keys: the (hand-eye, robot-world) keys of ``term``.
     """
-    plain = _solve(term, noise, initial, options)
+    plain = _solve(term, initial, options)
     d2 = plain.weighting.mahalanobis(plain.values)
     redundancy = 1.0 - 12.0 / max(len(d2) * 6.0, 13.0)  # the fitted hand-eye and robot-world's share
     masked = np.quantile(d2, 0.25) < MASKING_RATIO * CHI2_6_QUARTILE * redundancy
@@ -244,6 +223,17 @@ def fit_robust(term: HandEyeTerm, noise: str, initial: gtsam.Values, options: Op
     sane = not masked and exceed.sum() <= OUTLIER_RATE * len(d2) + 3.0 * np.sqrt(OUTLIER_RATE * len(d2))
     # The consensus runs in every case: outliers can pull the plain fit and inflate its variances so that
     # no statistic of its own residuals shows them (measured: 2 of 40 data sets with 20 % gross errors).
+    values, inliers = _consensus(term, options, fixed_T_mounted, base_T_tcp, pairs)
+    same = plain.model == ("isotropic" if options.noise == "auto" else options.noise)
+    start = plain.weighting.variances if same else None
+    if inliers.all():
+        return plain if sane else _reject(term, plain.values, options, ~exceed, start)
+    return _reject(term, values, options, inliers, start)
+
+
+def _consensus(term: HandEyeTerm, options: CalibrationOptions, fixed_T_mounted: np.ndarray, base_T_tcp: np.ndarray,
+               pairs: list[tuple[int, int]]) -> tuple[gtsam.Values, np.ndarray]:
+    """The sample consensus's start values and inliers (n,) bool of the stations (motions) of ``term``."""
     if isinstance(term, StationTerm):
         found = consensus.consensus_axzb(base_T_tcp, fixed_T_mounted)
     elif isinstance(term, MotionTerm):
@@ -251,28 +241,22 @@ def fit_robust(term: HandEyeTerm, noise: str, initial: gtsam.Values, options: Op
     else:
         raise TypeError(f"the robust pipeline takes station or motion terms, not {type(term).__name__}")
     values = gtsam.Values()
-    values.insert(keys[0], to_pose3(found.tcp_T_mounted))
+    values.insert(options.keys.hand_eye, to_pose3(found.tcp_T_mounted))
     if isinstance(term, StationTerm):
-        values.insert(keys[1], to_pose3(found.base_T_fixed))
-    inliers = np.asarray(found.inliers, dtype=bool)
-    if inliers.all():
-        if sane:
-            return plain
-        same = plain.model == ("isotropic" if noise == "auto" else noise)
-        return _reject(term, noise, plain.values, options, ~exceed, plain.weighting.variances if same else None)
-    same = plain.model == ("isotropic" if noise == "auto" else noise)
-    return _reject(term, noise, values, options, inliers, plain.weighting.variances if same else None)
+        values.insert(options.keys.robot_world, to_pose3(found.base_T_fixed))
+    return values, np.asarray(found.inliers, dtype=bool)
 
 
-def _reject(term: HandEyeTerm, noise: str, values: gtsam.Values, options: Options, inliers: np.ndarray,
+def _reject(term: HandEyeTerm, values: gtsam.Values, options: CalibrationOptions, inliers: np.ndarray,
             start: np.ndarray | None) -> Fit:
     """Fit on the inliers, re-test every station at chi2_6(0.999), until the inlier set repeats (up to
     :data:`OUTLIER_RATE` of the stations: on 10,000 stations the last few of 200 outliers would take a
     fit each); the ML fit last."""
     for _ in range(MAX_ROBUST_ROUNDS):
         # Two solves per round suffice: each round starts from the last one's poses and components.
-        quick = dataclasses.replace(_with_covariance(options, inliers), max_rounds=2, progress=None)
-        fitted = fit(term.select(inliers), "isotropic" if noise == "auto" else noise, values, quick, start=start)
+        quick = _with_covariance(options, inliers).replaced(max_rounds=2, progress=None)
+        model = "isotropic" if options.noise == "auto" else options.noise
+        fitted = fit(term.select(inliers), model, values, quick, start=start)
         values, start = fitted.values, fitted.weighting.variances
         new = mahalanobis(term, fitted, options) <= OUTLIER_CHI2
         # Settled when at most the clean stations' share of exceedances changed side (0 on few stations).
@@ -283,24 +267,24 @@ def _reject(term: HandEyeTerm, noise: str, values: gtsam.Values, options: Option
         if settled:
             break
     if inliers.all():
-        final = _solve(term, noise, values, options, start)
+        final = _solve(term, values, options, start)
     else:
-        final = _solve(term.select(inliers), noise, values, _with_covariance(options, inliers), start)
+        final = _solve(term.select(inliers), values, _with_covariance(options, inliers), start)
     final.inliers = inliers
     return final
 
 
-def _solve(term: HandEyeTerm, noise: str, initial: gtsam.Values, options: Options,
+def _solve(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptions,
            start: np.ndarray | None = None) -> Fit:
-    """The fit of ``noise`` ("auto": with the model choice); ``start``: components of the isotropic model
-    ("auto") or of ``noise`` to start from."""
-    if noise == "auto":
+    """The fit of ``options.noise`` ("auto": with the model choice); ``start``: components of the isotropic
+    model ("auto") or of ``options.noise`` to start from."""
+    if options.noise == "auto":
         return fit_auto(term, initial, options, start)
-    return fit(term, noise, initial, options, start=start)
+    return fit(term, options.noise, initial, options, start=start)
 
 
-def _with_covariance(options: Options, inliers: np.ndarray) -> Options:
+def _with_covariance(options: CalibrationOptions, inliers: np.ndarray) -> CalibrationOptions:
     """``options`` with the camera covariances of the inliers only."""
-    if options.camera_covariance is None:
+    if options.camera_covariances is None:
         return options
-    return dataclasses.replace(options, camera_covariance=options.camera_covariance[inliers])
+    return options.replaced(camera_covariances=options.camera_covariances[inliers])
