@@ -36,6 +36,7 @@ from gtsam_handeye.geometry import timing
 from gtsam_handeye.geometry.poses import rotation_angles, se3_inv
 from gtsam_handeye.geometry.residuals import metric_errors, scale_translations
 from gtsam_handeye.pipeline import standard
+from gtsam_handeye.pipeline.drift_score import drift_score
 from gtsam_handeye.pipeline.joint import (
     Joint,
     Stream,
@@ -49,10 +50,17 @@ from gtsam_handeye.results import CalibrationResult
 from gtsam_handeye.start import initialization_scale
 from gtsam_handeye.validation import check_motions_determine
 from gtsam_handeye.weighting import variance
+from gtsam_handeye.weighting.components import VarianceComponents
 
 #: The most stations the drift model takes: it holds a pose per station and its re-estimation works on the
 #: dense covariance of all of them (measured, 2 cores: 121 stations 6-8 s, 241 stations 23 s and 0.27 GB).
 MAX_DRIFT_STATIONS = 300
+#: ``formulation="auto"`` keeps AX=ZB without fitting the drift model when the score test's gain is at most
+#: this share of the drift model's BIC penalty (no-drift data exceed it about 1 % of the time and then take
+#: the full comparison; the gain over-estimates the likelihood-ratio gain it approximates).
+SCORE_SHARE = 0.5
+#: The fewest stations the score test decides on (fewer: both models are fitted).
+MIN_SCORE_STATIONS = 8
 
 
 @dataclass
@@ -104,9 +112,9 @@ def solve(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibration
         warnings: the data's warnings, for the result.
     """
     check_size(len(base_T_tcp), options.formulation)
-    start = first_calibration(base_T_tcp, cam_T_target, options, stream, warnings)
     if options.formulation == "auto":
-        return _auto(start)
+        return _auto(base_T_tcp, cam_T_target, options, stream, warnings)
+    start = first_calibration(base_T_tcp, cam_T_target, options, stream, warnings)
     if options.formulation == "AX=XB":
         return _axxb(start, "")
     joint = solve_joint(start.base_T_tcp[start.kept], start.fixed[start.kept], start.first.hand_eye.matrix(),
@@ -198,8 +206,64 @@ def _axxb(start: Start, reason: str) -> CalibrationResult:
     return amend(_result_axxb(first, joint, reason, start.warnings), reason, None, start.time_offset)
 
 
-def _auto(start: Start) -> CalibrationResult:
-    """``formulation="auto"``: the AX=ZB and the drift model fitted, the one of higher evidence kept."""
+@dataclass
+class _Kept:
+    """The AX=ZB model of ``formulation="auto"``: its result and the weighting and solution of its stations."""
+
+    result: CalibrationResult
+    weighting: VarianceComponents
+    values: gtsam.Values
+
+
+def _axzb_model(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOptions,
+                stream: Stream | None, warnings: list[str]) -> _Kept:
+    """What ``formulation="AX=ZB"`` gives (the standard calibration; with a scale or a stream the joint one)."""
+    zb = options.replaced(formulation="AX=ZB")
+    if options.scale == "metric" and stream is None:
+        std = standard.solve(base_T_tcp, cam_T_target, zb, warnings)
+        assert isinstance(std.solved.weighting, VarianceComponents)
+        return _Kept(std.result, std.solved.weighting, std.solved.values)
+    start = first_calibration(base_T_tcp, cam_T_target, zb, stream, warnings)
+    joint = solve_joint(start.base_T_tcp[start.kept], start.fixed[start.kept], start.first.hand_eye.matrix(),
+                        drift=False, **_common(start))
+    return _Kept(_result(start, joint, "AX=ZB", ""), joint.weighting, joint.values)
+
+
+def _score_reason(kept: _Kept, stream: Stream | None) -> str:
+    """Why AX=ZB is kept without fitting the drift model ("" when the score test is not conclusive).
+
+    Conclusive when every station is an inlier of the AX=ZB model and the score test's gain
+    (:func:`~gtsam_handeye.pipeline.drift_score.drift_score`) is at most :data:`SCORE_SHARE` of the BIC
+    penalty of the drift model's two components.
+    """
+    terms = kept.weighting.terms
+    n = len(kept.result.inliers)
+    if len(terms) != 1 or not kept.result.inliers.all() or n < MIN_SCORE_STATIONS:
+        return ""
+    steps = np.ones(n - 1)
+    if stream is not None:
+        period = float(np.median(np.diff(stream.camera_stamps)))
+        steps = np.maximum(np.diff(stream.camera_stamps) / period, 1e-3)
+    theta = kept.weighting.variances
+    assert theta is not None
+    test = drift_score(terms[0], kept.values, kept.weighting.groups, theta, kept.weighting.camera_frame, steps)
+    penalty = 2.0 * np.log(6 * n)
+    if test.gain > SCORE_SHARE * penalty:
+        return ""
+    return (f"AX=ZB: a drifting world does not explain the data better (the score test at the AX=ZB solution: "
+            f"2 x log-evidence gain at most {test.gain:.1f} <= {SCORE_SHARE:g} x BIC penalty {penalty:.1f}; the "
+            "drift model was not fitted)")
+
+
+def _auto(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOptions, stream: Stream | None,
+          warnings: list[str]) -> CalibrationResult:
+    """``formulation="auto"`` (module docstring): the AX=ZB model, kept when the score test says so; else the
+    AX=ZB and the drift model of the same stations fitted, and the one of higher evidence kept."""
+    kept = _axzb_model(base_T_tcp, cam_T_target, options, stream, warnings)
+    reason = _score_reason(kept, stream)
+    if reason:
+        return dataclasses.replace(kept.result, formulation_reason=reason)
+    start = first_calibration(base_T_tcp, cam_T_target, options, stream, warnings)
     B, F = start.base_T_tcp[start.kept], start.fixed[start.kept]
     X1 = start.first.hand_eye.matrix()
     candidates = {"AX=ZB": solve_joint(B, F, X1, drift=False, **_common(start)),
@@ -209,22 +273,7 @@ def _auto(start: Start) -> CalibrationResult:
         return _axxb(start, reason)
     if chosen == "drift":
         return _result(start, candidates["drift"], "drift", reason)
-    # AX=ZB: the noise model and the outliers of the stations, not of AX=XB's motions
-    zb = candidates["AX=ZB"]
-    s1 = zb.values.atDouble(SCALE_KEY) if zb.values.exists(SCALE_KEY) else None
-    o = start.options
-    metric_cam = start.cam_T_target if s1 is None else scale_translations(start.cam_T_target, s1)
-    first = standard.solve(start.base_T_tcp, metric_cam,
-                           o.replaced(formulation="AX=ZB", scale="metric", pairs=DEFAULT_PAIRS, time_offset=None),
-                           []).result
-    start = dataclasses.replace(start, first=first, keep=first.inliers.copy(), scale0=s1)
-    stream = start.stream
-    if stream is not None:
-        offset = zb.values.atDouble(OFFSET_KEY) if zb.values.exists(OFFSET_KEY) else stream.offset
-        stream = dataclasses.replace(stream, offset=offset)
-    joint = solve_joint(start.base_T_tcp[start.kept], start.fixed[start.kept], first.hand_eye.matrix(), drift=False,
-                        **_common(dataclasses.replace(start, stream=stream)))
-    return _result(start, joint, "AX=ZB", reason)
+    return dataclasses.replace(kept.result, formulation_reason=reason)  # the stations' own noise and outliers
 
 
 #: The start's motions (the closed form with scale, the first AX=XB solve) rotate by about this much [deg]:
