@@ -42,6 +42,15 @@ Run from the repository root::
 
     python benchmarks/bench_vo.py [--trials 10] [--drift 1e-3 2e-3] [--seed 0] [--workers 2] [--quick]
                                   [--json FILE]
+    python benchmarks/bench_vo.py --mode auto [--trials 3] [--frames 100 200 300] [--workers 2] [--quick]
+
+``--mode auto``: the issue's target "``formulation="auto"`` <= 1.5x the time of the model it keeps". On
+recordings of 100-300 camera frames (``--frames``, the set-up above) without drift (metric, and scale 2
+with ``scale="estimate"``) and with a drift (1 mm per frame and axis, scale 2 estimated; 2 mm, metric):
+the CPU time (``time.process_time``, one BLAS thread per worker) of ``calibrate(..., formulation="auto")``
+over that of ``calibrate(..., formulation=<the formulation auto kept>)`` with the same scale option, per
+recording; the table gives the formulations kept and the median and largest ratio per case (target: the
+median <= 1.5 in every case). Each worker calibrates a small data set first (imports, thread pools).
 
 A drift-model call (``drift``, and ``auto``, which fits the drift model too) takes 7-15 s. The default run
 (10 trials, 2 drifts) took 250 s wall with 2 workers (480 s of worker time) on an otherwise idle 2-core
@@ -148,6 +157,86 @@ def vo_job(job: tuple[int, float]) -> dict[str, Any]:
     return {"seed": seed, "drift": drift, "n": rec.n, "methods": methods, "seconds": time.perf_counter() - start}
 
 
+#: ``--mode auto``'s recordings: (name, scale, drift per frame and axis [m] and [rad], the calibrations' scale
+#: option). The last drifts by more per step than a station's noise: "auto" keeps AX=XB there.
+AUTO_CASES: tuple[tuple[str, float, float, float, str], ...] = (
+    ("no drift, metric", 1.0, 0.0, 0.0, "metric"),
+    ("no drift, scale 2", SCALE, 0.0, 0.0, "estimate"),
+    ("drift 1 mm, scale 2", SCALE, 1e-3, DRIFT_ROT_RAD, "estimate"),
+    ("drift 2 mm, metric", 1.0, 2e-3, DRIFT_ROT_RAD, "metric"),
+    ("drift 5 mm 0.1 deg, metric", 1.0, 5e-3, float(np.deg2rad(0.1)), "metric"),
+)
+AUTO_FRAMES = (100, 200, 300)
+TARGET_AUTO_RATIO = 1.5
+#: A worker's state: whether it has calibrated once (imports, thread pools) before its first timed call.
+_WORKER = {"warm": False}
+
+
+def auto_job(job: tuple[int, int, int]) -> dict[str, Any]:
+    """One recording of ``--mode auto``: ``formulation="auto"`` and the formulation it kept, CPU-timed."""
+    case, frames, seed = job
+    name, scale, drift, drift_rot, scale_option = AUTO_CASES[case]
+    if not _WORKER["warm"]:  # imports, thread pools and caches before the first timed call
+        ghe.calibrate(*recording(seed, 1.0, 0.0).stations())
+        _WORKER["warm"] = True
+    rec = simulate_recording(seed, duration=(frames - 1) / CAMERA_RATE_HZ, camera_rate=CAMERA_RATE_HZ,
+                             robot_rate=ROBOT_RATE_HZ, scale=scale, drift_tra=drift, drift_rot=drift_rot, **NOISE)
+    B, C = rec.stations()
+    out: dict[str, Any] = {"case": name, "frames": rec.n, "seed": seed}
+    try:
+        start = time.process_time()
+        auto = ghe.calibrate(B, C, formulation="auto", scale=scale_option)
+        out["auto_s"] = time.process_time() - start
+        start = time.process_time()
+        ghe.calibrate(B, C, formulation=auto.formulation, scale=scale_option)
+        out["kept_s"] = time.process_time() - start
+    except ValueError as exc:  # refused data: counted as failed
+        out["failure"] = f"{type(exc).__name__}: {exc}"
+        return out
+    out.update(kept=auto.formulation, ratio=out["auto_s"] / out["kept_s"], reason=auto.formulation_reason)
+    return out
+
+
+def run_auto(args: argparse.Namespace) -> int:
+    """``--mode auto``: the time of ``formulation="auto"`` over that of the model it keeps."""
+    trials = 1 if args.quick else args.trials
+    frames = args.frames[:2] if args.quick else args.frames
+    jobs = [(c, f, args.seed + k) for c in range(len(AUTO_CASES)) for f in frames for k in range(trials)]
+    print(f"--mode auto: {trials} trials per case and length ({', '.join(map(str, frames))} frames), "
+          f"{args.workers} workers", flush=True)
+    records = run_jobs(auto_job, jobs, args.workers,
+                       lambda count, total, r: f"  {count}/{total}: {r['case']}, {r['frames']} frames, seed "
+                                               f"{r['seed']}: " + (f"{r['kept']} {r['ratio']:.2f}x "
+                                                                   f"({r['auto_s']:.2f} s / {r['kept_s']:.2f} s)"
+                                                                   if "ratio" in r else "failed"))
+    rows, lines = [], []
+    for name, *_ in AUTO_CASES:
+        for n in frames:
+            mine = [r for r in records if r["case"] == name and abs(r["frames"] - n) <= 1]
+            ok = [r for r in mine if "ratio" in r]
+            kept: dict[str, int] = {}
+            for r in ok:
+                kept[r["kept"]] = kept.get(r["kept"], 0) + 1
+            ratios = [r["ratio"] for r in ok]
+            median = float(np.median(ratios)) if ratios else math.nan
+            rows.append([name, n, ", ".join(f"{k} {v}" for k, v in sorted(kept.items())),
+                         fmt(float(np.mean([r["auto_s"] for r in ok])) if ok else math.nan, 2),
+                         fmt(float(np.mean([r["kept_s"] for r in ok])) if ok else math.nan, 2),
+                         fmt(median, 2), fmt(max(ratios) if ratios else math.nan, 2), len(mine) - len(ok)])
+            lines.append((len(ok) == len(mine) and median <= TARGET_AUTO_RATIO,
+                          f"{name}, {n} frames: auto / kept median {fmt(median, 2)} x <= {TARGET_AUTO_RATIO:g}"))
+    print("\n" + format_table(["case", "frames", "kept", "auto s", "kept s", "ratio median", "ratio max", "failed"],
+                              rows))
+    print("\ntargets:")
+    for ok, text in lines:
+        print(f"  {mark(ok)}  {text}")
+    print(f"\n{sum(ok for ok, _ in lines)} of {len(lines)} targets met")
+    if args.json:
+        write_json(args.json, {"benchmark": "vo-auto", "records": records,
+                               "targets": [{"met": ok, "text": text} for ok, text in lines]})
+    return 0
+
+
 def plain_job(job: tuple[int, float]) -> dict[str, Any]:
     """The second part on the recording of one seed: scale 1, no drift."""
     seed, _ = job
@@ -220,39 +309,38 @@ def paired_ratio(records: Sequence[dict[str, Any]], name: str, reference: str) -
 # Main
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run both parts, print the tables and the targets; return 0 (the targets are reported, not enforced)."""
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
-    parser.add_argument("--trials", type=int, default=10, help="recordings per drift (default 10)")
+    parser.add_argument("--trials", type=int, default=10, help="recordings per drift (default 10; --mode auto 3)")
     parser.add_argument("--drift", type=float, nargs="+", default=list(DRIFTS_M),
                         help="VO drift per frame and axis [m] (default 1e-3 2e-3)")
     parser.add_argument("--seed", type=int, default=0, help="trial k uses seed + k (default 0)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 1 = in this process)")
-    parser.add_argument("--quick", action="store_true", help="3 trials")
+    parser.add_argument("--quick", action="store_true", help="3 trials (--mode auto: 1, and 100 and 200 frames)")
     parser.add_argument("--json", metavar="FILE", help="also write the results as JSON")
-    args = parser.parse_args(argv)
-    trials = 3 if args.quick else args.trials
-    seeds = [args.seed + k for k in range(trials)]
-    start = time.perf_counter()
-    print(f"{trials} trials (seeds {seeds[0]}..{seeds[-1]}), scale {SCALE:g}, {DURATION_S:g} s at "
-          f"{CAMERA_RATE_HZ:g} Hz (robot {ROBOT_RATE_HZ:g} Hz), drift "
-          f"{', '.join(f'{d * 1e3:g}' for d in args.drift)} mm and {np.rad2deg(DRIFT_ROT_RAD):g} deg per frame and "
-          f"axis; VO noise {np.rad2deg(NOISE['vo_sigma_rot']):g} deg, {NOISE['vo_sigma_tra'] * 1e3:g} mm; robot "
-          f"noise {np.rad2deg(NOISE['robot_sigma_rot']):g} deg, {NOISE['robot_sigma_tra'] * 1e3:g} mm; "
-          f"{args.workers} workers")
+    parser.add_argument("--mode", choices=("accuracy", "auto"), default="accuracy",
+                        help="accuracy (default: the two parts above) or auto (its time over the kept model's)")
+    parser.add_argument("--frames", type=int, nargs="+", default=list(AUTO_FRAMES),
+                        help="--mode auto: camera frames per recording (default 100 200 300)")
+    return parser
 
-    print("\nrunning part 1 (scale and drift):", flush=True)
-    vo_records = run_jobs(vo_job, [(s, d) for d in args.drift for s in seeds], args.workers, _progress("part 1"))
-    print("running part 2 (no drift, no scale):", flush=True)
-    plain_records = run_jobs(plain_job, [(s, 0.0) for s in seeds], args.workers, _progress("part 2"))
 
-    lines: list[tuple[bool, str]] = []
-    info: list[tuple[bool, str]] = []
-    payload: dict[str, Any] = {"benchmark": "vo", "trials": trials, "seed": args.seed, "scale": SCALE,
-                               "drifts_m": list(args.drift), "noise": NOISE, "drift": {}, "no_drift": {}}
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run both parts (or ``--mode auto``), print the tables and the targets; return 0 (the targets are
+    reported, not enforced)."""
+    args = _parser().parse_args(argv)
+    if args.mode == "auto":
+        if "--trials" not in (argv if argv is not None else sys.argv[1:]):
+            args.trials = 3
+        return run_auto(args)
+    return run_accuracy(args)
 
+
+def _part1(vo_records: Sequence[dict[str, Any]], drifts: Sequence[float], payload: dict[str, Any],
+           lines: list[tuple[bool, str]], info: list[tuple[bool, str]]) -> None:
+    """Part 1's tables and targets (``lines``: the drift model's, ``info``: auto's, for information)."""
     print("\n== Part 1: scale 2 and a drifting VO map, error of tcp_T_cam ==")
-    for drift in args.drift:
+    for drift in drifts:
         records = [r for r in vo_records if r["drift"] == drift]
         stats = {name: summarise(records, name) for name in VO_METHODS}
         print(f"\ndrift {drift * 1e3:g} mm per frame and axis ({records[0]['n']} frames per recording):")
@@ -273,6 +361,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             dest.append((ok, f"drift {drift * 1e3:g} mm: {name} RMS hand-eye translation <= {TARGET_TRA_RATIO:g} x "
                              f"{ANDREFF}'s (paired): ratio {fmt(ratio, 3)}{failed}"))
 
+
+def _part2(plain_records: Sequence[dict[str, Any]], payload: dict[str, Any], lines: list[tuple[bool, str]]) -> None:
+    """Part 2's table and targets."""
     print("\n== Part 2: no drift, no scale (scale 1, drift 0), error of tcp_T_cam ==\n")
     stats = {name: summarise(plain_records, name) for name in PLAIN_METHODS}
     print(table(stats, (PLAIN, PLAIN_AUTO)))
@@ -286,6 +377,28 @@ def main(argv: Sequence[str] | None = None) -> int:
                           f"{fmt(rr, 4)} x, translation {fmt(rt, 4)} x"))
         payload["no_drift"][f"ratio {name}"] = [rr, rt]
 
+
+def run_accuracy(args: argparse.Namespace) -> int:
+    """Both parts: the recordings, the tables and the targets."""
+    trials = 3 if args.quick else args.trials
+    seeds = [args.seed + k for k in range(trials)]
+    start = time.perf_counter()
+    print(f"{trials} trials (seeds {seeds[0]}..{seeds[-1]}), scale {SCALE:g}, {DURATION_S:g} s at "
+          f"{CAMERA_RATE_HZ:g} Hz (robot {ROBOT_RATE_HZ:g} Hz), drift "
+          f"{', '.join(f'{d * 1e3:g}' for d in args.drift)} mm and {np.rad2deg(DRIFT_ROT_RAD):g} deg per frame and "
+          f"axis; VO noise {np.rad2deg(NOISE['vo_sigma_rot']):g} deg, {NOISE['vo_sigma_tra'] * 1e3:g} mm; robot "
+          f"noise {np.rad2deg(NOISE['robot_sigma_rot']):g} deg, {NOISE['robot_sigma_tra'] * 1e3:g} mm; "
+          f"{args.workers} workers")
+    print("\nrunning part 1 (scale and drift):", flush=True)
+    vo_records = run_jobs(vo_job, [(s, d) for d in args.drift for s in seeds], args.workers, _progress("part 1"))
+    print("running part 2 (no drift, no scale):", flush=True)
+    plain_records = run_jobs(plain_job, [(s, 0.0) for s in seeds], args.workers, _progress("part 2"))
+    lines: list[tuple[bool, str]] = []
+    info: list[tuple[bool, str]] = []
+    payload: dict[str, Any] = {"benchmark": "vo", "trials": trials, "seed": args.seed, "scale": SCALE,
+                               "drifts_m": list(args.drift), "noise": NOISE, "drift": {}, "no_drift": {}}
+    _part1(vo_records, args.drift, payload, lines, info)
+    _part2(plain_records, payload, lines)
     print("\ntargets:")
     for ok, text in lines:
         print(f"  {mark(ok)}  {text}")

@@ -501,5 +501,5 @@ def check_motions_determine(tcp_i_T_tcp_j: np.ndarray, mounted_i_T_mounted_j: np
             raise ValueError(
                 f"pairs: the {len(motions)} motions' {who} rotations are all about one axis (RMS "
                 f"{np.rad2deg(off):.3f} deg off it): AX=XB is not determined by these motions; pass "
-                "pairs='consecutive' or 'all', or pairs between stations rotated about different axes"
+                "`pairs='consecutive'` or `pairs='all'`, or pairs between stations rotated about different axes"
             )

@@ -19,9 +19,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from gtsam_handeye import cli
-from gtsam_handeye.files import atomic
+from gtsam_handeye.files import atomic, stations
 from gtsam_handeye.files import session as tool
-from gtsam_handeye.files import stations
 from gtsam_handeye.files.errors import OutputError, ToolError
 from gtsam_handeye.paper import montecarlo, reproduction
 from gtsam_handeye.results import CalibrationResult

@@ -81,3 +81,34 @@ def test_time_offset_option_is_estimate_or_seconds(streams: Path, capsys) -> Non
         cli.main(["calibrate", str(streams / "robot.tum"), str(streams / "camera.tum"), "--time-offset", "soon"])
     err = capsys.readouterr().err
     assert info.value.code == 2 and "'estimate' or seconds" in err and err.count("\n") == 1
+
+
+def test_stride_takes_every_kth_camera_frame(streams: Path, recording, capsys) -> None:
+    out = streams / "result.json"
+    code, _, err = run(["calibrate", str(streams / "robot.tum"), str(streams / "camera.tum"), "--time-offset",
+                        "0.05", "--scale", "estimate", "--stride", "3", "-o", str(out), "-q"], capsys)
+    assert code == 0, err
+    data = json.loads(out.read_text())
+    n = len(recording.camera_stamps)
+    assert data["inputs"]["stations"] == len(range(0, n, 3)) and data["options"]["stride"] == 3
+    # the stations' camera rows are every third row of the camera file (rows counted from 1)
+    assert [r["camera_row"] for r in data["residuals"][:3]] == [1, 4, 7]
+
+
+def test_stamp_pairing_options_are_refused_with_a_time_offset(streams: Path, capsys) -> None:
+    for extra in (["--tolerance", "0.02"], ["--interpolate"]):
+        code, _, err = run(["calibrate", str(streams / "robot.tum"), str(streams / "camera.tum"), "--time-offset",
+                            "estimate", *extra, "-o", str(streams / "r.json")], capsys)
+        assert code == 2 and err.count("\n") == 1, err
+        assert extra[0] in err and "--time-offset" in err and "`" not in err, err
+
+
+def test_max_offset_is_the_command_lines_too(streams: Path, capsys) -> None:
+    """The coarse search's remedy ("a larger max_offset") is a flag; a bound below the true 50 ms is found."""
+    code, _, err = run(["calibrate", str(streams / "robot.tum"), str(streams / "camera.tum"), "--time-offset",
+                        "estimate", "--scale", "estimate", "--max-offset", "0.02", "-o", str(streams / "r.json")],
+                       capsys)
+    assert code == 2 and "end of the searched range" in err and "--max-offset" in err, err
+    code, _, err = run(["calibrate", str(streams / "robot.tum"), str(streams / "camera.tum"), "--time-offset",
+                        "0.05", "--max-offset", "0.2", "-o", str(streams / "r.json")], capsys)
+    assert code == 2 and "--max-offset" in err and "--time-offset estimate" in err, err

@@ -192,13 +192,130 @@ def test_drift_model_scale_within_3_sigma_seed_21() -> None:
 
 @pytest.mark.parametrize("drift, allowed", [(0.0, {"AX=ZB"}), (2e-3, {"drift", "AX=XB"})])
 def test_auto_chooses_by_the_evidence(drift: float, allowed: set[str]) -> None:
-    """Measured (seed 0): without drift 2 x log-evidence gain -0.4 (penalty 11.8): AX=ZB; 2 mm drift per frame:
-    gain 411: drift."""
+    """Measured (seed 0): without drift the score test's gain 0.0 (<= half the penalty 11.8): AX=ZB, the drift
+    model not fitted (both fitted: 2 x log-evidence gain -0.4); 2 mm drift per frame: gain 411: drift."""
     rec = simulate_recording(0, duration=2.0, drift_tra=drift, **NOISE)
     result = ghe.calibrate(*rec.stations(), formulation="auto")
     assert result.formulation in allowed
     assert result.formulation_reason.startswith(result.formulation + ":")
     assert ("does not explain" in result.formulation_reason) == (drift == 0.0)
+
+
+@pytest.mark.parametrize("scale", [1.0, TRUE_SCALE])
+def test_auto_keeps_ax_zb_without_fitting_the_drift_model(scale: float, monkeypatch) -> None:
+    """No drift: the score test at the AX=ZB solution decides; the result is formulation="AX=ZB"'s, to the bit."""
+    from gtsam_handeye.pipeline import extended
+
+    rec = simulate_recording(1, duration=2.0, scale=scale, **NOISE)
+    B, C = rec.stations()
+    options = {"scale": "estimate"} if scale != 1.0 else {}
+    plain = ghe.calibrate(B, C, **options)
+    real = extended.solve_joint
+
+    def no_drift(*args, **kwargs):
+        assert not kwargs.get("drift"), "the drift model was fitted"
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(extended, "solve_joint", no_drift)
+    auto = ghe.calibrate(B, C, formulation="auto", **options)
+    assert auto.formulation == "AX=ZB" and "the drift model was not fitted" in auto.formulation_reason
+    np.testing.assert_array_equal(auto.hand_eye.matrix(), plain.hand_eye.matrix())
+    np.testing.assert_array_equal(auto.covariance_hand_eye, plain.covariance_hand_eye)
+    assert auto.scale == plain.scale and auto.warnings == plain.warnings
+
+
+def test_auto_keeps_ax_xb_without_fitting_the_drift_model(monkeypatch) -> None:
+    """A drift of 5 mm and 0.1 deg per frame, far above the stations' noise: the score test shows it, its moment
+    estimates (measured 0.095 deg, 4.3 mm against the stations' 0.05 deg, 1.2 mm) keep AX=XB unfitted, as the
+    evidence of both models fitted does (checked on seeds 0-2 with 3-5 mm, 0.05-0.1 deg)."""
+    from gtsam_handeye.pipeline import extended
+
+    monkeypatch.setattr(extended, "solve_joint", lambda *a, **k: pytest.fail("a joint model was fitted"))
+    rec = simulate_recording(1, duration=4.0, drift_tra=5e-3, drift_rot=np.deg2rad(0.1),
+                             vo_sigma_rot=np.deg2rad(0.05), vo_sigma_tra=0.2e-3, robot_sigma_rot=np.deg2rad(0.02),
+                             robot_sigma_tra=0.05e-3)
+    result = ghe.calibrate(*rec.stations(), formulation="auto")
+    assert result.formulation == "AX=XB" and "the drift model was not fitted" in result.formulation_reason
+
+
+def test_the_score_test_is_the_restricted_likelihoods_derivative() -> None:
+    """The score and the efficient information of the walk's two variances, computed by the O(n) sums, against
+    the dense restricted log-likelihood of the linearised drift model (numerical derivative, traces of the
+    6n x 6n matrices) on 25 stations with uneven steps."""
+    from gtsam_handeye.pipeline import standard
+    from gtsam_handeye.pipeline.drift_score import _pinv, drift_score
+    from gtsam_handeye.pipeline.options import CalibrationOptions
+    from gtsam_handeye.weighting import variance
+
+    rec = simulate_recording(0, duration=0.8, drift_tra=5e-4, **NOISE)
+    B, C = rec.stations()
+    options = CalibrationOptions(noise="camera", robust=None)
+    fitted = standard.solve(B, C, options, []).solved
+    w, values = fitted.weighting, fitted.values
+    term, n = w.terms[0], w.terms[0].size
+    steps = np.random.default_rng(1).uniform(0.5, 2.0, n - 1)
+    test = drift_score(term, values, w.groups, w.variances, options.camera_frame, steps)
+
+    poses = term.poses_at(values)
+    r, H = term.residual(poses, True)
+    Q = variance.component_matrices(term, dict(zip(term.keys, poses)), w.groups, options.camera_frame)
+    A = np.concatenate(H, axis=2).reshape(6 * n, -1)
+    t = np.concatenate(([0.0], np.cumsum(steps)))
+    G = np.zeros((6 * n, 6 * n))
+    for i in range(n):
+        G[6 * i:6 * i + 6, 6 * i:6 * i + 6] = H[1][i]
+
+    def blocks(X: np.ndarray) -> np.ndarray:
+        out = np.zeros((6 * n, 6 * n))
+        for i in range(n):
+            out[6 * i:6 * i + 6, 6 * i:6 * i + 6] = X[i]
+        return out
+
+    E = [np.diag([1.0] * 3 + [0.0] * 3), np.diag([0.0] * 3 + [1.0] * 3)]
+    K = [G @ np.kron(np.minimum.outer(t, t), e) @ G.T for e in E]
+    C_stations = blocks(variance.covariances(Q, w.variances))
+
+    def reml(q: np.ndarray) -> tuple[float, np.ndarray]:
+        V = C_stations + q[0] * K[0] + q[1] * K[1]
+        Vi = np.linalg.inv(V)
+        N = A.T @ Vi @ A
+        P = Vi - Vi @ A @ np.linalg.solve(N, A.T @ Vi)
+        return -0.5 * (np.linalg.slogdet(V)[1] + np.linalg.slogdet(N)[1] + r.reshape(-1) @ P @ r.reshape(-1)), P
+
+    P = reml(np.zeros(2))[1]
+    h = 1e-11
+    numeric = [(reml(h * np.eye(2)[c])[0] - reml(-h * np.eye(2)[c])[0]) / (2 * h) for c in range(2)]
+    np.testing.assert_allclose(test.score, numeric, rtol=1e-3)
+    V = [blocks(Q[k]) for k in range(len(Q))]
+    info = lambda X, Y: np.array([[0.5 * np.trace(P @ a @ P @ b) for b in Y] for a in X])
+    efficient = info(K, K) - info(K, V) @ _pinv(info(V, V)) @ info(K, V).T
+    np.testing.assert_allclose(test.information, efficient, rtol=1e-6)
+    assert test.gain >= 0 and min(test.step) >= 0
+
+
+@pytest.mark.parametrize("q, sigma, station_rtol", [((2e-3, 3e-3), (5e-4, 1e-3), 0.6),
+                                                    ((1e-3, 1e-3), (1e-3, 1e-3), 0.15)])
+def test_walk_moments_recover_a_random_walk(q: tuple, sigma: tuple, station_rtol: float) -> None:
+    """Per-station robot-world poses on a random walk (uneven steps) with a station noise, 3000 stations: the
+    walk's step within 10 % (measured 0.95-1.04 over seeds 0-5); the station noise within 15 % where it is as
+    large as the step (0.97-1.02), within 60 % where the walk dominates it 9-16 times in variance (0.48-1.22:
+    a small intercept under a steep line; the ratio step / station, what formulation="auto" compares with
+    WALK_MARGIN = 1.5, is then 3 or more)."""
+    from gtsam_handeye.geometry.poses import se3_inv
+    from gtsam_handeye.pipeline.drift_score import walk_moments
+
+    rng = np.random.default_rng(3)
+    n, q_, sigma_ = 3000, np.array(q), np.array(sigma)
+    steps = rng.uniform(0.5, 1.5, n - 1)
+    walk = np.cumsum(np.concatenate([np.zeros((1, 6)), rng.normal(size=(n - 1, 6)) * np.sqrt(steps)[:, None]
+                                     * np.repeat(q_, 3)]), axis=0)
+    noisy = walk + rng.normal(size=(n, 6)) * np.repeat(sigma_, 3)
+    Z = np.array([gtsam.Pose3(gtsam.Rot3.Expmap(v[:3]), v[3:]).matrix() for v in noisy])
+    F = np.array([gtsam.Pose3.Expmap(v).matrix() for v in rng.normal(size=(n, 6)) * 0.3])
+    X = gtsam.Pose3.Expmap(np.array([0.1, -0.2, 0.3, 0.05, 0.0, 0.1])).matrix()
+    step, station = walk_moments(Z @ F @ se3_inv(X), X, F, steps)
+    np.testing.assert_allclose(step, q_, rtol=0.1)
+    np.testing.assert_allclose(station, sigma_, rtol=station_rtol)
 
 
 # ---------------------------------------------------------------- stamped streams

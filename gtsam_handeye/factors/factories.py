@@ -257,10 +257,9 @@ def stream_station_term(
         reference_offset: the offset at which the noise model's robot frames are taken (the start of d; the
             offset itself without ``offset_key``) [s].
     """
-    robot, mounted = pose_stack(base_T_tcp, "base_T_tcp", "robot sample"), _mounted(cam_T_target, setup)
-    with checked_inputs():  # checked above
-        return StreamStationTerm(hand_eye_key, robot_world_key, offset_key, robot_stamps, robot, camera_stamps,
-                                 mounted, "gaussian", scale_key, reference_offset)
+    return StreamStationTerm(hand_eye_key, robot_world_key, offset_key, robot_stamps,
+                             pose_stack(base_T_tcp, "base_T_tcp", "robot sample"), camera_stamps,
+                             _mounted(cam_T_target, setup), "gaussian", scale_key, reference_offset)
 
 
 def motion_factor(

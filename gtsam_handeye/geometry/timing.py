@@ -298,7 +298,7 @@ def coarse_offset(
             f"{cs[-1]:.10g}] s: "
             f"at the offset {lags[k] * resolution:+.4g} s their angular speeds overlap for only {overlap[k]:.4g} s "
             f"(gaps left out), at least {MIN_OVERLAP_S:g} s is needed at every searched offset: record both streams "
-            "over the same, longer motion, or pass a smaller max_offset"
+            "over the same, longer motion, or pass a smaller max_offset (`max_offset=...`)"
         )
     std = float(np.std(rw))
     if std < MIN_SPEED_STD:
@@ -320,7 +320,7 @@ def coarse_offset(
         raise ValueError(
             f"the angular speeds correlate best at the end of the searched range (offset "
             f"{lags[best] * resolution:+.4g} s, max_offset {max_offset:g} s): the true offset may lie outside; "
-            "pass a larger max_offset"
+            "pass a larger max_offset (`max_offset=...`)"
         )
     y0, y1, y2 = ncc[best - 1], ncc[best], ncc[best + 1]
     curv = y0 - 2.0 * y1 + y2

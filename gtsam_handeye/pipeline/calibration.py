@@ -266,7 +266,7 @@ def solver_error(exc: RuntimeError) -> ValueError:
     text = " ".join(str(exc).split())
     todo = ("add stations rotated about different axes (by 20 degrees or more), check that robot and camera "
             "poses are paired per station and follow the conventions (docs/frames.md: base_T_tcp, cam_T_target, "
-            "metres), or pass robust=None to see every station's residual")
+            "metres), or pass `robust=None` to see every station's residual")
     if "ndeterminant" in text or "ndeterminate" in text:
         found = re.search(r"Symbol: (\w+)", text)
         names = {key_name(HAND_EYE_KEY): "the hand-eye pose", key_name(ROBOT_WORLD_KEY): "the robot-world pose"}

@@ -30,6 +30,7 @@ import gtsam
 import numpy as np
 
 from gtsam_handeye.factors.terms import HandEyeTerm
+from gtsam_handeye.geometry.poses import se3_inv, so3_log_stack
 from gtsam_handeye.weighting import variance
 
 #: The two blocks of a drift step: rotation, translation (the indices of the 6-vector).
@@ -197,3 +198,28 @@ def _best_gain(score: np.ndarray, info: np.ndarray) -> tuple[float, tuple[float,
             if gain > best:
                 best, best_q = gain, q
     return best, (float(best_q[0]), float(best_q[1]))
+
+
+def walk_moments(base_T_tcp: np.ndarray, tcp_T_mounted: np.ndarray, fixed_T_mounted: np.ndarray,
+                 steps: np.ndarray, lags: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """Moment estimates of a drift's step and of the stations' noise, per axis: ``(step, station)`` (2,) each,
+    rotation [rad] and translation [m].
+
+    Each station closes its loop with its own robot-world pose ``Z_i = base_T_tcp[i] tcp_T_mounted
+    inv(fixed_T_mounted[i])``; the difference of two of them (rotation vector and translation of
+    ``inv(Z_i) Z_j``) has, per block and axis, the mean square ``L q + 2 sigma^2``: L the walk's length
+    between them (frames), q its variance per step, sigma^2 a station's share (its noise in the robot-world
+    frame). A least-squares line through the pairs ``(i, i + m)``, m = 1 .. ``lags``, gives q (the slope)
+    and sigma^2 (half the intercept), each at least 0.
+    """
+    Z = base_T_tcp @ tcp_T_mounted @ se3_inv(fixed_T_mounted)
+    t = np.concatenate(([0.0], np.cumsum(np.asarray(steps, dtype=float))))
+    lengths, squares = [], []
+    for m in range(1, min(lags, len(Z) - 1) + 1):
+        E = se3_inv(Z[:-m]) @ Z[m:]
+        squares.append(np.stack([np.mean(so3_log_stack(E[:, :3, :3]) ** 2, axis=1),
+                                 np.mean(E[:, :3, 3] ** 2, axis=1)], axis=1))
+        lengths.append(t[m:] - t[:-m])
+    L, y = np.concatenate(lengths), np.concatenate(squares)
+    (slope, intercept), *_ = np.linalg.lstsq(np.stack([L, np.ones_like(L)], axis=1), y, rcond=None)
+    return np.sqrt(np.maximum(slope, 0.0)), np.sqrt(np.maximum(intercept, 0.0) / 2.0)

@@ -36,7 +36,7 @@ from gtsam_handeye.geometry import timing
 from gtsam_handeye.geometry.poses import rotation_angles, se3_inv
 from gtsam_handeye.geometry.residuals import metric_errors, scale_translations
 from gtsam_handeye.pipeline import standard
-from gtsam_handeye.pipeline.drift_score import drift_score
+from gtsam_handeye.pipeline.drift_score import DriftScore, drift_score, walk_moments
 from gtsam_handeye.pipeline.joint import (
     Joint,
     Stream,
@@ -49,7 +49,7 @@ from gtsam_handeye.pipeline.options import DEFAULT_PAIRS, CalibrationOptions
 from gtsam_handeye.results import CalibrationResult
 from gtsam_handeye.start import initialization_scale
 from gtsam_handeye.validation import check_motions_determine
-from gtsam_handeye.weighting import variance
+from gtsam_handeye.weighting import fitting, variance
 from gtsam_handeye.weighting.components import VarianceComponents
 
 #: The most stations the drift model takes: it holds a pose per station and its re-estimation works on the
@@ -61,6 +61,10 @@ MAX_DRIFT_STATIONS = 300
 SCORE_SHARE = 0.5
 #: The fewest stations the score test decides on (fewer: both models are fitted).
 MIN_SCORE_STATIONS = 8
+#: ``formulation="auto"`` keeps AX=XB without fitting the drift model when the score test shows a drift and
+#: its moment estimates per step exceed this many times the stations' noise, in rotation and translation
+#: (the rule after the fit asks for 1 x; the moment estimates are rougher).
+WALK_MARGIN = 1.5
 
 
 @dataclass
@@ -208,62 +212,30 @@ def _axxb(start: Start, reason: str) -> CalibrationResult:
 
 @dataclass
 class _Kept:
-    """The AX=ZB model of ``formulation="auto"``: its result and the weighting and solution of its stations."""
+    """The AX=ZB model of ``formulation="auto"``: its result (None until needed) and the score test of a drift
+    at its solution (None where it does not apply)."""
 
-    result: CalibrationResult
-    weighting: VarianceComponents
-    values: gtsam.Values
-
-
-def _axzb_model(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOptions,
-                stream: Stream | None, warnings: list[str]) -> _Kept:
-    """What ``formulation="AX=ZB"`` gives (the standard calibration; with a scale or a stream the joint one)."""
-    zb = options.replaced(formulation="AX=ZB")
-    if options.scale == "metric" and stream is None:
-        std = standard.solve(base_T_tcp, cam_T_target, zb, warnings)
-        assert isinstance(std.solved.weighting, VarianceComponents)
-        return _Kept(std.result, std.solved.weighting, std.solved.values)
-    start = first_calibration(base_T_tcp, cam_T_target, zb, stream, warnings)
-    joint = solve_joint(start.base_T_tcp[start.kept], start.fixed[start.kept], start.first.hand_eye.matrix(),
-                        drift=False, **_common(start))
-    return _Kept(_result(start, joint, "AX=ZB", ""), joint.weighting, joint.values)
-
-
-def _score_reason(kept: _Kept, stream: Stream | None) -> str:
-    """Why AX=ZB is kept without fitting the drift model ("" when the score test is not conclusive).
-
-    Conclusive when every station is an inlier of the AX=ZB model and the score test's gain
-    (:func:`~gtsam_handeye.pipeline.drift_score.drift_score`) is at most :data:`SCORE_SHARE` of the BIC
-    penalty of the drift model's two components.
-    """
-    terms = kept.weighting.terms
-    n = len(kept.result.inliers)
-    if len(terms) != 1 or not kept.result.inliers.all() or n < MIN_SCORE_STATIONS:
-        return ""
-    steps = np.ones(n - 1)
-    if stream is not None:
-        period = float(np.median(np.diff(stream.camera_stamps)))
-        steps = np.maximum(np.diff(stream.camera_stamps) / period, 1e-3)
-    theta = kept.weighting.variances
-    assert theta is not None
-    test = drift_score(terms[0], kept.values, kept.weighting.groups, theta, kept.weighting.camera_frame, steps)
-    penalty = 2.0 * np.log(6 * n)
-    if test.gain > SCORE_SHARE * penalty:
-        return ""
-    return (f"AX=ZB: a drifting world does not explain the data better (the score test at the AX=ZB solution: "
-            f"2 x log-evidence gain at most {test.gain:.1f} <= {SCORE_SHARE:g} x BIC penalty {penalty:.1f}; the "
-            "drift model was not fitted)")
+    result: CalibrationResult | None
+    test: DriftScore | None
 
 
 def _auto(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOptions, stream: Stream | None,
           warnings: list[str]) -> CalibrationResult:
-    """``formulation="auto"`` (module docstring): the AX=ZB model, kept when the score test says so; else the
-    AX=ZB and the drift model of the same stations fitted, and the one of higher evidence kept."""
-    kept = _axzb_model(base_T_tcp, cam_T_target, options, stream, warnings)
-    reason = _score_reason(kept, stream)
+    """``formulation="auto"`` (module docstring): the score test at the AX=ZB solution keeps AX=ZB, or with the
+    drift's moment estimates AX=XB, without fitting the drift model; else the AX=ZB and the drift model of the
+    same stations are fitted and the one of higher evidence kept."""
+    zb = options.replaced(formulation="AX=ZB")
+    kept = (_metric_axzb(base_T_tcp, cam_T_target, zb, warnings) if options.scale == "metric" and stream is None
+            else _joint_axzb(base_T_tcp, cam_T_target, zb, stream, warnings))
+    penalty = 2.0 * np.log(6 * len(base_T_tcp))  # BIC: the drift model's two components
+    reason = "" if kept.test is None or kept.result is None else _axzb_reason(kept.test, penalty)
     if reason:
+        assert kept.result is not None
         return dataclasses.replace(kept.result, formulation_reason=reason)
     start = first_calibration(base_T_tcp, cam_T_target, options, stream, warnings)
+    reason = "" if kept.test is None else _axxb_reason(start, kept.test, penalty)
+    if reason:
+        return _axxb(start, reason)
     B, F = start.base_T_tcp[start.kept], start.fixed[start.kept]
     X1 = start.first.hand_eye.matrix()
     candidates = {"AX=ZB": solve_joint(B, F, X1, drift=False, **_common(start)),
@@ -273,7 +245,80 @@ def _auto(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibration
         return _axxb(start, reason)
     if chosen == "drift":
         return _result(start, candidates["drift"], "drift", reason)
-    return dataclasses.replace(kept.result, formulation_reason=reason)  # the stations' own noise and outliers
+    result = kept.result or standard.solve(base_T_tcp, cam_T_target, zb, warnings).result
+    return dataclasses.replace(result, formulation_reason=reason)  # the stations' own noise and outliers
+
+
+def _metric_axzb(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: CalibrationOptions,
+                 warnings: list[str]) -> _Kept:
+    """The standard AX=ZB calibration (``zb``: its options) and the score test at its plain fit of every
+    station (the robust pipeline's first step); the calibration is finished only when the test may keep it."""
+    p = standard.problem(base_T_tcp, cam_T_target, zb)
+    start = standard.closed_form_start(p, zb)
+    plain = fitting.solve_plain(p.term, start.values, zb)
+    test = _score(plain.weighting, plain.values, len(base_T_tcp), None)
+    if test is None or test.gain > SCORE_SHARE * 2.0 * np.log(6 * len(base_T_tcp)):
+        return _Kept(None, test)
+    solved = standard.fit(p, start.values, zb, plain)
+    result = standard.result(p, start, solved, standard.covariances(p, solved, zb), zb, warnings)
+    return _Kept(result, test if result.inliers.all() else None)
+
+
+def _joint_axzb(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: CalibrationOptions, stream: Stream | None,
+                warnings: list[str]) -> _Kept:
+    """What ``formulation="AX=ZB"`` gives with a scale or a stream (the joint AX=ZB solve), and the score test
+    at its solution (when every station is an inlier)."""
+    start = first_calibration(base_T_tcp, cam_T_target, zb, stream, warnings)
+    joint = solve_joint(start.base_T_tcp[start.kept], start.fixed[start.kept], start.first.hand_eye.matrix(),
+                        drift=False, **_common(start))
+    result = _result(start, joint, "AX=ZB", "")
+    test = _score(joint.weighting, joint.values, len(base_T_tcp), stream) if result.inliers.all() else None
+    return _Kept(result, test)
+
+
+def _score(weighting: VarianceComponents, values: gtsam.Values, n: int, stream: Stream | None) -> DriftScore | None:
+    """The score test of a drifting world at an AX=ZB solution of all n stations, or None when it does not
+    apply (fewer than :data:`MIN_SCORE_STATIONS` stations, or not one batched station term)."""
+    terms, theta = weighting.terms, weighting.variances
+    if len(terms) != 1 or terms[0].size != n or n < MIN_SCORE_STATIONS or theta is None:
+        return None
+    return drift_score(terms[0], values, weighting.groups, theta, weighting.camera_frame, _frame_steps(n, stream))
+
+
+def _frame_steps(n: int, stream: Stream | None) -> np.ndarray:
+    """The walk's length between neighbouring stations: 1 frame, or the camera stamps' gaps in camera periods."""
+    if stream is None:
+        return np.ones(n - 1)
+    period = float(np.median(np.diff(stream.camera_stamps)))
+    return np.maximum(np.diff(stream.camera_stamps) / period, 1e-3)
+
+
+def _axzb_reason(test: DriftScore, penalty: float) -> str:
+    """Why AX=ZB is kept without fitting the drift model ("" unless the gain is at most :data:`SCORE_SHARE` of
+    the penalty)."""
+    if test.gain > SCORE_SHARE * penalty:
+        return ""
+    return (f"AX=ZB: a drifting world does not explain the data better (the score test at the AX=ZB solution: "
+            f"2 x log-evidence gain at most {test.gain:.1f} <= {SCORE_SHARE:g} x BIC penalty {penalty:.1f}; the "
+            "drift model was not fitted)")
+
+
+def _axxb_reason(start: Start, test: DriftScore, penalty: float) -> str:
+    """Why AX=XB is kept without fitting the drift model ("" unless conclusive): the score test's gain above
+    the penalty, and the drift's moment estimates per step above :data:`WALK_MARGIN` times the stations'
+    noise in rotation and in translation (:func:`~gtsam_handeye.pipeline.drift_score.walk_moments`, at the
+    AX=XB hand-eye) with a metric camera."""
+    if test.gain <= penalty or start.scale0 is not None:
+        return ""
+    step, station = walk_moments(start.base_T_tcp, start.first.hand_eye.matrix(), start.fixed,
+                                 _frame_steps(len(start.base_T_tcp), start.stream))
+    if not np.all(step > WALK_MARGIN * station):
+        return ""
+    return (f"AX=XB: the world drifts by more per step than a station's noise (moment estimates at the AX=XB "
+            f"hand-eye: drift {np.rad2deg(step[0]):.3g} deg, {step[1] * 1e3:.3g} mm per step and axis, over "
+            f"{WALK_MARGIN:g} x the stations' {np.rad2deg(station[0]):.3g} deg, {station[1] * 1e3:.3g} mm; the "
+            f"score test's 2 x log-evidence gain {test.gain:.1f} > BIC penalty {penalty:.1f}; the drift model was "
+            "not fitted): only neighbouring stations share a world, which AX=XB's motions use")
 
 
 #: The start's motions (the closed form with scale, the first AX=XB solve) rotate by about this much [deg]:

@@ -209,8 +209,12 @@ def best_closed_form(p: Problem, options: CalibrationOptions) -> tuple[str, np.n
     return best, candidates[best][0], candidates[best][1], costs
 
 
-def fit(p: Problem, initial: gtsam.Values, options: CalibrationOptions) -> Solved:
-    """The noise model, the outliers and the solve, from ``initial``."""
+def fit(p: Problem, initial: gtsam.Values, options: CalibrationOptions, plain: fitting.Fit | None = None) -> Solved:
+    """The noise model, the outliers and the solve, from ``initial``.
+
+    ``plain``: a Gaussian model's plain fit of every station from ``initial``
+    (:func:`gtsam_handeye.weighting.fitting.solve_plain`), when the caller has it already.
+    """
     if options.noise == "paper":
         sigmas, start_sigmas = options.sigmas, options.start_sigmas
         weighting = AutoWeighting(p.terms, sigmas=sigmas or start_sigmas or (1e-3, 1e-3), fixed=sigmas is not None,
@@ -221,11 +225,9 @@ def fit(p: Problem, initial: gtsam.Values, options: CalibrationOptions) -> Solve
                                     sigmas_from_initial=start_sigmas is None, progress=options.progress)
         return Solved(weighting, graph, values, "paper")
     if options.rejects_outliers:
-        fitted = fitting.fit_robust(p.term, initial, options, p.fixed_T_mounted, p.base_T_tcp, p.pairs)
-    elif options.noise == "auto":
-        fitted = fitting.fit_auto(p.term, initial, options)
+        fitted = fitting.fit_robust(p.term, initial, options, p.fixed_T_mounted, p.base_T_tcp, p.pairs, plain)
     else:
-        fitted = fitting.fit(p.term, options.noise, initial, options)
+        fitted = plain or fitting.solve_plain(p.term, initial, options)
     return Solved(fitted.weighting, fitted.graph, fitted.values, fitted.model, fitted.selection, fitted.inliers)
 
 

@@ -78,10 +78,10 @@ def calibrate_streams(
         ValueError: bad input (stamps not increasing, shapes, too few frames inside the robot stream, a
             motion too uniform to fix the offset, ...), with a message saying what to change.
     """
+    if time_offset is None and (options is None or options.time_offset is None):
+        time_offset = "estimate"
     given = {} if time_offset is None else {"time_offset": time_offset}
     opts = build("calibrate_streams", ("time_offset", *OPTIONS), options, {**given, **settings})
-    if opts.time_offset is None:
-        opts = dataclasses.replace(opts, time_offset="estimate")
     robot_t = timing.check_stamps(robot_stamps, "robot_stamps")
     camera_t = timing.check_stamps(camera_stamps, "camera_stamps")
     robot = as_pose_stack(base_T_tcp, "base_T_tcp")

@@ -203,7 +203,7 @@ def mahalanobis(term: HandEyeTerm, fitted: Fit, options: CalibrationOptions) -> 
 
 
 def fit_robust(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptions, fixed_T_mounted: np.ndarray,
-               base_T_tcp: np.ndarray, pairs: list[tuple[int, int]]) -> Fit:
+               base_T_tcp: np.ndarray, pairs: list[tuple[int, int]], plain: Fit | None = None) -> Fit:
     """``robust="auto"``: consensus start, hard-redescending M-estimation, ML on the inliers (module doc).
 
     Args:
@@ -213,8 +213,9 @@ def fit_robust(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOpt
             pipeline rejects instead of down-weighting).
         fixed_T_mounted: (N, 4, 4) sensor poses; base_T_tcp: (N, 4, 4) robot readings.
         pairs: the motions' station pairs (AX=XB), empty for stations.
+        plain: the plain fit of every station from ``initial`` (:func:`solve_plain`) if the caller has it.
     """
-    plain = _solve(term, initial, options)
+    plain = plain or solve_plain(term, initial, options)
     d2 = plain.weighting.mahalanobis(plain.values)
     redundancy = 1.0 - 12.0 / max(len(d2) * 6.0, 13.0)  # the fitted hand-eye and robot-world's share
     masked = np.quantile(d2, 0.25) < MASKING_RATIO * CHI2_6_QUARTILE * redundancy
@@ -267,15 +268,15 @@ def _reject(term: HandEyeTerm, values: gtsam.Values, options: CalibrationOptions
         if settled:
             break
     if inliers.all():
-        final = _solve(term, values, options, start)
+        final = solve_plain(term, values, options, start)
     else:
-        final = _solve(term.select(inliers), values, _with_covariance(options, inliers), start)
+        final = solve_plain(term.select(inliers), values, _with_covariance(options, inliers), start)
     final.inliers = inliers
     return final
 
 
-def _solve(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptions,
-           start: np.ndarray | None = None) -> Fit:
+def solve_plain(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptions,
+                start: np.ndarray | None = None) -> Fit:
     """The fit of ``options.noise`` ("auto": with the model choice); ``start``: components of the isotropic
     model ("auto") or of ``options.noise`` to start from."""
     if options.noise == "auto":
