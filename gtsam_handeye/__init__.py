@@ -45,7 +45,8 @@ from gtsam_handeye.factors.terms import (
 from gtsam_handeye.pipeline.calibration import calibrate
 from gtsam_handeye.pipeline.streams import calibrate_streams
 from gtsam_handeye.results import CalibrationResult, WeightingRound, format_result
-from gtsam_handeye.weighting.auto import AutoWeighting, default_lm_params
+from gtsam_handeye.weighting.auto import AutoWeighting
+from gtsam_handeye.weighting.base import default_lm_params
 from gtsam_handeye.weighting.components import VarianceComponents
 from gtsam_handeye.weighting.variance import NoiseGroup
 

@@ -151,3 +151,59 @@ def test_robust_kernel_recovers_from_gross_outliers() -> None:
         assert np.all(ratio < 2.0), (kernel, ratio)
     # Without a kernel the outliers ruin the calibration (sanity check that they are gross).
     assert np.all(rms(plain) > 3 * rms(clean["cauchy"]))
+
+
+def test_both_owners_share_one_base_and_one_optimize() -> None:
+    """AutoWeighting and VarianceComponents are siblings: the factor bookkeeping and optimize() are the base's."""
+    from gtsam_handeye.weighting.base import FactorWeighting
+
+    for owner in (ghe.AutoWeighting, ghe.VarianceComponents):
+        assert issubclass(owner, FactorWeighting)
+        for name in ("optimize", "add_to", "replace_in", "update_isam2", "reweight_isam2"):
+            assert name not in vars(owner), (owner.__name__, name)
+    assert not issubclass(ghe.VarianceComponents, ghe.AutoWeighting)
+
+
+def _dogleg(calls: list[int]):
+    def solve(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> tuple[gtsam.Values, int]:
+        params = gtsam.DoglegParams()
+        params.setRelativeErrorTol(1e-12)
+        optimizer = gtsam.DoglegOptimizer(graph, values, params)
+        calls.append(1)
+        return optimizer.optimize(), int(optimizer.iterations())
+    return solve
+
+
+@pytest.mark.parametrize("metric", ["paper", "gaussian"])
+def test_an_optimizer_replaces_lm_in_every_solve(data, metric: str) -> None:
+    """``optimizer=`` is honoured by both noise models: every solve is the given one, the answer LM's."""
+    term = ghe.station_term(H(0), W(0), data.base_T_tcp, data.cam_T_target)
+    make = ((lambda: ghe.AutoWeighting([term])) if metric == "paper"
+            else (lambda: ghe.VarianceComponents([term.with_metric("gaussian")])))
+    lm_owner = make()
+    lm = lm_owner.optimize(gtsam.NonlinearFactorGraph(), _initial(data))
+    calls: list[int] = []
+    owner = make()
+    values = owner.optimize(gtsam.NonlinearFactorGraph(), _initial(data), optimizer=_dogleg(calls))
+    assert len(calls) == len(owner.history) == len(lm_owner.history)
+    dr, dt = pose_difference(values.atPose3(H(0)), lm.atPose3(H(0)))
+    assert dr < 1e-7 and dt < 1e-8
+    with pytest.raises(ValueError, match="params .* or optimizer"):
+        owner.optimize(gtsam.NonlinearFactorGraph(), _initial(data), gtsam.LevenbergMarquardtParams(),
+                       optimizer=_dogleg(calls))
+
+
+def test_variance_components_can_start_from_the_given_variances(data) -> None:
+    """``sigmas_from_initial=False``: the first solve uses the given variances, as a fixed weighting would."""
+    term = ghe.station_term(H(0), W(0), data.base_T_tcp, data.cam_T_target, metric="gaussian")
+    given = np.array([1e-5, 4e-6, 1e-5])
+    fixed = ghe.VarianceComponents([term], variances=given.copy(), fixed=True)
+    held = fixed.optimize(gtsam.NonlinearFactorGraph(), _initial(data))
+    owner = ghe.VarianceComponents([term], variances=given.copy())
+    first = owner.optimize(gtsam.NonlinearFactorGraph(), _initial(data), max_rounds=1, sigmas_from_initial=False)
+    assert first.atPose3(H(0)).equals(held.atPose3(H(0)), 0.0)
+    assert owner.history[0].cost == fixed.history[0].cost
+    assert not np.array_equal(owner.variances, given)  # re-estimated after that solve
+    restarted = ghe.VarianceComponents([term], variances=given.copy())
+    restarted.optimize(gtsam.NonlinearFactorGraph(), _initial(data), max_rounds=1)
+    assert restarted.history[0].cost != fixed.history[0].cost  # re-estimated at initial first

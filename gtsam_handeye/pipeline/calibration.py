@@ -242,6 +242,7 @@ def _calibrate(
     selection: dict[str, float] = {}
     inliers = np.zeros(0, dtype=bool)
     all_terms = [term]
+    weighting: AutoWeighting | VarianceComponents
     if noise == "paper":
         weighting = AutoWeighting(terms, sigmas=sigmas or start_sigmas or (1e-3, 1e-3), fixed=sigmas is not None,
                                   robust=robust)
@@ -277,7 +278,7 @@ def _calibrate(
             cov_hand_eye, cov_robot_world = _with_component_uncertainty(weighting, values)
     elif noise == "paper":
         robot_world, cov_robot_world = _robot_world_after_hand_eye(
-            hand_eye.matrix(), base_T_tcp, cam_T_target, setup, weighting.sigmas if sigmas else None, robust)
+            hand_eye.matrix(), base_T_tcp, cam_T_target, setup, (sigma_rot, sigma_tra) if sigmas else None, robust)
     else:
         assert isinstance(weighting, VarianceComponents)
         used = [p for p, ok in zip(ij, inliers if inliers.size else np.ones(len(ij), dtype=bool)) if ok]

@@ -1,15 +1,13 @@
-"""The owner of a calibration's hand-eye factors inside any GTSAM graph, and the paper's automatic
-weighting (Sec. III-D, Fig. 2).
+"""The paper's automatic weighting (Sec. III-D, Fig. 2) of a calibration's hand-eye factors in any GTSAM graph.
 
-An :class:`AutoWeighting` holds the measurements as plain data (:class:`~gtsam_handeye.factors.terms.HandEyeTerm`),
-adds its factors to a ``NonlinearFactorGraph`` or an ``ISAM2`` and remembers where they went. After a
-solve it re-estimates
+An :class:`AutoWeighting` is a :class:`~gtsam_handeye.weighting.base.FactorWeighting` (the factors' placement
+in a graph or an ISAM2, the rounds of :meth:`~gtsam_handeye.weighting.base.FactorWeighting.optimize`) whose
+noise model is the paper's two sigmas. After a solve it re-estimates
 
     sigma_rot^2 = mean_i theta_i^2,    sigma_tra^2 = mean_i O_tra_i^2        (over its own factors only)
 
-rebuilds its own factors with the new noise model and swaps them in (``graph.replace`` or ISAM2's
-``removeFactorIndices``), until the ratio ``sigma_tra / sigma_rot`` has settled. Every round is recorded
-in :attr:`AutoWeighting.history`. Factors of the user's graph are never touched.
+rebuilds its own factors with the new noise model and swaps them in, until the ratio
+``sigma_tra / sigma_rot`` has settled.
 
 With a robust kernel, the sigmas are re-estimated robustly from the medians,
 ``sigma^2 = median(e_i^2) / 0.4549`` (0.4549 = median of chi^2 with one degree of freedom, so that for the
@@ -19,17 +17,16 @@ not inflate them.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import gtsam
 import numpy as np
 
 from gtsam_handeye import validation
-from gtsam_handeye.factors.noise import Robust, check_robust, metric_noise_model
-from gtsam_handeye.factors.terms import HandEyeTerm
+from gtsam_handeye.factors.noise import metric_noise_model
 from gtsam_handeye.results import WeightingRound
+from gtsam_handeye.weighting.base import FactorWeighting
 
 #: Median of the chi-square distribution with one degree of freedom.
 _CHI2_1_MEDIAN = 0.454936423119572
@@ -38,50 +35,27 @@ SIGMA_FLOOR_ROT = 1e-12
 SIGMA_FLOOR_TRA = 1e-12
 
 
-def default_lm_params() -> gtsam.LevenbergMarquardtParams:
-    """LM settings that reach the exact minimum of the paper's cost (tight tolerances).
-
-    GTSAM's defaults (relative/absolute tolerance 1e-5) stop a few micrometres short; these stop when a
-    step changes the cost by less than 1e-12 of itself.
-    """
-    params = gtsam.LevenbergMarquardtParams()
-    params.setRelativeErrorTol(1e-12)
-    params.setAbsoluteErrorTol(1e-20)
-    params.setMaxIterations(200)
-    params.setlambdaUpperBound(1e20)
-    return params
-
-
 @dataclass
-class AutoWeighting:
+class AutoWeighting(FactorWeighting):
     """The hand-eye factors of one calibration, their noise model and its automatic re-weighting.
 
     Args:
         terms: the factors as data, from the ``*_term`` functions of :mod:`gtsam_handeye.factors.factories`.
         sigmas: ``(sigma_rot [rad], sigma_tra [m])`` to start from; with ``fixed=True`` they are kept.
-        fixed: keep the given sigmas (no re-weighting).
-        robust: None, "huber", "cauchy" or a ``gtsam.noiseModel.mEstimator`` around the noise model.
+        fixed: keep the given sigmas (no re-weighting; keyword only).
+        robust: None, "huber", "cauchy" or a ``gtsam.noiseModel.mEstimator`` around the noise model
+            (keyword only).
     """
 
-    terms: Sequence[HandEyeTerm]
     sigmas: tuple[float, float] = (1e-3, 1e-3)
-    fixed: bool = False
-    robust: Robust = None
-    history: list[WeightingRound] = field(default_factory=list)
-    indices: list[int] = field(default_factory=list)
-    #: Whether the last :meth:`optimize` saw the ratio settle (always True with fixed sigmas).
-    converged: bool = True
 
     def __post_init__(self) -> None:
-        self.terms = check_terms(self.terms, type(self).__name__)
+        super().__post_init__()
         sigmas = validation.as_sigma_pair(self.sigmas, "sigmas")
         if sigmas is None:
             raise validation.ArgumentTypeError("sigmas must be (sigma_rot_rad, sigma_tra_m), both > 0, got None")
         self.sigmas = sigmas
-        check_robust(self.robust)
         self._factors()  # validates the term sizes now
-
-    # ---- building and placing the factors ------------------------------------------------------
 
     def noise_model(self, n: int = 1) -> gtsam.noiseModel.Base:
         """The current noise model of a hand-eye factor of n stations or motions (9n rows)."""
@@ -90,38 +64,6 @@ class AutoWeighting:
     def _factors(self) -> list[gtsam.CustomFactor]:
         noise = {n: self.noise_model(n) for n in {term.size for term in self.terms}}
         return [term.factor(noise[term.size]) for term in self.terms]
-
-    def graph(self) -> gtsam.NonlinearFactorGraph:
-        """A new graph holding only the hand-eye factors, with the current sigmas (to ``push_back``)."""
-        graph = gtsam.NonlinearFactorGraph()
-        for factor in self._factors():
-            graph.add(factor)
-        return graph
-
-    def add_to(self, graph: gtsam.NonlinearFactorGraph) -> list[int]:
-        """Append the hand-eye factors to ``graph`` and remember their indices (returned)."""
-        validation.check_graph(graph)
-        start = graph.size()
-        graph.push_back(self.graph())
-        self.indices = list(range(start, graph.size()))
-        return list(self.indices)
-
-    def replace_in(self, graph: gtsam.NonlinearFactorGraph) -> None:
-        """Swap the factors at :attr:`indices` for new ones with the current sigmas; nothing else changes."""
-        self._check_indices(graph)
-        for i, factor in zip(self.indices, self._factors()):
-            graph.replace(i, factor)
-
-    def _check_indices(self, graph: gtsam.NonlinearFactorGraph) -> None:
-        validation.check_graph(graph)
-        if len(self.indices) != len(self.terms):
-            raise RuntimeError("the hand-eye factors are not in this graph yet: call add_to(graph) first")
-        for i, term in zip(self.indices, self.terms):
-            if i >= graph.size() or graph.at(i) is None or tuple(graph.at(i).keys()) != term.keys:
-                raise RuntimeError(
-                    f"factor {i} of the graph is not the hand-eye factor on keys {term.keys}: the graph was "
-                    "reordered or factors were removed after add_to(); call add_to() on the graph again"
-                )
 
     # ---- uncertainty ------------------------------------------------------------------------------
 
@@ -157,10 +99,6 @@ class AutoWeighting:
 
     # ---- the metric and the re-estimation of the sigmas -------------------------------------------
 
-    def errors(self, values: gtsam.Values) -> np.ndarray:
-        """The paper's metrics of every station or motion at ``values``: (n, 2), [theta rad, O_tra m]."""
-        return np.concatenate([term.errors(values) for term in self.terms], axis=0)
-
     def estimate_sigmas(self, values: gtsam.Values) -> tuple[float, float]:
         """Sigmas re-estimated from the residuals at ``values`` (Sec. III-D; robustly with a kernel)."""
         e2 = self.errors(values) ** 2
@@ -172,7 +110,7 @@ class AutoWeighting:
         e2 = self.errors(values) ** 2
         return float(np.sum(e2[:, 0]) / self.sigmas[0] ** 2 + np.sum(e2[:, 1]) / self.sigmas[1] ** 2)
 
-    # ---- the state the weighting re-estimates (overridden by other noise models) ---------------------
+    # ---- the state the weighting re-estimates ---------------------------------------------------------
 
     def _state(self) -> Any:
         """The current noise parameters: here ``(sigma_rot, sigma_tra)``."""
@@ -202,178 +140,3 @@ class AutoWeighting:
             cost=self.cost(values),
             iterations=iterations,
         )
-
-    def _record(self, values: gtsam.Values, iterations: int | None) -> tuple[WeightingRound, Any]:
-        new = self._estimate(values)
-        rnd = self._round(values, iterations, new)
-        self.history.append(rnd)
-        return rnd, new
-
-    # ---- batch solving ----------------------------------------------------------------------------
-
-    def optimize(
-        self,
-        graph: gtsam.NonlinearFactorGraph,
-        initial: gtsam.Values,
-        params: gtsam.LevenbergMarquardtParams | None = None,
-        max_rounds: int = 20,
-        rtol: float = 1e-3,
-        sigmas_from_initial: bool = True,
-        optimizer: Callable[[gtsam.NonlinearFactorGraph, gtsam.Values], tuple[gtsam.Values, int]] | None = None,
-        round_tol: float = 1e-8,
-        progress: Callable[[WeightingRound], None] | None = None,
-    ) -> gtsam.Values:
-        """Solve ``graph`` (which holds these factors, see :meth:`add_to`) with automatic re-weighting.
-
-        Each round solves the whole graph, records a :class:`WeightingRound`, re-estimates the sigmas
-        from the hand-eye residuals and swaps the hand-eye factors. When the ratio ``sigma_tra/sigma_rot``
-        changes by less than ``rtol`` (relative), one last, tightly converged solve with the settled sigmas
-        follows (also recorded): its result is the exact minimum of the paper's cost with those sigmas.
-        With fixed sigmas there is just that one solve.
-
-        Args:
-            graph: the user's graph, holding these factors at :attr:`indices` (added if not yet).
-            initial: initial values of every variable of ``graph``; not modified.
-            params: LM parameters of the final solve (default :func:`default_lm_params`).
-            max_rounds: maximum number of re-weighting rounds before the final solve.
-            rtol: relative change of the ratio at which the weighting counts as settled.
-            sigmas_from_initial: first re-estimate the sigmas from the residuals at ``initial`` (a good
-                closed-form start gives a good first weighting); ignored when the sigmas are fixed.
-            optimizer: optional ``f(graph, values) -> (values, iterations)`` used for every solve instead
-                of LM (e.g. Dogleg); ``params`` and ``round_tol`` are then unused.
-            round_tol: LM relative error tolerance of the intermediate rounds (the sigmas still move, so
-                they need not be solved to the last digit).
-            progress: called with each recorded round (e.g. to show progress on long calibrations).
-
-        Returns:
-            The solution of the final solve.
-
-        Raises:
-            ValueError: bad arguments (e.g. ``initial`` without a value for a key of ``graph``), named.
-        """
-        check_solve_arguments(graph, initial, max_rounds, rtol, progress, params)
-        validation.check_callable(optimizer, "optimizer")
-        round_tol = validation.as_positive(round_tol, "round_tol")
-        if len(self.indices) != len(self.terms):
-            self.add_to(graph)
-        validation.check_initial(graph, initial)
-        final = optimizer or (lambda g, v: _lm(g, v, params or default_lm_params()))
-        values = initial
-        if not self.fixed:
-            if sigmas_from_initial:
-                self._set_state(self._estimate(initial), initial)
-                self.replace_in(graph)
-            if optimizer is None and params is None:
-                loose = default_lm_params()
-                loose.setRelativeErrorTol(round_tol)
-                step = lambda g, v: _lm(g, v, loose)
-            else:
-                step = final
-            self.converged = False
-            for _ in range(max_rounds):
-                values, iterations = step(graph, values)
-                rnd, new = self._record(values, iterations)
-                if progress:
-                    progress(rnd)
-                self.converged = self._settled(self._state(), new, rtol)
-                self._set_state(new, values)
-                self.replace_in(graph)
-                if self.converged:
-                    break
-        values, iterations = final(graph, values)
-        rnd, _ = self._record(values, iterations)
-        if progress:
-            progress(rnd)
-        return values
-
-    # ---- ISAM2 ------------------------------------------------------------------------------------
-
-    def update_isam2(
-        self,
-        isam: gtsam.ISAM2,
-        new_values: gtsam.Values | None = None,
-        other_factors: gtsam.NonlinearFactorGraph | None = None,
-    ) -> gtsam.ISAM2Result:
-        """Add the hand-eye factors (and optionally other new factors) to ``isam`` in one update.
-
-        The hand-eye factors go first, so that their ISAM2 indices are known and can be swapped later.
-        """
-        _check_isam2(isam)
-        if other_factors is not None:
-            validation.check_graph(other_factors, "other_factors")
-        if new_values is not None and not isinstance(new_values, gtsam.Values):
-            raise validation.ArgumentTypeError(
-                f"new_values must be None or a gtsam.Values, got {type(new_values).__name__}")
-        graph = self.graph()
-        if other_factors is not None:
-            graph.push_back(other_factors)
-        result = isam.update(graph, new_values if new_values is not None else gtsam.Values())
-        self.indices = list(result.getNewFactorsIndices())[: len(self.terms)]
-        return result
-
-    def reweight_isam2(self, isam: gtsam.ISAM2, relinearize_steps: int = 0) -> WeightingRound:
-        """Record the current ISAM2 estimate, re-estimate the sigmas and swap the hand-eye factors in ISAM2.
-
-        The old factors are removed with ``removeFactorIndices`` in the same update that adds the new ones.
-
-        Args:
-            isam: the ISAM2 holding these factors (see :meth:`update_isam2`).
-            relinearize_steps: extra ``isam.update()`` calls after the swap.
-        """
-        _check_isam2(isam)
-        relinearize_steps = validation.as_count(relinearize_steps, "relinearize_steps", 0)
-        if len(self.indices) != len(self.terms):
-            raise RuntimeError("the hand-eye factors are not in this ISAM2 yet: call update_isam2() first")
-        estimate = isam.calculateEstimate()
-        rnd, new = self._record(estimate, None)
-        if not self.fixed:
-            self._set_state(new, estimate)
-            result = isam.update(self.graph(), gtsam.Values(), gtsam.KeyVector(self.indices))
-            self.indices = list(result.getNewFactorsIndices())
-        for _ in range(relinearize_steps):
-            isam.update()
-        return rnd
-
-
-def check_terms(terms: Any, owner: str) -> tuple[HandEyeTerm, ...]:
-    """``terms`` as a tuple of :class:`HandEyeTerm`, at least one; raise naming the bad one otherwise."""
-    if isinstance(terms, HandEyeTerm):
-        terms = [terms]
-    if isinstance(terms, (str, bytes)) or not isinstance(terms, Iterable):
-        raise validation.ArgumentTypeError(f"terms must be a list of hand-eye terms (station_term(...) & co.), got "
-                                           f"{type(terms).__name__}")
-    out = tuple(terms)
-    if not out:
-        raise ValueError(f"{owner} needs at least one term")
-    for i, term in enumerate(out):
-        if not isinstance(term, HandEyeTerm):
-            raise validation.ArgumentTypeError(
-                f"terms[{i}] must be a hand-eye term (from station_term(), motion_term() & co.; not a factor), got "
-                f"{type(term).__name__}")
-    return out
-
-
-def check_solve_arguments(graph: Any, initial: Any, max_rounds: Any, rtol: Any, progress: Any, params: Any) -> None:
-    """Check the common arguments of the owners' ``optimize()`` (before the factors are added)."""
-    validation.check_graph(graph)
-    if not isinstance(initial, gtsam.Values):
-        raise validation.ArgumentTypeError(f"initial must be a gtsam.Values, got {type(initial).__name__}")
-    validation.as_count(max_rounds, "max_rounds", 0)
-    validation.as_positive(rtol, "rtol")
-    validation.check_callable(progress, "progress")
-    if params is not None and not isinstance(params, gtsam.LevenbergMarquardtParams):
-        raise validation.ArgumentTypeError(f"params must be None or gtsam.LevenbergMarquardtParams, got "
-                                           f"{type(params).__name__}")
-
-
-def _check_isam2(isam: Any) -> None:
-    if not isinstance(isam, gtsam.ISAM2):
-        raise validation.ArgumentTypeError(f"isam must be a gtsam.ISAM2, got {type(isam).__name__}")
-
-
-def _lm(
-    graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, params: gtsam.LevenbergMarquardtParams
-) -> tuple[gtsam.Values, int]:
-    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
-    result = optimizer.optimize()
-    return result, int(optimizer.iterations())

@@ -14,24 +14,20 @@ depend on the poses, are computed once per term.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import contextlib
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import gtsam
 import numpy as np
 
 from gtsam_handeye import validation
 from gtsam_handeye.factors.callback import key_columns, point_key, read_variables
-from gtsam_handeye.factors.noise import check_robust, robust_estimator
+from gtsam_handeye.factors.noise import robust_estimator
 from gtsam_handeye.factors.terms import HandEyeTerm
 from gtsam_handeye.results import WeightingRound
-from gtsam_handeye.weighting.auto import (
-    AutoWeighting,
-    check_solve_arguments,
-    check_terms,
-    default_lm_params,
-)
+from gtsam_handeye.weighting.base import FactorWeighting
 from gtsam_handeye.weighting.variance import (
     CLOCK_START_S,
     FISHER_SCORING_LIMIT,
@@ -157,11 +153,15 @@ class _PoseFreeBlocks:
 
 
 @dataclass
-class VarianceComponents(AutoWeighting):
+class VarianceComponents(FactorWeighting):
     """Hand-eye factors with a Gaussian noise model whose variance components are re-estimated.
 
-    A drop-in for :class:`~gtsam_handeye.weighting.auto.AutoWeighting` (same placement in graphs, ISAM2,
-    :meth:`optimize`, history) for terms built with ``metric="gaussian"``.
+    A drop-in for :class:`~gtsam_handeye.weighting.auto.AutoWeighting` (the same base: placement in graphs,
+    ISAM2, :meth:`~gtsam_handeye.weighting.base.FactorWeighting.optimize`, history) for terms built with
+    ``metric="gaussian"``. Round k of ``optimize``: re-estimate the components at the current poses (the
+    graph's other factors enter the redundancy correction), swap the factors, solve. It stops when no
+    component's sigma changed by more than ``rtol`` (default 1e-2: weights within 1 % cost an efficiency of
+    order 1e-4); the last solve's weights are then those of the returned estimate, to that tolerance.
 
     Args:
         terms: hand-eye terms with ``metric="gaussian"``.
@@ -191,8 +191,13 @@ class VarianceComponents(AutoWeighting):
     _fisher: np.ndarray | None = field(default=None, repr=False)
     _offsets: list[int] = field(default_factory=list, repr=False)
 
+    default_rtol: ClassVar[float] = 1e-2
+    round_tol: ClassVar[float] = 1e-10
+    final_tol: ClassVar[float] = 1e-10
+    final_solve: ClassVar[bool] = False
+
     def __post_init__(self) -> None:
-        self.terms = check_terms(self.terms, "VarianceComponents")
+        super().__post_init__()
         if any(t.metric != "gaussian" for t in self.terms):
             raise ValueError("VarianceComponents needs terms built with metric='gaussian'")
         if self.camera_frame not in ("mounted", "fixed"):
@@ -219,8 +224,6 @@ class VarianceComponents(AutoWeighting):
             self.minimum = np.array(self.minimum, dtype=float)
             if self.minimum.shape != (len(self.labels),) or not np.all(self.minimum >= 0):
                 raise ValueError(f"minimum must be {len(self.labels)} non-negative numbers ({self.labels})")
-        self.sigmas = (1e-3, 1e-3)
-        check_robust(self.robust)
 
     @property
     def labels(self) -> list[str]:
@@ -465,63 +468,18 @@ class VarianceComponents(AutoWeighting):
         validation.check_initial(graph, values, "values")
         return gtsam.Marginals(graph, values)
 
-    def optimize(  # type: ignore[override]
-        self,
-        graph: gtsam.NonlinearFactorGraph,
-        initial: gtsam.Values,
-        params: gtsam.LevenbergMarquardtParams | None = None,
-        max_rounds: int = 20,
-        rtol: float = 1e-2,
-        progress: Callable[[WeightingRound], None] | None = None,
-    ) -> gtsam.Values:
-        """Solve ``graph`` (holding these factors) and re-estimate the variance components between solves.
+    # ---- the rounds of optimize() ------------------------------------------------------------------
 
-        Round k: re-estimate the components at the current poses (the graph's other factors enter the
-        redundancy correction), swap the factors, solve. It stops when no component's sigma changed by
-        more than ``rtol`` (default 1e-2: weights within 1 % cost an efficiency of order 1e-4); the last
-        solve's weights are then those of the returned estimate, to that tolerance.
+    def _estimate_round(self, values: gtsam.Values) -> Any:
+        return self._estimate(values, inner=INNER_PER_ROUND)
 
-        Args:
-            graph: the user's graph, holding these factors at :attr:`indices` (added if not yet).
-            initial: initial values of every variable of ``graph``; not modified.
-            params: LM parameters (default: :func:`~gtsam_handeye.weighting.auto.default_lm_params` with a
-                relative tolerance of 1e-10).
-            max_rounds: maximum number of solves.
-            rtol: relative change of every component's sigma at which the weighting counts as settled.
-            progress: called with each recorded round.
+    def _final_state(self, values: gtsam.Values) -> Any:
+        return self._state()  # the only solve with fixed variances
 
-        Returns:
-            The solution of the last solve.
-        """
-        check_solve_arguments(graph, initial, max_rounds, rtol, progress, params)
-        if len(self.indices) != len(self.terms):
-            self.add_to(graph)
-        validation.check_initial(graph, initial)
-        if params is None:
-            params = default_lm_params()
-            params.setRelativeErrorTol(1e-10)
-        self._graph = graph
+    @contextlib.contextmanager
+    def _solving(self, graph: gtsam.NonlinearFactorGraph) -> Iterator[None]:
+        self._graph = graph  # the other factors' information enters the re-estimation
         try:
-            values = initial
-            if not self.fixed:
-                self._set_state(self._estimate(values, inner=INNER_PER_ROUND), values)
-                self.replace_in(graph)
-            self.converged = self.fixed
-            for _ in range(1 if self.fixed else max_rounds):
-                optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
-                values = optimizer.optimize()
-                new = self._state() if self.fixed else self._estimate(values, inner=INNER_PER_ROUND)
-                rnd = self._round(values, int(optimizer.iterations()), new)
-                self.history.append(rnd)
-                if progress:
-                    progress(rnd)
-                if self.fixed:
-                    break
-                self.converged = self._settled(self._state(), new, rtol)
-                self._set_state(new, values)
-                self.replace_in(graph)
-                if self.converged:
-                    break
-            return values
+            yield
         finally:
             self._graph = None
