@@ -221,5 +221,3 @@ def test_so3_log_is_the_same_in_mixed_and_regular_batches() -> None:
     np.testing.assert_allclose(J_all[:4], J_reg, rtol=0, atol=1e-14)
     for Ri, phi in zip(R, phi_all):
         np.testing.assert_allclose(phi, gtsam.Rot3.Logmap(gtsam.Rot3(Ri)), atol=1e-9)
-    w, u = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
-    np.testing.assert_allclose(np.einsum("nij,nj->ni", residuals._skew(w), u), np.cross(w, u), rtol=1e-15, atol=1e-15)

@@ -13,7 +13,7 @@ from gtsam.utils.numerical_derivative import (
 )
 
 from gtsam_handeye.geometry import residuals
-from gtsam_handeye.geometry.poses import random_rotation
+from gtsam_handeye.geometry.poses import random_rotation, skew
 
 # Central differences with delta 1e-6 on functions with O(1) curvature: errors ~1e-9 are expected;
 # 1e-7 leaves two orders of margin while a wrong term (O(0.1..1)) fails by six.
@@ -140,3 +140,17 @@ def test_gaussian_residual_is_the_residual_pose_in_the_tangent() -> None:
     E = P.between(M)
     np.testing.assert_allclose(r[:3], gtsam.Rot3.Logmap(E.rotation()), atol=1e-12)
     np.testing.assert_allclose(r[3:], E.translation(), atol=1e-12)
+
+
+def test_skew_is_the_cross_product_for_one_vector_and_for_stacks() -> None:
+    """One skew helper for a (3,) vector and (..., 3) stacks: exactly gtsam's hat, ``cross`` to rounding."""
+    rng = np.random.default_rng(5)
+    w = rng.normal(size=3)
+    np.testing.assert_array_equal(skew(w), gtsam.Rot3.Hat(w))
+    np.testing.assert_array_equal(skew(list(w)), skew(w))
+    stack, u = rng.normal(size=(2, 4, 3)), rng.normal(size=(2, 4, 3))
+    K = skew(stack)
+    assert K.shape == (2, 4, 3, 3)
+    np.testing.assert_array_equal(K, -np.swapaxes(K, -1, -2))
+    np.testing.assert_array_equal(K[1, 2], skew(stack[1, 2]))
+    np.testing.assert_allclose(np.einsum("...ij,...j->...i", K, u), np.cross(stack, u), rtol=1e-15, atol=1e-15)

@@ -18,9 +18,20 @@ PoseLike = gtsam.Pose3 | np.ndarray
 PoseSequence = Sequence[gtsam.Pose3] | np.ndarray
 
 
+# Rows of the skew matrix [w]x of w = (w0, w1, w2), flattened: [[0, -w2, w1], [w2, 0, -w0], [-w1, w0, 0]].
+_SKEW_BASIS = np.zeros((3, 9))
+_SKEW_BASIS[2, 1] = _SKEW_BASIS[0, 5] = _SKEW_BASIS[1, 6] = -1.0
+_SKEW_BASIS[1, 2] = _SKEW_BASIS[2, 3] = _SKEW_BASIS[0, 7] = 1.0
+
+
 def skew(w: np.ndarray) -> np.ndarray:
-    """Skew-symmetric (3, 3) matrix ``[w]x`` of a (3,) vector, so that ``[w]x @ u == cross(w, u)``."""
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    """Skew-symmetric matrices ``[w]x`` (..., 3, 3) of vectors ``w`` (..., 3): ``[w]x @ u == cross(w, u)``.
+
+    One (3, 3) matrix for a (3,) vector, a stack for a stack. Exact (a product with a matrix of 0 and +-1)
+    for finite ``w``, and one matrix product for any number of vectors.
+    """
+    w = np.asarray(w, dtype=float)
+    return (w @ _SKEW_BASIS).reshape(w.shape[:-1] + (3, 3))
 
 
 def so3_exp(w: np.ndarray) -> np.ndarray:
@@ -47,14 +58,12 @@ def se3(R: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def se3_inv(T: np.ndarray) -> np.ndarray:
-    """Inverse of a homogeneous (4, 4) matrix, or of a stack (N, 4, 4)."""
+    """Inverse of a rigid transform (4, 4), or of a stack (..., 4, 4)."""
     T = np.asarray(T, dtype=float)
-    R = T[..., :3, :3]
-    t = T[..., :3, 3]
-    Rt = np.swapaxes(R, -1, -2)
-    out = np.zeros_like(T)
+    Rt = np.swapaxes(T[..., :3, :3], -1, -2)
+    out = np.zeros(T.shape)
     out[..., :3, :3] = Rt
-    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, t)
+    out[..., :3, 3] = -(Rt @ T[..., :3, 3, None])[..., 0]
     out[..., 3, 3] = 1.0
     return out
 
@@ -152,21 +161,13 @@ def pose_difference(estimate: PoseLike, truth: PoseLike) -> tuple[float, float]:
 # Vectorised SO(3): stacks of rotations.
 
 
-def hat_stack(w: np.ndarray) -> np.ndarray:
-    """Skew-symmetric matrices (..., 3, 3) of vectors (..., 3)."""
-    K = np.zeros(w.shape[:-1] + (3, 3))
-    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
-    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
-    return K
-
-
 def so3_exp_stack(w: np.ndarray) -> np.ndarray:
     """Rotation matrices (n, 3, 3) of rotation vectors (n, 3) [rad] (Rodrigues, accurate at every angle)."""
     w = np.asarray(w, dtype=float)
     theta = np.linalg.norm(w, axis=-1)
     a = np.sinc(theta / np.pi)  # sin(theta) / theta
     b = 0.5 * np.sinc(theta / (2.0 * np.pi)) ** 2  # (1 - cos(theta)) / theta^2 without cancellation
-    K = hat_stack(w)
+    K = skew(w)
     return np.eye(3) + a[..., None, None] * K + b[..., None, None] * (K @ K)
 
 

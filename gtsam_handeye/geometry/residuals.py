@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gtsam_handeye.geometry.poses import adjoint
+from gtsam_handeye.geometry.poses import adjoint, se3_inv, skew
 
 RESIDUAL_DIM = 9
 #: "paper": the paper's exact metric (9 rows); "rms": its smooth mean of squares (9 rows); "gaussian":
@@ -58,27 +58,8 @@ def _stack(T: np.ndarray) -> np.ndarray:
     return T[None] if T.ndim == 2 else T
 
 
-def _inv(T: np.ndarray) -> np.ndarray:
-    """Inverse of a (..., 4, 4) rigid transform."""
-    R = np.swapaxes(T[..., :3, :3], -1, -2)
-    out = np.zeros(T.shape)
-    out[..., :3, :3] = R
-    out[..., :3, 3] = -(R @ T[..., :3, 3, None])[..., 0]
-    out[..., 3, 3] = 1.0
-    return out
-
-
-# Rows of the skew matrix [w]x of w = (w0, w1, w2), flattened: [[0, -w2, w1], [w2, 0, -w0], [-w1, w0, 0]].
-_SKEW_BASIS = np.zeros((3, 9))
-_SKEW_BASIS[2, 1] = _SKEW_BASIS[0, 5] = _SKEW_BASIS[1, 6] = -1.0
-_SKEW_BASIS[1, 2] = _SKEW_BASIS[2, 3] = _SKEW_BASIS[0, 7] = 1.0
 # (row, column) of the entries of R - R^T that hold the rotation axis (times 2 sin theta).
 _AXIS_A, _AXIS_B = (2, 0, 1), (1, 2, 0)
-
-
-def _skew(w: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) skew matrices of (..., 3) vectors (exact: a product with a matrix of 0 and +-1)."""
-    return (w @ _SKEW_BASIS).reshape(w.shape[:-1] + (3, 3))
 
 
 def _so3_log_and_left_inverse_jacobian(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -93,7 +74,7 @@ def _so3_log_and_left_inverse_jacobian(R: np.ndarray) -> tuple[np.ndarray, np.nd
     if theta.min() >= 1e-4 and np.pi - theta.max() >= 1e-3:  # the usual case: the closed forms everywhere
         phi = w * (theta / (2.0 * sin_theta))[:, None]
         c = 1.0 / theta**2 - (1.0 + cos_theta) / (2.0 * theta * sin_theta)
-        K = _skew(phi)
+        K = skew(phi)
         return phi, _I3 - 0.5 * K + c[:, None, None] * (K @ K)
     small = theta < 1e-4
     near_pi = np.pi - theta < 1e-3
@@ -112,7 +93,7 @@ def _so3_log_and_left_inverse_jacobian(R: np.ndarray) -> tuple[np.ndarray, np.nd
     c[small] += theta[small] ** 2 / 720.0
     c[regular] = 1.0 / theta[regular] ** 2 - (1.0 + cos_theta[regular]) / (2.0 * theta[regular] * sin_theta[regular])
     c[near_pi] = 1.0 / theta[near_pi] ** 2
-    K = _skew(phi)
+    K = skew(phi)
     return phi, _I3 - 0.5 * K + c[:, None, None] * (K @ K)
 
 
@@ -151,7 +132,7 @@ def metric_residual(
             return (r[0], None) if single else (r, None)
         J = np.zeros((n, 6, 6))
         J[:, :3, :3] = -Jl_inv
-        J[:, 3:, :3] = _skew(a)
+        J[:, 3:, :3] = skew(a)
         J[:, 3:, 3:] = -_I3
         return (r[0], J[0]) if single else (r, J)
     u = (np.swapaxes(RM, 1, 2) @ tM[:, :, None])[:, :, 0]  # -t'^: the base origin seen from measured tcp
@@ -171,10 +152,10 @@ def metric_residual(
     # Derivatives of phi, a, b with respect to xi_P = [dw; dv]:
     #   phi: -Jl^-1(phi) dw;   a: [a]x dw - dv;   b: R~ ([u]x dw + dv).
     Da = np.zeros((n, 3, 6))
-    Da[:, :, :3] = _skew(a)
+    Da[:, :, :3] = skew(a)
     Da[:, :, 3:] = -_I3
     Db = np.empty((n, 3, 6))
-    Db[:, :, :3] = RP @ _skew(u)
+    Db[:, :, :3] = RP @ skew(u)
     Db[:, :, 3:] = RP
     J = np.zeros((n, RESIDUAL_DIM, 6))
     J[:, :3, :3] = -Jl_inv
@@ -204,7 +185,7 @@ def metric_errors(base_T_tcp_predicted: np.ndarray, base_T_tcp_measured: np.ndar
     """
     single = np.ndim(base_T_tcp_predicted) == 2
     P, M = _stack(base_T_tcp_predicted), _stack(base_T_tcp_measured)
-    E, G = _inv(P) @ M, P @ _inv(M)
+    E, G = se3_inv(P) @ M, P @ se3_inv(M)
     RE = E[:, :3, :3]
     cos_theta = (np.trace(RE, axis1=1, axis2=2) - 1.0) * 0.5
     sin_theta = 0.5 * np.linalg.norm(
@@ -228,7 +209,7 @@ def predict_base_T_tcp(tcp_T_mounted: np.ndarray, base_T_fixed: np.ndarray, fixe
         base_T_fixed: robot-world (4, 4) [m] (eye-in-hand ``base_T_target``).
         fixed_T_mounted: the sensor's poses (4, 4) or (N, 4, 4) [m] (eye-in-hand ``target_T_cam``).
     """
-    return base_T_fixed @ np.asarray(fixed_T_mounted, dtype=float) @ _inv(np.asarray(tcp_T_mounted, dtype=float))
+    return base_T_fixed @ np.asarray(fixed_T_mounted, dtype=float) @ se3_inv(tcp_T_mounted)
 
 
 def station_residual(
@@ -263,7 +244,7 @@ def station_residual(
         return r, None
     # P = Z B inv(X):  xi_P = Ad(X inv(B)) xi_Z - Ad(X) xi_X + Ad(X) xi_B.
     J_mounted = J @ adjoint(tcp_T_mounted)
-    J_fixed = J @ adjoint(tcp_T_mounted @ _inv(np.asarray(fixed_T_mounted, dtype=float)))
+    J_fixed = J @ adjoint(tcp_T_mounted @ se3_inv(fixed_T_mounted))
     return r, [-J_mounted, J_fixed, J_mounted]
 
 
@@ -274,7 +255,7 @@ def station_residual(
 def predict_tcp_motion(tcp_T_mounted: np.ndarray, mounted_i_T_mounted_j: np.ndarray) -> np.ndarray:
     """Predicted tcp motions ``tcp_T_mounted @ mounted_i_T_mounted_j @ inv(tcp_T_mounted)``, (4, 4) or (N, 4, 4)."""
     tcp_T_mounted = np.asarray(tcp_T_mounted, dtype=float)
-    return tcp_T_mounted @ np.asarray(mounted_i_T_mounted_j, dtype=float) @ _inv(tcp_T_mounted)
+    return tcp_T_mounted @ np.asarray(mounted_i_T_mounted_j, dtype=float) @ se3_inv(tcp_T_mounted)
 
 
 def motion_residual(
@@ -304,7 +285,7 @@ def motion_residual(
     if J is None:
         return r, None
     # P = X B inv(X):  xi_P = (Ad(X inv(B)) - Ad(X)) xi_X.
-    return r, [J @ (adjoint(tcp_T_mounted @ _inv(mounted_i_T_mounted_j)) - adjoint(tcp_T_mounted))]
+    return r, [J @ (adjoint(tcp_T_mounted @ se3_inv(mounted_i_T_mounted_j)) - adjoint(tcp_T_mounted))]
 
 
 def motion_residual_with_cameras(
@@ -325,13 +306,13 @@ def motion_residual_with_cameras(
         ``(r, [H_tcp_T_mounted, H_fixed_T_mounted_i, H_fixed_T_mounted_j])``; or ``(r, None)``.
     """
     tcp_T_mounted = np.asarray(tcp_T_mounted, dtype=float)
-    mounted_i_T_mounted_j = _inv(np.asarray(fixed_T_mounted_i, dtype=float)) @ fixed_T_mounted_j
+    mounted_i_T_mounted_j = se3_inv(fixed_T_mounted_i) @ fixed_T_mounted_j
     predicted = predict_tcp_motion(tcp_T_mounted, mounted_i_T_mounted_j)
     r, J = metric_residual(predicted, tcp_i_T_tcp_j, jacobians, metric)
     if J is None:
         return r, None
     # xi_P = (Ad(X inv(B)) - Ad(X)) xi_X - Ad(X inv(B)) xi_i + Ad(X) xi_j.
-    J_i = J @ adjoint(tcp_T_mounted @ _inv(mounted_i_T_mounted_j))
+    J_i = J @ adjoint(tcp_T_mounted @ se3_inv(mounted_i_T_mounted_j))
     J_j = J @ adjoint(tcp_T_mounted)
     return r, [J_i - J_j, -J_i, J_j]
 

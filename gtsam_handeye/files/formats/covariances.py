@@ -32,14 +32,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from io import BytesIO
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from gtsam_handeye.files.errors import InputError
-from gtsam_handeye.files.formats.matrices import load_npy
+from gtsam_handeye.files.formats.matrices import load_npy, npy_matrices, yaml_matrices
 from gtsam_handeye.files.table import (
     cell,
     clip,
@@ -372,18 +371,9 @@ def encode_json(covs: np.ndarray, stamps: np.ndarray | None) -> bytes:
 
 def encode_yaml(covs: np.ndarray, stamps: np.ndarray | None) -> bytes:
     """YAML ``covariances:`` (a block list of 6 flow rows each) and optional ``stamps`` [s]."""
-    lines = ["covariances:"]
-    for C in covs:
-        lines += [("  - - " if i == 0 else "    - ") + float_list(r) for i, r in enumerate(C)]
-    if stamps is not None:
-        lines.append("stamps: " + float_list(stamps))
-    return ("\n".join(lines) + "\n").encode("utf-8")
+    return yaml_matrices("covariances", covs, stamps)
 
 
 def encode_npy(covs: np.ndarray, stamps: np.ndarray | None) -> bytes:
     """The ``numpy.save`` bytes of covariances (N, 6, 6); an ``.npy`` file holds no stamps."""
-    if stamps is not None:
-        raise ValueError("the .npy format cannot hold stamps")
-    buf = BytesIO()
-    np.save(buf, np.asarray(covs, dtype=float), allow_pickle=False)
-    return buf.getvalue()
+    return npy_matrices(covs, stamps)

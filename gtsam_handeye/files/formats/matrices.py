@@ -42,7 +42,8 @@ from gtsam_handeye.files.table import (
     read_yaml_document,
 )
 
-__all__ = ["encode_json", "encode_npy", "encode_yaml", "load_npy", "read_json", "read_npy", "read_yaml"]
+__all__ = ["encode_json", "encode_npy", "encode_yaml", "load_npy", "npy_matrices", "read_json", "read_npy", "read_yaml",
+           "yaml_matrices"]
 
 _SHAPE_HELP = 'a list of 4x4 matrices or an object {"poses": [...], "stamps": [...]}'
 
@@ -241,21 +242,31 @@ def encode_json(poses: np.ndarray, stamps: np.ndarray | None) -> bytes:
     return ("\n".join(lines) + "\n").encode("utf-8")
 
 
-def encode_yaml(poses: np.ndarray, stamps: np.ndarray | None) -> bytes:
-    """YAML of ``poses`` (N, 4, 4) [m]: ``poses:`` a block list of 4 flow rows each, optional ``stamps`` [s]."""
-    lines = ["poses:"]
-    for T in poses:
-        lines += [("  - - " if i == 0 else "    - ") + float_list(r) for i, r in enumerate(T)]
+def yaml_matrices(key: str, matrices: np.ndarray, stamps: np.ndarray | None) -> bytes:
+    """YAML ``<key>:`` a block list of matrices (N, r, c), each as r flow rows, and optional ``stamps`` [s]."""
+    lines = [f"{key}:"]
+    for M in matrices:
+        lines += [("  - - " if i == 0 else "    - ") + float_list(r) for i, r in enumerate(M)]
     if stamps is not None:
         lines.append("stamps: " + float_list(stamps))
     return ("\n".join(lines) + "\n").encode("utf-8")
 
 
-def encode_npy(poses: np.ndarray, stamps: np.ndarray | None) -> bytes:
-    """The ``numpy.save`` bytes of ``poses`` (N, 4, 4) [m]; an ``.npy`` file holds no stamps."""
+def npy_matrices(matrices: np.ndarray, stamps: np.ndarray | None) -> bytes:
+    """The ``numpy.save`` bytes of matrices (N, r, c) as floats; an ``.npy`` file holds no stamps."""
     if stamps is not None:
         raise ValueError("the .npy format cannot hold stamps")
     buf = BytesIO()
-    np.save(buf, poses, allow_pickle=False)
+    np.save(buf, np.asarray(matrices, dtype=float), allow_pickle=False)
     return buf.getvalue()
+
+
+def encode_yaml(poses: np.ndarray, stamps: np.ndarray | None) -> bytes:
+    """YAML of ``poses`` (N, 4, 4) [m]: ``poses:`` a block list of 4 flow rows each, optional ``stamps`` [s]."""
+    return yaml_matrices("poses", poses, stamps)
+
+
+def encode_npy(poses: np.ndarray, stamps: np.ndarray | None) -> bytes:
+    """The ``numpy.save`` bytes of ``poses`` (N, 4, 4) [m]; an ``.npy`` file holds no stamps."""
+    return npy_matrices(poses, stamps)
 
