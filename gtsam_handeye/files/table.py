@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from gtsam_handeye.files.errors import InputError
-from gtsam_handeye.geometry.poses import quat_xyzw_to_matrix, so3_exp
+from gtsam_handeye.geometry.poses import nearest_rotation, quat_xyzw_to_matrix, so3_exp
 
 __all__ = [
     "MAX_FILE_BYTES",
@@ -52,7 +52,6 @@ __all__ = [
     "float_list",
     "float_text",
     "make_table",
-    "nearest_rotation",
     "number",
     "parse_json",
     "quat_matrix",
@@ -363,13 +362,6 @@ def quat_matrix(path: PathLike, row: int, q_xyzw: np.ndarray, repairs: Repairs |
     if dev > ROUNDING_TOL and repairs is not None:
         repairs.quaternions.append((row, dev))
     return quat_xyzw_to_matrix(q_xyzw)
-
-
-def nearest_rotation(R: np.ndarray) -> np.ndarray:
-    """The rotation (3, 3), det +1, nearest to ``R`` (3, 3) in the Frobenius norm: ``U diag(1, 1, det) V^T``."""
-    U, _, Vt = np.linalg.svd(R)
-    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt))) or 1.0])
-    return U @ D @ Vt
 
 
 def check_matrix(path: PathLike, row: int, T: np.ndarray, what: str, repairs: Repairs | None = None) -> np.ndarray:

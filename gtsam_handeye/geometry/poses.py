@@ -68,6 +68,16 @@ def se3_inv(T: np.ndarray) -> np.ndarray:
     return out
 
 
+def nearest_rotation(M: np.ndarray) -> np.ndarray:
+    """The rotation (3, 3), det +1, nearest to a (3, 3) matrix in the Frobenius norm: ``U diag(1, 1, det(U V^T)) V^T``.
+
+    Args:
+        M: (3, 3) matrix, e.g. a rotation off orthonormal by rounding or a free estimate near SO(3).
+    """
+    U, _, Vt = np.linalg.svd(M)
+    return U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+
+
 def adjoint(T: np.ndarray) -> np.ndarray:
     """GTSAM's Pose3 adjoint ``Ad(T)`` (..., 6, 6) of poses (..., 4, 4), tangent ``[omega; v]``.
 

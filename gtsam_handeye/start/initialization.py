@@ -26,7 +26,14 @@ from collections.abc import Callable
 
 import numpy as np
 
-from gtsam_handeye.geometry.poses import quat_xyzw_to_matrix, quaternions_xyzw, se3, skew, so3_log
+from gtsam_handeye.geometry.poses import (
+    nearest_rotation,
+    quat_xyzw_to_matrix,
+    quaternions_xyzw,
+    se3,
+    skew,
+    so3_log,
+)
 
 #: A singular value below this fraction of the largest one counts as zero (rank deficiency).
 RANK_RTOL = 1e-6
@@ -79,12 +86,6 @@ def _lstsq(C: np.ndarray, d: np.ndarray, step: str) -> np.ndarray:
     U, s, Vt = np.linalg.svd(C, full_matrices=False)
     _require_rank(s, C.shape[1], step)
     return Vt.T @ ((U.T @ d) / s)
-
-
-def _project_to_so3(M: np.ndarray) -> np.ndarray:
-    """Nearest rotation (Frobenius norm) to a (3, 3) matrix: ``U diag(1, 1, det(U V^T)) V^T``."""
-    U, _, Vt = np.linalg.svd(M)
-    return U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
 
 
 def _quaternions(T: np.ndarray) -> np.ndarray:
@@ -216,7 +217,7 @@ def tsai_lenz(tcp_motions: np.ndarray, mounted_motions: np.ndarray) -> np.ndarra
     C = np.vstack([skew(v) for v in p_a + p_b])
     p_x = _lstsq(C, (p_b - p_a).reshape(-1), "tsai_lenz: rotation system")
     # p_x = tan(phi/2) n = q_vec / q_w, so [p_x, 1] is the (unnormalised) quaternion of R_X.
-    R_X = _project_to_so3(quat_xyzw_to_matrix(np.append(p_x, 1.0)))
+    R_X = nearest_rotation(quat_xyzw_to_matrix(np.append(p_x, 1.0)))
     return se3(R_X, _axxb_translation(A, B, R_X, "tsai_lenz: translation system"))
 
 
@@ -249,7 +250,7 @@ def park_martin(tcp_motions: np.ndarray, mounted_motions: np.ndarray) -> np.ndar
     beta = np.array([so3_log(R) for R in B[:, :3, :3]])
     M = beta.T @ alpha  # sum_k beta_k alpha_k^T
     _require_rank(np.linalg.svd(M, compute_uv=False), 2, "park_martin: rotation system")
-    R_X = _project_to_so3(M.T)
+    R_X = nearest_rotation(M.T)
     return se3(R_X, _axxb_translation(A, B, R_X, "park_martin: translation system"))
 
 
@@ -297,7 +298,7 @@ def daniilidis(tcp_motions: np.ndarray, mounted_motions: np.ndarray) -> np.ndarr
     lam = lam / np.linalg.norm(u @ lam)  # |q| = 1
     q, q_d = u @ lam, v @ lam
     t = 2.0 * (_quat_right(q * np.array([-1.0, -1.0, -1.0, 1.0])) @ q_d)[:3]  # t = 2 q' q^*
-    return se3(_project_to_so3(quat_xyzw_to_matrix(q)), t)
+    return se3(nearest_rotation(quat_xyzw_to_matrix(q)), t)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -342,7 +343,7 @@ def shah(base_T_tcp: np.ndarray, fixed_T_mounted: np.ndarray) -> tuple[np.ndarra
     v = vectors[:, 0]
     V_x, V_z = v[:9].reshape(3, 3, order="F"), v[9:].reshape(3, 3, order="F")
     sign = 1.0 if np.linalg.det(V_x) + np.linalg.det(V_z) >= 0 else -1.0
-    R_X, R_Z = _project_to_so3(sign * V_x), _project_to_so3(sign * V_z)
+    R_X, R_Z = nearest_rotation(sign * V_x), nearest_rotation(sign * V_z)
     t_X, t_Z = _axzb_translations(A, B, R_X, R_Z, "shah: translation system")
     return se3(R_X, t_X), se3(R_Z, t_Z)
 
@@ -379,7 +380,7 @@ def linear_axzb(base_T_tcp: np.ndarray, fixed_T_mounted: np.ndarray) -> tuple[np
     signs = _relative_signs(q_a, q_b)  # q_A = s q_Z q_B q_X^*; the global sign is absorbed by q_Z
     K = np.concatenate([_quat_left_stack(q_a), -signs[:, None, None] * _quat_right_stack(q_b)], axis=2).reshape(-1, 8)
     v = _null_space(K, 1, "linear_axzb: quaternion rotation system")[:, 0]
-    R_X, R_Z = _project_to_so3(quat_xyzw_to_matrix(v[:4])), _project_to_so3(quat_xyzw_to_matrix(v[4:]))
+    R_X, R_Z = nearest_rotation(quat_xyzw_to_matrix(v[:4])), nearest_rotation(quat_xyzw_to_matrix(v[4:]))
     t_X, t_Z = _axzb_translations(A, B, R_X, R_Z, "linear_axzb: translation system")
     return se3(R_X, t_X), se3(R_Z, t_Z)
 
@@ -445,7 +446,7 @@ def shah_batch(base_T_tcp: np.ndarray, fixed_T_mounted: np.ndarray) -> tuple[np.
     u = np.einsum("tij,tj->ti", C, vectors[:, :, -1])
     V = np.stack((u / np.linalg.norm(u, axis=1, keepdims=True), -vectors[:, :, -1]), 1).reshape(n_sets, 2, 3, 3)
     V = V.transpose(0, 1, 3, 2) * np.where(np.linalg.det(V).sum(axis=1) >= 0, 1.0, -1.0)[:, None, None, None]
-    U, _, Vt = np.linalg.svd(V)  # the nearest rotations, as _project_to_so3 (vec is column-major: V transposed)
+    U, _, Vt = np.linalg.svd(V)  # the nearest rotations, as nearest_rotation (vec is column-major: V transposed)
     U[..., :, 2] *= np.sign(np.linalg.det(U @ Vt))[..., None]
     R = U @ Vt
     C_t = np.concatenate([R_A, np.broadcast_to(-np.eye(3), R_A.shape)], axis=3).reshape(n_sets, 3 * k, 6)

@@ -36,14 +36,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from gtsam_handeye.geometry.poses import se3
+from gtsam_handeye.geometry.poses import nearest_rotation, se3
 from gtsam_handeye.geometry.residuals import scale_translations
 from gtsam_handeye.start.initialization import (
     RANK_RTOL,
     _check_inputs,
     _hand_rotation_rows,
     _null_space,
-    _project_to_so3,
     _require_rank,
     robot_world_from_stations,
 )
@@ -97,7 +96,7 @@ def andreff_scaled(tcp_motions: np.ndarray, mounted_motions: np.ndarray) -> tupl
             f"andreff_scaled: the linear solution's rotation block is singular (normalised det {ratio:.1e}): the "
             "motions do not determine the hand-eye rotation; add motions that rotate about different axes"
         )
-    R_X = _project_to_so3(V_X / np.cbrt(det))
+    R_X = nearest_rotation(V_X / np.cbrt(det))
     # Re-solve [I - R_A, R_X t_B] [t_X; scale] = t_A with R_X fixed.
     C = np.concatenate([np.eye(3) - A[:, :3, :3], (B[:, :3, 3] @ R_X.T)[:, :, None]], axis=2).reshape(-1, 4)
     U, s, Vt = np.linalg.svd(C, full_matrices=False)

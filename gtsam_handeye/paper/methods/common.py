@@ -215,19 +215,6 @@ def axxb_result(
     return MethodResult(tcp_T_cam, base_T_target, ratio)
 
 
-def nearest_rotation(M: np.ndarray) -> np.ndarray:
-    """Nearest rotation (Frobenius norm) to a (3, 3) matrix: ``U diag(1, 1, det(U V^T)) V^T``.
-
-    Args:
-        M: (3, 3) matrix, e.g. a free rotation estimate held near SO(3) by a penalty.
-
-    Returns:
-        (3, 3) rotation matrix.
-    """
-    U, _, Vt = np.linalg.svd(M)
-    return U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
-
-
 # ----------------------------------------------------------------------------------------------
 # The small numpy Levenberg-Marquardt of the nonlinear baselines
 # ----------------------------------------------------------------------------------------------
@@ -322,6 +309,5 @@ __all__ = [
     "consecutive_motions",
     "forward_difference_jacobian",
     "levenberg_marquardt",
-    "nearest_rotation",
     "require_no_ratio",
 ]

@@ -18,6 +18,7 @@ import numpy as np
 from gtsam_handeye.factors.factories import fixed_T_mounted
 from gtsam_handeye.geometry.poses import (
     matrix_to_quat_xyzw,
+    nearest_rotation,
     quat_xyzw_to_matrix,
     se3,
     se3_inv,
@@ -31,7 +32,6 @@ from gtsam_handeye.paper.methods.common import (
     checked_stations,
     consecutive_motions,
     levenberg_marquardt,
-    nearest_rotation,
 )
 from gtsam_handeye.start import initialization
 
@@ -141,8 +141,8 @@ def FN(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, ratio: float | None = N
     with lambda3 = lambda4 = :data:`FN_ORTHONORMALITY_WEIGHT`, so the translation residual is the tcp
     position mismatch in the target frame [m]. Minimised by :func:`~.common.levenberg_marquardt`
     (analytic Jacobian, 24 unknowns) from LI's solution (:func:`~.linear.LI`); at the end both rotations
-    are projected onto SO(3) (:func:`~.common.nearest_rotation`; the penalties keep them within ~1e-6 of
-    it, so this changes the cost negligibly) with the translations kept, and the result is inverted into
+    are projected onto SO(3) (:func:`gtsam_handeye.geometry.poses.nearest_rotation`; the penalties keep them
+    within ~1e-6 of it, so this changes the cost negligibly) with the translations kept, and the result is inverted into
     ``tcp_T_cam`` and ``base_T_target``.
 
     Weighting: ``lambda1 = 1, lambda2 = 1 / ratio^2``; ``ratio=None`` is the paper's ``lambda1 =
