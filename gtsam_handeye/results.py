@@ -245,16 +245,8 @@ class CalibrationResult:
             ValueError: not a result of this schema, a newer schema version, or a missing / malformed
                 field (the message names it).
         """
-        if not isinstance(data, dict) or data.get("schema") != SCHEMA:
-            raise ValueError(f"not a calibration result: expected \"schema\": \"{SCHEMA}\"")
-        version = data.get("schema_version")
-        if not isinstance(version, int) or not 1 <= version <= SCHEMA_VERSION:
-            raise ValueError(
-                f"calibration result schema_version {version!r} is not supported (this version reads 1 to "
-                f"{SCHEMA_VERSION}): upgrade gtsam-handeye or recalibrate"
-            )
-        where = "calibration result"
-        fix = "fix the field or recalibrate"
+        _check_schema(data)
+        where, fix = _WHERE, _FIX
         try:
             setup = data["setup"]
             if setup not in FRAME_NAMES:
@@ -263,17 +255,7 @@ class CalibrationResult:
                 raise ValueError(f"{where}: formulation must be one of {_FORMULATIONS}, got "
                                  f"{data['formulation']!r}: {fix}")
             noise = data["robot_noise"]
-            if not isinstance(noise, dict):
-                raise ValueError(f"{where}: robot_noise must be a mapping with sigma_rot_rad and sigma_tra_m: {fix}")
-            sigmas = []
-            for name, unit in (("sigma_rot_rad", "rad"), ("sigma_tra_m", "m")):
-                value = noise[name]
-                ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-                if not (ok and np.isfinite(value) and value > 0):
-                    raise ValueError(f"{where}: robot_noise.{name} must be a positive finite number [{unit}], "
-                                     f"got {value!r}: {fix}")
-                sigmas.append(float(value))
-            sigma_rot, sigma_tra = sigmas
+            sigma_rot, sigma_tra = _read_sigmas(noise)
             hand_eye, cov_x = _read_pose_entry(data["hand_eye"], "hand_eye")
             robot_world, cov_z = _read_pose_entry(data["robot_world"], "robot_world")
             rows = data["residuals"]
@@ -281,18 +263,10 @@ class CalibrationResult:
                                    _number(r["o_tra_m"], f"residuals[{i}].o_tra_m")]
                                   for i, r in enumerate(rows)]).reshape(-1, 2)
             pairs = [(int(r["motion"][0]), int(r["motion"][1])) for r in rows if "motion" in r]
-            history = []
-            for i, r in enumerate(data["weighting_history"]):
-                num = {k: _number(r[k], f"weighting_history[{i}].{k}") for k in _ROUND_NUMBERS}
-                history.append(WeightingRound(
-                    int(r["round"]), num["sigma_rot_rad"], num["sigma_tra_m"], num["ratio_m_per_rad"],
-                    num["rms_theta_rad"], num["rms_tra_m"], num["cost"],
-                    None if r["iterations"] is None else int(r["iterations"]),
-                    {str(k): _number(v, f"weighting_history[{i}].variances.{k}")
-                     for k, v in r.get("variances", {}).items()}))
             return cls(
                 hand_eye=hand_eye, robot_world=robot_world, sigma_rot=sigma_rot, sigma_tra=sigma_tra,
-                weighting_history=history, covariance_hand_eye=cov_x, covariance_robot_world=cov_z,
+                weighting_history=_read_history(data["weighting_history"]), covariance_hand_eye=cov_x,
+                covariance_robot_world=cov_z,
                 residuals=residuals, formulation=str(data["formulation"]), setup=setup,
                 initializer=str(data["initializer"]),
                 initial_costs={str(k): _number(v, f"initial_costs.{k}") for k, v in data["initial_costs"].items()},
@@ -313,6 +287,52 @@ class CalibrationResult:
             raise ValueError(f"{where}: {exc}: {fix}") from None
         except (TypeError, AttributeError, IndexError) as exc:
             raise ValueError(f"{where}: a field has the wrong type ({exc}): {fix}") from None
+
+
+#: The prefix of every message about a malformed result dictionary, and its remedy.
+_WHERE = "calibration result"
+_FIX = "fix the field or recalibrate"
+
+
+def _check_schema(data: Any) -> None:
+    """Raise unless ``data`` is a result dictionary of a schema version this version reads."""
+    if not isinstance(data, dict) or data.get("schema") != SCHEMA:
+        raise ValueError(f"not a calibration result: expected \"schema\": \"{SCHEMA}\"")
+    version = data.get("schema_version")
+    if not isinstance(version, int) or not 1 <= version <= SCHEMA_VERSION:
+        raise ValueError(
+            f"calibration result schema_version {version!r} is not supported (this version reads 1 to "
+            f"{SCHEMA_VERSION}): upgrade gtsam-handeye or recalibrate"
+        )
+
+
+def _read_sigmas(noise: Any) -> tuple[float, float]:
+    """``(sigma_rot [rad], sigma_tra [m])`` of the ``robot_noise`` entry, both positive and finite."""
+    if not isinstance(noise, dict):
+        raise ValueError(f"{_WHERE}: robot_noise must be a mapping with sigma_rot_rad and sigma_tra_m: {_FIX}")
+    sigmas = []
+    for name, unit in (("sigma_rot_rad", "rad"), ("sigma_tra_m", "m")):
+        value = noise[name]
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if not (ok and np.isfinite(value) and value > 0):
+            raise ValueError(f"{_WHERE}: robot_noise.{name} must be a positive finite number [{unit}], "
+                             f"got {value!r}: {_FIX}")
+        sigmas.append(float(value))
+    return sigmas[0], sigmas[1]
+
+
+def _read_history(rows: Any) -> list[WeightingRound]:
+    """The ``weighting_history`` entries as :class:`WeightingRound` records."""
+    history = []
+    for i, r in enumerate(rows):
+        num = {k: _number(r[k], f"weighting_history[{i}].{k}") for k in _ROUND_NUMBERS}
+        history.append(WeightingRound(
+            int(r["round"]), num["sigma_rot_rad"], num["sigma_tra_m"], num["ratio_m_per_rad"],
+            num["rms_theta_rad"], num["rms_tra_m"], num["cost"],
+            None if r["iterations"] is None else int(r["iterations"]),
+            {str(k): _number(v, f"weighting_history[{i}].variances.{k}")
+             for k, v in r.get("variances", {}).items()}))
+    return history
 
 
 def _read_extensions(data: dict[str, Any]) -> dict[str, Any]:

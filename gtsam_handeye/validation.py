@@ -89,25 +89,27 @@ def _to_array(poses: Any, name: str) -> np.ndarray:
         poses = list(array)  # an object array: its elements, as a sequence
     if isinstance(poses, (str, bytes, Mapping, set, numbers.Number)) or not isinstance(poses, Iterable):
         raise _not_poses(poses, name)
-    items = []
-    for i, p in enumerate(poses):
-        if isinstance(p, gtsam.Pose3):
-            items.append(np.array(p.matrix(), dtype=float))
-            continue
-        if isinstance(p, (str, bytes, Mapping, set)):
-            raise _not_poses(p, f"{name}[{i}]")
-        try:
-            a = np.asarray(p)
-        except ValueError as exc:
-            raise ValueError(f"{name}[{i}]: not a (4, 4) array ({exc})") from None
-        if a.dtype == object:
-            raise _not_poses(p, f"{name}[{i}]")
-        _check_dtype(a.dtype, f"{name}[{i}]")
-        items.append(np.array(a, dtype=float))
+    items = [_element_array(p, f"{name}[{i}]") for i, p in enumerate(poses)]
     if len({a.shape for a in items}) > 1:
         raise ValueError(f"{name}: its elements have different shapes {sorted({a.shape for a in items})[:3]}: "
                          "give (4, 4) poses")
     return np.array(items, dtype=float) if items else np.zeros((0,))
+
+
+def _element_array(pose: Any, name: str) -> np.ndarray:
+    """One element of a sequence of poses as a float array (a Pose3 as (4, 4)); raise naming it otherwise."""
+    if isinstance(pose, gtsam.Pose3):
+        return np.array(pose.matrix(), dtype=float)
+    if isinstance(pose, (str, bytes, Mapping, set)):
+        raise _not_poses(pose, name)
+    try:
+        a = np.asarray(pose)
+    except ValueError as exc:
+        raise ValueError(f"{name}: not a (4, 4) array ({exc})") from None
+    if a.dtype == object:
+        raise _not_poses(pose, name)
+    _check_dtype(a.dtype, name)
+    return np.array(a, dtype=float)
 
 
 def _shape_hint(shape: tuple[int, ...]) -> str:

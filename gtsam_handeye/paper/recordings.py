@@ -40,7 +40,7 @@ trajectory and noise realisations (e.g. ``scale=2`` only halves the camera trans
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
@@ -56,6 +56,7 @@ from gtsam_handeye.paper.simulation import camera_looking_at_origin, random_hand
 __all__ = [
     "ROBOT_MARGIN_S",
     "Recording",
+    "RecordingSettings",
     "SmoothTrajectory",
     "simulate_recording",
     "stride_motions",
@@ -225,21 +226,59 @@ class Recording:
         return readings, self.cam_T_target.copy()
 
 
-def _check_settings(values: dict[str, float]) -> None:
-    """Raise ValueError for non-finite settings, non-positive duration, rates or scale, negative sigmas or stds,
-    or a drop outside [0, 1)."""
-    for name, value in values.items():
-        if not np.isfinite(value):
-            raise ValueError(f"{name} must be finite, got {value!r}")
-    for name in ("duration", "camera_rate", "robot_rate", "scale"):
-        if not values[name] > 0:
-            raise ValueError(f"{name} must be > 0, got {values[name]!r}")
-    for name in ("drift_tra", "drift_rot", "vo_sigma_rot", "vo_sigma_tra", "robot_sigma_rot", "robot_sigma_tra",
-                 "jitter"):
-        if values[name] < 0:
-            raise ValueError(f"{name} must be >= 0, got {values[name]!r}")
-    if not 0.0 <= values["drop"] < 1.0:
-        raise ValueError(f"drop must be in [0, 1), got {values['drop']!r}")
+@dataclass(frozen=True)
+class RecordingSettings:
+    """The settings of :func:`simulate_recording` (the module docstring says what each one does); checked when built.
+
+    Attributes:
+        duration: camera frames are captured over [0, duration] [s].
+        camera_rate: camera frame rate [Hz].
+        robot_rate: robot sample rate [Hz].
+        scale: metres per camera unit (the camera translations are divided by it).
+        drift_tra: std of the VO map's translation increment per frame and axis [m].
+        drift_rot: std of the VO map's rotation increment per frame and axis [rad].
+        vo_sigma_rot: std of the white VO rotation noise per axis [rad], in the camera frame.
+        vo_sigma_tra: std of the white VO translation noise per axis [m], in the camera frame.
+        robot_sigma_rot: std of the robot reading's rotation noise per axis [rad], in the tcp frame.
+        robot_sigma_tra: std of the robot reading's translation noise per axis [m], in the tcp frame.
+        time_offset: camera clock minus robot clock [s] (the camera stamps are shifted by it).
+        jitter: std of the camera stamps' noise [s].
+        drop: fraction of the camera frames removed at random, in [0, 1).
+
+    Raises:
+        ValueError: non-finite settings, non-positive duration, rates or scale, negative stds, or a drop
+            outside [0, 1).
+    """
+
+    duration: float = 4.0
+    camera_rate: float = 30.0
+    robot_rate: float = 200.0
+    scale: float = 1.0
+    drift_tra: float = 0.0
+    drift_rot: float = 0.0
+    vo_sigma_rot: float = 0.0
+    vo_sigma_tra: float = 0.0
+    robot_sigma_rot: float = 0.0
+    robot_sigma_tra: float = 0.0
+    time_offset: float = 0.0
+    jitter: float = 0.0
+    drop: float = 0.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = float(getattr(self, f.name))
+            if not np.isfinite(value):
+                raise ValueError(f"{f.name} must be finite, got {getattr(self, f.name)!r}")
+            object.__setattr__(self, f.name, value)
+        for name in ("duration", "camera_rate", "robot_rate", "scale"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("drift_tra", "drift_rot", "vo_sigma_rot", "vo_sigma_tra", "robot_sigma_rot", "robot_sigma_tra",
+                     "jitter"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if not 0.0 <= self.drop < 1.0:
+            raise ValueError(f"drop must be in [0, 1), got {self.drop!r}")
 
 
 def _random_trajectory(rng: np.random.Generator) -> tuple[SmoothTrajectory, np.ndarray, np.ndarray]:
@@ -262,89 +301,46 @@ def _random_trajectory(rng: np.random.Generator) -> tuple[SmoothTrajectory, np.n
     return trajectory, tcp_T_cam, base_T_target
 
 
-def simulate_recording(
-    seed: int,
-    duration: float = 4.0,
-    camera_rate: float = 30.0,
-    robot_rate: float = 200.0,
-    scale: float = 1.0,
-    drift_tra: float = 0.0,
-    drift_rot: float = 0.0,
-    vo_sigma_rot: float = 0.0,
-    vo_sigma_tra: float = 0.0,
-    robot_sigma_rot: float = 0.0,
-    robot_sigma_tra: float = 0.0,
-    time_offset: float = 0.0,
-    jitter: float = 0.0,
-    drop: float = 0.0,
-) -> Recording:
+def simulate_recording(seed: int, settings: RecordingSettings | None = None, **changes: float) -> Recording:
     """Simulate one eye-in-hand recording with a robot stream and monocular visual odometry (see the module).
 
     Args:
         seed: int seed of all randomness.
-        duration: camera frames are captured over [0, duration] [s].
-        camera_rate: camera frame rate [Hz].
-        robot_rate: robot sample rate [Hz].
-        scale: metres per camera unit (the camera translations are divided by it).
-        drift_tra: std of the VO map's translation increment per frame and axis [m].
-        drift_rot: std of the VO map's rotation increment per frame and axis [rad].
-        vo_sigma_rot: std of the white VO rotation noise per axis [rad], in the camera frame.
-        vo_sigma_tra: std of the white VO translation noise per axis [m], in the camera frame.
-        robot_sigma_rot: std of the robot reading's rotation noise per axis [rad], in the tcp frame.
-        robot_sigma_tra: std of the robot reading's translation noise per axis [m], in the tcp frame.
-        time_offset: camera clock minus robot clock [s] (the camera stamps are shifted by it).
-        jitter: std of the camera stamps' noise [s].
-        drop: fraction of the camera frames removed at random, in [0, 1).
+        settings: the recording's settings (default: :class:`RecordingSettings` ``()``: 4 s, camera 30 Hz,
+            robot 200 Hz, metric, no drift, noise, offset, jitter or drop).
+        **changes: settings to change, by the names of :class:`RecordingSettings`' attributes, e.g.
+            ``simulate_recording(0, duration=2.0, scale=2.0, drift_tra=1.5e-3)``.
 
     Returns:
         The :class:`Recording`.
 
     Raises:
         ValueError: invalid settings, or fewer than 2 camera frames.
+        TypeError: a change that is not a setting.
     """
-    settings = {
-        "duration": duration, "camera_rate": camera_rate, "robot_rate": robot_rate, "scale": scale,
-        "drift_tra": drift_tra, "drift_rot": drift_rot, "vo_sigma_rot": vo_sigma_rot, "vo_sigma_tra": vo_sigma_tra,
-        "robot_sigma_rot": robot_sigma_rot, "robot_sigma_tra": robot_sigma_tra, "time_offset": time_offset,
-        "jitter": jitter, "drop": drop,
-    }
-    settings = {k: float(v) for k, v in settings.items()}
-    _check_settings(settings)
+    s = replace(settings if settings is not None else RecordingSettings(), **changes)
     rng_traj, rng_robot, rng_drop, rng_jitter, rng_drift, rng_vo = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(6)
+        np.random.default_rng(seq) for seq in np.random.SeedSequence(int(seed)).spawn(6)
     )
     trajectory, tcp_T_cam, base_T_target = _random_trajectory(rng_traj)
-
-    # Robot stream: [-margin, duration + margin] at robot_rate, right-perturbed in the tcp frame.
-    n_robot = int(np.floor((duration + 2.0 * ROBOT_MARGIN_S) * robot_rate + 1e-9)) + 1
-    robot_stamps = np.arange(n_robot) / robot_rate - ROBOT_MARGIN_S
-    robot_noise = rng_robot.standard_normal((n_robot, 6)) * np.repeat([robot_sigma_rot, robot_sigma_tra], 3)
-    base_T_tcp = trajectory(robot_stamps) @ _exp_perturbations(robot_noise)
+    robot_stamps, base_T_tcp = _robot_stream(trajectory, s, rng_robot)
 
     # Camera frames: all captured indices k, then the kept ones.
-    n_frames = int(np.floor(duration * camera_rate + 1e-9)) + 1
-    n_drop = round(drop * n_frames)
+    n_frames = int(np.floor(s.duration * s.camera_rate + 1e-9)) + 1
+    n_drop = round(s.drop * n_frames)
     if n_frames - n_drop < 2:
         raise ValueError(
-            f"only {n_frames - n_drop} camera frames remain (duration {duration} s, rate {camera_rate} Hz, "
-            f"drop {drop}); need at least 2"
+            f"only {n_frames - n_drop} camera frames remain (duration {s.duration} s, rate {s.camera_rate} Hz, "
+            f"drop {s.drop}); need at least 2"
         )
     keep = np.sort(rng_drop.permutation(n_frames)[n_drop:])
     stamp_noise = rng_jitter.standard_normal(n_frames)
-    drift_steps = rng_drift.standard_normal((n_frames, 6)) * np.repeat([drift_rot, drift_tra], 3)
-    vo_noise = rng_vo.standard_normal((n_frames, 6)) * np.repeat([vo_sigma_rot, vo_sigma_tra], 3)
-
-    capture_times = keep / camera_rate
-    camera_stamps = capture_times + time_offset + jitter * stamp_noise[keep]
+    capture_times = keep / s.camera_rate
+    camera_stamps = capture_times + s.time_offset + s.jitter * stamp_noise[keep]
     base_T_tcp_at_camera = trajectory(capture_times)
-
-    # VO map: a random walk of right increments per frame index, starting at the target.
-    drift_steps[0] = 0.0
-    base_T_world = base_T_target @ _cumulative_products(_exp_perturbations(drift_steps))[keep]
+    base_T_world = _drifting_map(base_T_target, keep, n_frames, s, rng_drift)
     world_T_cam = se3_inv(base_T_world) @ base_T_tcp_at_camera @ tcp_T_cam
-    cam_T_target = se3_inv(world_T_cam @ _exp_perturbations(vo_noise[keep]))
-    cam_T_target[:, :3, 3] /= scale
-
+    cam_T_target = _visual_odometry(world_T_cam, keep, n_frames, s, rng_vo)
     return Recording(
         robot_stamps=robot_stamps,
         base_T_tcp=base_T_tcp,
@@ -358,17 +354,32 @@ def simulate_recording(
         base_T_world=base_T_world,
         trajectory=trajectory,
         seed=int(seed),
-        duration=settings["duration"],
-        camera_rate=settings["camera_rate"],
-        robot_rate=settings["robot_rate"],
-        scale=settings["scale"],
-        time_offset=settings["time_offset"],
-        drift_tra=settings["drift_tra"],
-        drift_rot=settings["drift_rot"],
-        vo_sigma_rot=settings["vo_sigma_rot"],
-        vo_sigma_tra=settings["vo_sigma_tra"],
-        robot_sigma_rot=settings["robot_sigma_rot"],
-        robot_sigma_tra=settings["robot_sigma_tra"],
-        jitter=settings["jitter"],
-        drop=settings["drop"],
+        **asdict(s),
     )
+
+
+def _robot_stream(trajectory: SmoothTrajectory, s: RecordingSettings,
+                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Robot stamps and readings: [-margin, duration + margin] at robot_rate, right-perturbed in the tcp frame."""
+    n_robot = int(np.floor((s.duration + 2.0 * ROBOT_MARGIN_S) * s.robot_rate + 1e-9)) + 1
+    robot_stamps = np.arange(n_robot) / s.robot_rate - ROBOT_MARGIN_S
+    robot_noise = rng.standard_normal((n_robot, 6)) * np.repeat([s.robot_sigma_rot, s.robot_sigma_tra], 3)
+    return robot_stamps, trajectory(robot_stamps) @ _exp_perturbations(robot_noise)
+
+
+def _drifting_map(base_T_target: np.ndarray, keep: np.ndarray, n_frames: int, s: RecordingSettings,
+                  rng: np.random.Generator) -> np.ndarray:
+    """The VO map ``base_T_world`` at the kept frames: a random walk of right increments per frame index
+    (dropped frames included), starting at the target."""
+    drift_steps = rng.standard_normal((n_frames, 6)) * np.repeat([s.drift_rot, s.drift_tra], 3)
+    drift_steps[0] = 0.0
+    return base_T_target @ _cumulative_products(_exp_perturbations(drift_steps))[keep]
+
+
+def _visual_odometry(world_T_cam: np.ndarray, keep: np.ndarray, n_frames: int, s: RecordingSettings,
+                     rng: np.random.Generator) -> np.ndarray:
+    """The VO poses ``cam_T_target`` (camera units) of the kept frames: white noise in the camera frame."""
+    vo_noise = rng.standard_normal((n_frames, 6)) * np.repeat([s.vo_sigma_rot, s.vo_sigma_tra], 3)
+    cam_T_target = se3_inv(world_T_cam @ _exp_perturbations(vo_noise[keep]))
+    cam_T_target[:, :3, 3] /= s.scale
+    return cam_T_target

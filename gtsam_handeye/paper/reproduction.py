@@ -242,6 +242,14 @@ def check_options(trials: int, ratios: int, out: Path, json_path: Path | None = 
     Raises:
         ValueError: the first option refused, naming it (as `name=value`) and what to do.
     """
+    _check_counts(trials, ratios, workers)
+    out = Path(out)
+    _check_out(out)
+    if json_path is not None:
+        _check_json_path(Path(json_path), out)
+
+
+def _check_counts(trials: int, ratios: int, workers: int | None) -> None:
     if not (isinstance(trials, int) and trials >= 1):
         raise ValueError(f"`trials={trials!r}`: at least 1 trial is needed: pass `trials=100` (the paper's), or "
                          "fewer for a quick run")
@@ -251,7 +259,10 @@ def check_options(trials: int, ratios: int, out: Path, json_path: Path | None = 
     if workers is not None and not (isinstance(workers, int) and workers >= 1):
         raise ValueError(f"`workers={workers!r}`: at least 1 process is needed: pass `workers=1` to run in this "
                          "process, or leave it out to use all cores")
-    out = Path(out)
+
+
+def _check_out(out: Path) -> None:
+    """The output folder: not a file, its nearest existing folder writable."""
     _check_names(out, "out")
     try:
         if out.exists() and not out.is_dir():
@@ -263,9 +274,10 @@ def check_options(trials: int, ratios: int, out: Path, json_path: Path | None = 
         raise ValueError(f"`out={out}`: cannot look at it ({exc.strerror or exc}): choose another folder") from None
     if not _writable(existing):
         raise ValueError(f"`out={out}`: cannot create files in {existing}: choose a folder you can write to")
-    if json_path is None:
-        return
-    json_path = Path(json_path)
+
+
+def _check_json_path(json_path: Path, out: Path) -> None:
+    """The JSON file: not a folder, in an existing writable folder or in ``out`` (created)."""
     _check_names(json_path, "json_path")
     folder = json_path.parent
     try:
@@ -303,7 +315,7 @@ def _check_names(path: Path, option: str) -> None:
                              "the file system's limit of 255: choose a shorter name")
 
 
-def run_paper(
+def run_paper(  # noqa: PLR0913 - the nine options of `gtsam-handeye paper`, each a keyword with a default
     trials: int = 100,
     ratios: int = 21,
     out: Path = Path("paper_out"),

@@ -313,30 +313,25 @@ def simulate_stations(
 def simulate(
     seed_or_rng: SeedLike,
     noise_model: int = 1,
-    heights: Sequence[float] = PAPER_HEIGHTS_M,
-    offsets: Sequence[float] = PAPER_OFFSETS_M,
     sigma_rot_rad: float = PAPER_SIGMA_ROT_RAD,
     sigma_tra_m: float = PAPER_SIGMA_TRA_M,
     target_T_cam: np.ndarray | None = None,
     translation_norm: float = PAPER_TRANSLATION_NORM_M,
-    roll_range_rad: tuple[float, float] = DEFAULT_ROLL_RANGE_RAD,
 ) -> SimulatedCalibration:
     """One Monte-Carlo run of the paper's simulation (Sec. IV).
 
     Draws, in this order: ``tcp_T_cam``, ``base_T_target`` (:func:`random_hand_eye`), the stations
-    (:func:`paper_camera_stations`, unless ``target_T_cam`` is given), then the noise
+    (:func:`paper_camera_stations`, the paper's grid, unless ``target_T_cam`` is given), then the noise
     (:func:`simulate_stations`).
 
     Args:
         seed_or_rng: an int seed (``np.random.default_rng(seed)``) or a Generator (advanced in place).
         noise_model: 0 (none), 1 (pose noise, paper's #1) or 2 (motion noise, paper's #2).
-        heights: station heights above the target [m] (ignored if ``target_T_cam`` is given).
-        offsets: station x and y in the target frame [m] (ignored if ``target_T_cam`` is given).
         sigma_rot_rad: std of each rotation-noise angle [rad] (paper: 0.15 deg).
         sigma_tra_m: std of the translation-noise length [m] (paper: 0.35 mm).
-        target_T_cam: optional (N, 4, 4) camera stations, pose of the camera in the target, used instead of the grid.
+        target_T_cam: optional (N, 4, 4) camera stations, pose of the camera in the target, used instead of the
+            paper's grid (e.g. another grid: ``paper_camera_stations(rng, heights, offsets, roll_range_rad)``).
         translation_norm: |t| of ``tcp_T_cam`` and ``base_T_target`` [m] (paper: 0.30).
-        roll_range_rad: [low, high) of the uniform camera roll [rad] (ignored if ``target_T_cam`` is given).
 
     Returns:
         The data set; noise sigmas are recorded as 0 for ``noise_model=0``.
@@ -353,10 +348,7 @@ def simulate(
         rng = np.random.default_rng(seed)
     tcp_T_cam = random_hand_eye(rng, translation_norm)
     base_T_target = random_hand_eye(rng, translation_norm)
-    if target_T_cam is None:
-        stations = paper_camera_stations(rng, heights, offsets, roll_range_rad)
-    else:
-        stations = to_matrices(target_T_cam)
+    stations = paper_camera_stations(rng) if target_T_cam is None else to_matrices(target_T_cam)
     if noise_model == 0:
         sigma_rot_rad, sigma_tra_m = 0.0, 0.0
     return SimulatedCalibration(

@@ -271,6 +271,25 @@ def _consensus(
 ) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray, tuple[float, float], int]:
     """Module rules 1-6: the refit ``(X, L)``, its inliers (n,) bool, their scale (rad, m) and the trials."""
     gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    kept, best_scale, trials = _search(problem, gen, max_trials, min_trials, confidence)
+
+    # MSAC with the scale of the LkOS winner: the paper's cost, truncated at the inlier bound.
+    X_all, L_all, S_all, E_all, F_all = (np.concatenate(parts) for parts in zip(*kept))
+    cost = np.where(np.any(E_all > OUTLIER_SIGMAS * best_scale, axis=2), 2.0 * OUTLIER_SIGMAS**2,
+                    np.sum((E_all / best_scale) ** 2, axis=2))
+    b = int(np.argmin(np.where(F_all, 0.0, cost).sum(axis=1)))
+    hyp, inliers, scale = _refit(problem, (X_all[b], L_all[b]), S_all[b])
+    return hyp, inliers, scale, trials
+
+
+def _search(
+    problem: _Problem, gen: np.random.Generator, max_trials: int, min_trials: int | None, confidence: float
+) -> tuple[list[tuple[np.ndarray, ...]], np.ndarray, int]:
+    """Rules 1-5: the minimal sets in draw order, fitted and scored in blocks, until enough trials.
+
+    Returns the trials per block ``(X, L, set, errors, fitted)``, the scale (rad, m) of the best score's
+    inliers and the number of trials.
+    """
     n, m, L, max_draws = len(problem.A), problem.m, problem.lever_arm, _DRAWS_PER_TRIAL * max_trials
     scored = np.sort(gen.choice(n, SCORE_SUBSET, replace=False)) if n > SCORE_SUBSET else np.arange(n)
     A_s, B_s = problem.A[scored], problem.B[scored]
@@ -318,17 +337,16 @@ def _consensus(
         )
     if pending is not None:
         best_scale = rule_3(*pending)[1]
+    return kept, best_scale, trials
 
-    # MSAC with the scale of the LkOS winner: the paper's cost, truncated at the inlier bound.
-    X_all, L_all, S_all, E_all, F_all = (np.concatenate(parts) for parts in zip(*kept))
-    cost = np.where(np.any(E_all > OUTLIER_SIGMAS * best_scale, axis=2), 2.0 * OUTLIER_SIGMAS**2,
-                    np.sum((E_all / best_scale) ** 2, axis=2))
-    b = int(np.argmin(np.where(F_all, 0.0, cost).sum(axis=1)))
 
-    # The best on all items, then the closed form on its inliers until the inlier set repeats.
-    hyp = X_all[b], L_all[b]
+def _refit(problem: _Problem, hyp: tuple[np.ndarray, np.ndarray],
+           fitted_set: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray, tuple[float, float]]:
+    """Rule 6: the hypothesis fitted to ``fitted_set`` scored on all items, then the closed form on its inliers
+    until the inlier set repeats; the refit, its inliers and their scale."""
+    n, m, L = len(problem.A), problem.m, problem.lever_arm
     e = metric_errors(predict_base_T_tcp(hyp[0], hyp[1], problem.B), problem.A)
-    fitted = np.any(np.arange(n)[:, None] == S_all[b], axis=1)
+    fitted = np.any(np.arange(n)[:, None] == fitted_set, axis=1)
     start = _smallest(np.where(fitted, 0.0, e[:, 1] + L * e[:, 0]), _order(n, problem.quantile, m))
     inliers, scale = _inliers(e, start, 0, L, m, fitted)
     seen, no_fit = [inliers], np.zeros(n, dtype=bool)
@@ -342,7 +360,7 @@ def _consensus(
         if any(np.array_equal(inliers, s) for s in seen):
             break
         seen.append(inliers)
-    return hyp, inliers, scale, trials
+    return hyp, inliers, scale
 
 
 def _draw_order(n: int, m: int, gen: np.random.Generator, count: int) -> tuple[np.ndarray, np.ndarray | None, Any]:

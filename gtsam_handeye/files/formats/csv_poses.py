@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -82,7 +83,53 @@ def read_csv(path: Path, divisor: float) -> PoseTable:
     if not lines:
         raise InputError(path, None, "the file is empty: write a header line (e.g. 'stamp,x,y,z,qx,qy,qz,qw') and "
                          "one row per station")
-    head_row, head_line = lines[0]
+    layout = _layout(path, *lines[0])
+    if len(lines) == 1:
+        raise InputError(path, None, "no data rows after the header: add one row per station")
+    split = []
+    for row, line in lines[1:]:
+        cells = csv_cells(path, row, line)
+        if len(cells) != len(layout.header):
+            raise InputError(
+                path, row,
+                f"the row has {len(cells)} cells but the header has {len(layout.header)} columns: fix the row (a "
+                "missing or extra comma, or a decimal comma? use '.' for decimals) or delete it",
+            )
+        split.append((row, cells))
+    repairs = Repairs()
+    rows = [row for row, _ in split]
+    stamped = layout.stamp is not None
+    fast = _numeric_block(split, [k for _, k in layout.columns] + ([layout.stamp] if layout.stamp is not None else []))
+    if fast is not None and layout.quaternion and _quaternions_fine(fast[:, 3:7]):
+        block = _quaternion_poses(path, rows, fast[:, :3] / divisor, fast[:, 3:7], repairs)
+        return make_table(block, list(fast[:, 7]) if stamped else None, rows, path, layout.fmt, repairs)
+    poses, stamps = _poses_cell_by_cell(path, split, layout, divisor, repairs)
+    return make_table(poses, stamps if stamped else None, rows, path, layout.fmt, repairs)
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """The columns a CSV header names.
+
+    Attributes:
+        header: the header's cells.
+        columns: ``(name, column)`` of x, y, z, then of the rotation's (qx, qy, qz, qw or rx, ry, rz).
+        stamp: the stamp's column, or None.
+        fmt: the format, by the rotation columns (and for quaternions, whether qw comes before qx).
+    """
+
+    header: list[str]
+    columns: list[tuple[str, int]]
+    stamp: int | None
+    fmt: str
+
+    @property
+    def quaternion(self) -> bool:
+        return self.fmt != "csv-rotvec"
+
+
+def _layout(path: Path, head_row: int, head_line: str) -> _Layout:
+    """The layout of the header line; raise naming the missing or conflicting columns."""
     header, index = csv_header(path, head_row, head_line, f"'stamp,x,y,z,qx,qy,qz,qw' ({_CSV_HELP})")
     col = {c: _resolve_column(path, head_row, index, (c, "t" + c)) for c in "xyz"}
     stamp_col = _resolve_column(path, head_row, index, ("stamp", "timestamp", "time"))
@@ -106,44 +153,32 @@ def read_csv(path: Path, divisor: float) -> PoseTable:
             f"{', ...' if len(header) > 20 else ''}; "
             f"{_CSV_HELP}: rename the columns{hint}",
         )
-    if len(lines) == 1:
-        raise InputError(path, None, "no data rows after the header: add one row per station")
     rot_names = _QUAT if q_present else _ROTVEC
-    used = [(c, k) for c, k in col.items() if k is not None] + [(n, index[n]) for n in rot_names]
-    fix = "fix or delete the row"
-    split = []
-    for row, line in lines[1:]:
-        cells = csv_cells(path, row, line)
-        if len(cells) != len(header):
-            raise InputError(
-                path, row,
-                f"the row has {len(cells)} cells but the header has {len(header)} columns: fix the row (a missing "
-                "or extra comma, or a decimal comma? use '.' for decimals) or delete it",
-            )
-        split.append((row, cells))
-    repairs = Repairs()
-    rows = [row for row, _ in split]
-    fast = _numeric_block(split, [k for _, k in used] + ([stamp_col] if stamp_col is not None else []))
-    if fast is not None and q_present and _quaternions_fine(fast[:, 3:7]):
-        block = _quaternion_poses(path, rows, fast[:, :3] / divisor, fast[:, 3:7], repairs)
+    columns = [(c, k) for c, k in col.items() if k is not None] + [(n, index[n]) for n in rot_names]
+    fmt = "csv-rotvec"
+    if q_present:
         fmt = "csv-quat-wxyz" if index["qw"] < index["qx"] else "csv-quat-xyzw"
-        return make_table(block, list(fast[:, 7]) if stamp_col is not None else None, rows, path, fmt, repairs)
+    return _Layout(header, columns, stamp_col, fmt)
+
+
+def _poses_cell_by_cell(path: Path, split: list[tuple[int, list[str]]], layout: _Layout, divisor: float,
+                        repairs: Repairs) -> tuple[list[np.ndarray], list[float]]:
+    """The poses [m] and stamps of the rows, every cell checked: the first bad one gives its row's message."""
+    fix = "fix or delete the row"
+    header = layout.header
     poses: list[np.ndarray] = []
     stamps: list[float] = []
-    for row, cells in split:  # every cell checked: the first bad one gives its row's message
-        v = {name: cell(path, row, cells[k], header[k], fix) for name, k in used}
+    for row, cells in split:
+        v = {name: cell(path, row, cells[k], header[k], fix) for name, k in layout.columns}
         t = np.array([v["x"], v["y"], v["z"]]) / divisor
-        if q_present:
+        if layout.quaternion:
             R = quat_matrix(path, row, np.array([v["qx"], v["qy"], v["qz"], v["qw"]]), repairs)
         else:
             R = rotation_vector(path, row, np.array([v["rx"], v["ry"], v["rz"]]))
         poses.append(se3(R, t))
-        if stamp_col is not None:
-            stamps.append(cell(path, row, cells[stamp_col], header[stamp_col], fix))
-    fmt = "csv-rotvec"
-    if q_present:
-        fmt = "csv-quat-wxyz" if index["qw"] < index["qx"] else "csv-quat-xyzw"
-    return make_table(poses, stamps if stamp_col is not None else None, rows, path, fmt, repairs)
+        if layout.stamp is not None:
+            stamps.append(cell(path, row, cells[layout.stamp], header[layout.stamp], fix))
+    return poses, stamps
 
 
 def _numeric_block(split: list[tuple[int, list[str]]], columns: list[int]) -> np.ndarray | None:
