@@ -17,15 +17,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
 
 import gtsam
 import numpy as np
 
 from gtsam_handeye.geometry.poses import se3, se3_inv
 from gtsam_handeye.paper import simulation
-
-Setup = Literal["eye_in_hand", "eye_to_hand"]
 
 SETUPS: tuple[str, str] = ("eye_in_hand", "eye_to_hand")
 

@@ -68,15 +68,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
-from typing import Literal
 
 import numpy as np
 
 from gtsam_handeye.geometry.poses import random_unit_vector, se3, so3_exp
 from gtsam_handeye.paper.geometries import Truth, se3_exp_stack
 
-Distribution = Literal["gaussian", "student_t"]
-OutlierKind = Literal["flip", "gross"]
 #: A camera covariance: one (6, 6) matrix, an (N, 6, 6) stack, or a function of one true ``cam_T_target``
 #: (4, 4) returning its (6, 6) covariance.
 CameraCovariance = np.ndarray | Callable[[np.ndarray], np.ndarray]
