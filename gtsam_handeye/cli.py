@@ -108,6 +108,7 @@ exit status: 0 ok, 2 bad input (one line 'error: ...' on stderr, nothing written
 stations are numbered from 1 in the text ("station 3 (robot row 4, camera row 4)": the rows of the two files);
   the JSON's "station" is the 0-based index, its "robot_row" / "camera_row" the rows."""
 
+#: The epilog of ``gtsam-handeye --help``: the exit statuses and the debugging switch.
 MAIN_HELP = """\
 exit status: 0 ok, 2 bad input or options (one line 'error: ...' on stderr, nothing written), 1 a failure
   that is not the input's, e.g. an internal error (one line 'error: internal error: ...: please report this').

@@ -48,11 +48,13 @@ from gtsam_handeye.conventions import (
 )
 from gtsam_handeye.geometry.poses import matrix_to_quat_xyzw, to_matrix, to_pose3
 
+#: The ``"schema"`` of a result's dictionary (:meth:`CalibrationResult.to_dict`), checked when read back.
 SCHEMA = "gtsam_handeye.calibration_result"
 #: The formulations a result may name (those of :func:`gtsam_handeye.calibrate`).
 _FORMULATIONS = ("AX=ZB", "AX=XB", "drift")
 #: The number fields of a weighting_history entry.
 _ROUND_NUMBERS = ("sigma_rot_rad", "sigma_tra_m", "ratio_m_per_rad", "rms_theta_rad", "rms_tra_m", "cost")
+#: The ``"schema_version"`` written; :meth:`CalibrationResult.from_dict` reads every version up to it.
 SCHEMA_VERSION = 2
 RPY_CONVENTION = "roll, pitch, yaw about x, y, z: R = Rz(yaw) @ Ry(pitch) @ Rx(roll) (as ROS)"
 COVARIANCE_CONVENTION = (

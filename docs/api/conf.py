@@ -24,11 +24,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sphinx.util.docutils import SphinxDirective
+
 _HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(_HERE.parents[1]))
 
 import gtsam_handeye  # noqa: E402  (after the path is set)
-from sphinx.util.docutils import SphinxDirective  # noqa: E402
 
 project = "gtsam_handeye"
 author = "gtsam_handeye authors"
@@ -182,11 +183,64 @@ def _docstring(app: Any, what: str, name: str, obj: object, options: Any, lines:
     napoleon._process_docstring(app, kind, name, obj, options, lines)
 
 
+def _in_namespace(module_name: str, target: str, objects: dict[str, Any]) -> str | None:
+    """The documented full name of ``target`` as Python resolves it in the module's namespace.
+
+    A docstring of module M that names ``ToolError`` means M's ``ToolError``, which M may import.
+    None when M has no such name or its object is documented nowhere.
+    """
+    head, _, rest = target.partition(".")
+    module = sys.modules.get(module_name)
+    if module is None or not hasattr(module, head):
+        return None
+    value = getattr(module, head)
+    suffix = f".{rest}" if rest else ""
+    owner, qualname = getattr(value, "__module__", None), getattr(value, "__qualname__", None)
+    if inspect.ismodule(value):
+        candidates = [value.__name__ + suffix]
+    elif isinstance(owner, str) and isinstance(qualname, str):
+        candidates = [f"{owner}.{qualname}{suffix}"]
+    else:  # a constant: the module that documents it
+        candidates = [f"{name}.{head}{suffix}" for name, m in sorted(sys.modules.items())
+                      if name.startswith("gtsam_handeye") and getattr(m, head, None) is value]
+    return next((c for c in candidates if c in objects and not objects[c].aliased), None)
+
+
+def _resolve_imported(app: Any, env: Any, node: Any, contnode: Any) -> Any:
+    """Resolve a reference the Python domain missed to the object the module imported under that name."""
+    if node.get("refdomain") != "py" or not node.get("py:module"):
+        return None
+    domain = env.get_domain("py")
+    full = _in_namespace(node["py:module"], node["reftarget"].lstrip("."), domain.objects)
+    if full is None:
+        return None
+    return domain.resolve_xref(env, node["refdoc"], app.builder, node["reftype"], full, node, contnode)
+
+
+def _public_signature(obj: object) -> str | None:
+    """``obj``'s signature without its private (``_``-prefixed) parameters; None when it has none."""
+    from sphinx.util.inspect import signature, stringify_signature
+
+    function = obj.__init__ if isinstance(obj, type) else obj  # type: ignore[misc]
+    try:
+        full = signature(function, bound_method=isinstance(obj, type))
+    except (TypeError, ValueError):
+        return None
+    public = [p for p in full.parameters.values() if not p.name.startswith("_")]
+    if len(public) == len(full.parameters):
+        return None
+    return stringify_signature(full.replace(parameters=public), show_return_annotation=False,
+                               unqualified_typehints=True)
+
+
 def _signature(app: Any, what: str, name: str, obj: object, options: Any, signature: str | None,
                return_annotation: str | None) -> tuple[str | None, str | None] | None:
-    """A dataclass field's default factory shows as ``...``: ``<factory>`` is no Python expression to parse."""
-    if signature is None or "<factory>" not in signature:
+    """Shown signatures: no private parameter (a dataclass's internal state), and a field's default
+    factory as ``...`` (``<factory>`` is no Python expression for the signature parser)."""
+    if signature is None:
         return None
+    if "(_" in signature or ", _" in signature:
+        signature = _public_signature(obj) or signature
     return signature.replace("<factory>", "..."), return_annotation
 
 
@@ -202,3 +256,4 @@ def setup(app: Any) -> None:
     app.add_directive("public-names", _PublicNames)
     app.connect("builder-inited", _check_pages)
     app.connect("env-updated", _alias_public_names)
+    app.connect("missing-reference", _resolve_imported)

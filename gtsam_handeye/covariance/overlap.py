@@ -329,7 +329,7 @@ def motion_uncertainty(
     sandwich :func:`estimator_covariance` with the weights the estimator used. The whole chain is linear
     in the station errors, so :attr:`MotionUncertainty.sensitivity` also gives the hand-eye's
     correlation with anything else computed from the same stations (the robot-world step:
-    :func:`hand_eye_station_cross_covariance`).
+    :func:`~.uncertainty.hand_eye_station_cross_covariance`).
 
     This is the right model when the errors are independent per station (the paper's noise model 1:
     mean NEES 6.03 with all pairs, 6.92 with consecutive ones, 100 runs). When they are independent per

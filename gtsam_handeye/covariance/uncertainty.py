@@ -21,22 +21,22 @@ Why overlapping motions need this: with N stations, ``pairs="all"`` forms N(N-1)
 all functions of the same N robot readings (and camera poses): motion (i, j) carries the errors of
 stations i and j, so every two motions that share a station are correlated. Counted as independent, the
 motions claim about N/2 times the information they hold; consecutive motions share a station too, with a
-negative correlation. The remedy here is exact first-order propagation (:func:`motion_uncertainty`):
+negative correlation. The remedy here is exact first-order propagation (:func:`~.overlap.motion_uncertainty`):
 errors ``e_i`` per station (6, in the frame of the station residual, i.e. the tcp frame of the robot
 reading), their covariance modelled with the same noise groups as :mod:`gtsam_handeye.weighting.variance` and its
 components estimated from the motion residuals with the correlation taken into account; then
 
-    r_ij = e_j - Ad(inv(tcp_i_T_tcp_j)) e_i          (first order, :func:`station_to_motion_map`)
+    r_ij = e_j - Ad(inv(tcp_i_T_tcp_j)) e_i          (first order, :func:`~.overlap.station_to_motion_map`)
 
 and the covariance of the estimator actually used (the motions whitened as if independent) is the
 sandwich ``(J^T W J)^-1 J^T W Sigma W J (J^T W J)^-1`` with ``Sigma = L blockdiag(Cov(e_i)) L^T``. A
 cluster-robust sandwich by shared stations is no alternative for the usual pairs: the motions then form
-one connected cluster (:func:`motion_clusters`), and one cluster estimates nothing.
+one connected cluster (:func:`~.overlap.motion_clusters`), and one cluster estimates nothing.
 
 Measured on the paper's simulation (``simulate(seed, noise_model=1)``: 18 stations, robot noise per
 station; mean NEES over seeds 0..99, honest = 6; tests/test_uncertainty.py): the AX=XB hand-eye's
 ``gtsam.Marginals`` covariance gives 64.4 with ``pairs="all"`` and 11.1 with ``"consecutive"``;
-:func:`motion_uncertainty` gives 6.03 and 6.92. The robot-world estimated afterwards with the hand-eye
+:func:`~.overlap.motion_uncertainty` gives 6.03 and 6.92. The robot-world estimated afterwards with the hand-eye
 held: its conditional covariance 24.9 ("all") / 38.4 ("consecutive"), with the hand-eye's honest
 covariance added (:func:`robot_world_after_hand_eye_covariance`) 6.4 / 6.9.
 """
@@ -160,7 +160,7 @@ def sandwich_covariance(
             respect to p parameters (e.g. 12 for hand-eye and robot-world, tangent ``[omega; v]`` each).
         whitened_residuals: whitened residuals ``r_i`` (n, k) (or flat (n k,)) at the estimate.
         clusters: (n,) integer label per row block: blocks with the same label are one cluster (e.g. the
-            connected group of motions, :func:`motion_clusters`); None: each block its own cluster.
+            connected group of motions, :func:`~.overlap.motion_clusters`); None: each block its own cluster.
         small_sample: the correction for the residuals being smaller than the errors (the fit absorbs p
             of the N = n k rows):
 
@@ -268,7 +268,7 @@ def robot_world_after_hand_eye_covariance(
         J_X: (n, 6, 6) whitened station Jacobians with respect to the hand-eye (:func:`station_jacobians`).
         J_Z: (n, 6, 6) whitened station Jacobians with respect to the robot-world.
         cov_X: (6, 6) covariance of the hand-eye [rad^2, m^2] (for overlapping motions
-            :attr:`MotionUncertainty.hand_eye`).
+            :attr:`~.overlap.MotionUncertainty.hand_eye`).
         cross: optional (6, n, 6) ``Cov(dX, w_i)`` (:func:`hand_eye_station_cross_covariance`). For an
             AX=XB hand-eye from the same stations it is small: the motions see differences of the
             station errors, the robot-world their mean (mean NEES 6.39 without, 6.37 with it, 100 runs).
@@ -302,7 +302,7 @@ def hand_eye_station_cross_covariance(
 ) -> np.ndarray:
     """``Cov(dX, w_i)`` of a hand-eye from motions and the whitened noise of the same stations.
 
-    ``dX = sum_i K_i e_i`` (:attr:`MotionUncertainty.sensitivity`) and ``w_i = S_i e_i`` with ``S_i`` the
+    ``dX = sum_i K_i e_i`` (:attr:`~.overlap.MotionUncertainty.sensitivity`) and ``w_i = S_i e_i`` with ``S_i`` the
     robot-world solve's whitening (``S_i^T S_i = inv(Cov_i)``), so ``Cov(dX, w_i) = K_i C_i S_i^T``.
 
     Args:

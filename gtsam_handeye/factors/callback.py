@@ -39,7 +39,7 @@ def error_function(term: HandEyeTerm, whitening: np.ndarray | None) -> Any:
     """The CustomFactor callback for ``term``: a closure over immutable data (and its own small cache).
 
     ``whitening`` (n, k, k), if given, multiplies each station's residual rows and Jacobian rows. The
-    residuals and Jacobians come from :meth:`HandEyeTerm.evaluate`; the whitened ones of the last point
+    residuals and Jacobians come from :meth:`~.terms.HandEyeTerm.evaluate`; the whitened ones of the last point
     are kept, so that ``linearize()`` after ``error()`` at the same values (an accepted LM step) and
     ``error()`` again (the cost of a round) cost a key comparison.
     """

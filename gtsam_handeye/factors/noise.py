@@ -9,6 +9,7 @@ import numpy as np
 
 from gtsam_handeye.validation import ArgumentTypeError, as_count, as_positive
 
+#: The robust kernels known by name (``robust="huber"`` / ``"cauchy"``).
 ROBUST_KERNELS = ("huber", "cauchy")
 #: Default thresholds of the robust kernels, on the whitened residual norm of one factor. The norm of an
 #: inlier is sqrt(theta^2/s_rot^2 + O_tra^2/s_tra^2), about sqrt(2) on average with the estimated sigmas.
@@ -26,8 +27,8 @@ def metric_noise_model(
     """Noise model of the paper's metric for a 9-row hand-eye residual (or a batch of n of them).
 
     Args:
-        sigma_rot: sigma of the rotation error theta [rad] (the paper's *sigma_rot).
-        sigma_tra: sigma of the translation error O_tra [m] (the paper's *sigma_tra).
+        sigma_rot: sigma of the rotation error theta [rad] (the paper's ``*sigma_rot``).
+        sigma_tra: sigma of the translation error O_tra [m] (the paper's ``*sigma_tra``).
         robust: None, "huber", "cauchy" (default thresholds :data:`ROBUST_DEFAULT_K`), or any
             ``gtsam.noiseModel.mEstimator`` instance, wrapped around the diagonal model. A robust kernel
             acts on a whole factor, so it needs n = 1 (one factor per station).

@@ -32,6 +32,7 @@ from gtsam_handeye.factors.callback import error_function, point_key, read_varia
 from gtsam_handeye.geometry import residuals
 from gtsam_handeye.geometry.poses import PoseLike, se3_inv
 
+#: A term's own type (what ``split``, ``select`` and ``with_metric`` return).
 TermT = TypeVar("TermT", bound="HandEyeTerm")
 #: The roles of keys whose variable is a float (``values.insert(key, 1.0)``), not a Pose3: a camera's scale
 #: [m per camera unit] and a clock offset [s]; their Jacobian blocks have one column.
@@ -135,7 +136,7 @@ class HandEyeTerm(ABC):
     def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
         """Residuals (n, 9) and, when asked, one (n, 9, d) Jacobian per key, at the keys' poses (4, 4) (floats: (1,)).
 
-        d is the key's tangent dimension (:attr:`key_dims`): 6 for a pose, 1 for a float.
+        d is the key's tangent dimension (:attr:`~.HandEyeTerm.key_dims`): 6 for a pose, 1 for a float.
         """
 
     @abstractmethod

@@ -33,7 +33,7 @@ def calibrate_stream_files(robot_path: str, camera_path: str, formulation: str, 
                              progress: Callable[[WeightingRound], None] | None, noise: str, scale: str,
                              time_offset: str | float, accept_convention: bool
                              ) -> tuple[dict[str, Any], CalibrationResult, Stations]:
-    """:func:`calibrate_files` for two stamped streams on different clocks (``time_offset`` given)."""
+    """:func:`~.session.calibrate_files` for two stamped streams on different clocks (``time_offset`` given)."""
     robot, camera = read_tables(robot_path, camera_path, units)
     for table in (robot, camera):
         if table.stamps is None:

@@ -36,8 +36,11 @@ from gtsam_handeye.start import initialization
 from gtsam_handeye.weighting import variance
 from gtsam_handeye.weighting.components import VarianceComponents
 
+#: Key of the hand-eye ``tcp_T_mounted`` (a Pose3) in the standalone graph.
 HAND_EYE_KEY = gtsam.symbol("x", 0)
+#: Key of the sensor's scale s [m per sensor unit] (a float) in the standalone graph.
 SCALE_KEY = gtsam.symbol("s", 0)
+#: Key of the clock offset d [s] (a float) in the standalone graph.
 OFFSET_KEY = gtsam.symbol("d", 0)
 #: Lower bound of a drift component, as a fraction of the station noise's variance of its block: a drift
 #: estimated at zero would otherwise whiten its links by ~1e12 and spoil the solver's conditioning (the

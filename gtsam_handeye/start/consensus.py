@@ -66,7 +66,7 @@ The algorithm (n items: stations or motions; m: the minimal set size):
    smallest ``d``, scale and inliers are iterated to a fixed point.
 
 6. **Refit.** The closed form is refit on all inliers and the inliers recomputed (rule 5 with the refit's errors),
-   repeated until the inlier set repeats (at most :data:`_MAX_REFITS` times), so the returned pose is the closed form
+   repeated until the inlier set repeats (at most ``_MAX_REFITS`` times), so the returned pose is the closed form
    on the returned inliers. With no outliers that is the closed form on all data.
 
 Breakdown: up to half of the stations for AX=ZB. For AX=XB with consecutive pairs the clean fraction of motions

@@ -482,7 +482,7 @@ class VarianceComponents(AutoWeighting):
         solve's weights are then those of the returned estimate, to that tolerance.
 
         Args:
-            graph: the user's graph, holding these factors at :attr:`indices` (added if not yet).
+            graph: the user's graph, holding these factors at :attr:`~.AutoWeighting.indices` (added if not yet).
             initial: initial values of every variable of ``graph``; not modified.
             params: LM parameters (default: :func:`~gtsam_handeye.weighting.auto.default_lm_params` with a
                 relative tolerance of 1e-10).
