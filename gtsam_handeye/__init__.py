@@ -2,7 +2,8 @@
 
 Frames: see docs/frames.md (``a_T_b`` is the pose of frame b in frame a, metres, radians).
 
-Entry points:
+Entry points::
+
     calibrate()              standalone calibration from two lists of poses (scale, drift: extended)
     calibrate_streams()      the same from stamped robot and camera streams on different clocks
     AutoWeighting            the paper's automatic weighting of hand-eye factors in your own graph

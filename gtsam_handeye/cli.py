@@ -1,4 +1,4 @@
-"""The ``gtsam-handeye`` command.
+"""The ``gtsam-handeye`` command::
 
     gtsam-handeye demo [--formulation AX=ZB|AX=XB] [--robust huber|cauchy] [--json]
     gtsam-handeye paper [--trials N] [--ratios K] [--out DIR] [--json FILE] [--seed S] [--workers W]

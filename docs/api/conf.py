@@ -43,6 +43,8 @@ napoleon_use_rtype = False
 # A class's "Attributes:" become fields of the class; autodoc documents each attribute itself (from its
 # annotation), so an attribute has one target.
 napoleon_use_ivar = True
+# Sections of the package's own besides Google's, in the "Args:" style ("key: description").
+napoleon_custom_sections = [("Noise models", "params_style")]
 
 # Every module's public names, whether or not in its ``__all__`` (docstrings refer to its constants);
 # imported names are left to their own module. A module constant is documented when it has a ``#:``

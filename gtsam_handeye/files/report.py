@@ -1,6 +1,6 @@
 """A one-page PNG report of a calibration: residuals, weighting rounds, 3D frames and the result.
 
-Layout of the figure (14 x 9 in, 100 dpi, i.e. 1400 x 900 px):
+Layout of the figure (14 x 9 in, 100 dpi, i.e. 1400 x 900 px)::
 
     +-------------------------------+---------------------------+
     | (a) theta per station [deg]   |                           |

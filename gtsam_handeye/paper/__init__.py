@@ -1,7 +1,7 @@
 """The reproduction of Strobl & Hirzinger, "Optimal hand-eye calibration" (IEEE/RSJ IROS 2006), Secs. IV-V.
 
 Modules (import them directly; this package imports none of them, so it loads neither matplotlib nor
-OpenCV):
+OpenCV)::
 
     simulation    the paper's synthetic eye-in-hand data (Sec. IV) and its two noise models
     sample_data   the small sample shipped in ``gtsam_handeye/data`` (``load_sample``, ``make_sample``)

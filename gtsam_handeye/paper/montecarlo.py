@@ -7,7 +7,8 @@ One trial = one :func:`gtsam_handeye.paper.simulation.simulate` draw (random X =
 each ratio of a sweep (Figs. 3-6). Trials are spread over worker processes; results are plain dicts (one
 row per trial, method and ratio), easy to dump as JSON or CSV. Frames: ``docs/frames.md``.
 
-Row keys:
+Row keys::
+
     noise_model (1 | 2), seed, method, ratio (float, or None for the method's default weighting),
     x_rot_deg, x_tra_mm       error of tcp_T_cam against the truth (angle, distance)
     z_rot_deg, z_tra_mm       error of base_T_target (None when the method does not estimate it)

@@ -44,7 +44,7 @@ the same seed), get their camera reading replaced after the noise is applied:
   ``pose_difference(wrong, right)`` is exactly ``(angle, length)``.
 
 Cases (:data:`CASES`; per-axis standard deviations, i.e. ``cov = diag(std^2)``; the four Gaussian ones are
-:data:`GAUSSIAN_CASES`):
+:data:`GAUSSIAN_CASES`)::
 
     name               cov_base (rot, tra)   cov_tcp (rot, tra)                   cov_cam (rot, tra x/y/z)
     robot_isotropic    0.1 deg, 0.2 mm       0.1 deg, 0.2 mm                      0

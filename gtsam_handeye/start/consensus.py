@@ -133,7 +133,7 @@ class Consensus:
             for AX=ZB, Park-Martin for AX=XB).
         base_T_fixed: (4, 4) robot-world [m] (eye-in-hand ``base_T_target``). AX=ZB: from the same refit; AX=XB: the
             chordal mean over the inlier stations
-                (:func:`gtsam_handeye.start.initialization.robot_world_from_stations`).
+            (:func:`gtsam_handeye.start.initialization.robot_world_from_stations`).
         inliers: (n,) bool, per station (AX=ZB) or per motion in the order of ``pairs`` (AX=XB).
         station_inliers: (N,) bool per station. AX=ZB: ``inliers``; AX=XB: the stations in at least one inlier motion
             (an outlier station spoils every motion it is part of).

@@ -2,7 +2,7 @@
 
 Frames: see docs/frames.md. The paper re-estimates two sigmas (rotation, translation) from the residuals
 between solves (Sec. III-D). Here every sensor's error is a *noise group* in the sensor's own frame, and
-each group has a few variance components that are re-estimated the same way, between solves:
+each group has a few variance components that are re-estimated the same way, between solves::
 
     group        the error it stands for                                  its map G_i to the residual
     robot_tcp    robot reading, right perturbation (tcp frame)            I
