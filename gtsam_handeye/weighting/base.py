@@ -63,17 +63,20 @@ class FactorWeighting(ABC):
     robust: Robust = None
     history: list[WeightingRound] = field(default_factory=list)
     indices: list[int] = field(default_factory=list)
-    #: Whether the last :meth:`optimize` saw the noise parameters settle (always True when they are fixed).
+    #: Whether the last :meth:`~gtsam_handeye.weighting.base.FactorWeighting.optimize` saw the noise parameters settle
+    #: (always True when they are fixed).
     converged: bool = True
 
-    #: Default ``rtol`` of :meth:`optimize`.
+    #: Default ``rtol`` of :meth:`~gtsam_handeye.weighting.base.FactorWeighting.optimize`.
     default_rtol: ClassVar[float] = 1e-3
     #: LM relative error tolerance of the rounds while the weights still move (default LM settings only).
     round_tol: ClassVar[float] = 1e-8
-    #: LM relative error tolerance of the solve whose result :meth:`optimize` returns (default LM settings).
+    #: LM relative error tolerance of the solve whose result
+    #: :meth:`~gtsam_handeye.weighting.base.FactorWeighting.optimize` returns (default LM settings).
     final_tol: ClassVar[float] = 1e-12
-    #: Whether :meth:`optimize` ends with one more solve at the settled weights (else the last round's
-    #: solve is the result; with fixed weights there is always exactly one solve).
+    #: Whether :meth:`~gtsam_handeye.weighting.base.FactorWeighting.optimize` ends with one more solve at the
+    #: settled weights (else the last round's solve is the result; with fixed weights there is always exactly
+    #: one solve).
     final_solve: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
@@ -115,7 +118,7 @@ class FactorWeighting(ABC):
         """The record of a solve at ``values`` (before the parameters ``new`` are adopted)."""
 
     def _estimate_round(self, values: gtsam.Values) -> Any:
-        """The re-estimate between two solves of :meth:`optimize` (by default :meth:`_estimate`)."""
+        """The re-estimate between two solves of :meth:`optimize` (by default ``_estimate``)."""
         return self._estimate(values)
 
     def _final_state(self, values: gtsam.Values) -> Any:

@@ -434,7 +434,8 @@ class VarianceComponents(FactorWeighting):
 
         ``gtsam.Marginals`` at the estimated components, grown by
         :func:`gtsam_handeye.covariance.uncertainty.kenward_roger`; the information of the graph's other factors is
-        included while :meth:`optimize` runs, or when the graph is passed through :meth:`marginals` first.
+        included while :meth:`~gtsam_handeye.weighting.base.FactorWeighting.optimize` runs, or when the graph is
+        passed through :meth:`marginals` first.
 
         Args:
             values: the solution (the poses of every key of the terms).
@@ -451,7 +452,8 @@ class VarianceComponents(FactorWeighting):
 
     def information(self, values: gtsam.Values) -> np.ndarray:
         """The information ``sum_i J_i^T inv(Cov_i) J_i`` (p, p) about the terms' keys at ``values`` (columns:
-        :meth:`columns`), with the graph's other factors' while :meth:`optimize` runs."""
+        :meth:`columns`), with the graph's other factors' while
+        :meth:`~gtsam_handeye.weighting.base.FactorWeighting.optimize` runs."""
         point = self._point(values)
         W = np.linalg.inv(covariances(point.Q, self._current()))
         J = point.J
