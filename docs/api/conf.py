@@ -185,35 +185,53 @@ def _docstring(app: Any, what: str, name: str, obj: object, options: Any, lines:
     napoleon._process_docstring(app, kind, name, obj, options, lines)
 
 
-def _in_namespace(module_name: str, target: str, objects: dict[str, Any]) -> str | None:
-    """The documented full name of ``target`` as Python resolves it in the module's namespace.
+def _class_member(module: Any, class_path: str, name: str) -> str | None:
+    """``Class.name`` as Python finds it: the full name in the first class of the MRO that defines it."""
+    klass = module
+    for part in class_path.split("."):
+        klass = getattr(klass, part, None)
+    if not isinstance(klass, type):
+        return None
+    for base in klass.__mro__:
+        if name in vars(base) or name in getattr(base, "__annotations__", {}):
+            return f"{base.__module__}.{base.__qualname__}.{name}"
+    return None
 
-    A docstring of module M that names ``ToolError`` means M's ``ToolError``, which M may import.
-    None when M has no such name or its object is documented nowhere.
+
+def _in_namespace(module_name: str, class_path: str | None, target: str, objects: dict[str, Any]) -> str | None:
+    """The documented full name of ``target`` as Python resolves it where the docstring is.
+
+    In a docstring of module M, ``ToolError`` is M's ``ToolError``, which M may import; in a docstring of
+    a class, ``optimize`` is the class's method, which it may inherit. None when there is no such name or
+    its object is documented nowhere.
     """
     head, _, rest = target.partition(".")
-    module = sys.modules.get(module_name)
-    if module is None or not hasattr(module, head):
-        return None
-    value = getattr(module, head)
     suffix = f".{rest}" if rest else ""
-    owner, qualname = getattr(value, "__module__", None), getattr(value, "__qualname__", None)
-    if inspect.ismodule(value):
-        candidates = [value.__name__ + suffix]
-    elif isinstance(owner, str) and isinstance(qualname, str):
-        candidates = [f"{owner}.{qualname}{suffix}"]
-    else:  # a constant: the module that documents it
-        candidates = [f"{name}.{head}{suffix}" for name, m in sorted(sys.modules.items())
-                      if name.startswith("gtsam_handeye") and getattr(m, head, None) is value]
+    module = sys.modules.get(module_name)
+    if module is None:
+        return None
+    candidates = []
+    if class_path and not rest:
+        candidates.append(_class_member(module, class_path, head))
+    if hasattr(module, head):
+        value = getattr(module, head)
+        owner, qualname = getattr(value, "__module__", None), getattr(value, "__qualname__", None)
+        if inspect.ismodule(value):
+            candidates.append(value.__name__ + suffix)
+        elif isinstance(owner, str) and isinstance(qualname, str):
+            candidates.append(f"{owner}.{qualname}{suffix}")
+        else:  # a constant: the module that documents it
+            candidates += [f"{name}.{head}{suffix}" for name, m in sorted(sys.modules.items())
+                           if name.startswith("gtsam_handeye") and getattr(m, head, None) is value]
     return next((c for c in candidates if c in objects and not objects[c].aliased), None)
 
 
 def _resolve_imported(app: Any, env: Any, node: Any, contnode: Any) -> Any:
-    """Resolve a reference the Python domain missed to the object the module imported under that name."""
+    """Resolve a reference the Python domain missed as Python would (:func:`_in_namespace`)."""
     if node.get("refdomain") != "py" or not node.get("py:module"):
         return None
     domain = env.get_domain("py")
-    full = _in_namespace(node["py:module"], node["reftarget"].lstrip("."), domain.objects)
+    full = _in_namespace(node["py:module"], node.get("py:class"), node["reftarget"].lstrip("."), domain.objects)
     if full is None:
         return None
     return domain.resolve_xref(env, node["refdoc"], app.builder, node["reftype"], full, node, contnode)

@@ -136,7 +136,7 @@ class HandEyeTerm(ABC):
     def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
         """Residuals (n, 9) and, when asked, one (n, 9, d) Jacobian per key, at the keys' poses (4, 4) (floats: (1,)).
 
-        d is the key's tangent dimension (:attr:`~.HandEyeTerm.key_dims`): 6 for a pose, 1 for a float.
+        d is the key's tangent dimension (:attr:`key_dims`): 6 for a pose, 1 for a float.
         """
 
     @abstractmethod
