@@ -1,5 +1,9 @@
 """Run every script in examples/ and check what it prints and the errors its main() returns.
 
+Each example runs once per session, as a script in its own interpreter (all four at the same time): its
+source is executed as ``__main__`` up to its guard ``if __name__ == "__main__": main()``, whose ``main()``
+the driver calls itself to keep the returned errors (:data:`DRIVER`).
+
 Each example simulates the paper's Sec. IV set-up with a fixed seed, so its numbers are deterministic;
 the bounds below are margins around the values measured when the examples were written (quoted next to
 each bound), not statistical claims. "Under the paper's noise" = 0.15 deg, 0.35 mm per robot reading.
@@ -7,14 +11,13 @@ each bound), not statistical claims. "Under the paper's noise" = 0.15 deg, 0.35 
 
 from __future__ import annotations
 
-import contextlib
-import importlib.util
-import io
+import ast
+import json
+import os
 import re
 import subprocess
 import sys
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import pytest
@@ -26,35 +29,51 @@ EXAMPLES = ("calibrate_axzb", "calibrate_axxb", "factors_in_existing_graph", "vi
 MAX_ROT_DEG = 1.0
 MAX_TRA_MM = 2.0
 
+#: What ``python examples/NAME.py`` does (argv, the script's folder first on sys.path, its source run as
+#: ``__main__``), except that the guard's ``main()`` is called here, its return value written as JSON.
+DRIVER = """
+import ast, json, os, sys
+path, out = sys.argv[1], sys.argv[2]
+tree = ast.parse(open(path, encoding="utf-8").read(), path)
+sys.argv, sys.path[0] = [path], os.path.dirname(path)
+module = ast.Module(body=tree.body[:-1], type_ignores=[])
+namespace = {"__name__": "__main__", "__file__": path, "__builtins__": __builtins__}
+exec(compile(module, path, "exec"), namespace)
+result = namespace["main"]()
+with open(out, "w") as f:
+    json.dump(result, f)
+"""
 
-def load_example(name: str) -> ModuleType:
-    """Import examples/<name>.py as a fresh module (the examples dir is not a package)."""
-    spec = importlib.util.spec_from_file_location(f"examples_{name}", EXAMPLES_DIR / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+
+def guard(name: str) -> str:
+    """The example's last statement, as source."""
+    tree = ast.parse((EXAMPLES_DIR / f"{name}.py").read_text(encoding="utf-8"))
+    return ast.unparse(tree.body[-1])
 
 
 @pytest.fixture(scope="module")
-def runs() -> dict[str, tuple[str, dict[str, Any]]]:
-    """Each example's (stdout, main() return value), run once for all tests of this file."""
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[str, dict[str, Any]]]:
+    """Each example's (stdout, main() return value): every example run once, all at the same time."""
+    folder = tmp_path_factory.mktemp("examples")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(EXAMPLES_DIR.parent),
+                                                                        os.environ.get("PYTHONPATH")]))}
+    procs = {name: subprocess.Popen([sys.executable, "-c", DRIVER, str(EXAMPLES_DIR / f"{name}.py"),
+                                     str(folder / f"{name}.json")], stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE, text=True, env=env)
+             for name in EXAMPLES}
     out: dict[str, tuple[str, dict[str, Any]]] = {}
-    for name in EXAMPLES:
-        module = load_example(name)
-        buffer = io.StringIO()
-        with contextlib.redirect_stdout(buffer):
-            result = module.main()
-        out[name] = (buffer.getvalue(), result)
+    for name, proc in procs.items():
+        stdout, stderr = proc.communicate(timeout=600)
+        assert proc.returncode == 0, f"{name}: exit status {proc.returncode}\n{stderr}"
+        out[name] = (stdout, json.loads((folder / f"{name}.json").read_text()))
     return out
 
 
 @pytest.mark.parametrize("name", EXAMPLES)
 def test_example_is_a_script(name: str, runs: dict[str, tuple[str, dict[str, Any]]]) -> None:
-    """``python examples/NAME.py`` runs main() and prints what main() prints when imported."""
-    done = subprocess.run([sys.executable, str(EXAMPLES_DIR / f"{name}.py")], capture_output=True, text=True,
-                          check=True, timeout=300)
-    assert done.stdout == runs[name][0]
+    """``python examples/NAME.py`` runs main(): the file ends with the guard the driver stands in for."""
+    assert guard(name) == "if __name__ == '__main__':\n    main()"
+    assert runs[name][0]
 
 
 @pytest.mark.parametrize("name", EXAMPLES)
