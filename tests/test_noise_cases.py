@@ -263,21 +263,22 @@ def test_oracle_is_the_minimum_scipy_finds() -> None:
     assert rot < 1e-8 and tra < 1e-9
 
 
-@pytest.mark.parametrize(("geometry", "case", "trials"),
-                         [("paper", "robot_camera", 150), ("cap", "robot_anisotropic", 100)])
-def test_oracle_error_is_the_crb(geometry: str, case: str, trials: int) -> None:
-    """The ML estimate with the true covariances has the CRB's RMS errors: ratios in [0.9, 1.1].
+@pytest.mark.parametrize(("geometry", "case"), [("paper", "robot_camera"), ("cap", "robot_anisotropic")])
+def test_oracle_error_is_the_crb(geometry: str, case: str) -> None:
+    """The ML estimate with the true covariances has the CRB's RMS errors: ratios in [0.8, 1.2] (40 trials).
 
     Trial k draws a new geometry and noise from ``default_rng([2024, k])``, runs the oracle from Shah's
     closed form, and compares ``RMS(error) / sqrt(mean(CRB trace))`` for the hand-eye rotation angle and
-    translation. The Monte-Carlo standard deviation of each ratio is 3.5-4 % at 150 trials and 4-5 % at 100
-    (bootstrap), so the margin of 10 % is 2-3 of them. The 12-dimensional NEES of (X, Z) with the CRB's
-    information has a mean within 10 % of 12 (its Monte-Carlo standard deviation is 3-3.5 %). These seeds
-    give 0.99 / 1.02 (paper) and 1.00 / 0.97 (cap).
+    translation. The Monte-Carlo standard deviation of each ratio is 6.5-8 % at 40 trials (3.5-4 % at 150,
+    4-5 % at 100, bootstrap), so the margin of 20 % is 2.5-3 of them. The 12-dimensional NEES of (X, Z)
+    with the CRB's information has a mean within 20 % of 12 (its Monte-Carlo standard deviation is 6-7 %
+    at 40 trials). These seeds give 0.94 / 1.09 / NEES 1.01 (paper) and 1.06 / 0.88 / 0.89 (cap). The
+    same check on 150 and 100 trials, margins 10 %: ``benchmarks/bench_statistics.py`` (0.99 / 1.02 and
+    1.00 / 0.97).
     """
     sq = np.zeros(4)
     nees = []
-    for k in range(trials):
+    for k in range(40):
         rng = np.random.default_rng([2024, k])
         truth = geo.GEOMETRIES[geometry](rng)
         covs = cramer_rao.residual_covariances(truth, nc.CASES[case])
@@ -290,15 +291,18 @@ def test_oracle_error_is_the_crb(geometry: str, case: str, trials: int) -> None:
                              cramer_rao.tangent_error(oracle.base_T_fixed, truth.base_T_fixed)])
         nees.append(xi @ crb.information @ xi)
     ratio_rot, ratio_tra = np.sqrt(sq[0] / sq[2]), np.sqrt(sq[1] / sq[3])
-    assert 0.9 <= ratio_rot <= 1.1, ratio_rot
-    assert 0.9 <= ratio_tra <= 1.1, ratio_tra
-    assert abs(np.mean(nees) / 12 - 1) < 0.1, np.mean(nees)
+    assert 0.8 <= ratio_rot <= 1.2, ratio_rot
+    assert 0.8 <= ratio_tra <= 1.2, ratio_tra
+    assert abs(np.mean(nees) / 12 - 1) < 0.2, np.mean(nees)
 
 
 def test_oracle_eye_to_hand_is_consistent_with_the_crb() -> None:
-    """Eye-to-hand: the oracle's 12-dim NEES against the CRB averages 12 within 15 % (60 trials, MC std 6 %)."""
+    """Eye-to-hand: the oracle's 12-dim NEES against the CRB averages 12 within 25 % (20 trials, MC std 10 %).
+
+    These seeds give 1.07; on 60 trials, margin 15 % (MC std 6 %): ``benchmarks/bench_statistics.py`` (1.01).
+    """
     nees = []
-    for k in range(60):
+    for k in range(20):
         rng = np.random.default_rng([77, k])
         truth = geo.paper_geometry_eye_to_hand(rng)
         covs = cramer_rao.residual_covariances(truth, nc.CASES["robot_camera"])
@@ -308,7 +312,7 @@ def test_oracle_eye_to_hand_is_consistent_with_the_crb() -> None:
         xi = np.concatenate([cramer_rao.tangent_error(oracle.tcp_T_mounted, truth.tcp_T_mounted),
                              cramer_rao.tangent_error(oracle.base_T_fixed, truth.base_T_fixed)])
         nees.append(xi @ crb.information @ xi)
-    assert abs(np.mean(nees) / 12 - 1) < 0.15, np.mean(nees)
+    assert abs(np.mean(nees) / 12 - 1) < 0.25, np.mean(nees)
 
 
 def test_log_is_gtsams() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from typing import Any
 
 import pytest
 
@@ -54,12 +55,33 @@ def test_ratios_zero_skips_sweeps(tmp_path) -> None:
     assert set(report["noise_model_1"]) == set(methods.METHODS)
 
 
-def test_the_papers_claims_hold_on_30_trials(tmp_path) -> None:
-    """Noise #1: SE has the lowest tcp_T_cam std of the seven; noise #2: se. Automatic weighting settles
-    within 5 rounds. (30 trials, default weighting: margins measured 10-25 % over the runner-up.)"""
-    report = paper.run_paper(trials=30, ratios=0, out=tmp_path, workers=2,
-                             opencv=False, progress=None, log=lambda _m: None)
-    assert all(report["checks"].values()), report["checks"]
+def _entries(champion_std: float, champion_rounds: int, sweep_best: float | None) -> dict[str, Any]:
+    """A made-up noise-model entry: the champion and one other method, each std in deg and mm alike."""
+    champion: dict[str, Any] = {"tcp_T_cam": {"rot_std_deg": champion_std, "tra_std_mm": champion_std},
+                                "rounds_max": champion_rounds}
+    if sweep_best is not None:
+        champion["sweep"] = [{"tcp_T_cam": {"rot_std_deg": sweep_best, "tra_std_mm": sweep_best}}]
+    return {"champion": champion, "other": {"tcp_T_cam": {"rot_std_deg": 1.0, "tra_std_mm": 1.0}}}
+
+
+@pytest.mark.parametrize(("std", "rounds", "sweep_best", "held"), [
+    (0.9, 5, 0.9, True),  # lowest std, 5 rounds, at the sweep's best
+    (1.1, 5, None, False),  # another method has a lower std
+    (0.9, 6, None, False),  # more than 5 rounds
+    (0.9, 5, 0.85, False),  # more than 5 % above the sweep's best (0.9 > 1.05 * 0.85)
+])
+def test_checks_judge_the_claims(std: float, rounds: int, sweep_best: float | None, held: bool) -> None:
+    """The claims' code (30 trials of it: benchmarks/bench_statistics.py) on made-up reports."""
+    report = {}
+    for nm, champion in (("noise_model_1", "SE"), ("noise_model_2", "se")):
+        entries = _entries(std, rounds, sweep_best)
+        report[nm] = {champion: entries["champion"], "LI": entries["other"]}
+    verdicts = paper.checks(report)
+    assert len(verdicts) == 2 * (4 if sweep_best is not None else 2)
+    assert all(v is not None for v in verdicts.values())
+    assert all(verdicts.values()) is held
+    no_rounds = {nm: {k: {**e, "rounds_max": None} for k, e in report[nm].items()} for nm in report}
+    assert None in paper.checks(no_rounds).values()  # no data to judge the rounds by
 
 
 def test_weighting_curves_converge_from_any_start() -> None:
