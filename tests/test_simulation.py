@@ -7,7 +7,7 @@ from itertools import product
 import numpy as np
 import pytest
 
-from gtsam_handeye.geometry.poses import rotation_angle, se3, se3_inv, so3_exp, so3_log
+from gtsam_handeye.geometry.poses import rotation_angles, se3, se3_inv, so3_exp, so3_log_stack
 from gtsam_handeye.paper.simulation import (
     DEFAULT_ROLL_RANGE_RAD,
     PAPER_SIGMA_ROT_RAD,
@@ -186,10 +186,10 @@ def test_perturb_pose_statistics() -> None:
     err_b = noisy @ se3_inv(T)  # base-frame error incl. the tcp-frame rotation swung by the lever arm
     err_t = se3_inv(T) @ noisy  # tcp-frame error incl. the base-frame rotation swung by the lever arm
     for err in (err_b, err_t):
-        angles = np.array([rotation_angle(E[:3, :3]) for E in err])
+        angles = rotation_angles(err[:, :3, :3])
         # Two independent isotropic rotation errors: E|w|^2 = 2 sigma^2 in either frame.
         assert rms(angles) == pytest.approx(np.sqrt(2) * PAPER_SIGMA_ROT_RAD, rel=0.03)
-        mean_w = np.mean([so3_log(E[:3, :3]) for E in err], axis=0)
+        mean_w = np.mean(so3_log_stack(err[:, :3, :3]), axis=0)
         assert np.all(np.abs(mean_w) < 0.03 * PAPER_SIGMA_ROT_RAD)  # unbiased (std of the mean ~0.006 sigma)
     # Translation: d (RMS sigma_t) plus the other frame's rotation times the 0.8 m lever arm:
     # E|.|^2 = sigma_t^2 + (0.8 sigma_rot)^2 * (2/3) (rotation about a uniform axis, lever fixed).
@@ -211,32 +211,34 @@ def test_perturbation_in_each_frame_has_the_stated_spread() -> None:
 # --- error growth: model #1 stationary, model #2 a random walk ----------------------------------------------
 
 
-def _station_errors(noise_model: int, n_runs: int = 300) -> tuple[np.ndarray, np.ndarray]:
-    """RMS over runs of the rotation [rad] and translation [m] reading errors, per station, shape (18,)."""
-    rot, tra = [], []
+def _station_errors(noise_model: int, n_runs: int = 300) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """RMS over runs of the rotation [rad] and translation [m] reading errors, per station, shape (18,),
+    and the mean over the runs of each true station's squared distance to the base origin [m^2] (18,)."""
+    rot, tra, lever2 = [], [], []
     for seed in range(n_runs):
         sim = simulate(seed, noise_model)
         err = se3_inv(sim.base_T_tcp_true) @ sim.base_T_tcp
-        rot.append([rotation_angle(E[:3, :3]) for E in err])
+        rot.append(rotation_angles(err[:, :3, :3]))
         tra.append(np.linalg.norm(sim.base_T_tcp[:, :3, 3] - sim.base_T_tcp_true[:, :3, 3], axis=1))
-    return np.sqrt(np.mean(np.square(rot), axis=0)), np.sqrt(np.mean(np.square(tra), axis=0))
+        lever2.append(np.sum(sim.base_T_tcp_true[:, :3, 3] ** 2, axis=1))
+    return (np.sqrt(np.mean(np.square(rot), axis=0)), np.sqrt(np.mean(np.square(tra), axis=0)),
+            np.mean(lever2, axis=0))
 
 
 def test_noise_model_1_does_not_grow() -> None:
-    rot, tra = _station_errors(1)
+    rot, tra, lever2 = _station_errors(1)
     # Every station: RMS sqrt(2) sigma_rot and sigma_tra; 300 runs give ~4 % std per station estimate
     # (seeds 0-299: worst deviation 8 %, margin 15 %).
     np.testing.assert_allclose(rot, np.sqrt(2) * PAPER_SIGMA_ROT_RAD, rtol=0.15)
     # Translation: d_B + R d_T (2 sigma_tra^2) plus the base-frame rotation swung by the station's lever arm
     # |t_i| (2/3 sigma_rot^2 |t_i|^2): the level follows each station's distance to the base origin and
-    # nothing else (15 % per station, as for the rotation).
-    lever2 = np.mean([np.sum(simulate(seed, 0).base_T_tcp_true[:, :3, 3] ** 2, axis=1) for seed in range(300)], axis=0)
+    # nothing else (15 % per station, as for the rotation). The true stations do not depend on the noise.
     expected = np.sqrt(2 * PAPER_SIGMA_TRA_M**2 + 2.0 / 3.0 * PAPER_SIGMA_ROT_RAD**2 * lever2)
     np.testing.assert_allclose(tra, expected, rtol=0.15)
 
 
 def test_noise_model_2_grows() -> None:
-    rot, tra = _station_errors(2)
+    rot, tra, _ = _station_errors(2)
     # Rotation: 2 factors at station 0, 2 + 2*17 at station 17 -> ratio ~ sqrt(18) = 4.2 (seeds 0-299:
     # 4.3); require > 3.
     assert rot[-1] > 3.0 * rot[0]
