@@ -2,7 +2,8 @@
 
 Frames: see docs/frames.md (``a_T_b`` is the pose of frame b in frame a, metres, radians).
 
-Entry points:
+Entry points::
+
     calibrate()              standalone calibration from two lists of poses (scale, drift: extended)
     calibrate_streams()      the same from stamped robot and camera streams on different clocks
     AutoWeighting            the paper's automatic weighting of hand-eye factors in your own graph
@@ -45,7 +46,8 @@ from gtsam_handeye.factors.terms import (
 from gtsam_handeye.pipeline.calibration import calibrate
 from gtsam_handeye.pipeline.streams import calibrate_streams
 from gtsam_handeye.results import CalibrationResult, WeightingRound, format_result
-from gtsam_handeye.weighting.auto import AutoWeighting, default_lm_params
+from gtsam_handeye.weighting.auto import AutoWeighting
+from gtsam_handeye.weighting.base import default_lm_params
 from gtsam_handeye.weighting.components import VarianceComponents
 from gtsam_handeye.weighting.variance import NoiseGroup
 

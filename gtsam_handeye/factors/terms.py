@@ -33,6 +33,7 @@ from gtsam_handeye.factors.callback import error_function, point_key, read_varia
 from gtsam_handeye.geometry import residuals
 from gtsam_handeye.geometry.poses import PoseLike, se3_inv
 
+#: A term's own type (what ``split``, ``select`` and ``with_metric`` return).
 TermT = TypeVar("TermT", bound="HandEyeTerm")
 #: The roles of keys whose variable is a float (``values.insert(key, 1.0)``), not a Pose3: a camera's scale
 #: [m per camera unit] and a clock offset [s]; their Jacobian blocks have one column.

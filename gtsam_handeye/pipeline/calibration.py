@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import re
+import sys
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -49,7 +50,9 @@ from gtsam_handeye.validation import (
     key_name,
 )
 
-if TYPE_CHECKING:
+if sys.version_info >= (3, 11):
+    from typing import Unpack
+elif TYPE_CHECKING:  # Python 3.10: for the type checker only (the annotations are strings)
     from typing_extensions import Unpack
 
 __all__ = ["FORMULATIONS", "NOISE_MODELS", "SCALES", "calibrate", "run"]

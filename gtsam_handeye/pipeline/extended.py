@@ -4,13 +4,20 @@ Frames and the model (a scale, a per-station robot-world pose on a random walk, 
 the camera stamp minus a clock offset, each a variable of one graph; the drift's walk and the stamps'
 jitter variance components re-estimated with the sensors'): :mod:`gtsam_handeye.pipeline.joint`.
 
-The pipeline (:func:`calibrate_extended`): a closed-form start with scale (Andreff et al. 2001,
+The pipeline (:func:`solve`, on the checked inputs and options of a front door,
+:func:`gtsam_handeye.pipeline.calibration.run`): a closed-form start with scale (Andreff et al. 2001,
 :func:`~gtsam_handeye.start.initialization_scale.andreff_scaled`, on the motions between neighbouring stations);
-the standard robust calibration on the sensor poses scaled by it (AX=ZB, or AX=XB when the world may
-drift: motions between neighbours do not see a slow drift), which gives the noise model, the outliers and
-the start; then the joint solve of every unknown on the inliers.
+the standard robust calibration on the sensor poses scaled by it (:mod:`gtsam_handeye.pipeline.standard`;
+AX=ZB, or AX=XB when the world may drift: motions between neighbours do not see a slow drift), which gives
+the noise model, the outliers and the start (:func:`first_calibration`); then the joint solve of every
+unknown on the inliers.
 
-``formulation="auto"`` fits the AX=ZB and the drift model and keeps the one with the higher evidence (the
+``formulation="auto"`` (docs/streams.md) keeps the AX=ZB model, the drift model or AX=XB by the evidence. It
+calibrates AX=ZB first (what ``formulation="AX=ZB"`` gives) and computes the score test of a drifting world
+at that solution (:mod:`gtsam_handeye.pipeline.drift_score`): a gain of at most :data:`SCORE_SHARE` of the
+drift model's BIC penalty keeps AX=ZB, the drift model never fitted; a gain above the penalty with the
+drift's moment estimates per step above :data:`WALK_MARGIN` times the stations' noise keeps AX=XB, likewise.
+Otherwise both models are fitted on the same stations and the one with the higher evidence is kept (the
 Laplace approximation of the marginal likelihood of the stations, ``log L - log det(N)/2 + p log(2 pi)/2``
 with N the information of all the unknowns, penalised by ``log(6 n)`` per variance component, as BIC);
 when the drift model wins and the camera is metric, AX=XB is kept instead if the drift per step exceeds

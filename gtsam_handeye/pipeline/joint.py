@@ -9,7 +9,7 @@ eye-in-hand: the camera / the target or a visual odometry's map). What the model
     clock        base_T_tcp(t_i - d): the robot's stream interpolated at the camera stamp minus the offset d
 
 Every added unknown is a variable of one graph beside the hand-eye (keys of the standalone graph:
-:data:`HAND_EYE_KEY`, :data:`SCALE_KEY`, :data:`OFFSET_KEY`, :func:`robot_world_key`), and every added noise
+:mod:`gtsam_handeye.factors.keys`), and every added noise
 (the drift's random walk, the camera stamps' jitter) is a variance component re-estimated between solves with
 the sensors' (the paper's automatic weighting, generalised:
 :class:`~gtsam_handeye.weighting.components.VarianceComponents`).

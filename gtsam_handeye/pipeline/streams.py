@@ -17,6 +17,7 @@ outside the robot stream (less :data:`EDGE_S` from its ends) are left out, with 
 from __future__ import annotations
 
 import dataclasses
+import sys
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -29,7 +30,9 @@ from gtsam_handeye.pipeline.options import MAX_OFFSET_S, CalibrationOptions, Str
 from gtsam_handeye.results import CalibrationResult
 from gtsam_handeye.validation import MIN_STATIONS, as_pose_stack
 
-if TYPE_CHECKING:
+if sys.version_info >= (3, 11):
+    from typing import Unpack
+elif TYPE_CHECKING:  # Python 3.10: for the type checker only (the annotations are strings)
     from typing_extensions import Unpack
 
 __all__ = ["EDGE_S", "MAX_OFFSET_S", "calibrate_streams"]
