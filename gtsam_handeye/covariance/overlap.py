@@ -30,6 +30,7 @@ from gtsam_handeye.factors.factories import (
     station_term,
     tcp_motion,
 )
+from gtsam_handeye.factors.keys import ROBOT_WORLD_KEY
 from gtsam_handeye.geometry.poses import (
     PoseLike,
     adjoint,
@@ -42,7 +43,7 @@ from gtsam_handeye.weighting import variance
 from gtsam_handeye.weighting.components import VarianceComponents
 
 #: The robot-world key of :func:`axxb_uncertainty`'s own small graph.
-_ROBOT_WORLD_KEY = gtsam.symbol("z", 0)
+_ROBOT_WORLD_KEY = ROBOT_WORLD_KEY
 
 # Keys of the temporary terms built here (never seen by a user's graph).
 _HAND_EYE_KEY, __ROBOT_WORLD_KEY = 0, 1
@@ -329,7 +330,7 @@ def motion_uncertainty(
     sandwich :func:`estimator_covariance` with the weights the estimator used. The whole chain is linear
     in the station errors, so :attr:`MotionUncertainty.sensitivity` also gives the hand-eye's
     correlation with anything else computed from the same stations (the robot-world step:
-    :func:`hand_eye_station_cross_covariance`).
+    :func:`~.uncertainty.hand_eye_station_cross_covariance`).
 
     This is the right model when the errors are independent per station (the paper's noise model 1:
     mean NEES 6.03 with all pairs, 6.92 with consecutive ones, 100 runs). When they are independent per

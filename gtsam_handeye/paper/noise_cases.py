@@ -44,7 +44,7 @@ the same seed), get their camera reading replaced after the noise is applied:
   ``pose_difference(wrong, right)`` is exactly ``(angle, length)``.
 
 Cases (:data:`CASES`; per-axis standard deviations, i.e. ``cov = diag(std^2)``; the four Gaussian ones are
-:data:`GAUSSIAN_CASES`):
+:data:`GAUSSIAN_CASES`)::
 
     name               cov_base (rot, tra)   cov_tcp (rot, tra)                   cov_cam (rot, tra x/y/z)
     robot_isotropic    0.1 deg, 0.2 mm       0.1 deg, 0.2 mm                      0
@@ -68,15 +68,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
-from typing import Literal
 
 import numpy as np
 
 from gtsam_handeye.geometry.poses import random_unit_vector, se3, so3_exp
 from gtsam_handeye.paper.geometries import Truth, se3_exp_stack
 
-Distribution = Literal["gaussian", "student_t"]
-OutlierKind = Literal["flip", "gross"]
 #: A camera covariance: one (6, 6) matrix, an (N, 6, 6) stack, or a function of one true ``cam_T_target``
 #: (4, 4) returning its (6, 6) covariance.
 CameraCovariance = np.ndarray | Callable[[np.ndarray], np.ndarray]

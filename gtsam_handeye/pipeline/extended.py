@@ -4,13 +4,20 @@ Frames and the model (a scale, a per-station robot-world pose on a random walk, 
 the camera stamp minus a clock offset, each a variable of one graph; the drift's walk and the stamps'
 jitter variance components re-estimated with the sensors'): :mod:`gtsam_handeye.pipeline.joint`.
 
-The pipeline (:func:`calibrate_extended`): a closed-form start with scale (Andreff et al. 2001,
+The pipeline (:func:`solve`, on the checked inputs and options of a front door,
+:func:`gtsam_handeye.pipeline.calibration.run`): a closed-form start with scale (Andreff et al. 2001,
 :func:`~gtsam_handeye.start.initialization_scale.andreff_scaled`, on the motions between neighbouring stations);
-the standard robust calibration on the sensor poses scaled by it (AX=ZB, or AX=XB when the world may
-drift: motions between neighbours do not see a slow drift), which gives the noise model, the outliers and
-the start; then the joint solve of every unknown on the inliers.
+the standard robust calibration on the sensor poses scaled by it (:mod:`gtsam_handeye.pipeline.standard`;
+AX=ZB, or AX=XB when the world may drift: motions between neighbours do not see a slow drift), which gives
+the noise model, the outliers and the start (:func:`first_calibration`); then the joint solve of every
+unknown on the inliers.
 
-``formulation="auto"`` fits the AX=ZB and the drift model and keeps the one with the higher evidence (the
+``formulation="auto"`` (docs/streams.md) keeps the AX=ZB model, the drift model or AX=XB by the evidence. It
+calibrates AX=ZB first (what ``formulation="AX=ZB"`` gives) and computes the score test of a drifting world
+at that solution (:mod:`gtsam_handeye.pipeline.drift_score`): a gain of at most :data:`SCORE_SHARE` of the
+drift model's BIC penalty keeps AX=ZB, the drift model never fitted; a gain above the penalty with the
+drift's moment estimates per step above :data:`WALK_MARGIN` times the stations' noise keeps AX=XB, likewise.
+Otherwise both models are fitted on the same stations and the one with the higher evidence is kept (the
 Laplace approximation of the marginal likelihood of the stations, ``log L - log det(N)/2 + p log(2 pi)/2``
 with N the information of all the unknowns, penalised by ``log(6 n)`` per variance component, as BIC);
 when the drift model wins and the camera is metric, AX=XB is kept instead if the drift per step exceeds
@@ -22,7 +29,7 @@ motions would bias the scale low, as errors in the variables: measured 1.66 for 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import gtsam
@@ -31,13 +38,13 @@ import numpy as np
 from gtsam_handeye.covariance import uncertainty
 from gtsam_handeye.factors.factories import fixed_T_mounted as fixed_T_mounted_of
 from gtsam_handeye.factors.factories import motion_pairs, mounted_motion, tcp_motion
+from gtsam_handeye.factors.keys import HAND_EYE_KEY, OFFSET_KEY, SCALE_KEY
 from gtsam_handeye.geometry import timing
 from gtsam_handeye.geometry.poses import rotation_angles, se3_inv
 from gtsam_handeye.geometry.residuals import metric_errors, scale_translations
+from gtsam_handeye.pipeline import standard
+from gtsam_handeye.pipeline.drift_score import DriftScore, drift_score, walk_moments
 from gtsam_handeye.pipeline.joint import (
-    HAND_EYE_KEY,
-    OFFSET_KEY,
-    SCALE_KEY,
     Joint,
     Stream,
     implied_sigmas,
@@ -45,131 +52,289 @@ from gtsam_handeye.pipeline.joint import (
     solve_axxb_scaled,
     solve_joint,
 )
-from gtsam_handeye.results import CalibrationResult, WeightingRound
+from gtsam_handeye.pipeline.options import DEFAULT_PAIRS, CalibrationOptions
+from gtsam_handeye.results import CalibrationResult
 from gtsam_handeye.start import initialization_scale
-from gtsam_handeye.weighting import variance
+from gtsam_handeye.validation import check_motions_determine
+from gtsam_handeye.weighting import fitting, variance
+from gtsam_handeye.weighting.components import VarianceComponents
+
+<<<<<<< HEAD
+=======
+#: The most stations the drift model takes: it holds a pose per station and its re-estimation works on the
+#: dense covariance of all of them (measured, 2 cores: 121 stations 6-8 s, 241 stations 23 s and 0.27 GB).
+MAX_DRIFT_STATIONS = 300
+#: ``formulation="auto"`` keeps AX=ZB without fitting the drift model when the score test's gain is at most
+#: this share of the drift model's BIC penalty (no-drift data exceed it about 1 % of the time and then take
+#: the full comparison; the gain over-estimates the likelihood-ratio gain it approximates).
+SCORE_SHARE = 0.5
+#: The fewest stations the score test decides on (fewer: both models are fitted).
+MIN_SCORE_STATIONS = 8
+#: ``formulation="auto"`` keeps AX=XB without fitting the drift model when the score test shows a drift and
+#: its moment estimates per step exceed this many times the stations' noise, in rotation and translation
+#: (the rule after the fit asks for 1 x; the moment estimates are rougher).
+WALK_MARGIN = 1.5
+
+>>>>>>> main
+
+@dataclass
+class Start:
+    """A joint calibration's data and its start: the standard calibration of the scaled sensor poses.
+
+    Attributes:
+        base_T_tcp: (n, 4, 4) robot readings at the stations [m] (with a stream: at its start offset).
+        cam_T_target: (n, 4, 4) the camera's poses [m, or camera units with a scale].
+        fixed: (n, 4, 4) the sensor frame in the fixed frame, as measured (``fixed_T_mounted``).
+        options: the calibration's checked options.
+        stream: the robot stream (stamped streams), or None.
+        warnings: the data's warnings, for the result.
+        first: the standard calibration (AX=ZB, or AX=XB when the world may drift) it starts from.
+        keep: (n,) bool, the stations the first calibration kept (an AX=XB inlier's two stations).
+        scale0: the closed form's scale [m per camera unit], or None for a metric camera.
+    """
+
+    base_T_tcp: np.ndarray
+    cam_T_target: np.ndarray
+    fixed: np.ndarray
+    options: CalibrationOptions
+    stream: Stream | None
+    warnings: list[str]
+    first: CalibrationResult
+    keep: np.ndarray
+    scale0: float | None
+
+    @property
+    def kept(self) -> np.ndarray:
+        """The indices of the stations kept."""
+        return np.flatnonzero(self.keep)
+
+    @property
+    def time_offset(self) -> tuple[float, float] | None:
+        """A stream's clock offset as given (its 1-sigma 0), or None."""
+        return None if self.stream is None else (self.stream.offset, 0.0)
 
 
-def check_options(noise: str, sigmas: Any, robust: Any, camera_covariances: Any, initial: Any,
-                    start_sigmas: Any) -> None:
-    """Refuse what a scale, drift or "auto" formulation does not take (it needs the Gaussian noise models)."""
-    given = {"sigmas": sigmas, "camera_covariances": camera_covariances, "initial": initial,
-             "start_sigmas": start_sigmas}
-    if noise == "paper":
-        raise ValueError("scale='estimate' and formulation 'drift' / 'auto' need a Gaussian noise model: pass "
-                         "noise='auto' (or a model name), not 'paper'")
-    if not (robust is None or robust == "auto"):
-        raise ValueError("scale='estimate' and formulation 'drift' / 'auto' reject outliers themselves: pass "
-                         "robust='auto' or None, not a robust kernel")
-    for name, value in given.items():
-        if value is not None:
-            raise ValueError(f"{name} is not used with scale='estimate' or formulation 'drift' / 'auto': leave it "
-                             "out (the start and the noise come from the data)")
-
-
-def calibrate_extended(
-    calibrate: Callable[..., CalibrationResult],
-    base_T_tcp: np.ndarray,
-    cam_T_target: np.ndarray,
-    formulation: str,
-    setup: str,
-    robust: Any,
-    pairs: Any,
-    max_rounds: int,
-    progress: Callable[[WeightingRound], None] | None,
-    noise: str,
-    scale: str,
-    stream: Stream | None = None,
-    warnings: list[str] | None = None,
-) -> CalibrationResult:
-    """:func:`gtsam_handeye.calibrate` with a scale, a drifting world or a robot stream (module docstring).
+def solve(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOptions, stream: Stream | None,
+          warnings: list[str]) -> CalibrationResult:
+    """The joint calibration (module docstring): a scale, a drifting world, a robot stream, or "auto".
 
     Args:
-        calibrate: the standard calibration (``gtsam_handeye.calibrate``), for the start.
-        base_T_tcp: (n, 4, 4) robot readings at the stations [m] (with a stream: at its start offset).
-        cam_T_target: (n, 4, 4) the camera's poses of the target (or of the VO map) [m or camera units].
-        formulation: "AX=ZB", "AX=XB", "drift" or "auto".
-        setup: "eye_in_hand" or "eye_to_hand".
-        robust, pairs, max_rounds, progress, noise: as :func:`gtsam_handeye.calibrate`.
-        scale: "metric" or "estimate".
-        stream: the robot stream for a clock offset.
-        warnings: messages to pass on (e.g. the stations left out of a stream).
+        base_T_tcp: (n, 4, 4) robot readings at the stations [m] (with a stream: at its start offset), checked.
+        cam_T_target: (n, 4, 4) the camera's poses of the target (or of the VO map) [m or camera units], checked.
+        options: the checked options (``options.pipeline == "joint"``).
+        stream: the robot stream for a clock offset, or None.
+        warnings: the data's warnings, for the result.
     """
+<<<<<<< HEAD
     estimate_scale = scale == "estimate"
     n = len(base_T_tcp)
     if formulation != "AX=XB" and isinstance(pairs, str) and pairs == "consecutive":
+=======
+    check_size(len(base_T_tcp), options.formulation)
+    if options.formulation == "auto":
+        return _auto(base_T_tcp, cam_T_target, options, stream, warnings)
+    start = first_calibration(base_T_tcp, cam_T_target, options, stream, warnings)
+    if options.formulation == "AX=XB":
+        return _axxb(start, "")
+    joint = solve_joint(start.base_T_tcp[start.kept], start.fixed[start.kept], start.first.hand_eye.matrix(),
+                        drift=options.formulation == "drift", steps=_steps(start), **_common(start))
+    return _result(start, joint, options.formulation, "")
+
+
+def check_size(n: int, formulation: str) -> None:
+    """Refuse more stations than the drift model takes (:data:`MAX_DRIFT_STATIONS`)."""
+    if formulation in ("drift", "auto") and n > MAX_DRIFT_STATIONS:
+        k = int(np.ceil(n / MAX_DRIFT_STATIONS))
+        raise ValueError(f"formulation {formulation!r} takes at most {MAX_DRIFT_STATIONS} stations (its drift model "
+                         f"holds a pose per station), got {n}: pass one station in {k} (base_T_tcp[::{k}], "
+                         f"cam_T_target[::{k}]; the file tool's `stride={k}`; the random walk then steps {k} "
+                         "frames), or `formulation='AX=XB'`")
+
+
+def first_calibration(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOptions,
+                      stream: Stream | None, warnings: list[str]) -> Start:
+    """The closed-form scale (Andreff et al.) and the standard calibration of the scaled sensor poses.
+
+    AX=ZB for ``formulation="AX=ZB"``, else AX=XB on the start's motions (:func:`start_pairs`): motions
+    between neighbours do not see a slow drift.
+    """
+    n = len(base_T_tcp)
+    pairs = options.pairs
+    if options.formulation != "AX=XB" and isinstance(pairs, str) and pairs == DEFAULT_PAIRS:
+>>>>>>> main
         pairs = start_pairs(base_T_tcp)  # a stream's neighbours barely rotate: longer motions for the start
     ij = motion_pairs(n, pairs)
-    fixed = fixed_T_mounted_of(cam_T_target, setup)
-    scale0, initializer = None, None
-    if estimate_scale:
-        i, j = np.array(ij).T
+    i, j = np.array(ij).T
+    scale0 = None
+    if options.scale == "estimate":
         _, scale0 = initialization_scale.andreff_scaled(tcp_motion(base_T_tcp[i], base_T_tcp[j]),
-                                                        mounted_motion(cam_T_target[i], cam_T_target[j], setup))
-        initializer = "andreff-scaled"
+                                                        mounted_motion(cam_T_target[i], cam_T_target[j],
+                                                                       options.setup))
     metric_cam = cam_T_target if scale0 is None else scale_translations(cam_T_target, scale0)
-    first_formulation = "AX=ZB" if formulation == "AX=ZB" else "AX=XB"
-    first = calibrate(base_T_tcp, metric_cam, formulation=first_formulation, setup=setup, robust=robust, pairs=pairs,
-                      max_rounds=max_rounds, progress=progress, noise=noise)
-    model = first.noise_model
-    if model not in variance.MODELS:
-        raise ValueError(f"scale, drift and clock offset need a Gaussian noise model, got {model!r}: pass noise='auto'")
-    camera_frame = "mounted" if setup == "eye_in_hand" else "fixed"
-    if first_formulation == "AX=ZB":
-        keep = first.inliers.copy()
-    else:
-        keep = np.zeros(n, dtype=bool)
-        for (a, b), ok in zip(first.motion_pairs, first.inliers):
-            keep[[a, b]] |= bool(ok)
-    kept = np.flatnonzero(keep)
-    sub_stream = None
-    if stream is not None:
-        sub_stream = Stream(stream.robot_stamps, stream.robot_poses, stream.camera_stamps[kept], stream.offset,
-                            stream.estimate)
-    steps = np.diff(kept).astype(float)
-    if stream is not None:
-        period = float(np.median(np.diff(stream.camera_stamps))) if n > 1 else 1.0
-        steps = np.maximum(np.diff(stream.camera_stamps[kept]) / period, 1e-3)
-    X1 = first.hand_eye.matrix()
-    common: dict[str, Any] = {"model": model, "start_sigmas": first.noise_components, "camera_frame": camera_frame,
-                              "scale0": scale0, "stream": sub_stream, "max_rounds": max_rounds, "progress": progress}
-    B, F = base_T_tcp[kept], fixed[kept]
-    reason = ""
-    candidates: dict[str, Joint] = {}
-    if formulation in ("AX=ZB", "auto"):
-        candidates["AX=ZB"] = solve_joint(B, F, X1, drift=False, **common)
-    if formulation in ("drift", "auto"):
-        candidates["drift"] = solve_joint(B, F, X1, drift=True, steps=steps, **common)
-    chosen = formulation
-    if formulation == "auto":
-        chosen, reason = _choose(candidates, first, n)
-        if chosen == "AX=ZB":  # the noise model and the outliers of the stations, not of AX=XB's motions
-            zb = candidates["AX=ZB"]
-            s1 = zb.values.atDouble(SCALE_KEY) if zb.values.exists(SCALE_KEY) else None
-            first = calibrate(base_T_tcp, cam_T_target if s1 is None else scale_translations(cam_T_target, s1),
-                              formulation="AX=ZB", setup=setup, robust=robust, max_rounds=max_rounds,
-                              progress=progress, noise=noise)
-            keep = first.inliers.copy()
-            kept = np.flatnonzero(keep)
-            common.update(model=first.noise_model, start_sigmas=first.noise_components, scale0=s1)
-            if stream is not None:
-                common["stream"] = Stream(stream.robot_stamps, stream.robot_poses, stream.camera_stamps[kept],
-                                          zb.values.atDouble(OFFSET_KEY) if zb.values.exists(OFFSET_KEY)
-                                          else stream.offset, stream.estimate)
-            candidates["AX=ZB"] = solve_joint(base_T_tcp[kept], fixed[kept], first.hand_eye.matrix(), drift=False,
-                                              **common)
+    formulation = "AX=ZB" if options.formulation == "AX=ZB" else "AX=XB"
+    if formulation == "AX=XB" and options.formulation != "AX=XB":  # AX=XB's own pairs: checked by the front door
+        check_motions_determine(tcp_motion(base_T_tcp[i], base_T_tcp[j]),
+                                mounted_motion(metric_cam[i], metric_cam[j], options.setup))
+    first_options = options.replaced(formulation=formulation, scale="metric", pairs=pairs, time_offset=None)
+    first = standard.solve(base_T_tcp, metric_cam, first_options, []).result
+    if first.noise_model not in variance.MODELS:
+        raise ValueError(f"scale, drift and clock offset need a Gaussian noise model, got {first.noise_model!r}: "
+                         "pass `noise='auto'`")
+    return Start(base_T_tcp, cam_T_target, fixed_T_mounted_of(cam_T_target, options.setup), options, stream,
+                 warnings, first, _kept(first, n), scale0)
+
+
+def _kept(first: CalibrationResult, n: int) -> np.ndarray:
+    """(n,) bool: the stations of the first calibration's inliers (both stations of an AX=XB motion)."""
+    if first.formulation == "AX=ZB":
+        return first.inliers.copy()
+    keep = np.zeros(n, dtype=bool)
+    for (a, b), ok in zip(first.motion_pairs, first.inliers):
+        keep[[a, b]] |= bool(ok)
+    return keep
+
+
+def _steps(start: Start) -> np.ndarray:
+    """The random walk's length between neighbouring kept stations: frames (camera periods with a stream)."""
+    kept = start.kept
+    if start.stream is None:
+        return np.diff(kept).astype(float)
+    stamps = start.stream.camera_stamps
+    period = float(np.median(np.diff(stamps))) if len(stamps) > 1 else 1.0
+    return np.maximum(np.diff(stamps[kept]) / period, 1e-3)
+
+
+def _common(start: Start, **changes: Any) -> dict[str, Any]:
+    """The keyword arguments of :func:`~gtsam_handeye.pipeline.joint.solve_joint` that every joint solve of
+    ``start`` shares (``changes`` replace some)."""
+    stream = start.stream
+    sub = None if stream is None else Stream(stream.robot_stamps, stream.robot_poses,
+                                             stream.camera_stamps[start.kept], stream.offset, stream.estimate)
+    common: dict[str, Any] = {"model": start.first.noise_model, "start_sigmas": start.first.noise_components,
+                              "camera_frame": start.options.camera_frame, "scale0": start.scale0, "stream": sub,
+                              "max_rounds": start.options.max_rounds, "progress": start.options.progress}
+    return {**common, **changes}
+
+
+def _axxb(start: Start, reason: str) -> CalibrationResult:
+    """The AX=XB result: the first calibration, with the scale a variable of the inliers' motions."""
+    first, o = start.first, start.options
+    if start.scale0 is None:
+        return amend(first, reason, start.warnings, start.time_offset)
+    joint = solve_axxb_scaled(first, start.base_T_tcp, start.cam_T_target, o.setup, start.scale0, first.noise_model,
+                              o.camera_frame, o.max_rounds, o.progress)
+    return amend(_result_axxb(first, joint, reason, start.warnings), reason, None, start.time_offset)
+
+
+@dataclass
+class _Kept:
+    """The AX=ZB model of ``formulation="auto"``: its result (None until needed) and the score test of a drift
+    at its solution (None where it does not apply)."""
+
+    result: CalibrationResult | None
+    test: DriftScore | None
+
+
+def _auto(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOptions, stream: Stream | None,
+          warnings: list[str]) -> CalibrationResult:
+    """``formulation="auto"`` (module docstring): the score test at the AX=ZB solution keeps AX=ZB, or with the
+    drift's moment estimates AX=XB, without fitting the drift model; else the AX=ZB and the drift model of the
+    same stations are fitted and the one of higher evidence kept."""
+    zb = options.replaced(formulation="AX=ZB")
+    kept = (_metric_axzb(base_T_tcp, cam_T_target, zb, warnings) if options.scale == "metric" and stream is None
+            else _joint_axzb(base_T_tcp, cam_T_target, zb, stream, warnings))
+    penalty = 2.0 * np.log(6 * len(base_T_tcp))  # BIC: the drift model's two components
+    reason = "" if kept.test is None or kept.result is None else _axzb_reason(kept.test, penalty)
+    if reason:
+        assert kept.result is not None
+        return dataclasses.replace(kept.result, formulation_reason=reason)
+    start = first_calibration(base_T_tcp, cam_T_target, options, stream, warnings)
+    reason = "" if kept.test is None else _axxb_reason(start, kept.test, penalty)
+    if reason:
+        return _axxb(start, reason)
+    B, F = start.base_T_tcp[start.kept], start.fixed[start.kept]
+    X1 = start.first.hand_eye.matrix()
+    candidates = {"AX=ZB": solve_joint(B, F, X1, drift=False, **_common(start)),
+                  "drift": solve_joint(B, F, X1, drift=True, steps=_steps(start), **_common(start))}
+    chosen, reason = _choose(candidates, start.first, len(start.base_T_tcp))
     if chosen == "AX=XB":
-        joint = solve_axxb_scaled(first, base_T_tcp, cam_T_target, setup, scale0, model, camera_frame, max_rounds,
-                                  progress) if scale0 is not None else None
-        if joint is None and stream is None:
-            return amend(first, reason=reason, warnings=warnings)
-        if joint is None:  # AX=XB with a stream: the offset is the one given
-            return amend(first, reason=reason, warnings=warnings, time_offset=(stream.offset if stream else None, 0.0))
-        return amend(_result_axxb(first, joint, reason, warnings), reason, None,
-                     None if stream is None else (stream.offset, 0.0))
-    joint = candidates[chosen]
-    return _result(first, joint, chosen, setup, reason, initializer, warnings, keep,
-                   None if stream is None else (stream.offset, 0.0), base_T_tcp, fixed, stream)
+        return _axxb(start, reason)
+    if chosen == "drift":
+        return _result(start, candidates["drift"], "drift", reason)
+    result = kept.result or standard.solve(base_T_tcp, cam_T_target, zb, warnings).result
+    return dataclasses.replace(result, formulation_reason=reason)  # the stations' own noise and outliers
+
+
+def _metric_axzb(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: CalibrationOptions,
+                 warnings: list[str]) -> _Kept:
+    """The standard AX=ZB calibration (``zb``: its options) and the score test at its plain fit of every
+    station (the robust pipeline's first step); the calibration is finished only when the test may keep it."""
+    p = standard.problem(base_T_tcp, cam_T_target, zb)
+    start = standard.closed_form_start(p, zb)
+    plain = fitting.solve_plain(p.term, start.values, zb)
+    test = _score(plain.weighting, plain.values, len(base_T_tcp), None)
+    if test is None or test.gain > SCORE_SHARE * 2.0 * np.log(6 * len(base_T_tcp)):
+        return _Kept(None, test)
+    solved = standard.fit(p, start.values, zb, plain)
+    result = standard.result(p, start, solved, standard.covariances(p, solved, zb), zb, warnings)
+    return _Kept(result, test if result.inliers.all() else None)
+
+
+def _joint_axzb(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: CalibrationOptions, stream: Stream | None,
+                warnings: list[str]) -> _Kept:
+    """What ``formulation="AX=ZB"`` gives with a scale or a stream (the joint AX=ZB solve), and the score test
+    at its solution (when every station is an inlier)."""
+    start = first_calibration(base_T_tcp, cam_T_target, zb, stream, warnings)
+    joint = solve_joint(start.base_T_tcp[start.kept], start.fixed[start.kept], start.first.hand_eye.matrix(),
+                        drift=False, **_common(start))
+    result = _result(start, joint, "AX=ZB", "")
+    test = _score(joint.weighting, joint.values, len(base_T_tcp), stream) if result.inliers.all() else None
+    return _Kept(result, test)
+
+
+def _score(weighting: VarianceComponents, values: gtsam.Values, n: int, stream: Stream | None) -> DriftScore | None:
+    """The score test of a drifting world at an AX=ZB solution of all n stations, or None when it does not
+    apply (fewer than :data:`MIN_SCORE_STATIONS` stations, or not one batched station term)."""
+    terms, theta = weighting.terms, weighting.variances
+    if len(terms) != 1 or terms[0].size != n or n < MIN_SCORE_STATIONS or theta is None:
+        return None
+    return drift_score(terms[0], values, weighting.groups, theta, weighting.camera_frame, _frame_steps(n, stream))
+
+
+def _frame_steps(n: int, stream: Stream | None) -> np.ndarray:
+    """The walk's length between neighbouring stations: 1 frame, or the camera stamps' gaps in camera periods."""
+    if stream is None:
+        return np.ones(n - 1)
+    period = float(np.median(np.diff(stream.camera_stamps)))
+    return np.maximum(np.diff(stream.camera_stamps) / period, 1e-3)
+
+
+def _axzb_reason(test: DriftScore, penalty: float) -> str:
+    """Why AX=ZB is kept without fitting the drift model ("" unless the gain is at most :data:`SCORE_SHARE` of
+    the penalty)."""
+    if test.gain > SCORE_SHARE * penalty:
+        return ""
+    return (f"AX=ZB: a drifting world does not explain the data better (the score test at the AX=ZB solution: "
+            f"2 x log-evidence gain at most {test.gain:.1f} <= {SCORE_SHARE:g} x BIC penalty {penalty:.1f}; the "
+            "drift model was not fitted)")
+
+
+def _axxb_reason(start: Start, test: DriftScore, penalty: float) -> str:
+    """Why AX=XB is kept without fitting the drift model ("" unless conclusive): the score test's gain above
+    the penalty, and the drift's moment estimates per step above :data:`WALK_MARGIN` times the stations'
+    noise in rotation and in translation (:func:`~gtsam_handeye.pipeline.drift_score.walk_moments`, at the
+    AX=XB hand-eye) with a metric camera."""
+    if test.gain <= penalty or start.scale0 is not None:
+        return ""
+    step, station = walk_moments(start.base_T_tcp, start.first.hand_eye.matrix(), start.fixed,
+                                 _frame_steps(len(start.base_T_tcp), start.stream))
+    if not np.all(step > WALK_MARGIN * station):
+        return ""
+    return (f"AX=XB: the world drifts by more per step than a station's noise (moment estimates at the AX=XB "
+            f"hand-eye: drift {np.rad2deg(step[0]):.3g} deg, {step[1] * 1e3:.3g} mm per step and axis, over "
+            f"{WALK_MARGIN:g} x the stations' {np.rad2deg(station[0]):.3g} deg, {station[1] * 1e3:.3g} mm; the "
+            f"score test's 2 x log-evidence gain {test.gain:.1f} > BIC penalty {penalty:.1f}; the drift model was "
+            "not fitted): only neighbouring stations share a world, which AX=XB's motions use")
 
 
 #: The start's motions (the closed form with scale, the first AX=XB solve) rotate by about this much [deg]:
@@ -243,13 +408,12 @@ def _result_axxb(first: CalibrationResult, joint: Joint, reason: str, warnings: 
     )
 
 
-def _all_residuals(joint: Joint, keep: np.ndarray, base_T_tcp: np.ndarray, fixed: np.ndarray,
-                   stream: Stream | None) -> np.ndarray:
+def _all_residuals(start: Start, joint: Joint) -> np.ndarray:
     """The paper's errors ``[theta, O_tra]`` (n, 2) of every station at the joint solution, outliers included.
 
     A station left out of the drift model takes the robot-world pose of the nearest station kept.
     """
-    values = joint.values
+    values, keep, stream = joint.values, start.keep, start.stream
     kept = np.flatnonzero(keep)
     nearest = kept[np.clip(np.searchsorted(kept, np.arange(len(keep))), 0, len(kept) - 1)]
     earlier = kept[np.clip(np.searchsorted(kept, np.arange(len(keep))) - 1, 0, len(kept) - 1)]
@@ -258,8 +422,8 @@ def _all_residuals(joint: Joint, keep: np.ndarray, base_T_tcp: np.ndarray, fixed
     slot = {int(k): q for q, k in enumerate(kept)}
     keys = joint.robot_world_keys
     Z = np.array([values.atPose3(keys[slot[int(k)]] if len(keys) > 1 else keys[0]).matrix() for k in nearest])
-    F = fixed if not values.exists(SCALE_KEY) else scale_translations(fixed, values.atDouble(SCALE_KEY))
-    M = base_T_tcp
+    F = start.fixed if not values.exists(SCALE_KEY) else scale_translations(start.fixed, values.atDouble(SCALE_KEY))
+    M = start.base_T_tcp
     if stream is not None and values.exists(OFFSET_KEY):
         M = timing.interpolate(stream.robot_stamps, stream.robot_poses,
                                stream.camera_stamps - values.atDouble(OFFSET_KEY), extrapolate=True)[0]
@@ -267,12 +431,9 @@ def _all_residuals(joint: Joint, keep: np.ndarray, base_T_tcp: np.ndarray, fixed
     return metric_errors(Z @ F @ se3_inv(X), M)
 
 
-def _result(first: CalibrationResult, joint: Joint, formulation: str, setup: str, reason: str,
-            initializer: str | None, warnings: list[str] | None, keep: np.ndarray,
-            time_offset: tuple[float, float] | None, base_T_tcp: np.ndarray, fixed: np.ndarray,
-            stream: Stream | None) -> CalibrationResult:
-    """The result of a joint solve (AX=ZB or drift) on the stations ``keep`` of the ``first`` calibration."""
-    values, weighting = joint.values, joint.weighting
+def _result(start: Start, joint: Joint, formulation: str, reason: str) -> CalibrationResult:
+    """The result of a joint solve (AX=ZB or drift) on the stations ``start.keep`` of ``start.first``."""
+    values, weighting, first = joint.values, joint.weighting, start.first
     drift = formulation == "drift"
     z0 = joint.robot_world_keys[0]
     scalars = [k for k in (SCALE_KEY, OFFSET_KEY) if values.exists(k)]
@@ -283,10 +444,8 @@ def _result(first: CalibrationResult, joint: Joint, formulation: str, setup: str
     if drift and SCALE_KEY in scalars:  # the walk's translation was in camera units
         components["drift.tra"] *= values.atDouble(SCALE_KEY)
     track = np.array([values.atPose3(k).matrix() for k in joint.robot_world_keys]) if drift else np.zeros((0, 4, 4))
-    residuals = _all_residuals(joint, keep, base_T_tcp, fixed, stream)
     scale = _scalar(values, covs, SCALE_KEY) if SCALE_KEY in scalars else (1.0, None)
-    if OFFSET_KEY in scalars:
-        time_offset = _scalar(values, covs, OFFSET_KEY)
+    time_offset = _scalar(values, covs, OFFSET_KEY) if OFFSET_KEY in scalars else start.time_offset
     return CalibrationResult(
         hand_eye=values.atPose3(HAND_EYE_KEY),
         robot_world=values.atPose3(z0),
@@ -295,18 +454,18 @@ def _result(first: CalibrationResult, joint: Joint, formulation: str, setup: str
         weighting_history=list(first.weighting_history) + list(weighting.history),
         covariance_hand_eye=covs[HAND_EYE_KEY],
         covariance_robot_world=covs[z0],
-        residuals=residuals,
+        residuals=_all_residuals(start, joint),
         formulation=formulation,
-        setup=setup,
-        initializer=initializer or first.initializer,
+        setup=start.options.setup,
+        initializer="andreff-scaled" if start.options.scale == "estimate" else first.initializer,
         initial_costs=first.initial_costs,
         converged=first.converged and weighting.converged,
-        warnings=list(first.warnings) + list(warnings or []),
+        warnings=list(first.warnings) + list(start.warnings),
         sigmas_estimated=True,
         noise_model=first.noise_model,
         noise_components=components,
         model_selection=first.model_selection,
-        inliers=keep,
+        inliers=start.keep,
         scale=scale[0],
         scale_std=scale[1],
         time_offset=None if time_offset is None else time_offset[0],
