@@ -59,11 +59,6 @@ from gtsam_handeye.validation import check_motions_determine
 from gtsam_handeye.weighting import fitting, variance
 from gtsam_handeye.weighting.components import VarianceComponents
 
-<<<<<<< HEAD
-=======
-#: The most stations the drift model takes: it holds a pose per station and its re-estimation works on the
-#: dense covariance of all of them (measured, 2 cores: 121 stations 6-8 s, 241 stations 23 s and 0.27 GB).
-MAX_DRIFT_STATIONS = 300
 #: ``formulation="auto"`` keeps AX=ZB without fitting the drift model when the score test's gain is at most
 #: this share of the drift model's BIC penalty (no-drift data exceed it about 1 % of the time and then take
 #: the full comparison; the gain over-estimates the likelihood-ratio gain it approximates).
@@ -75,7 +70,6 @@ MIN_SCORE_STATIONS = 8
 #: (the rule after the fit asks for 1 x; the moment estimates are rougher).
 WALK_MARGIN = 1.5
 
->>>>>>> main
 
 @dataclass
 class Start:
@@ -125,12 +119,6 @@ def solve(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibration
         stream: the robot stream for a clock offset, or None.
         warnings: the data's warnings, for the result.
     """
-<<<<<<< HEAD
-    estimate_scale = scale == "estimate"
-    n = len(base_T_tcp)
-    if formulation != "AX=XB" and isinstance(pairs, str) and pairs == "consecutive":
-=======
-    check_size(len(base_T_tcp), options.formulation)
     if options.formulation == "auto":
         return _auto(base_T_tcp, cam_T_target, options, stream, warnings)
     start = first_calibration(base_T_tcp, cam_T_target, options, stream, warnings)
@@ -139,16 +127,6 @@ def solve(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibration
     joint = solve_joint(start.base_T_tcp[start.kept], start.fixed[start.kept], start.first.hand_eye.matrix(),
                         drift=options.formulation == "drift", steps=_steps(start), **_common(start))
     return _result(start, joint, options.formulation, "")
-
-
-def check_size(n: int, formulation: str) -> None:
-    """Refuse more stations than the drift model takes (:data:`MAX_DRIFT_STATIONS`)."""
-    if formulation in ("drift", "auto") and n > MAX_DRIFT_STATIONS:
-        k = int(np.ceil(n / MAX_DRIFT_STATIONS))
-        raise ValueError(f"formulation {formulation!r} takes at most {MAX_DRIFT_STATIONS} stations (its drift model "
-                         f"holds a pose per station), got {n}: pass one station in {k} (base_T_tcp[::{k}], "
-                         f"cam_T_target[::{k}]; the file tool's `stride={k}`; the random walk then steps {k} "
-                         "frames), or `formulation='AX=XB'`")
 
 
 def first_calibration(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOptions,
@@ -161,7 +139,6 @@ def first_calibration(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options:
     n = len(base_T_tcp)
     pairs = options.pairs
     if options.formulation != "AX=XB" and isinstance(pairs, str) and pairs == DEFAULT_PAIRS:
->>>>>>> main
         pairs = start_pairs(base_T_tcp)  # a stream's neighbours barely rotate: longer motions for the start
     ij = motion_pairs(n, pairs)
     i, j = np.array(ij).T

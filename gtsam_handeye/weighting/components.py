@@ -25,7 +25,6 @@ import numpy as np
 from gtsam_handeye import validation
 from gtsam_handeye.factors.callback import key_columns, point_key, read_variables
 from gtsam_handeye.factors.noise import robust_estimator
-from gtsam_handeye.factors.terms import HandEyeTerm
 from gtsam_handeye.results import WeightingRound
 from gtsam_handeye.weighting.base import FactorWeighting
 from gtsam_handeye.weighting.point import Columns, Point
