@@ -40,7 +40,7 @@ from gtsam_handeye.factors.factories import fixed_T_mounted as fixed_T_mounted_o
 from gtsam_handeye.factors.factories import motion_pairs, mounted_motion, tcp_motion
 from gtsam_handeye.factors.keys import HAND_EYE_KEY, OFFSET_KEY, SCALE_KEY
 from gtsam_handeye.geometry import timing
-from gtsam_handeye.geometry.poses import rotation_angles, se3_inv
+from gtsam_handeye.geometry.poses import rotation_angles, se3_inv, to_pose3
 from gtsam_handeye.geometry.residuals import metric_errors, scale_translations
 from gtsam_handeye.pipeline import standard
 from gtsam_handeye.pipeline.drift_score import DriftScore, drift_score, walk_moments
@@ -54,7 +54,7 @@ from gtsam_handeye.pipeline.joint import (
 )
 from gtsam_handeye.pipeline.options import DEFAULT_PAIRS, CalibrationOptions
 from gtsam_handeye.results import CalibrationResult
-from gtsam_handeye.start import initialization_scale
+from gtsam_handeye.start import initialization, initialization_scale
 from gtsam_handeye.validation import check_motions_determine
 from gtsam_handeye.weighting import fitting, variance
 from gtsam_handeye.weighting.components import VarianceComponents
@@ -96,6 +96,8 @@ class Start:
     first: CalibrationResult
     keep: np.ndarray
     scale0: float | None
+    #: The first calibration's stages while its AX=XB covariance is still to be computed (:func:`_honest`).
+    stages: tuple[standard.Problem, standard.Solved, CalibrationOptions] | None = None
 
     @property
     def kept(self) -> np.ndarray:
@@ -153,12 +155,40 @@ def first_calibration(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options:
         check_motions_determine(tcp_motion(base_T_tcp[i], base_T_tcp[j]),
                                 mounted_motion(metric_cam[i], metric_cam[j], options.setup))
     first_options = options.replaced(formulation=formulation, scale="metric", pairs=pairs, time_offset=None)
-    first = standard.solve(base_T_tcp, metric_cam, first_options, []).result
+    stages = None
+    if formulation == "AX=XB" and options.formulation != "AX=XB":
+        # Only the start of a joint solve: the overlapping motions' covariance (O(n^3)) waits for _honest().
+        p = standard.problem(base_T_tcp, metric_cam, first_options)
+        begin = standard.closed_form_start(p, first_options)
+        solved = standard.fit(p, begin.values, first_options)
+        first = standard.result(p, begin, solved, _start_covariances(p, solved, first_options), first_options, [])
+        stages = (p, solved, first_options)
+    else:
+        first = standard.solve(base_T_tcp, metric_cam, first_options, []).result
     if first.noise_model not in variance.MODELS:
         raise ValueError(f"scale, drift and clock offset need a Gaussian noise model, got {first.noise_model!r}: "
                          "pass `noise='auto'`")
     return Start(base_T_tcp, cam_T_target, fixed_T_mounted_of(cam_T_target, options.setup), options, stream,
-                 warnings, first, _kept(first, n), scale0)
+                 warnings, first, _kept(first, n), scale0, stages)
+
+
+def _start_covariances(p: standard.Problem, solved: standard.Solved,
+                       options: CalibrationOptions) -> standard.Covariances:
+    """An AX=XB start's poses without its covariances (NaN): the robot-world from the stations."""
+    X = solved.values.atPose3(options.keys.hand_eye)
+    Z = initialization.robot_world_from_stations(X.matrix(), p.base_T_tcp, p.fixed_T_mounted)
+    nan = np.full((6, 6), np.nan)
+    return standard.Covariances(X, to_pose3(Z), nan, nan)
+
+
+def _honest(start: Start) -> CalibrationResult:
+    """The first calibration with its AX=XB covariances (computed now if :func:`first_calibration` left them)."""
+    if start.stages is None:
+        return start.first
+    p, solved, options = start.stages
+    cov = standard.covariances(p, solved, options)
+    return dataclasses.replace(start.first, robot_world=cov.robot_world, covariance_hand_eye=cov.hand_eye_cov,
+                               covariance_robot_world=cov.robot_world_cov)
 
 
 def _kept(first: CalibrationResult, n: int) -> np.ndarray:
@@ -195,7 +225,7 @@ def _common(start: Start, **changes: Any) -> dict[str, Any]:
 
 def _axxb(start: Start, reason: str) -> CalibrationResult:
     """The AX=XB result: the first calibration, with the scale a variable of the inliers' motions."""
-    first, o = start.first, start.options
+    first, o = _honest(start), start.options
     if start.scale0 is None:
         return amend(first, reason, start.warnings, start.time_offset)
     joint = solve_axxb_scaled(first, start.base_T_tcp, start.cam_T_target, o.setup, start.scale0, first.noise_model,

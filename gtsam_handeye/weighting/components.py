@@ -26,7 +26,8 @@ from gtsam_handeye import validation
 from gtsam_handeye.factors.callback import key_columns, point_key, read_variables
 from gtsam_handeye.factors.noise import robust_estimator
 from gtsam_handeye.results import WeightingRound
-from gtsam_handeye.weighting.base import FactorWeighting
+from gtsam_handeye.weighting.base import FactorWeighting, Solver, default_lm_params
+from gtsam_handeye.weighting.lm import LevenbergMarquardt
 from gtsam_handeye.weighting.point import Columns, Point
 from gtsam_handeye.weighting.variance import (
     CLOCK_START_S,
@@ -55,6 +56,14 @@ RESOLVE_DENSE = False
 #: likelihood of the linearised model, so they converge within a round (measured, drift model of 1,000
 #: stations: 4 rounds; 3 iterations per round took 13 rounds, iterations at poses held 20 and more).
 INNER_RESOLVED = 30
+#: The iterations with the linearised re-solve stop when every component changed by at most this many of its
+#: standard errors (a component on its way to zero would otherwise take every iteration).
+INNER_SE = 0.01
+
+
+def _standard_errors(S: np.ndarray) -> np.ndarray:
+    """The components' standard errors ``sqrt(2 diag(S^-1))`` from the matrix S of the re-estimation."""
+    return np.sqrt(np.maximum(2.0 * np.diag(np.linalg.pinv(S, hermitian=True)), 0.0))
 
 
 @dataclass
@@ -245,8 +254,7 @@ class VarianceComponents(FactorWeighting):
         live = new_s > 1e-3 * max(float(new_s.max()), 1e-300)  # components that matter
         within = np.abs(new_s / np.maximum(old_s, 1e-300) - 1.0) <= rtol
         if self._fisher is not None:  # or a change well inside the component's own uncertainty
-            se = np.sqrt(np.maximum(2.0 * np.diag(np.linalg.pinv(self._fisher, hermitian=True)), 0.0))
-            within |= np.abs(np.asarray(new) - np.asarray(old)) <= SETTLED_SE * se
+            within |= np.abs(np.asarray(new) - np.asarray(old)) <= SETTLED_SE * _standard_errors(self._fisher)
         return bool(np.all(within[live]))
 
     def _estimate(self, values: gtsam.Values, inner: int = 8, tol: float = 1e-4, resolve: bool = False) -> Any:
@@ -265,7 +273,7 @@ class VarianceComponents(FactorWeighting):
             theta = np.maximum(self.variances, VARIANCE_FLOOR)
         # Information the rest of the graph holds about these keys (0 standalone): C^-1 = N_own + N_other.
         n_other = self._other_information(values, point)
-        scoring = len(theta) * len(r) <= FISHER_SCORING_LIMIT
+        scoring = resolve or len(theta) * len(r) <= FISHER_SCORING_LIMIT
         sums = point.sums
         shift_from = sums.gradient(covariances(Q, self._current())) if resolve else None
         for _ in range(inner):
@@ -273,7 +281,10 @@ class VarianceComponents(FactorWeighting):
             new = scoring_step(theta, q, trace, S, quasi=not sums.exact_fisher)
             if self.minimum is not None:
                 new = np.maximum(new, self.minimum)
-            done = bool((np.abs(new - theta) <= tol * np.maximum(new, 1e-300)).all())
+            step = np.abs(new - theta)
+            done = bool((step <= tol * np.maximum(new, 1e-300)).all())
+            if resolve and S is not None:  # or every change far inside the component's uncertainty
+                done |= bool((step <= INNER_SE * _standard_errors(S)).all())
             theta = new
             if done:
                 break
@@ -443,6 +454,19 @@ class VarianceComponents(FactorWeighting):
         return gtsam.Marginals(graph, values)
 
     # ---- the rounds of optimize() ------------------------------------------------------------------
+
+    def _solvers(self, params: gtsam.LevenbergMarquardtParams | None,
+                 optimizer: Solver | None) -> tuple[Solver, Solver]:
+        """LM as the base's, stepped from Python for graphs of many keys (:mod:`gtsam_handeye.weighting.lm`)."""
+        if optimizer is not None:
+            return optimizer, optimizer
+        if params is not None:
+            return LevenbergMarquardt(params), LevenbergMarquardt(params)
+        tight = default_lm_params()
+        tight.setRelativeErrorTol(self.final_tol)
+        rounds = default_lm_params()
+        rounds.setRelativeErrorTol(self.round_tol)
+        return LevenbergMarquardt(rounds), LevenbergMarquardt(tight)
 
 
     def _final_state(self, values: gtsam.Values) -> Any:

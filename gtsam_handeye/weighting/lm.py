@@ -1,0 +1,128 @@
+"""Levenberg-Marquardt for graphs of many keys, with the values held by Python.
+
+GTSAM's optimizers keep their current values in C++; each Python callback of a ``gtsam.CustomFactor`` then
+receives a *copy* of all of them (pybind11 copies a ``const Values&`` it does not know; a ``Values`` made
+in Python is passed as it is). The cost of a linearisation grows as factors x keys: measured on the gtsam
+4.3 wheel, 3,000 one-key CustomFactors over 3,000 keys: ``graph.linearize(values)`` 0.03 s, one Gauss-
+Newton or LM iteration 3.2 s (10,000: 0.09 s and 67 s). :func:`optimize` runs GTSAM's own LM algorithm
+(``LevenbergMarquardtOptimizer``: the same damping ``lambda I``, lambda policy, model-fidelity test and
+stopping rules, the ordering COLAMD of the graph) step by step from Python, so that every linearisation
+and error evaluation sees a Python-held ``Values``: the cost is linear in the factors again.
+:class:`LevenbergMarquardt` is a solver of :meth:`~gtsam_handeye.weighting.base.FactorWeighting.optimize`
+that uses GTSAM's optimizer for few keys (as before, to the bit) and :func:`optimize` for many.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+#: From this many keys on, :class:`LevenbergMarquardt` steps from Python (:func:`optimize`).
+PYTHON_LM_KEYS = 32
+#: GTSAM's ``LevenbergMarquardtParams.minModelFidelity`` (not exposed in Python).
+MIN_MODEL_FIDELITY = 1e-3
+
+
+def _damped(linear: gtsam.GaussianFactorGraph, dims: dict[int, int], lam: float) -> gtsam.GaussianFactorGraph:
+    """``linear`` with the prior ``sqrt(lambda) I`` on every variable (GTSAM's LM without diagonal damping)."""
+    damped = gtsam.GaussianFactorGraph()
+    damped.push_back(linear)
+    models = {d: gtsam.noiseModel.Isotropic.Sigma(d, 1.0 / np.sqrt(lam)) for d in set(dims.values())}
+    eye = {d: np.eye(d) for d in models}
+    zero = {d: np.zeros(d) for d in models}
+    for key, d in dims.items():
+        damped.push_back(gtsam.JacobianFactor(key, eye[d], zero[d], models[d]))
+    return damped
+
+
+def _converged(params: gtsam.LevenbergMarquardtParams, current: float, new: float) -> bool:
+    """GTSAM's ``checkConvergence`` (an increase of the error stops too)."""
+    decrease = current - new
+    relative = decrease / current if current != 0 else decrease
+    return (relative <= params.getRelativeErrorTol() or decrease <= params.getAbsoluteErrorTol()
+            or new <= params.getErrorTol() or decrease < 0.0)
+
+
+@dataclass
+class _State:
+    values: gtsam.Values
+    error: float
+    lam: float
+    iterations: int = 0
+
+
+def _iterate(graph: gtsam.NonlinearFactorGraph, state: _State, params: gtsam.LevenbergMarquardtParams,
+             ordering: gtsam.Ordering, dims: dict[int, int]) -> None:
+    """One LM iteration (GTSAM's ``iterate``: linearise, then raise lambda until a step is accepted)."""
+    linear = graph.linearize(state.values)
+    while True:
+        try:
+            delta = _damped(linear, dims, state.lam).optimize(ordering)
+        except RuntimeError:  # an indeterminant system: more damping
+            delta = None
+        stop, accepted = False, False
+        if delta is not None:
+            old_linear = linear.error(gtsam.VectorValues.Zero(delta))
+            linear_change = old_linear - linear.error(delta)
+            if linear_change >= 0:
+                new_values = state.values.retract(delta)
+                new_error = graph.error(new_values)
+                change = state.error - new_error
+                if linear_change > np.finfo(float).eps * old_linear:
+                    accepted = change / linear_change > MIN_MODEL_FIDELITY
+                stop = abs(change) < params.getRelativeErrorTol() * state.error
+        if accepted:
+            state.values, state.error = new_values, new_error
+            state.lam = max(params.getlambdaLowerBound(), state.lam / params.getlambdaFactor())
+            state.iterations += 1
+            return
+        if stop:
+            return
+        state.lam *= params.getlambdaFactor()
+        if state.lam >= params.getlambdaUpperBound():
+            return
+
+
+def optimize(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
+             params: gtsam.LevenbergMarquardtParams) -> tuple[gtsam.Values, int]:
+    """GTSAM's Levenberg-Marquardt (fixed lambda factor, no diagonal damping) stepped from Python.
+
+    Args:
+        graph: the graph to solve.
+        initial: the start (not modified).
+        params: the settings read: relative, absolute and error tolerances, maximum iterations, lambda's
+            initial value, factor and bounds.
+
+    Returns:
+        ``(values, iterations)``: the solution and the number of accepted steps.
+    """
+    values = gtsam.Values(initial)
+    state = _State(values, graph.error(values), params.getlambdaInitial())
+    if state.error <= params.getErrorTol() or params.getMaxIterations() <= 0:
+        return state.values, 0
+    ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
+    zero = values.zeroVectors()
+    dims = {k: len(zero.at(k)) for k in values.keys()}  # noqa: SIM118 (a gtsam.Values, not a dict)
+    while True:
+        current = state.error
+        _iterate(graph, state, params, ordering, dims)
+        if (state.iterations >= params.getMaxIterations() or _converged(params, current, state.error)
+                or not np.isfinite(current)):
+            return state.values, state.iterations
+
+
+@dataclass(frozen=True)
+class LevenbergMarquardt:
+    """A solve of :meth:`~gtsam_handeye.weighting.base.FactorWeighting.optimize`: GTSAM's LM for fewer than
+    :data:`PYTHON_LM_KEYS` keys, the same algorithm stepped from Python (:func:`optimize`) for more."""
+
+    params: gtsam.LevenbergMarquardtParams
+
+    def __call__(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> tuple[gtsam.Values, int]:
+        if values.size() >= PYTHON_LM_KEYS and not self.params.getDiagonalDamping() and \
+                self.params.getUseFixedLambdaFactor():
+            return optimize(graph, values, self.params)
+        optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, self.params)
+        return optimizer.optimize(), int(optimizer.iterations())
