@@ -254,9 +254,10 @@ def _reduce(D: np.ndarray, B: np.ndarray, F: np.ndarray, A: np.ndarray, y: np.nd
     Fe[1:] -= (_t(R) @ XF)[:ne - 1]
     ye = y[0::2] - _pad(_t(L) @ Z, ne)
     ye[1:] -= (_t(R) @ Z)[:ne - 1]
-    Ae = A - np.einsum("kia,kib->ab", F[1::2], XF)
+    Ae = A - F[1::2].reshape(-1, g).T @ XF.reshape(-1, g)
     Be = -(_t(L) @ XR)[:ne - 1]
-    (Se, Soe, SFe, SA), (xe, x_g), logdet_e = _reduce(De, Be, Fe, Ae, ye, y_g - np.einsum("kia,kic->ac", F[1::2], Z))
+    yg = y_g - F[1::2].reshape(-1, g).T @ Z.reshape(len(Z) * Z.shape[1], -1)
+    (Se, Soe, SFe, SA), (xe, x_g), logdet_e = _reduce(De, Be, Fe, Ae, ye, yg)
     # Back: C[o, K] = -X_o C[K, K] over K = (left even, right even, globals); C[o, o] = Di - C[o, K] X_o^T.
     S_l, S_r = Se[:no], _pad(Se[1:], no)
     S_lr = _pad(Soe, no)  # C[left even, right even]

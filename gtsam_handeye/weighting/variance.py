@@ -442,7 +442,7 @@ class RemlSums:
         QU = Q @ U[None]  # (K, n, 6, p)
         if self.support is not None:  # tr(C A_k C A_l) over the pairs of a station with itself
             CB = C_own[None] @ (np.swapaxes(U, -1, -2)[None] @ QU)  # (K, n, m, m)
-            return q, trace, S + np.einsum("knab,lnba->kl", CB, CB)
+            return q, trace, S + CB.reshape(K, -1) @ np.swapaxes(CB, -1, -2).reshape(K, -1).T
         U_flat = WC.reshape(n * 6, w + 1)[:, :w]
         CA = C @ (U_flat.T @ QU.reshape(K, n * 6, p))  # (K, p, p): C A_k
         return q, trace, S + CA.reshape(K, -1) @ np.swapaxes(CA, -1, -2).reshape(K, -1).T
