@@ -18,7 +18,9 @@ from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDer
 
 import gtsam_handeye as ghe
 from gtsam_handeye.geometry import residuals
+from gtsam_handeye.geometry.poses import se3_inv
 from gtsam_handeye.weighting import components, variance
+from gtsam_handeye.weighting.selected import ChainLayout
 from helpers import gaussian_stations, perturbed_values
 
 ISO = np.array([np.deg2rad(0.1)] * 3 + [0.2e-3] * 3)  # per-axis sigmas of the robot's errors [rad], [m]
@@ -221,3 +223,160 @@ def test_so3_log_is_the_same_in_mixed_and_regular_batches() -> None:
     np.testing.assert_allclose(J_all[:4], J_reg, rtol=0, atol=1e-14)
     for Ri, phi in zip(R, phi_all):
         np.testing.assert_allclose(phi, gtsam.Rot3.Logmap(gtsam.Rot3(Ri)), atol=1e-9)
+
+
+# ---------------------------------------------------------------- the sparse path: a chain of local blocks
+
+
+def _chain(seed: int, n_local: int, K: int) -> tuple[np.ndarray, ...]:
+    """A drift model's pattern: globals (a pose and two floats, 8 columns) and n_local poses in a chain; row
+    block i < n_local sees the globals and pose i, row block n_local + i the poses i, i + 1 and the first float
+    (a link, padded). Returns (r, Jc (N, 6, m), support (N, m), dims, p, Q, theta)."""
+    rng = np.random.default_rng(seed)
+    dims = np.array([6] + [6] * n_local + [1, 1])
+    starts = np.concatenate(([0], np.cumsum(dims)))
+    p = int(starts[-1])
+    col = lambda k: list(range(starts[k], starts[k + 1]))
+    support = np.array([col(0) + col(1 + i) + col(n_local + 1) + col(n_local + 2) for i in range(n_local)]
+                       + [col(1 + i) + col(2 + i) + col(n_local + 1) + [p] for i in range(n_local - 1)])
+    n, m = support.shape
+    Jc = rng.normal(size=(n, 6, m)) * (support != p)[:, None, :]
+    A = rng.normal(size=(K, n, 6, 6))
+    return (rng.normal(size=(n, 6)) * 1e-3, Jc, support, dims, p, A @ np.swapaxes(A, -1, -2),
+            np.exp(rng.normal(size=K)) * 1e-6)
+
+
+def _dense_J(Jc: np.ndarray, support: np.ndarray, p: int) -> np.ndarray:
+    J = np.zeros((len(Jc), 6, p + 1))
+    np.put_along_axis(J, np.broadcast_to(support[:, None, :], Jc.shape), Jc, axis=2)
+    return J[:, :, :p]
+
+
+@pytest.mark.parametrize("n_local", [4, 5, 9, 40])
+def test_selected_inverse_of_the_chain_equals_the_dense_inverse(n_local: int) -> None:
+    """Each station's block of C = N^-1, a solve N x = b and log det N from the odd-even reduction of the chain
+    equal the dense inverse, solve and determinant (levels of even and odd length: 4, 5, 9 and 40 poses)."""
+    r, Jc, support, dims, p, Q, theta = _chain(n_local, n_local, 2)
+    layout = ChainLayout.detect(support, dims, p)
+    rows = support
+    assert layout is not None and layout.n_local == n_local and layout.n_global == 8
+    blocks = np.swapaxes(Jc[:len(rows)], -1, -2) @ Jc[:len(rows)]
+    packed = layout.pack(blocks)
+    D, _, _, A = layout.unpack(packed)
+    D += 1e-3 * np.eye(6)  # the globals seen by all, the chain regularised a little: positive definite
+    A += 1e-3 * np.eye(8)
+    N = np.zeros((p + 1, p + 1))
+    for i, cols in enumerate(rows):
+        N[np.ix_(cols, cols)] += blocks[i]
+    N = N[:p, :p] + 1e-3 * np.eye(p)
+    b = np.random.default_rng(1).normal(size=p)
+    got, x, logdet = layout.covariance_blocks(packed, b)
+    C = np.zeros((p + 1, p + 1))
+    C[:p, :p] = np.linalg.inv(N)
+    want = C[rows[:, :, None], rows[:, None, :]]
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.abs(want).max())
+    np.testing.assert_allclose(x, C[:p, :p] @ b, rtol=0, atol=1e-9 * np.abs(C[:p, :p] @ b).max())
+    assert logdet == pytest.approx(np.linalg.slogdet(N)[1], rel=1e-10)
+
+
+def test_chain_layout_refuses_what_is_no_chain() -> None:
+    """A station that sees two poses that are not neighbours, or no local block at all: no layout (the sums
+    then take the dense inverse)."""
+    _, _, support, dims, p, _, _ = _chain(0, 10, 2)
+    assert ChainLayout.detect(support, dims, p) is not None
+    stations = support[:10]  # the globals and pose i each: a chain without links
+    assert ChainLayout.detect(stations, dims, p) is not None
+    skip = np.concatenate((support[0, 6:12], support[5, 6:12], np.full(2, p)))[None]  # poses 0 and 5
+    assert ChainLayout.detect(np.concatenate((stations, skip)), dims, p) is None
+    assert ChainLayout.detect(support[:10, :6], dims[:1], 6) is None  # no local block at all
+
+
+def test_reml_sums_on_the_chain_layout_equal_their_dense_definitions() -> None:
+    """The sums of a drift model's pattern (40 poses: p = 255) from the selected inverse: q, the traces and the
+    information's log det exactly those of the dense definitions; S the per-station form (the same as from the
+    dense inverse on each station's columns); with the re-solve from g_0 = 0, q is ``r^T P Q_k P r``."""
+    r, Jc, support, dims, p, Q, theta = _chain(7, 40, 3)
+    layout = ChainLayout.detect(support, dims, p)
+    assert layout is not None
+    sums = variance.RemlSums(r, Jc, Q, support=support, p=p, layout=layout)
+    J = _dense_J(Jc, support, p)
+    cov = variance.covariances(Q, theta)
+    q, trace, S = sums(cov, None, True)
+    want = _dense(r, J, Q, cov, np.zeros((p, p)))
+    for g, w in zip((q, trace), want[:2]):
+        np.testing.assert_allclose(g, w, rtol=1e-8, atol=1e-12 * np.abs(w).max())
+    W = np.linalg.inv(cov)
+    N = np.einsum("nai,nab,nbj->ij", J, W, J)
+    assert sums.logdet == pytest.approx(np.linalg.slogdet(N)[1], rel=1e-10)
+    assert sums.information_logdet(cov, None) == pytest.approx(np.linalg.slogdet(N)[1], rel=1e-10)
+    on_columns = variance.RemlSums(r, Jc, Q, support=support, p=p, layout=None)  # the dense inverse's blocks
+    np.testing.assert_allclose(S, on_columns(cov, None, True)[2], rtol=1e-8)
+    # The re-solve: W (r - J C g) with g = J^T W r is P r, so q becomes the restricted likelihood's r^T P Q_k P r.
+    n = len(r)
+    Wd = np.zeros((6 * n, 6 * n))
+    for i in range(n):
+        Wd[6 * i:6 * i + 6, 6 * i:6 * i + 6] = W[i]
+    Jd = J.reshape(6 * n, p)
+    P = Wd - Wd @ Jd @ np.linalg.inv(N) @ Jd.T @ Wd
+    Pr = P @ r.reshape(-1)
+    block = lambda M: np.kron(np.eye(n), np.ones((6, 6))) * np.tile(np.hstack(list(M)), (n, 1))
+    q_resolved = [Pr @ block(Qk) @ Pr for Qk in Q]
+    np.testing.assert_allclose(sums(cov, None, False, np.zeros(p))[0], q_resolved, rtol=1e-8)
+    np.testing.assert_allclose(sums.gradient(cov), Jd.T @ Wd @ r.reshape(-1), rtol=1e-10,
+                               atol=1e-12 * np.abs(Jd.T @ Wd @ r.reshape(-1)).max())
+
+
+def test_drift_weighting_uses_the_selected_inverse_and_agrees_with_the_dense_information() -> None:
+    """A drift model of 40 stations (p = 247 coordinates): the weighting's sums take the chain layout, and the
+    information's log det (the evidence's) equals that of the dense information."""
+    from gtsam_handeye.factors.keys import HAND_EYE_KEY, SCALE_KEY
+    from gtsam_handeye.paper.recordings import simulate_recording
+    from gtsam_handeye.pipeline import joint
+
+    rec = simulate_recording(1, duration=39 / 30.0, scale=2.0, drift_tra=1e-3)
+    B, C = rec.stations()
+    F = se3_inv(C)
+    stations, links, z = joint.joint_terms(B, F, True, True, None)
+    groups = variance.MODELS["isotropic"] + (variance.DRIFT,)
+    weighting = components.VarianceComponents(stations + links, groups=groups,
+                                              variances=np.array([1e-7, 1e-8, 1e-9, 1e-7, 1e-6]))
+    values = gtsam.Values()
+    values.insert(HAND_EYE_KEY, gtsam.Pose3(rec.tcp_T_cam))
+    values.insert(SCALE_KEY, 2.0)
+    for key, pose in zip(z, rec.base_T_world):
+        values.insert(key, gtsam.Pose3(pose))
+    point = weighting._point(values)
+    assert point.columns.sparse and point.columns.layout is not None and point.columns.p == 6 * 41 + 1
+    logdet, p = weighting.information_logdet(values)
+    assert p == point.columns.p
+    assert logdet == pytest.approx(np.linalg.slogdet(weighting.information(values))[1], rel=1e-10)
+
+
+def test_lm_stepped_from_python_is_gtsams_lm() -> None:
+    """weighting.lm.optimize runs GTSAM's LM (same steps, lambdas and stop): on a drift model of 40 stations
+    from a perturbed start it ends where gtsam.LevenbergMarquardtOptimizer ends, after as many iterations."""
+    from gtsam_handeye.factors.keys import HAND_EYE_KEY, SCALE_KEY
+    from gtsam_handeye.paper.recordings import simulate_recording
+    from gtsam_handeye.pipeline import joint
+    from gtsam_handeye.weighting import lm
+
+    rec = simulate_recording(2, duration=39 / 30.0, scale=2.0, drift_tra=1e-3, vo_sigma_tra=2e-4)
+    B, C = rec.stations()
+    stations, links, z = joint.joint_terms(B, se3_inv(C), True, True, None)
+    weighting = components.VarianceComponents(stations + links, groups=variance.MODELS["isotropic"] + (variance.DRIFT,),
+                                              variances=np.array([1e-7, 1e-8, 1e-9, 1e-7, 1e-6]), fixed=True)
+    graph = gtsam.NonlinearFactorGraph()
+    weighting.add_to(graph)
+    start = perturbed_values({HAND_EYE_KEY: rec.tcp_T_cam, **dict(zip(z, rec.base_T_world))}, 1e-3, 4)
+    start.insert(SCALE_KEY, 2.1)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-10)
+    ours, iterations = lm.optimize(graph, start, params)
+    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, start, params)
+    theirs = optimizer.optimize()
+    assert iterations == optimizer.iterations() > 2
+    assert graph.error(ours) == pytest.approx(graph.error(theirs), rel=1e-12)
+    for key in [HAND_EYE_KEY, *z]:
+        np.testing.assert_allclose(ours.atPose3(key).matrix(), theirs.atPose3(key).matrix(), rtol=0, atol=1e-10)
+    assert ours.atDouble(SCALE_KEY) == pytest.approx(theirs.atDouble(SCALE_KEY), rel=1e-12)
+    assert start.atDouble(SCALE_KEY) == 2.1  # the start is not modified

@@ -408,11 +408,14 @@ def test_scale_must_be_metric_or_estimate() -> None:
         ghe.calibrate(data.base_T_tcp, cam, scale="maybe")
 
 
-def test_the_drift_model_refuses_more_stations_than_it_can_hold() -> None:
-    from gtsam_handeye.pipeline.extended import MAX_DRIFT_STATIONS
-
-    rec = simulate_recording(0, duration=(MAX_DRIFT_STATIONS + 10) / 30.0)
+def test_the_drift_model_takes_more_than_300_stations() -> None:
+    """The drift model's re-estimation is sparse (no refusal above 300 stations any more): 331 frames (11 s at
+    30 Hz, scale 2, 1 mm of drift per frame) in about 2 s of CPU. Measured (seed 0): scale 1.990 +- 0.015, every
+    station's robot-world pose in the track, the walk's translation 1.08 mm per frame and axis (true 1 mm)."""
+    rec = simulate_recording(0, duration=11.0, scale=TRUE_SCALE, drift_tra=1e-3, **NOISE)
     B, C = rec.stations()
-    assert len(B) > MAX_DRIFT_STATIONS
-    with pytest.raises(ValueError, match=r"at most 300 stations .* pass one station in 2"):
-        ghe.calibrate(B, C, formulation="drift")
+    assert len(B) == 331
+    result = ghe.calibrate(B, C, scale="estimate", formulation="drift")
+    assert result.formulation == "drift" and result.robot_world_track.shape == (331, 4, 4)
+    assert abs(result.scale - TRUE_SCALE) < 3 * result.scale_std
+    assert 1e-3 / 1.5 < result.noise_components["drift.tra"] < 1e-3 * 1.5

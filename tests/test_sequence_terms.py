@@ -14,6 +14,7 @@ from gtsam.symbol_shorthand import D, S, X, Z
 from gtsam.utils import numerical_derivative as nd
 
 from gtsam_handeye.factors import factories as factors
+from gtsam_handeye.factors.drift_batches import DriftChainTerm, DriftStationTerm, drift_terms
 from gtsam_handeye.factors.sequence_terms import DriftTerm, StreamStationTerm
 from gtsam_handeye.factors.terms import MotionTerm, StationTerm
 from gtsam_handeye.geometry import timing
@@ -517,3 +518,123 @@ def test_stream_term_with_the_offset_held() -> None:
     for a, b in zip(H_held, H_free[:2]):
         np.testing.assert_allclose(a, b, atol=1e-15)
     np.testing.assert_allclose(held.time_jacobian([X_, base_T_target]), H_free[2], atol=1e-15)
+
+
+# ---------------------------------------------------------------- a drift model's batches
+
+
+def assert_many_key_jacobians(term, poses: list[np.ndarray]) -> None:
+    """Every key's Jacobian of ``term.residual`` equals central differences of the residual along GTSAM's right
+    tangent (numericalDerivative takes at most 6 arguments: these terms have more keys); the compact Jacobians
+    are those of each station's own keys, to the bit."""
+    r, J = term.residual(poses, True)
+    np.testing.assert_array_equal(r, term.residual(poses, False)[0])
+    assert J is not None and len(J) == len(term.keys)
+    for k, (Jk, d) in enumerate(zip(J, term.key_dims)):
+        assert Jk.shape == (term.size, 6, d)
+        numeric = np.zeros((r.size, d))
+        for j in range(d):
+            plus, minus = list(poses), list(poses)
+            if d == 6:
+                step = np.zeros(6)
+                step[j] = DELTA
+                plus[k] = poses[k] @ gtsam.Pose3.Expmap(step).matrix()
+                minus[k] = poses[k] @ gtsam.Pose3.Expmap(-step).matrix()
+            else:
+                plus[k], minus[k] = poses[k] + DELTA, poses[k] - DELTA
+            numeric[:, j] = (term.residual(plus, False)[0] - term.residual(minus, False)[0]).reshape(-1) / (2 * DELTA)
+        np.testing.assert_allclose(Jk.reshape(-1, d), numeric, atol=JACOBIAN_ATOL, rtol=0,
+                                   err_msg=f"{type(term).__name__}: Jacobian of key {k}")
+    r_c, J_c = term.evaluate_compact(poses)
+    np.testing.assert_array_equal(r_c, r)
+    position = {key: i for i, key in enumerate(term.keys)}
+    for role, (Jr, keys) in enumerate(zip(J_c, term.station_keys().T)):
+        assert Jr.shape == (term.size, 6, term.role_dims()[role])
+        for i, key in enumerate(keys):
+            np.testing.assert_array_equal(Jr[i], J[position[int(key)]][i])
+
+
+def _drift_stations(n: int, seed: int, with_scale: bool):
+    """n consistent stations on their own robot-world poses (each a random pose), and values near the truth."""
+    rng = np.random.default_rng(seed)
+    X_true, Z_true = _pose(rng, 1.0, 0.1), [_pose(rng) for _ in range(n)]
+    B = np.array([_pose(rng) for _ in range(n)])
+    s = 1.7 if with_scale else 1.0
+    F = scale_translations(np.array([se3_inv(Z_true[i]) @ B[i] @ X_true for i in range(n)]), 1.0 / s)
+    stations = factors.station_term(X(0), Z(100), B, se3_inv(F), metric="gaussian",
+                                    scale_key=S(0) if with_scale else None)
+    poses = [_near(X_true, rng)] + [_near(z, rng) for z in Z_true] + ([np.array([1.6])] if with_scale else [])
+    return stations, poses
+
+
+@pytest.mark.parametrize("with_scale", [False, True])
+def test_drift_station_term_jacobians(with_scale: bool) -> None:
+    stations, poses = _drift_stations(4, 3, with_scale)
+    term = DriftStationTerm(stations, tuple(Z(i) for i in range(4)))
+    assert term.keys == (X(0), *(Z(i) for i in range(4)), *((S(0),) if with_scale else ()))
+    assert term.size == 4 and term.rows == 24
+    assert_many_key_jacobians(term, poses)
+
+
+def test_drift_station_term_of_a_stream_jacobians() -> None:
+    stamps, poses, camera, cam_T_target, tcp_T_cam, base_T_target = _stream_data(1.7)
+    stream = factors.stream_station_term(X(0), Z(100), D(0), stamps, poses, camera, cam_T_target, scale_key=S(0))
+    term = DriftStationTerm(stream, tuple(Z(i) for i in range(stream.size)))
+    rng = np.random.default_rng(4)
+    at = [_near(tcp_T_cam, rng)] + [_near(base_T_target, rng) for _ in range(stream.size)]
+    assert_many_key_jacobians(term, [*at, np.array([1.6]), np.array([0.012])])
+
+
+@pytest.mark.parametrize("with_scale", [False, True])
+def test_drift_chain_term_jacobians_and_links(with_scale: bool) -> None:
+    """The chain's link i is the DriftTerm between its keys i and i + 1 (to rounding: numpy's products of a
+    stack and of one matrix may differ in the last bit)."""
+    rng = np.random.default_rng(5)
+    track = [_pose(rng)]
+    for _ in range(4):
+        track.append(_near(track[-1], rng, 0.05))
+    scale = [np.array([1.3])] if with_scale else []
+    s_key = S(0) if with_scale else None
+    chain = DriftChainTerm(tuple(Z(i) for i in range(5)), np.array([1.0, 2.0, 0.5, 3.0]), scale_key=s_key)
+    assert chain.size == 4 and chain.keys[:5] == tuple(Z(i) for i in range(5))
+    assert_many_key_jacobians(chain, track + scale)
+    r = chain.residual(track + scale, False)[0]
+    for i in range(4):
+        link = DriftTerm(Z(i), Z(i + 1), chain.steps[i], scale_key=s_key)
+        np.testing.assert_allclose(link.residual([track[i], track[i + 1], *scale], False)[0][0], r[i], rtol=0,
+                                   atol=1e-15)
+
+
+def test_drift_terms_batches_share_one_evaluation() -> None:
+    """drift_terms() cuts 19 stations into batches of 8 (8, 8, 3) and the 18 links alike, link batch c ending on
+    the first key of station batch c + 1; a factor of a batch gives its own residuals and Jacobians, taken from
+    one evaluation of every station (the first factor evaluated at a point evaluates all)."""
+    stations, poses = _drift_stations(19, 6, True)
+    keys = [Z(i) for i in range(19)]
+    station_terms, link_terms = drift_terms(stations, keys, np.ones(18), S(0), batch=8)
+    assert [t.size for t in station_terms] == [8, 8, 3] and [t.size for t in link_terms] == [8, 8, 2]
+    assert link_terms[0].robot_world_keys[-1] == station_terms[1].robot_world_keys[0]
+    values = gtsam.Values()
+    values.insert(X(0), gtsam.Pose3(poses[0]))
+    values.insert(S(0), float(poses[-1][0]))
+    track = [_near(poses[1], np.random.default_rng(i), 0.01) for i in range(19)]
+    for key, pose in zip(keys, track):
+        values.insert(key, gtsam.Pose3(pose))
+    parent = station_terms[0].parent
+    assert parent is not None and all(t.parent is parent for t in station_terms)
+    for term in [*station_terms, *link_terms]:
+        factor = term.factor(gtsam.noiseModel.Unit.Create(term.rows))
+        own = DriftStationTerm(term.stations, term.robot_world_keys) if isinstance(term, DriftStationTerm) else \
+            DriftChainTerm(term.robot_world_keys, term.steps, scale_key=S(0))
+        at = own.poses_at(values)
+        r, J = own.residual(at, True)
+        A, b = factor.linearize(values).jacobian()
+        np.testing.assert_allclose(-b, r.reshape(-1), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(A, np.hstack([Jk.reshape(term.rows, -1) for Jk in J]), rtol=0, atol=1e-13)
+    assert len(parent.__dict__["_full"]) == 1  # the stations' batches were all served by one evaluation
+    with pytest.raises(ValueError, match="one robot-world key per station"):
+        DriftStationTerm(stations, tuple(keys[:5]))
+    with pytest.raises(ValueError, match="same key"):
+        DriftChainTerm((Z(0), Z(1), Z(0)), np.ones(2))
+    with pytest.raises(ValueError, match="positive"):
+        DriftChainTerm((Z(0), Z(1)), np.zeros(1))
