@@ -276,8 +276,12 @@ class VarianceComponents(FactorWeighting):
         scoring = resolve or len(theta) * len(r) <= FISHER_SCORING_LIMIT
         sums = point.sums
         shift_from = sums.gradient(covariances(Q, self._current())) if resolve else None
+        S = None
         for _ in range(inner):
-            q, trace, S = sums(covariances(Q, theta), n_other, scoring, shift_from)
+            # The per-station S of the re-solved iterations is an approximation anyway: formed once per call.
+            fresh = scoring and (S is None or not resolve)
+            q, trace, S_new = sums(covariances(Q, theta), n_other, fresh, shift_from)
+            S = S_new if fresh else S
             new = scoring_step(theta, q, trace, S, quasi=not sums.exact_fisher)
             if self.minimum is not None:
                 new = np.maximum(new, self.minimum)
