@@ -380,3 +380,16 @@ def test_lm_stepped_from_python_is_gtsams_lm() -> None:
         np.testing.assert_allclose(ours.atPose3(key).matrix(), theirs.atPose3(key).matrix(), rtol=0, atol=1e-10)
     assert ours.atDouble(SCALE_KEY) == pytest.approx(theirs.atDouble(SCALE_KEY), rel=1e-12)
     assert start.atDouble(SCALE_KEY) == 2.1  # the start is not modified
+
+
+def test_fisher_matrix_is_the_sums_and_kenward_rogers_s() -> None:
+    """One implementation of S = tr(P Q_k P Q_l): the dense sums' S is fisher_matrix at their C (the
+    Kenward-Roger correction takes it at its covariance)."""
+    r, J, Q, theta, n_other = _problem(5, 9, 3)
+    cov = variance.covariances(Q, theta)
+    S = variance.RemlSums(r, J, Q)(cov, n_other, True)[2]
+    W = np.linalg.inv(cov)
+    U = W @ J
+    C = np.linalg.inv(np.einsum("nai,naj->ij", J, U) + n_other)
+    np.testing.assert_allclose(variance.fisher_matrix(W, U @ C @ np.swapaxes(U, -1, -2), Q, U, C), S, rtol=1e-10)
+    np.testing.assert_allclose(S, _dense(r, J, Q, cov, n_other)[2], rtol=1e-9)

@@ -55,6 +55,7 @@ from gtsam_handeye.factors.keys import HAND_EYE_KEY, ROBOT_WORLD_KEY
 from gtsam_handeye.factors.terms import HandEyeTerm
 from gtsam_handeye.geometry.poses import PoseLike, to_matrix, to_pose3
 from gtsam_handeye.weighting import variance
+from gtsam_handeye.weighting.variance import inverse_information
 
 #: Small-sample corrections of :func:`sandwich_covariance`.
 SMALL_SAMPLE = ("CR2", "CR1", "none")
@@ -64,15 +65,6 @@ _HAND_EYE_KEY, _ROBOT_WORLD_KEY = HAND_EYE_KEY, ROBOT_WORLD_KEY
 
 # --------------------------------------------------------------------------------------------------
 # Small helpers.
-
-
-def inverse_information(N: np.ndarray) -> np.ndarray:
-    """Inverse of a symmetric information matrix; the pseudo-inverse when it is singular."""
-    try:
-        out = np.linalg.inv(N)
-    except np.linalg.LinAlgError:
-        out = np.linalg.pinv(N, hermitian=True)
-    return 0.5 * (out + out.T)
 
 
 def symmetric(C: np.ndarray) -> np.ndarray:
@@ -410,7 +402,8 @@ def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.n
         P_k  = sum_i U_i^T Q_k,i U_i,   Q_kl = sum_i U_i^T Q_k,i W_i Q_l,i U_i,   U_i = W_i J_i,
 
     with ``Cov(theta) = 2 S^-1`` (``S_kl = tr(P Q_k P Q_l)``, the restricted-likelihood information,
-    ``P = W - W J Phi J^T W``). Directions of the components that the data hardly determine (relative
+    ``P = W - W J Phi J^T W``: :func:`gtsam_handeye.weighting.variance.fisher_matrix`, as the
+    re-estimation forms it). Directions of the components that the data hardly determine (relative
     standard deviation above :data:`KR_MAX_RELATIVE_SD`, e.g. two nearly collinear groups) are left out.
 
     Args:
@@ -429,12 +422,9 @@ def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.n
     W = np.linalg.inv(variance.covariances(Q, theta))  # (n, 6, 6)
     U = W @ J  # (n, 6, p)
     B = Q @ U[None]  # (K, n, 6, p): Q_k,i U_i
-    WQ = W[None] @ Q
     V = U @ Phi @ np.swapaxes(U, -1, -2)  # (n, 6, 6)
     A = np.einsum("nai,knaj->kij", U, B)  # P_k (K, p, p)
-    PhiA = Phi[None] @ A
-    S = (np.einsum("knab,lnba->kl", WQ, WQ) - 2.0 * np.einsum("knab,lnba->kl", V[None] @ Q, WQ)
-         + np.einsum("kij,lji->kl", PhiA, PhiA))
+    S = variance.fisher_matrix(W, V, Q, U, Phi)  # the re-estimation's S = tr(P Q_k P Q_l), P at Phi
     D = np.diag(theta)
     ev, E = np.linalg.eigh(symmetric(D @ S @ D))  # information of log theta
     keep = ev > 2.0 / KR_MAX_RELATIVE_SD**2

@@ -37,6 +37,7 @@ from gtsam_handeye.weighting.variance import (
     NoiseGroup,
     component_labels,
     covariances,
+    inverse_information,
     scoring_step,
     sqrt_information,
 )
@@ -51,7 +52,6 @@ INNER_PER_ROUND = 3
 #: at most this many of its standard errors (``sqrt(2 diag(S^-1))``): a component the data hardly determine
 #: (e.g. a station noise beside a drift) wanders within its uncertainty without changing the estimate.
 SETTLED_SE = 0.1
-RESOLVE_DENSE = False
 #: Fixed-point iterations per round with the linearised re-solve: each is a step of restricted maximum
 #: likelihood of the linearised model, so they converge within a round (measured, drift model of 1,000
 #: stations: 4 rounds; 3 iterations per round took 13 rounds, iterations at poses held 20 and more).
@@ -298,7 +298,7 @@ class VarianceComponents(FactorWeighting):
     def _estimate_round(self, values: gtsam.Values) -> Any:
         """The re-estimation of a round of :meth:`optimize`: with the linearised re-solve for many keys (a
         drift model's track moves with the weights: iterated at poses held, the rounds would creep)."""
-        if RESOLVE_DENSE or self._point(values).columns.sparse:
+        if self._point(values).columns.sparse:
             return self._estimate(values, inner=INNER_RESOLVED, resolve=True)
         return self._estimate(values, inner=INNER_PER_ROUND)
 
@@ -405,7 +405,7 @@ class VarianceComponents(FactorWeighting):
             ``(keys, covariance)``: the keys, sorted, and their joint covariance [rad, m; a float key in its
             unit] with the block of each key at :meth:`columns` ``[key]`` (6 rows per pose, 1 per float).
         """
-        from gtsam_handeye.covariance.uncertainty import inverse_information, kenward_roger
+        from gtsam_handeye.covariance.uncertainty import kenward_roger
 
         point = self._point(values)
         N = self.information(values)

@@ -273,12 +273,14 @@ def scoring_step(theta: np.ndarray, q: np.ndarray, trace: np.ndarray, S: np.ndar
     return np.maximum(step, VARIANCE_FLOOR)
 
 
-def inverse_information(N: np.ndarray) -> np.ndarray:
-    """Inverse of an information matrix; the pseudo-inverse when it is singular (an undetermined direction)."""
+def inverse_information(N: np.ndarray, symmetrise: bool = True) -> np.ndarray:
+    """Inverse of a symmetric information matrix; the pseudo-inverse when it is singular (an undetermined
+    direction). ``symmetrise``: return ``(C + C^T) / 2`` (the re-estimation's sums take C as it is)."""
     try:
-        return np.linalg.inv(N)
+        out = np.linalg.inv(N)
     except np.linalg.LinAlgError:
-        return np.linalg.pinv(N, hermitian=True)
+        out = np.linalg.pinv(N, hermitian=True)
+    return 0.5 * (out + out.T) if symmetrise else out
 
 
 class RemlSums:
@@ -370,7 +372,7 @@ class RemlSums:
         elif n_other is not None:
             raise ValueError("a packed n_other needs the chain layout")
         C = np.zeros((p + 1, p + 1))  # with the zero row and column of the padding
-        C[:p, :p] = inverse_information(N)
+        C[:p, :p] = inverse_information(N, symmetrise=False)
         sign, logdet = np.linalg.slogdet(N)
         self.logdet = float(logdet) if sign > 0 else -np.inf
         return C[idx[:, :, None], idx[:, None, :]], None if rhs is None else C[:p, :p] @ rhs
@@ -412,7 +414,7 @@ class RemlSums:
                 changed weights ask for; zero at a solution with these weights): each step is then the
                 restricted-likelihood step of the linearised model, not one at poses held fixed.
         """
-        K, n, p, Q = self.K, self.n, self.p, self.Q
+        K, n, Q = self.K, self.n, self.Q
         w = self.width
         W = np.linalg.inv(cov)
         WC = W @ self.cols  # (n, 6, w + 1): [U | W r]
@@ -427,7 +429,7 @@ class RemlSums:
         else:
             U_flat = WC.reshape(n * 6, w + 1)[:, :w]
             N = self.J_t @ U_flat
-            C = inverse_information(N if n_other is None else n_other + N)
+            C = inverse_information(N if n_other is None else n_other + N, symmetrise=False)
             V = (U @ C) @ np.swapaxes(U, -1, -2)  # (n, 6, 6): the fitted part of W
             if rhs is not None:
                 Wr = Wr - U @ (C @ rhs)
@@ -437,15 +439,39 @@ class RemlSums:
         q, trace = Y.reshape(2, n * 36) @ self.Qf_t  # (K,) each: <Q_k, Wr Wr^T>, <Q_k, P> = tr(P Q_k)
         if not scoring:
             return q, trace, None
-        # sum_i tr((W - 2V) Q_k W Q_l) = <(W - 2V) Q_k, (W Q_l)^T> and (W Q_l)^T = Q_l W (both symmetric).
+        if self.support is None:
+            return q, trace, fisher_matrix(W, V, Q, U, C, Y[1])
+        # sum_i tr((W - 2V) Q_k W Q_l) as in fisher_matrix, tr(C A_k C A_l) over the pairs of a station with itself
         S = (np.subtract(Y[1], V)[None] @ Q).reshape(K, n * 36) @ (Q @ W[None]).reshape(K, n * 36).T
-        QU = Q @ U[None]  # (K, n, 6, p)
-        if self.support is not None:  # tr(C A_k C A_l) over the pairs of a station with itself
-            CB = C_own[None] @ (np.swapaxes(U, -1, -2)[None] @ QU)  # (K, n, m, m)
-            return q, trace, S + CB.reshape(K, -1) @ np.swapaxes(CB, -1, -2).reshape(K, -1).T
-        U_flat = WC.reshape(n * 6, w + 1)[:, :w]
-        CA = C @ (U_flat.T @ QU.reshape(K, n * 6, p))  # (K, p, p): C A_k
-        return q, trace, S + CA.reshape(K, -1) @ np.swapaxes(CA, -1, -2).reshape(K, -1).T
+        CB = C_own[None] @ (np.swapaxes(U, -1, -2)[None] @ (Q @ U[None]))  # (K, n, m, m)
+        return q, trace, S + CB.reshape(K, -1) @ np.swapaxes(CB, -1, -2).reshape(K, -1).T
+
+
+def fisher_matrix(W: np.ndarray, V: np.ndarray, Q: np.ndarray, U: np.ndarray, C: np.ndarray,
+                  P: np.ndarray | None = None) -> np.ndarray:
+    """``S_kl = tr(P Q_k P Q_l)``, the restricted likelihood's information of the components (times 2).
+
+    ``P = W - W J C J^T W``; with ``V_i = U_i C U_i^T`` and ``A_k = sum_i U_i^T Q_k,i U_i``:
+
+        S_kl = sum_i tr((W_i - 2 V_i) Q_k,i W_i Q_l,i) + tr(C A_k C A_l).
+
+    Args:
+        W: (n, 6, 6) the weights ``inv(Cov_i)``.
+        V: (n, 6, 6) ``U_i C U_i^T``.
+        Q: (K, n, 6, 6) the component matrices.
+        U: (n, 6, p) ``W_i J_i``.
+        C: (p, p) the covariance of the p coordinates (it may include other factors' information).
+        P: optional (n, 6, 6) ``W - V`` when the caller has it.
+
+    Returns:
+        (K, K).
+    """
+    K, n, p = Q.shape[0], Q.shape[1], U.shape[2]
+    # sum_i tr((W - 2V) Q_k W Q_l) = <(W - 2V) Q_k, (W Q_l)^T> and (W Q_l)^T = Q_l W (both symmetric).
+    S = (np.subtract(W - V if P is None else P, V)[None] @ Q).reshape(K, n * 36) @ (Q @ W[None]).reshape(K, n * 36).T
+    QU = Q @ U[None]  # (K, n, 6, p)
+    CA = C @ (U.reshape(n * 6, p).T @ QU.reshape(K, n * 6, p))  # (K, p, p): C A_k
+    return S + CA.reshape(K, -1) @ np.swapaxes(CA, -1, -2).reshape(K, -1).T
 
 
 def refine(sigmas: dict[str, float], groups: Sequence[NoiseGroup], share: float = 0.1) -> np.ndarray:
