@@ -192,7 +192,7 @@ def test_drift_model_scale_within_3_sigma_seed_21() -> None:
 
 @pytest.mark.parametrize("drift, allowed", [(0.0, {"AX=ZB"}), (2e-3, {"drift", "AX=XB"})])
 def test_auto_chooses_by_the_evidence(drift: float, allowed: set[str]) -> None:
-    """Measured (seed 0): without drift the score test's gain 0.0 (<= half the penalty 11.8): AX=ZB, the drift
+    """Measured (seed 0): without drift the score test's gain 0.0 (<= the penalty 11.8): AX=ZB, the drift
     model not fitted (both fitted: 2 x log-evidence gain -0.4); 2 mm drift per frame: gain 411: drift."""
     rec = simulate_recording(0, duration=2.0, drift_tra=drift, **NOISE)
     result = ghe.calibrate(*rec.stations(), formulation="auto")

@@ -132,6 +132,10 @@ def session_options(options: CalibrationOptions | None, files: FileOptions | Non
 
     ``settings``: keyword options, each a field of either (they replace those of ``options`` / ``files``).
     """
+    unknown = sorted(set(settings) - set(CALIBRATION_SETTINGS) - set(FILE_FIELDS))
+    if unknown:
+        raise ToolError(f"calibrate_files() got an unexpected keyword argument {unknown[0]!r}: its options are "
+                        f"{', '.join(CALIBRATION_SETTINGS + FILE_FIELDS)}")
     file_settings = {k: v for k, v in settings.items() if k in FILE_FIELDS}
     calibration = {k: v for k, v in settings.items() if k not in FILE_FIELDS}
     if options is None:
@@ -140,14 +144,20 @@ def session_options(options: CalibrationOptions | None, files: FileOptions | Non
         opts = build("calibrate_files", CALIBRATION_SETTINGS, options, calibration)
     except ValueError as exc:
         raise ToolError(str(exc)) from None
-    if files is not None and not isinstance(files, FileOptions):
-        raise ToolError(f"files must be None or a FileOptions, got {type(files).__name__}")
-    try:
-        fopts = FileOptions(**file_settings) if files is None else FileOptions(**{**vars(files), **file_settings})
-    except TypeError as exc:
-        raise ToolError(f"calibrate_files: {exc}") from None
+    fopts = _file_options(files, file_settings, "calibrate_files")
     _refuse_file_combinations(opts, fopts)
     return opts, fopts
+
+
+def _file_options(files: FileOptions | None, settings: dict[str, Any], owner: str) -> FileOptions:
+    """``files`` (or the defaults) with the keyword ``settings``; raise :class:`ToolError` for anything else."""
+    if files is not None and not isinstance(files, FileOptions):
+        raise ToolError(f"{owner}: files must be None or a FileOptions, got {type(files).__name__}")
+    unknown = sorted(set(settings) - set(FILE_FIELDS))
+    if unknown:
+        raise ToolError(f"{owner}() got an unexpected keyword argument {unknown[0]!r}: its options are "
+                        f"{', '.join(FILE_FIELDS)}")
+    return FileOptions(**{**(vars(files) if files is not None else {}), **settings})
 
 
 def _refuse_file_combinations(options: CalibrationOptions, files: FileOptions) -> None:
@@ -278,10 +288,7 @@ def verify_files(result_path: str, robot_path: str, camera_path: str, files: Fil
         ``{"stations", "theta_deg": {rms, mean, max}, "o_tra_mm": {...}, "worst": [...], "per_station": [...],
         "calibration_sigmas": {...}, "ratio_to_calibration": {...}}``.
     """
-    try:
-        fopts = FileOptions(**{**(vars(files) if files is not None else {}), **settings})
-    except TypeError as exc:
-        raise ToolError(f"verify_files: {exc}") from None
+    fopts = _file_options(files, settings, "verify_files")
     saved = load_result(result_path)
     st = strided(load_stations(robot_path, camera_path, fopts.units, fopts.robot_inverse, fopts.camera_inverse,
                                fopts.tolerance, fopts.interpolate), fopts.stride)

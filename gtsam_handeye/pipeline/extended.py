@@ -63,9 +63,11 @@ from gtsam_handeye.weighting.components import VarianceComponents
 #: dense covariance of all of them (measured, 2 cores: 121 stations 6-8 s, 241 stations 23 s and 0.27 GB).
 MAX_DRIFT_STATIONS = 300
 #: ``formulation="auto"`` keeps AX=ZB without fitting the drift model when the score test's gain is at most
-#: this share of the drift model's BIC penalty (no-drift data exceed it about 1 % of the time and then take
-#: the full comparison; the gain over-estimates the likelihood-ratio gain it approximates).
-SCORE_SHARE = 0.5
+#: this share of the drift model's BIC penalty. The gain over-estimates the fitted models' evidence gain
+#: (measured, bench_vo's set-up: a drift of 0.1-0.2 mm per frame gives 31-194 x the penalty where the fitted
+#: models' evidence gains 9-36 x it); no-drift recordings of 100-300 frames give 0-0.9 x (one with rotations
+#: nearly about one axis 6-12 x: both models are then fitted).
+SCORE_SHARE = 1.0
 #: The fewest stations the score test decides on (fewer: both models are fitted).
 MIN_SCORE_STATIONS = 8
 #: ``formulation="auto"`` keeps AX=XB without fitting the drift model when the score test shows a drift and
@@ -234,7 +236,7 @@ def _auto(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibration
     zb = options.replaced(formulation="AX=ZB")
     kept = (_metric_axzb(base_T_tcp, cam_T_target, zb, warnings) if options.scale == "metric" and stream is None
             else _joint_axzb(base_T_tcp, cam_T_target, zb, stream, warnings))
-    penalty = 2.0 * np.log(6 * len(base_T_tcp))  # BIC: the drift model's two components
+    penalty = _penalty(len(base_T_tcp))
     reason = "" if kept.test is None or kept.result is None else _axzb_reason(kept.test, penalty)
     if reason:
         assert kept.result is not None
@@ -256,6 +258,11 @@ def _auto(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibration
     return dataclasses.replace(result, formulation_reason=reason)  # the stations' own noise and outliers
 
 
+def _penalty(n: int) -> float:
+    """The BIC penalty of the drift model's two components for n stations: ``2 log(6 n)``."""
+    return 2.0 * float(np.log(6 * n))
+
+
 def _metric_axzb(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: CalibrationOptions,
                  warnings: list[str]) -> _Kept:
     """The standard AX=ZB calibration (``zb``: its options) and the score test at its plain fit of every
@@ -264,7 +271,7 @@ def _metric_axzb(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: Calibrati
     start = standard.closed_form_start(p, zb)
     plain = fitting.solve_plain(p.term, start.values, zb)
     test = _score(plain.weighting, plain.values, len(base_T_tcp), None)
-    if test is None or test.gain > SCORE_SHARE * 2.0 * np.log(6 * len(base_T_tcp)):
+    if test is None or test.gain > SCORE_SHARE * _penalty(len(base_T_tcp)):
         return _Kept(None, test)
     solved = standard.fit(p, start.values, zb, plain)
     result = standard.result(p, start, solved, standard.covariances(p, solved, zb), zb, warnings)
@@ -306,7 +313,7 @@ def _axzb_reason(test: DriftScore, penalty: float) -> str:
     if test.gain > SCORE_SHARE * penalty:
         return ""
     return (f"AX=ZB: a drifting world does not explain the data better (the score test at the AX=ZB solution: "
-            f"2 x log-evidence gain at most {test.gain:.1f} <= {SCORE_SHARE:g} x BIC penalty {penalty:.1f}; the "
+            f"2 x log-evidence gain at most {test.gain:.1f} <= BIC penalty {SCORE_SHARE * penalty:.1f}; the "
             "drift model was not fitted)")
 
 
