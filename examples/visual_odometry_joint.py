@@ -54,12 +54,14 @@ re-weighting rounds. ``calibrate_streams`` on the same recording: 2.0144 +- 0.03
 The script runs in about 15 s on an idle 2-core machine (30 s on a busy one; part 2's variance-component
 re-estimation on 121 frames is most of it).
 
-Run:  python examples/visual_odometry_joint.py
+Run:  python examples/visual_odometry_joint.py   (``--quick``: part 2 on 2 s of recording, 61 frames, about 5x
+faster; the tests run it so)
 """
 
 from __future__ import annotations
 
 import dataclasses
+import sys
 
 import gtsam
 import numpy as np
@@ -86,6 +88,7 @@ VO_DRIFT_ROT = np.deg2rad(0.02)  # ... and [rad]
 VO_OFFSET = 0.03  # camera clock minus robot clock [s] (truth)
 VO_JITTER = 1e-3  # camera stamp noise [s]
 CAMERA_RATE = 30.0  # Hz
+DURATION = 2.0 if "--quick" in sys.argv[1:] else 4.0  # part 2's recording [s]
 SCALE_PRIOR = (2.0, 0.1)  # the user's prior on the scale: a known baseline, 5 % (mean, sigma)
 
 
@@ -189,7 +192,7 @@ def stations_with_vo() -> dict[str, float]:
 
 def streams_with_scale_and_drift() -> dict[str, float]:
     """Part 2: scale, drift and clock offset as variables of one graph beside the user's own factor."""
-    rec = simulate_recording(VO_SEED, duration=4.0, camera_rate=CAMERA_RATE, robot_rate=200.0, scale=VO_SCALE,
+    rec = simulate_recording(VO_SEED, duration=DURATION, camera_rate=CAMERA_RATE, robot_rate=200.0, scale=VO_SCALE,
                              drift_tra=VO_DRIFT_TRA, drift_rot=VO_DRIFT_ROT, time_offset=VO_OFFSET, jitter=VO_JITTER,
                              vo_sigma_rot=np.deg2rad(0.05), vo_sigma_tra=0.2e-3, robot_sigma_rot=np.deg2rad(0.02),
                              robot_sigma_tra=0.05e-3)

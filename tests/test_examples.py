@@ -29,13 +29,17 @@ EXAMPLES = ("calibrate_axzb", "calibrate_axxb", "factors_in_existing_graph", "vi
 MAX_ROT_DEG = 1.0
 MAX_TRA_MM = 2.0
 
-#: What ``python examples/NAME.py`` does (argv, the script's folder first on sys.path, its source run as
-#: ``__main__``), except that the guard's ``main()`` is called here, its return value written as JSON.
+#: The arguments each example runs with: ``--quick`` shortens visual_odometry_joint's part 2 (2 s of
+#: recording instead of 4: about 5x faster, the same output lines and checks).
+ARGS = {"visual_odometry_joint": ["--quick"]}
+
+#: What ``python examples/NAME.py ARGS`` does (argv, the script's folder first on sys.path, its source run
+#: as ``__main__``), except that the guard's ``main()`` is called here, its return value written as JSON.
 DRIVER = """
 import ast, json, os, sys
-path, out = sys.argv[1], sys.argv[2]
+path, out, args = sys.argv[1], sys.argv[2], sys.argv[3:]
 tree = ast.parse(open(path, encoding="utf-8").read(), path)
-sys.argv, sys.path[0] = [path], os.path.dirname(path)
+sys.argv, sys.path[0] = [path, *args], os.path.dirname(path)
 module = ast.Module(body=tree.body[:-1], type_ignores=[])
 namespace = {"__name__": "__main__", "__file__": path, "__builtins__": __builtins__}
 exec(compile(module, path, "exec"), namespace)
@@ -58,7 +62,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[str, dict[
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(EXAMPLES_DIR.parent),
                                                                         os.environ.get("PYTHONPATH")]))}
     procs = {name: subprocess.Popen([sys.executable, "-c", DRIVER, str(EXAMPLES_DIR / f"{name}.py"),
-                                     str(folder / f"{name}.json")], stdout=subprocess.PIPE,
+                                     str(folder / f"{name}.json"), *ARGS.get(name, [])], stdout=subprocess.PIPE,
                                     stderr=subprocess.PIPE, text=True, env=env)
              for name in EXAMPLES}
     out: dict[str, tuple[str, dict[str, Any]]] = {}
@@ -135,3 +139,9 @@ def test_visual_odometry_joint(runs: dict[str, tuple[str, dict[str, Any]]]) -> N
     # The joint solve does not take the VO drift as exact: robot-world 0.56 mm vs 1.16 mm (this seed).
     assert e["joint_robot_world_tra_mm"] < 2.0
     assert e["joint_robot_world_tra_mm"] < e["two_step_robot_world_tra_mm"]
+    # Part 2 (--quick: 61 frames). Measured: scale 2.0021 +- 0.0408 (truth 2), offset 30.15 +- 0.63 ms
+    # (truth 30), hand-eye 6.8 mm (the closed-form start's 32 mm), drift 0.96 mm per frame and axis (truth 1).
+    assert abs(e["vo_scale"] - 2.0) < 3 * e["vo_scale_std"]
+    assert abs(e["vo_offset_ms"] - 30.0) < 3 * e["vo_offset_std_ms"]
+    assert e["vo_hand_eye_tra_mm"] < e["vo_start_hand_eye_tra_mm"]
+    assert 0.5 < e["vo_drift_tra_mm"] < 2.0
