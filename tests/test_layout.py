@@ -16,7 +16,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "gtsam_handeye"
 MAX_TOP_LEVEL_MODULES = 8
 #: TEMPORARY: files/session <-> files/stream_session, removed by the pipeline work of issue 15; delete this
 #: entry when it lands (the test then asks for it).
-KNOWN_CYCLES: list[set[str]] = [{"gtsam_handeye.files.session", "gtsam_handeye.files.stream_session"}]
+KNOWN_CYCLES: list[set[str]] = []
 
 
 def _module_name(path: Path, root: Path) -> str:

@@ -36,8 +36,9 @@ from gtsam_handeye.factors.terms import (
     RobotWorldTerm,
     StationCameraTerm,
     StationTerm,
-    mark_checked,
+    checked_inputs,
     pose_stack,
+    read_only,
 )
 from gtsam_handeye.geometry.poses import PoseLike, se3_inv
 from gtsam_handeye.validation import (
@@ -72,10 +73,10 @@ def fixed_T_mounted(cam_T_target: Poses, setup: str) -> np.ndarray:
 
 
 def _mounted(cam_T_target: Poses, setup: str) -> np.ndarray:
-    """:func:`fixed_T_mounted` as a read-only checked stack (the terms take it without checking it again)."""
+    """:func:`fixed_T_mounted` as a read-only checked stack (a term built in :func:`checked_inputs` takes it)."""
     check_setup(setup)
     stack = pose_stack(cam_T_target, "cam_T_target")
-    return mark_checked(se3_inv(stack)) if setup == "eye_in_hand" else stack
+    return read_only(se3_inv(stack)) if setup == "eye_in_hand" else stack
 
 
 def mounted_motion(cam_T_target_i: Poses, cam_T_target_j: Poses, setup: str) -> np.ndarray:
@@ -118,7 +119,8 @@ def station_term(
     """
     robot, mounted = pose_stack(base_T_tcp, "base_T_tcp"), _mounted(cam_T_target, setup)
     check_same_count({"base_T_tcp": robot, "cam_T_target": mounted})
-    return StationTerm(hand_eye_key, robot_world_key, robot, mounted, metric, scale_key)
+    with checked_inputs():  # checked above
+        return StationTerm(hand_eye_key, robot_world_key, robot, mounted, metric, scale_key)
 
 
 def station_factor(
@@ -153,7 +155,9 @@ def station_camera_term(
     hand_eye_key: int, robot_world_key: int, camera_key: int, base_T_tcp: PoseLike, metric: str = "paper"
 ) -> StationCameraTerm:
     """One AX=ZB station with the sensor pose as a variable, as a term; see :func:`station_camera_factor`."""
-    return StationCameraTerm(hand_eye_key, robot_world_key, camera_key, pose_stack(base_T_tcp, "base_T_tcp"), metric)
+    robot = pose_stack(base_T_tcp, "base_T_tcp")
+    with checked_inputs():  # checked above
+        return StationCameraTerm(hand_eye_key, robot_world_key, camera_key, robot, metric)
 
 
 def station_camera_factor(
@@ -195,7 +199,9 @@ def robot_world_term(
     """
     robot, mounted = pose_stack(base_T_tcp, "base_T_tcp"), _mounted(cam_T_target, setup)
     check_same_count({"base_T_tcp": robot, "cam_T_target": mounted})
-    return RobotWorldTerm(robot_world_key, pose_stack(tcp_T_mounted, "tcp_T_mounted"), robot, mounted, metric)
+    hand_eye = pose_stack(tcp_T_mounted, "tcp_T_mounted")
+    with checked_inputs():  # checked above
+        return RobotWorldTerm(robot_world_key, hand_eye, robot, mounted, metric)
 
 
 def motion_term(
@@ -203,8 +209,10 @@ def motion_term(
     scale_key: int | None = None,
 ) -> MotionTerm:
     """AX=XB motions as a term; see :func:`motion_factor` (``scale_key``: as :func:`station_term`)."""
-    return MotionTerm(hand_eye_key, pose_stack(tcp_i_T_tcp_j, "tcp_i_T_tcp_j", "motion"),
-                      pose_stack(mounted_i_T_mounted_j, "mounted_i_T_mounted_j", "motion"), metric, scale_key)
+    robot = pose_stack(tcp_i_T_tcp_j, "tcp_i_T_tcp_j", "motion")
+    sensor = pose_stack(mounted_i_T_mounted_j, "mounted_i_T_mounted_j", "motion")
+    with checked_inputs():  # checked above
+        return MotionTerm(hand_eye_key, robot, sensor, metric, scale_key)
 
 
 def drift_term(robot_world_i_key: int, robot_world_j_key: int, steps: float = 1.0,
@@ -280,7 +288,8 @@ def motion_camera_term(
 ) -> MotionCameraTerm:
     """One AX=XB motion with both sensor poses as variables, as a term; see :func:`motion_camera_factor`."""
     tcp_motion = pose_stack(tcp_i_T_tcp_j, "tcp_i_T_tcp_j", "motion")
-    return MotionCameraTerm(hand_eye_key, camera_i_key, camera_j_key, tcp_motion, metric)
+    with checked_inputs():  # checked above
+        return MotionCameraTerm(hand_eye_key, camera_i_key, camera_j_key, tcp_motion, metric)
 
 
 def motion_camera_factor(
@@ -300,20 +309,19 @@ def motion_camera_factor(
     return motion_camera_term(hand_eye_key, camera_i_key, camera_j_key, tcp_i_T_tcp_j, metric).factor(noise_model)
 
 
-def motion_pairs(n_stations: int, pairs: str | Sequence[tuple[int, int]] = "consecutive") -> list[tuple[int, int]]:
-    """Station index pairs (i, j) forming AX=XB motions.
+def check_pairs(pairs: str | Sequence[tuple[int, int]]) -> str | list[tuple[int, int]]:
+    """``pairs`` checked in form: "consecutive", "all", or the list of (i, j) station indices as ints.
 
-    Args:
-        n_stations: number of stations N.
-        pairs: "consecutive" ((0,1), (1,2), ...), "all" (every i < j), or an explicit list of pairs.
+    The indices are checked against the stations by :func:`motion_pairs`.
+
+    Raises:
+        ValueError: neither of the names nor an (m, 2) list of integers, m >= 1
+            (:class:`~gtsam_handeye.validation.ArgumentTypeError` for indices that are not integers).
     """
-    n_stations = as_count(n_stations, "n_stations")
     message = f"pairs must be 'consecutive', 'all' or a list of (i, j) station indices, got {pairs!r:.80}"
     if isinstance(pairs, str):
-        if pairs == "consecutive":
-            return [(i, i + 1) for i in range(n_stations - 1)]
-        if pairs == "all":
-            return [(i, j) for i in range(n_stations) for j in range(i + 1, n_stations)]
+        if pairs in ("consecutive", "all"):
+            return pairs
         raise ValueError(message)
     try:
         given = np.asarray(pairs)
@@ -323,8 +331,23 @@ def motion_pairs(n_stations: int, pairs: str | Sequence[tuple[int, int]] = "cons
         raise ArgumentTypeError(f"{message}: station indices are integers")
     if given.ndim != 2 or given.shape[1] != 2 or len(given) == 0:
         raise ValueError(f"{message}: expected shape (m, 2) with m >= 1, got {given.shape}")
-    out = [(int(i), int(j)) for i, j in given]
-    for i, j in out:
+    return [(int(i), int(j)) for i, j in given]
+
+
+def motion_pairs(n_stations: int, pairs: str | Sequence[tuple[int, int]] = "consecutive") -> list[tuple[int, int]]:
+    """Station index pairs (i, j) forming AX=XB motions.
+
+    Args:
+        n_stations: number of stations N.
+        pairs: "consecutive" ((0,1), (1,2), ...), "all" (every i < j), or an explicit list of pairs.
+    """
+    n_stations = as_count(n_stations, "n_stations")
+    checked = check_pairs(pairs)
+    if isinstance(checked, str):
+        if checked == "consecutive":
+            return [(i, i + 1) for i in range(n_stations - 1)]
+        return [(i, j) for i in range(n_stations) for j in range(i + 1, n_stations)]
+    for i, j in checked:
         if not (0 <= i < n_stations and 0 <= j < n_stations and i != j):
             raise ValueError(f"motion pair ({i}, {j}) is not a pair of distinct stations in 0..{n_stations - 1}")
-    return out
+    return list(checked)
