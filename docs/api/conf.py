@@ -5,12 +5,13 @@ Build (what CI runs; nitpicky, every warning an error, so a stale ``:func:`` fai
     python3 -m pip install '.[docs]'
     python3 -m sphinx -W -n --keep-going -b html docs/api /tmp/gtsam_handeye_api
 
-The package is imported from this source tree. Each module is documented once, on its stage's page;
-the packages' public names (``gtsam_handeye.calibrate``, ``gtsam_handeye.files.read_poses``, ...) are
-summary tables whose names are aliases of those definitions, so either name resolves. The build fails
-when a module is on no page or a package's ``__all__`` and its table differ. Only external packages'
-names (gtsam, numpy, the standard library, the builtins) are exempt from the nitpicky check: intersphinx
-needs the network, which CI does not have.
+The package is imported from this source tree. Each module is documented once, on its stage's page
+(the build fails when a module of the package is on no page). The public names of a package with an
+``__all__`` (``gtsam_handeye.calibrate``, ``gtsam_handeye.files.read_poses``, ...) are a table made from
+that ``__all__`` (``.. public-names::``), and each is an alias of its definition, so either name
+resolves. A docstring's short name resolves as Python would resolve it there: what the module imports
+under that name, or what the class inherits. Only external names (gtsam, numpy, the standard library,
+the builtins) are exempt from the nitpicky check: intersphinx needs the network, which CI does not have.
 """
 
 from __future__ import annotations
