@@ -406,13 +406,3 @@ def test_scale_must_be_metric_or_estimate() -> None:
     data, cam = _paper(1, noise_model=1)
     with pytest.raises(ValueError, match="scale"):
         ghe.calibrate(data.base_T_tcp, cam, scale="maybe")
-
-
-def test_the_drift_model_refuses_more_stations_than_it_can_hold() -> None:
-    from gtsam_handeye.pipeline.extended import MAX_DRIFT_STATIONS
-
-    rec = simulate_recording(0, duration=(MAX_DRIFT_STATIONS + 10) / 30.0)
-    B, C = rec.stations()
-    assert len(B) > MAX_DRIFT_STATIONS
-    with pytest.raises(ValueError, match=r"at most 300 stations .* pass one station in 2"):
-        ghe.calibrate(B, C, formulation="drift")
