@@ -18,6 +18,7 @@ Terms compare and hash by identity (``eq=False``): two terms with equal data are
 from __future__ import annotations
 
 import dataclasses
+import functools
 import weakref
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Hashable, Sequence
@@ -41,6 +42,11 @@ Jacobians = list[np.ndarray] | None
 #: Linearisation points whose residuals and Jacobians a term remembers (:meth:`HandEyeTerm.evaluate`): the
 #: current LM point and its trial steps.
 _REMEMBERED_POINTS = 3
+
+
+#: What a term computes from its data and keeps (:meth:`HandEyeTerm.evaluate`, :meth:`HandEyeTerm.remember`, the
+#: stations' layout of :class:`StationTerm`): left out of its pickles.
+_NOT_PICKLED = ("_evaluated", "_remembered", "_stations")
 
 
 #: The read-only stacks :func:`pose_stack` returned (by id, while they live): already checked.
@@ -184,7 +190,7 @@ class HandEyeTerm(ABC):
 
     def __getstate__(self) -> dict[str, Any]:
         """The term's data without its remembered evaluations (pickles stay small)."""
-        return {k: v for k, v in self.__dict__.items() if k not in ("_evaluated", "_remembered")}
+        return {k: v for k, v in self.__dict__.items() if k not in _NOT_PICKLED}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
@@ -307,6 +313,11 @@ class StationTerm(HandEyeTerm):
         keys = (self.hand_eye_key, self.robot_world_key)
         return keys if self.scale_key is None else (*keys, self.scale_key)
 
+    @functools.cached_property
+    def _stations(self) -> residuals.Stations:
+        """The stations in the layout of the fast "gaussian" residual (pose-free: built once, not pickled)."""
+        return residuals.Stations.of(self.base_T_tcp, self.fixed_T_mounted)
+
     def _sensor(self, poses: list[np.ndarray]) -> np.ndarray:
         """The sensor's poses in metres: scaled by the scale variable when there is one."""
         if self.scale_key is None:
@@ -315,9 +326,14 @@ class StationTerm(HandEyeTerm):
 
     def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
         tcp_T_mounted, base_T_fixed = poses[:2]
-        r, H = residuals.station_residual(
-            tcp_T_mounted, base_T_fixed, self.base_T_tcp, self._sensor(poses), jacobians, self.metric
-        )
+        if self.metric == "gaussian":
+            stations = (self._stations if self.scale_key is None
+                        else residuals.Stations.of(self.base_T_tcp, self._sensor(poses)))
+            r, H = residuals.gaussian_station_residual(tcp_T_mounted, base_T_fixed, stations, jacobians)
+        else:
+            r, H = residuals.station_residual(
+                tcp_T_mounted, base_T_fixed, self.base_T_tcp, self._sensor(poses), jacobians, self.metric
+            )
         if H is None:
             return r, None
         if self.scale_key is None:

@@ -35,6 +35,8 @@ poses (4, 4), shared by all N residuals.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from gtsam_handeye.geometry.poses import adjoint, se3_inv, skew
@@ -238,6 +240,13 @@ def station_residual(
         leading N for single poses); or ``(r, None)``.
     """
     tcp_T_mounted = np.asarray(tcp_T_mounted, dtype=float)
+    if metric == "gaussian":
+        single = np.ndim(base_T_tcp) == 2
+        r, H = gaussian_station_residual(tcp_T_mounted, base_T_fixed, Stations.of(base_T_tcp, fixed_T_mounted),
+                                         jacobians)
+        if single:
+            return r[0], None if H is None else [h[0] for h in H]
+        return r, H
     base_T_tcp_predicted = predict_base_T_tcp(tcp_T_mounted, base_T_fixed, fixed_T_mounted)
     r, J = metric_residual(base_T_tcp_predicted, base_T_tcp, jacobians, metric)
     if J is None:
@@ -245,6 +254,82 @@ def station_residual(
     # P = Z B inv(X):  xi_P = Ad(X inv(B)) xi_Z - Ad(X) xi_X + Ad(X) xi_B.
     J_mounted = J @ adjoint(tcp_T_mounted)
     J_fixed = J @ adjoint(tcp_T_mounted @ se3_inv(fixed_T_mounted))
+    return r, [-J_mounted, J_fixed, J_mounted]
+
+
+@dataclass(frozen=True, eq=False)
+class Stations:
+    """The measurements of N AX=ZB stations in the layout :func:`gaussian_station_residual` multiplies fastest.
+
+    Pose-free: built once per stack of stations (a term remembers it). Contiguous float arrays, read-only:
+
+    Attributes:
+        R_A_t: (3N, 3) the robot rotations transposed, ``R_A[i]^T`` stacked by rows.
+        t_A: (N, 3) the robot translations [m].
+        R_B: (N, 3, 3) the sensor rotations.
+        R_B_rows: (3N, 3) the same stacked by rows.
+        t_B: (N, 3) the sensor translations [m].
+        Y_t_rows: (3N, 3) ``(R_B^T [t_B]x)^T = -[t_B]x R_B`` stacked by rows [m].
+    """
+
+    R_A_t: np.ndarray
+    t_A: np.ndarray
+    R_B: np.ndarray
+    R_B_rows: np.ndarray
+    t_B: np.ndarray
+    Y_t_rows: np.ndarray
+
+    @classmethod
+    def of(cls, base_T_tcp: np.ndarray, fixed_T_mounted: np.ndarray) -> Stations:
+        """The stations of robot readings ``base_T_tcp`` and sensor poses ``fixed_T_mounted``, (N, 4, 4) or (4, 4)."""
+        A, B = _stack(base_T_tcp), _stack(fixed_T_mounted)
+        R_B = np.ascontiguousarray(B[:, :3, :3])
+        t_B = np.ascontiguousarray(B[:, :3, 3])
+        parts = (np.ascontiguousarray(np.swapaxes(A[:, :3, :3], 1, 2)).reshape(-1, 3),
+                 np.ascontiguousarray(A[:, :3, 3]), R_B, R_B.reshape(-1, 3), t_B, (-skew(t_B) @ R_B).reshape(-1, 3))
+        for part in parts:
+            part.setflags(write=False)
+        return cls(*parts)
+
+
+def gaussian_station_residual(tcp_T_mounted: np.ndarray, base_T_fixed: np.ndarray, stations: Stations,
+                              jacobians: bool) -> tuple[np.ndarray, list[np.ndarray] | None]:
+    """:func:`station_residual` with the "gaussian" metric on stations (N,): equal to rounding, faster.
+
+    ``E = inv(P) A = X inv(B) inv(Z) A``: its rotation ``R_E = R_X D``, ``D = R_B^T R_Z^T R_A`` (the one stacked
+    product), its translation ``a = R_X R_B^T (R_Z^T (t_A - t_Z) - t_B) + t_X``; a product with X or Z (shared by
+    every station) is one matrix product of the stacked rows. The Jacobians are those of :func:`metric_residual`,
+    ``J = [[-Jl^-1, 0], [[a]x, -I]]``, times ``Ad(X) = [[R_X, 0], [[t_X]x R_X, R_X]]`` by blocks,
+    ``J Ad(X) = [[-Jl^-1 R_X, 0], [[a - t_X]x R_X, -R_X]]``, and that times
+    ``Ad(inv(B)) = [[R_B^T, 0], [-R_B^T [t_B]x, R_B^T]]`` for the robot-world pose.
+
+    Returns:
+        ``(r (N, 6), [H_tcp_T_mounted, H_base_T_fixed, H_fixed_T_mounted] (N, 6, 6) each)`` or ``(r, None)``.
+    """
+    X, Z = np.asarray(tcp_T_mounted, dtype=float), np.asarray(base_T_fixed, dtype=float)
+    n = len(stations.t_A)
+    R_X, t_X, R_Z, t_Z = X[:3, :3], X[:3, 3], Z[:3, :3], Z[:3, 3]
+    D_t = (stations.R_A_t @ R_Z).reshape(n, 3, 3) @ stations.R_B  # D^T = R_A^T R_Z R_B
+    v = (stations.t_A - t_Z) @ R_Z - stations.t_B  # R_Z^T (t_A - t_Z) - t_B
+    w = np.einsum("nji,nj->ni", stations.R_B, v)  # R_B^T v
+    a = w @ R_X.T + t_X
+    R_E_t = (D_t.reshape(-1, 3) @ R_X.T).reshape(n, 3, 3)  # R_E^T = D^T R_X^T
+    phi, Jl_inv = _so3_log_and_left_inverse_jacobian(np.swapaxes(R_E_t, 1, 2))
+    r = np.concatenate((phi, a), axis=1)
+    if not jacobians:
+        return r, None
+    left = np.empty((n, 6, 3))
+    left[:, :3] = -Jl_inv
+    left[:, 3:] = skew(a - t_X)
+    left = (left.reshape(-1, 3) @ R_X).reshape(n, 6, 3)  # [-Jl^-1 R_X; [a - t_X]x R_X]
+    J_mounted = np.zeros((n, 6, 6))
+    J_mounted[:, :, :3] = left
+    J_mounted[:, 3:, 3:] = -R_X
+    R_i = np.swapaxes((stations.R_B_rows @ R_X.T).reshape(n, 3, 3), 1, 2)  # R_X R_B^T
+    J_fixed = np.zeros((n, 6, 6))
+    J_fixed[:, :, :3] = left @ np.swapaxes(stations.R_B, 1, 2)
+    J_fixed[:, 3:, :3] += np.swapaxes((stations.Y_t_rows @ R_X.T).reshape(n, 3, 3), 1, 2)  # R_X R_B^T [t_B]x
+    J_fixed[:, 3:, 3:] = -R_i
     return r, [-J_mounted, J_fixed, J_mounted]
 
 
