@@ -188,23 +188,19 @@ def quaternions_xyzw(R: np.ndarray) -> np.ndarray:
     ``1 + 2 R_kk - tr R`` (the numerically safe branch), then signed so that ``w >= 0``.
     """
     R = np.asarray(R, dtype=float)
+    n = len(R)
     tr = np.trace(R, axis1=1, axis2=2)
     d = np.stack((R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]), axis=1)
     cand = np.column_stack((1.0 + 2.0 * d - tr[:, None], 1.0 + tr))  # 4 |x|^2, 4 |y|^2, 4 |z|^2, 4 w^2
     k = np.argmax(cand, axis=1)
-    s = 2.0 * np.sqrt(np.maximum(cand[np.arange(len(R)), k], 1e-300))  # 4 |q_k|
-    q = np.empty((len(R), 4))
+    rows = np.arange(n)
+    s = 2.0 * np.sqrt(np.maximum(cand[rows, k], 1e-300))  # 4 |q_k|
     sx, sy, sz = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
     px, py, pz = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
-    rows = {
-        0: (0.25 * s, px / s, py / s, sx / s),
-        1: (px / s, 0.25 * s, pz / s, sy / s),
-        2: (py / s, pz / s, 0.25 * s, sz / s),
-        3: (sx / s, sy / s, sz / s, 0.25 * s),
-    }
-    for branch, parts in rows.items():
-        m = k == branch
-        q[m] = np.column_stack([p[m] for p in parts])
+    # Branch k: q_k = s / 4, q_j = M_kj / s with M the symmetric (4, 4) of these sums and differences.
+    M = np.stack((s, px, py, sx, px, s, pz, sy, py, pz, s, sz, sx, sy, sz, s), axis=1).reshape(n, 4, 4)
+    q = M[rows, k] / s[:, None]
+    q[rows, k] = 0.25 * s
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     return np.where(q[:, 3:] < 0, -q, q)
 
