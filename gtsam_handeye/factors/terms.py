@@ -70,6 +70,11 @@ def checked_inputs(checked: bool = True) -> Iterator[None]:
         _CHECKED_INPUTS.reset(token)
 
 
+def inputs_checked() -> bool:
+    """Whether the caller runs inside :func:`checked_inputs` (library code on stacks checked already)."""
+    return _CHECKED_INPUTS.get()
+
+
 def read_only(stack: np.ndarray) -> np.ndarray:
     """``stack`` made read-only (the terms hold their measurements read-only)."""
     stack.setflags(write=False)
@@ -96,7 +101,7 @@ def pose_stack(poses: PoseLike | Sequence[PoseLike], name: str, item: str = "sta
             rotation, ...; :func:`gtsam_handeye.validation.as_pose_stack`);
             :class:`~gtsam_handeye.validation.ArgumentTypeError` for input that is not poses at all.
     """
-    if _CHECKED_INPUTS.get() and isinstance(poses, np.ndarray) and poses.dtype == float and poses.ndim == 3:
+    if inputs_checked() and isinstance(poses, np.ndarray) and poses.dtype == float and poses.ndim == 3:
         return poses if not poses.flags.writeable else read_only(np.array(poses))
     return read_only(validation.as_pose_stack(poses, name, single=True, item=item))
 

@@ -266,7 +266,7 @@ def _metric_axzb(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: Calibrati
     test = _score(plain.weighting, plain.values, len(base_T_tcp), None)
     if test is None or test.gain > SCORE_SHARE * 2.0 * np.log(6 * len(base_T_tcp)):
         return _Kept(None, test)
-    solved = standard.fit(p, start.values, zb, plain)
+    solved = standard.fit(p, start.values, zb, plain, start.candidates)
     result = standard.result(p, start, solved, standard.covariances(p, solved, zb), zb, warnings)
     return _Kept(result, test if result.inliers.all() else None)
 

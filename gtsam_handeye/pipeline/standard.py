@@ -65,11 +65,16 @@ class Problem:
 
 @dataclass
 class Start:
-    """The start of the solve: which (``"given"`` or a closed form), its values and every candidate's cost."""
+    """The start of the solve: which (``"given"`` or a closed form), its values and every candidate's cost.
+
+    ``candidates``: every closed form's ``(hand_eye, robot_world)`` (4, 4) each [m] (none for a given start),
+    e.g. Shah's on every station, which the sample consensus's refit on all stations need not repeat.
+    """
 
     name: str
     values: gtsam.Values
     costs: dict[str, float]
+    candidates: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
 
 @dataclass
@@ -115,7 +120,7 @@ def solve(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibration
     """
     p = problem(base_T_tcp, cam_T_target, options)
     start = closed_form_start(p, options)
-    solved = fit(p, start.values, options)
+    solved = fit(p, start.values, options, closed_forms=start.candidates)
     return Standard(result(p, start, solved, covariances(p, solved, options), options, warnings), p, solved)
 
 
@@ -144,18 +149,21 @@ def closed_form_start(p: Problem, options: CalibrationOptions) -> Start:
     """``options.initial`` (the robot-world from the stations when not given), else the closed form with the
     lowest paper cost (:func:`best_closed_form`)."""
     k = options.keys
+    candidates: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     if options.initial is not None:
         tcp_T_mounted0 = options.initial[0]
         base_T_fixed0 = (options.initial[1] if options.initial[1] is not None else
                          initialization.robot_world_from_stations(tcp_T_mounted0, p.base_T_tcp, p.fixed_T_mounted))
         name, costs = "given", dict[str, float]()
     else:
-        name, tcp_T_mounted0, base_T_fixed0, costs = best_closed_form(p, options)
+        found = _candidates(p, options.formulation)
+        candidates = found[0]
+        name, tcp_T_mounted0, base_T_fixed0, costs = best_closed_form(p, options, found)
     values = gtsam.Values()
     values.insert(k.hand_eye, to_pose3(tcp_T_mounted0))
     if options.formulation == "AX=ZB":
         values.insert(k.robot_world, to_pose3(base_T_fixed0))
-    return Start(name, values, costs)
+    return Start(name, values, costs, candidates)
 
 
 def _candidates(p: Problem, formulation: str) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], list[str]]:
@@ -182,13 +190,16 @@ def _candidates(p: Problem, formulation: str) -> tuple[dict[str, tuple[np.ndarra
     return candidates, failures
 
 
-def best_closed_form(p: Problem, options: CalibrationOptions) -> tuple[str, np.ndarray, np.ndarray, dict[str, float]]:
+def best_closed_form(p: Problem, options: CalibrationOptions,
+                     found: tuple[dict[str, tuple[np.ndarray, np.ndarray]], list[str]] | None = None,
+                     ) -> tuple[str, np.ndarray, np.ndarray, dict[str, float]]:
     """The closed-form candidate with the lowest paper cost: (name, hand_eye, robot_world, costs).
 
     Candidates are ranked by ``sum theta^2/s_rot^2 + O_tra^2/s_tra^2`` over the terms, with the fixed
     sigmas when given, else with the median over candidates of their RMS errors (a scale-free choice).
+    ``found``: the candidates and the failures' messages (:func:`_candidates`) if the caller has them.
     """
-    candidates, failures = _candidates(p, options.formulation)
+    candidates, failures = _candidates(p, options.formulation) if found is None else found
     if not candidates:
         raise ValueError("no closed-form solution could be computed: " + "; ".join(failures))
     k = options.keys
@@ -209,11 +220,13 @@ def best_closed_form(p: Problem, options: CalibrationOptions) -> tuple[str, np.n
     return best, candidates[best][0], candidates[best][1], costs
 
 
-def fit(p: Problem, initial: gtsam.Values, options: CalibrationOptions, plain: fitting.Fit | None = None) -> Solved:
+def fit(p: Problem, initial: gtsam.Values, options: CalibrationOptions, plain: fitting.Fit | None = None,
+        closed_forms: dict[str, tuple[np.ndarray, np.ndarray]] | None = None) -> Solved:
     """The noise model, the outliers and the solve, from ``initial``.
 
     ``plain``: a Gaussian model's plain fit of every station from ``initial``
-    (:func:`gtsam_handeye.weighting.fitting.solve_plain`), when the caller has it already.
+    (:func:`gtsam_handeye.weighting.fitting.solve_plain`), when the caller has it already. ``closed_forms``:
+    the closed forms on every station (:attr:`Start.candidates`), for the sample consensus.
     """
     if options.noise == "paper":
         sigmas, start_sigmas = options.sigmas, options.start_sigmas
@@ -225,7 +238,8 @@ def fit(p: Problem, initial: gtsam.Values, options: CalibrationOptions, plain: f
                                     sigmas_from_initial=start_sigmas is None, progress=options.progress)
         return Solved(weighting, graph, values, "paper")
     if options.rejects_outliers:
-        fitted = fitting.fit_robust(p.term, initial, options, p.fixed_T_mounted, p.base_T_tcp, p.pairs, plain)
+        shah = (closed_forms or {}).get("shah") if options.formulation == "AX=ZB" else None
+        fitted = fitting.fit_robust(p.term, initial, options, p.fixed_T_mounted, p.base_T_tcp, p.pairs, plain, shah)
     else:
         fitted = plain or fitting.solve_plain(p.term, initial, options)
     return Solved(fitted.weighting, fitted.graph, fitted.values, fitted.model, fitted.selection, fitted.inliers)

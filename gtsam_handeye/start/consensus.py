@@ -88,6 +88,7 @@ import numpy as np
 
 from gtsam_handeye.conventions import OUTLIER_SIGMAS
 from gtsam_handeye.factors.factories import motion_pairs
+from gtsam_handeye.factors.terms import inputs_checked
 from gtsam_handeye.geometry.poses import se3_inv, so3_log
 from gtsam_handeye.geometry.residuals import metric_errors, predict_base_T_tcp
 from gtsam_handeye.start import initialization
@@ -173,6 +174,7 @@ def consensus_axzb(
     max_trials: int = 1000,
     min_trials: int | None = None,
     confidence: float = 0.999,
+    closed_form: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Consensus:
     """Hand-eye and robot-world from stations (AX=ZB) by sample consensus over minimal sets of 3 stations.
 
@@ -185,6 +187,8 @@ def consensus_axzb(
         min_trials: fit at least this many minimal sets (fewer only if there are fewer distinct sets); default: the
             number ``confidence`` needs at the design inlier fraction (module rule 3).
         confidence: stop once an all-inlier minimal set has been drawn with this probability, in (0, 1).
+        closed_form: ``shah(base_T_tcp, fixed_T_mounted)`` (every station) if the caller has it: the refit on
+            all stations (module rule 6) takes it instead of computing it again.
 
     Returns:
         The :class:`Consensus`; ``inliers`` and ``station_inliers`` are per station.
@@ -198,8 +202,11 @@ def consensus_axzb(
         raise ValueError(f"a consensus needs at least 3 stations (one minimal set), got {len(A)}")
     _check_options(max_trials, min_trials, confidence)
     R_A = A[:, :3, :3]
-    problem = _Problem(A, B, 3, 12, _clean_stations(len(A)) / len(A), _lever_arm(A, B),
-                       lambda idx: initialization.shah(A[idx], B[idx]),
+
+    def fit(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return closed_form if closed_form is not None and len(idx) == len(A) else initialization.shah(A[idx], B[idx])
+
+    problem = _Problem(A, B, 3, 12, _clean_stations(len(A)) / len(A), _lever_arm(A, B), fit,
                        lambda sets: np.swapaxes(R_A[sets[:, :1]], 2, 3) @ R_A[sets[:, 1:]],  # R_A0^T R_Ak
                        lambda sets: initialization.shah_batch(A[sets], B[sets]))
     hyp, inliers, scale, trials = _consensus(problem, rng, max_trials, min_trials, confidence)
@@ -497,9 +504,11 @@ def _lever_arm(A: np.ndarray, B: np.ndarray) -> float:
 
 
 def _station_stacks(base_T_tcp: np.ndarray, fixed_T_mounted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Checked (N, 4, 4) copies of both stacks, of equal length."""
-    A = as_pose_stack(base_T_tcp, "base_T_tcp")
-    B = as_pose_stack(fixed_T_mounted, "fixed_T_mounted")
+    """Both stacks (N, 4, 4), of equal length: checked copies, or the stacks themselves (only read) when the
+    caller checked them (:func:`~gtsam_handeye.factors.terms.checked_inputs`)."""
+    given = ((base_T_tcp, "base_T_tcp"), (fixed_T_mounted, "fixed_T_mounted"))
+    A, B = (T if inputs_checked() and isinstance(T, np.ndarray) and T.dtype == float and T.ndim == 3
+            else as_pose_stack(T, name) for T, name in given)
     if len(A) != len(B):
         raise ValueError(
             f"base_T_tcp has {len(A)} stations but fixed_T_mounted has {len(B)}: give one robot pose and one "

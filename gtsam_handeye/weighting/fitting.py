@@ -158,12 +158,12 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
     screen_term = term if sub is None else term.select(mask)
     sub_options = options if sub is None else _with_covariance(options, mask)
     terms, covs = _split(screen_term, sub_options)
-    base = simple.weighting
+    bic_base = bic_simple  # the isotropic model's BIC on the screened stations: on all, the fit's own
     if sub is not None:
         base = VarianceComponents(terms, groups=simple.weighting.groups, camera_frame=options.camera_frame,
                                   variances=simple.weighting.variances, fixed=True, camera_covariances=covs)
         base.set_point(simple.values)
-    bic_base = bic(base, simple.values)
+        bic_base = bic(base, simple.values)
     best, best_bic, tried = simple, bic_simple, [groups_of("isotropic", options)]
     known = dict(simple.weighting.sigmas_by_component)
     passed: set[str] = set()
@@ -203,7 +203,8 @@ def mahalanobis(term: HandEyeTerm, fitted: Fit, options: CalibrationOptions) -> 
 
 
 def fit_robust(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptions, fixed_T_mounted: np.ndarray,
-               base_T_tcp: np.ndarray, pairs: list[tuple[int, int]], plain: Fit | None = None) -> Fit:
+               base_T_tcp: np.ndarray, pairs: list[tuple[int, int]], plain: Fit | None = None,
+               shah: tuple[np.ndarray, np.ndarray] | None = None) -> Fit:
     """``robust="auto"``: consensus start, hard-redescending M-estimation, ML on the inliers (module doc).
 
     Args:
@@ -214,6 +215,7 @@ def fit_robust(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOpt
         fixed_T_mounted: (N, 4, 4) sensor poses; base_T_tcp: (N, 4, 4) robot readings.
         pairs: the motions' station pairs (AX=XB), empty for stations.
         plain: the plain fit of every station from ``initial`` (:func:`solve_plain`) if the caller has it.
+        shah: Shah's closed form on every station (AX=ZB) if the caller has it (the consensus's refit on all).
     """
     plain = plain or solve_plain(term, initial, options)
     d2 = plain.weighting.mahalanobis(plain.values)
@@ -224,7 +226,7 @@ def fit_robust(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOpt
     sane = not masked and exceed.sum() <= OUTLIER_RATE * len(d2) + 3.0 * np.sqrt(OUTLIER_RATE * len(d2))
     # The consensus runs in every case: outliers can pull the plain fit and inflate its variances so that
     # no statistic of its own residuals shows them (measured: 2 of 40 data sets with 20 % gross errors).
-    values, inliers = _consensus(term, options, fixed_T_mounted, base_T_tcp, pairs)
+    values, inliers = _consensus(term, options, (fixed_T_mounted, base_T_tcp), pairs, shah)
     same = plain.model == ("isotropic" if options.noise == "auto" else options.noise)
     start = plain.weighting.variances if same else None
     if inliers.all():
@@ -232,11 +234,16 @@ def fit_robust(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOpt
     return _reject(term, values, options, inliers, start)
 
 
-def _consensus(term: HandEyeTerm, options: CalibrationOptions, fixed_T_mounted: np.ndarray, base_T_tcp: np.ndarray,
-               pairs: list[tuple[int, int]]) -> tuple[gtsam.Values, np.ndarray]:
-    """The sample consensus's start values and inliers (n,) bool of the stations (motions) of ``term``."""
+def _consensus(term: HandEyeTerm, options: CalibrationOptions, stations: tuple[np.ndarray, np.ndarray],
+               pairs: list[tuple[int, int]], shah: tuple[np.ndarray, np.ndarray] | None,
+               ) -> tuple[gtsam.Values, np.ndarray]:
+    """The sample consensus's start values and inliers (n,) bool of the stations (motions) of ``term``.
+
+    ``stations``: ``(fixed_T_mounted, base_T_tcp)``, (N, 4, 4) each; ``shah``: as :func:`fit_robust`.
+    """
+    fixed_T_mounted, base_T_tcp = stations
     if isinstance(term, StationTerm):
-        found = consensus.consensus_axzb(base_T_tcp, fixed_T_mounted)
+        found = consensus.consensus_axzb(base_T_tcp, fixed_T_mounted, closed_form=shah)
     elif isinstance(term, MotionTerm):
         found = consensus.consensus_axxb(base_T_tcp, fixed_T_mounted, pairs)
     else:
