@@ -154,3 +154,30 @@ def test_skew_is_the_cross_product_for_one_vector_and_for_stacks() -> None:
     np.testing.assert_array_equal(K, -np.swapaxes(K, -1, -2))
     np.testing.assert_array_equal(K[1, 2], skew(stack[1, 2]))
     np.testing.assert_allclose(np.einsum("...ij,...j->...i", K, u), np.cross(stack, u), rtol=1e-15, atol=1e-15)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-7, 0.5, 2.0, np.pi - 1e-6])
+def test_fast_station_forms_match_the_general_ones(angle: float) -> None:
+    """The "gaussian" stations' fast forms (residuals.Stations) give the general forms' numbers to rounding:
+    the residuals and Jacobians of metric_residual times the adjoints, and metric_errors, at any residual angle."""
+    rng = np.random.default_rng(8)
+    X, Z = _pose(rng), _pose(rng)
+    B = np.array([_pose(rng).matrix() for _ in range(5)])
+    axes = rng.normal(size=(5, 3))
+    E = [gtsam.Pose3(gtsam.Rot3.Expmap(angle * a / np.linalg.norm(a)), rng.normal(size=3) * 1e-3) for a in axes]
+    P = residuals.predict_base_T_tcp(X.matrix(), Z.matrix(), B)
+    A = np.array([p @ e.matrix() for p, e in zip(P, E)])  # measured = predicted @ E
+    stations = residuals.Stations.of(A, B)
+    r, H = residuals.gaussian_station_residual(X.matrix(), Z.matrix(), stations, True)
+    r0, J0 = residuals.metric_residual(P, A, True, "gaussian")
+    assert H is not None and J0 is not None
+    Ad_X = gtsam.Pose3(X).AdjointMap()
+    Ad_XB = np.array([(X.matrix() @ np.linalg.inv(b)) for b in B])
+    expected = [-J0 @ Ad_X, J0 @ np.array([gtsam.Pose3(T).AdjointMap() for T in Ad_XB]), J0 @ Ad_X]
+    # Near a half turn the log map amplifies R's rounding by 1 / (pi - angle): 1e-16 in R, 1e-10 in phi.
+    atol = 1e-12 if angle < 3.0 else 1e-9
+    np.testing.assert_allclose(r, r0, rtol=0, atol=atol)
+    for Hk, Ek in zip(H, expected):
+        np.testing.assert_allclose(Hk, Ek, rtol=0, atol=atol)
+    np.testing.assert_allclose(residuals.station_errors(X.matrix(), Z.matrix(), stations),
+                               residuals.metric_errors(P, A), rtol=0, atol=1e-12)

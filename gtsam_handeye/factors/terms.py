@@ -367,6 +367,14 @@ class StationTerm(HandEyeTerm):
         tcp_T_mounted, base_T_fixed = poses[:2]
         return residuals.predict_base_T_tcp(tcp_T_mounted, base_T_fixed, self._sensor(poses)), self.base_T_tcp
 
+    def errors(self, values: gtsam.Values) -> np.ndarray:
+        if self.metric != "gaussian":  # the paper's estimator: its own metric_errors, to the bit
+            return super().errors(values)
+        poses = self.poses_at(values)
+        stations = self._stations if self.scale_key is None else residuals.Stations.of(self.base_T_tcp,
+                                                                                        self._sensor(poses))
+        return residuals.station_errors(poses[0], poses[1], stations)
+
 
 @dataclass(frozen=True, eq=False)
 class StationCameraTerm(HandEyeTerm):

@@ -270,6 +270,7 @@ class Stations:
         R_B_rows: (3N, 3) the same stacked by rows.
         t_B: (N, 3) the sensor translations [m].
         Y_t_rows: (3N, 3) ``(R_B^T [t_B]x)^T = -[t_B]x R_B`` stacked by rows [m].
+        u_A: (N, 3) ``R_A^T t_A`` [m] (minus the base origin in the measured tcp frame).
     """
 
     R_A_t: np.ndarray
@@ -278,6 +279,7 @@ class Stations:
     R_B_rows: np.ndarray
     t_B: np.ndarray
     Y_t_rows: np.ndarray
+    u_A: np.ndarray
 
     @classmethod
     def of(cls, base_T_tcp: np.ndarray, fixed_T_mounted: np.ndarray) -> Stations:
@@ -285,8 +287,10 @@ class Stations:
         A, B = _stack(base_T_tcp), _stack(fixed_T_mounted)
         R_B = np.ascontiguousarray(B[:, :3, :3])
         t_B = np.ascontiguousarray(B[:, :3, 3])
-        parts = (np.ascontiguousarray(np.swapaxes(A[:, :3, :3], 1, 2)).reshape(-1, 3),
-                 np.ascontiguousarray(A[:, :3, 3]), R_B, R_B.reshape(-1, 3), t_B, (-skew(t_B) @ R_B).reshape(-1, 3))
+        t_A = np.ascontiguousarray(A[:, :3, 3])
+        parts = (np.ascontiguousarray(np.swapaxes(A[:, :3, :3], 1, 2)).reshape(-1, 3), t_A, R_B,
+                 R_B.reshape(-1, 3), t_B, (-skew(t_B) @ R_B).reshape(-1, 3),
+                 np.einsum("nji,nj->ni", A[:, :3, :3], t_A))
         for part in parts:
             part.setflags(write=False)
         return cls(*parts)
@@ -308,12 +312,8 @@ def gaussian_station_residual(tcp_T_mounted: np.ndarray, base_T_fixed: np.ndarra
     """
     X, Z = np.asarray(tcp_T_mounted, dtype=float), np.asarray(base_T_fixed, dtype=float)
     n = len(stations.t_A)
-    R_X, t_X, R_Z, t_Z = X[:3, :3], X[:3, 3], Z[:3, :3], Z[:3, 3]
-    D_t = (stations.R_A_t @ R_Z).reshape(n, 3, 3) @ stations.R_B  # D^T = R_A^T R_Z R_B
-    v = (stations.t_A - t_Z) @ R_Z - stations.t_B  # R_Z^T (t_A - t_Z) - t_B
-    w = np.einsum("nji,nj->ni", stations.R_B, v)  # R_B^T v
-    a = w @ R_X.T + t_X
-    R_E_t = (D_t.reshape(-1, 3) @ R_X.T).reshape(n, 3, 3)  # R_E^T = D^T R_X^T
+    R_X, t_X = X[:3, :3], X[:3, 3]
+    R_E_t, a = _residual_pose(X, Z, stations)
     phi, Jl_inv = _so3_log_and_left_inverse_jacobian(np.swapaxes(R_E_t, 1, 2))
     r = np.concatenate((phi, a), axis=1)
     if not jacobians:
@@ -331,6 +331,33 @@ def gaussian_station_residual(tcp_T_mounted: np.ndarray, base_T_fixed: np.ndarra
     J_fixed[:, 3:, :3] += np.swapaxes((stations.Y_t_rows @ R_X.T).reshape(n, 3, 3), 1, 2)  # R_X R_B^T [t_B]x
     J_fixed[:, 3:, 3:] = -R_i
     return r, [-J_mounted, J_fixed, J_mounted]
+
+
+def _residual_pose(X: np.ndarray, Z: np.ndarray, stations: Stations) -> tuple[np.ndarray, np.ndarray]:
+    """``(R_E^T (N, 3, 3), a (N, 3))`` of the residual poses ``E = inv(P) A = X inv(B) inv(Z) A`` [m]."""
+    n = len(stations.t_A)
+    R_X, t_X, R_Z, t_Z = X[:3, :3], X[:3, 3], Z[:3, :3], Z[:3, 3]
+    D_t = (stations.R_A_t @ R_Z).reshape(n, 3, 3) @ stations.R_B  # D^T = R_A^T R_Z R_B
+    v = (stations.t_A - t_Z) @ R_Z - stations.t_B  # R_Z^T (t_A - t_Z) - t_B
+    w = np.einsum("nji,nj->ni", stations.R_B, v)  # R_B^T v
+    return (D_t.reshape(-1, 3) @ R_X.T).reshape(n, 3, 3), w @ R_X.T + t_X  # R_E^T = D^T R_X^T, a = R_X w + t_X
+
+
+def station_errors(tcp_T_mounted: np.ndarray, base_T_fixed: np.ndarray, stations: Stations) -> np.ndarray:
+    """:func:`metric_errors` (N, 2) ``[theta (rad), O_tra (m)]`` of AX=ZB stations, equal to rounding, faster.
+
+    theta and ``|a|`` from the residual pose E (as :func:`gaussian_station_residual`); ``b``, the translation
+    of ``P inv(A)``, is ``R_Z (t_B - R_B R_X^T (t_X + R_A^T t_A)) + t_Z``.
+    """
+    X, Z = np.asarray(tcp_T_mounted, dtype=float), np.asarray(base_T_fixed, dtype=float)
+    R_X, t_X, R_Z, t_Z = X[:3, :3], X[:3, 3], Z[:3, :3], Z[:3, 3]
+    R_E_t, a = _residual_pose(X, Z, stations)
+    b = (stations.t_B - np.einsum("nij,nj->ni", stations.R_B, (stations.u_A + t_X) @ R_X)) @ R_Z.T + t_Z
+    cos_theta = (np.trace(R_E_t, axis1=1, axis2=2) - 1.0) * 0.5
+    w = R_E_t[:, _AXIS_B, _AXIS_A] - R_E_t[:, _AXIS_A, _AXIS_B]  # the axis of R_E = swapped R_E^T
+    theta = np.arctan2(0.5 * np.sqrt(np.einsum("ni,ni->n", w, w)), cos_theta)
+    o_tra = 0.5 * (np.sqrt(np.einsum("ni,ni->n", a, a)) + np.sqrt(np.einsum("ni,ni->n", b, b)))
+    return np.stack((theta, o_tra), axis=1)
 
 
 # --------------------------------------------------------------------------------------------------
