@@ -4,42 +4,45 @@ Measured, eye-in-hand, noise model #1 (pose noise on ``base_T_tcp``, the paper's
 
 * the default ``calibrate()`` (Gaussian noise model, model choice, robust pipeline), AX=ZB on the paper's
   18 stations (Sec. IV, ``simulate(seed, 1)``): median over ``--repeats`` calls, cycling over ``--seeds``
-  data sets. Target: <= 15 ms.
+  data sets. Target: <= 10 ms.
 * the paper's estimator (``noise="paper"``) on the same stations. Target: <= 25 ms.
 * AX=XB on the same 18 stations (consecutive motions), default: median likewise; reported, no target.
 * the default, AX=ZB on 10,000 stations with exactly Gaussian robot noise (``noise_cases``, case
   robot_isotropic on the cap geometry): median over ``--repeats-large`` calls, one data set per call.
-  Target: <= 1 s.
+  Target: <= 0.5 s.
 * the same on 10,000 random stations with noise model #1 (``verification_stations``, ``perturb_pose``):
   reported, no target. That noise is not Gaussian in the tangent (its tails put about 2 % of the stations
   beyond the chi-square bound), so the robust pipeline rejects them and refits.
 
-One untimed warm-up call per formulation comes first. The data are built before timing starts.
-Exit code 1 when a target fails.
+One untimed warm-up call per formulation comes first. The data are built before timing starts. The
+targets are for an idle 2-core machine with one BLAS thread (``--blas-threads``, default 1: the limit is set
+with ``threadpoolctl`` for the whole run; 0 leaves BLAS's own threads). Exit code 1 when a target fails.
 
 Run from the repository root::
 
-    python benchmarks/bench_speed.py [--repeats 50] [--json out/bench_speed.json]
+    python benchmarks/bench_speed.py [--repeats 50] [--blas-threads 1] [--json out/bench_speed.json]
 """
 
 from __future__ import annotations
 
 import argparse
-import functools
+import contextlib
 import statistics
 import sys
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import ThreadpoolController  # type: ignore[import-untyped]
 
-from _common import format_table, run_calibrate, timed, verdict, write_json
+from _common import format_table, run_calibrate, verdict, write_json
 from gtsam_handeye.geometry.poses import se3_inv
 from gtsam_handeye.paper import geometries, noise_cases, simulation
 
-TARGET_18_S = 0.015
+TARGET_18_S = 0.010
 TARGET_18_PAPER_S = 0.025
-TARGET_LARGE_S = 1.0
+TARGET_LARGE_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -81,11 +84,42 @@ def gaussian_stations_data(seed: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     return d.base_T_tcp, d.cam_T_target
 
 
-def median_time(case: Case) -> tuple[float, list[float]]:
-    """Median and all wall times [s] of ``case.calls`` calls, cycling over the case's data sets."""
-    times = [timed(functools.partial(run_calibrate, *case.data[k % len(case.data)], case.formulation, case.noise))[1]
-             for k in range(case.calls)]
-    return statistics.median(times), times
+def median_time(case: Case) -> tuple[float, list[float], float]:
+    """Median and all wall times [s] of ``case.calls`` calls, cycling over the case's data sets, and the
+    median process (CPU) time [s] of a call (less sensitive to other processes on a shared machine)."""
+    times, cpu = [], []
+    for k in range(case.calls):
+        wall, start = time.perf_counter(), time.process_time()
+        run_calibrate(*case.data[k % len(case.data)], case.formulation, case.noise)
+        cpu.append(time.process_time() - start)
+        times.append(time.perf_counter() - wall)
+    return statistics.median(times), times, statistics.median(cpu)
+
+
+def blas_limit(threads: int) -> contextlib.AbstractContextManager[object]:
+    """A context with ``threads`` BLAS threads (threadpoolctl), or a no-op for 0 (BLAS's own threads)."""
+    if threads <= 0:
+        return contextlib.nullcontext()
+    return ThreadpoolController().limit(limits=threads, user_api="blas")
+
+
+def run_cases(cases: list[Case]) -> tuple[list[list[object]], list[dict[str, object]], bool]:
+    """Time every case: the table's rows, the JSON results, and whether every target was met."""
+    rows: list[list[object]] = []
+    results: list[dict[str, object]] = []
+    ok = True
+    for case in cases:
+        median, times, cpu = median_time(case)
+        passed = case.target_s is None or median <= case.target_s
+        ok &= passed
+        target = "-" if case.target_s is None else f"<= {case.target_s * 1e3:g}"
+        rows.append([case.name, case.calls, f"{median * 1e3:.1f}", f"{min(times) * 1e3:.1f}",
+                     f"{max(times) * 1e3:.1f}", f"{cpu * 1e3:.1f}", target,
+                     verdict(passed) if case.target_s else "info"])
+        results.append({"case": case.name, "formulation": case.formulation, "stations": len(case.data[0][0]),
+                        "calls": case.calls, "median_s": median, "times_s": times, "median_cpu_s": cpu,
+                        "target_s": case.target_s, "passed": passed})
+    return rows, results, ok
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -95,6 +129,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=10, help="18-station data sets, seeds 0..N-1 (default 10)")
     parser.add_argument("--repeats-large", type=int, default=3, help="calls on the large case (default 3)")
     parser.add_argument("--stations-large", type=int, default=10000, help="size of the large case (default 10000)")
+    parser.add_argument("--blas-threads", type=int, default=1,
+                        help="BLAS threads during the run (default 1, as the targets; 0: BLAS's own)")
     parser.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = parser.parse_args(argv)
 
@@ -108,25 +144,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         Case(f"default, AX=ZB, {args.stations_large} stations", "AX=ZB", large, args.repeats_large, TARGET_LARGE_S),
         Case(f"default, AX=ZB, {args.stations_large} stations, noise #1", "AX=ZB", tails, args.repeats_large, None),
     ]
-    for formulation in ("AX=ZB", "AX=XB"):
-        for noise in ("auto", "paper"):
-            run_calibrate(*small[0], formulation, noise)  # warm-up, untimed
-
-    rows, results, ok = [], [], True
-    for case in cases:
-        median, times = median_time(case)
-        passed = case.target_s is None or median <= case.target_s
-        ok &= passed
-        target = "-" if case.target_s is None else f"<= {case.target_s * 1e3:g}"
-        rows.append([case.name, case.calls, f"{median * 1e3:.1f}", f"{min(times) * 1e3:.1f}",
-                     f"{max(times) * 1e3:.1f}", target, verdict(passed) if case.target_s else "info"])
-        results.append({"case": case.name, "formulation": case.formulation, "stations": len(case.data[0][0]),
-                        "calls": case.calls, "median_s": median, "times_s": times, "target_s": case.target_s,
-                        "passed": passed})
-    print(format_table(["case", "calls", "median ms", "min ms", "max ms", "target ms", "result"], rows))
-    print(f"overall: {verdict(ok)}")
+    with blas_limit(args.blas_threads):
+        for formulation in ("AX=ZB", "AX=XB"):
+            for noise in ("auto", "paper"):
+                run_calibrate(*small[0], formulation, noise)  # warm-up, untimed
+        rows, results, ok = run_cases(cases)
+    print(format_table(["case", "calls", "median ms", "min ms", "max ms", "median cpu ms", "target ms", "result"],
+                       rows))
+    print(f"overall: {verdict(ok)} (BLAS threads: {args.blas_threads or 'default'})")
     if args.json:
-        write_json(args.json, {"benchmark": "speed", "results": results, "passed": ok})
+        write_json(args.json, {"benchmark": "speed", "blas_threads": args.blas_threads, "results": results,
+                               "passed": ok})
     return 0 if ok else 1
 
 
