@@ -415,7 +415,9 @@ def test_stream_split_and_select_keep_camera_stamps_aligned() -> None:
     for k, part in enumerate(parts):
         assert part.size == 1 and part.camera_stamps.tolist() == [camera[k]]
         np.testing.assert_array_equal(part.fixed_T_mounted[0], term.fixed_T_mounted[k])
-        np.testing.assert_array_equal(part.residual(at, False)[0][0], r[k])
+        # The station residual's stacked products round by the batch's size (one station vs all: 1e-17 apart);
+        # another station's rows would differ by the residual itself (1e-3 and more).
+        np.testing.assert_allclose(part.residual(at, False)[0][0], r[k], rtol=0, atol=1e-12)
         np.testing.assert_array_equal(part.robot_stamps, stamps)  # every part keeps the whole stream
         assert part.robot_poses.shape == poses.shape
     mask = np.array([True, False, True, True, False, False, True])

@@ -349,7 +349,7 @@ class StationTerm(HandEyeTerm):
 
     def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
         tcp_T_mounted, base_T_fixed = poses[:2]
-        if self.metric == "gaussian":
+        if self.metric == "gaussian" and np.ndim(base_T_fixed) == 2:  # one robot-world pose (a drift: a stack)
             stations = (self._stations if self.scale_key is None
                         else residuals.Stations.of(self.base_T_tcp, self._sensor(poses)))
             r, H = residuals.gaussian_station_residual(tcp_T_mounted, base_T_fixed, stations, jacobians)

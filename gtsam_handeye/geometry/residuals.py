@@ -240,7 +240,7 @@ def station_residual(
         leading N for single poses); or ``(r, None)``.
     """
     tcp_T_mounted = np.asarray(tcp_T_mounted, dtype=float)
-    if metric == "gaussian":
+    if metric == "gaussian" and np.ndim(base_T_fixed) == 2:  # the fast form takes one robot-world pose
         single = np.ndim(base_T_tcp) == 2
         r, H = gaussian_station_residual(tcp_T_mounted, base_T_fixed, Stations.of(base_T_tcp, fixed_T_mounted),
                                          jacobians)
