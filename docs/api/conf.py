@@ -186,45 +186,74 @@ def _docstring(app: Any, what: str, name: str, obj: object, options: Any, lines:
     napoleon._process_docstring(app, kind, name, obj, options, lines)
 
 
-def _class_member(module: Any, class_path: str, name: str) -> str | None:
-    """``Class.name`` as Python finds it: the full name in the first class of the MRO that defines it."""
+def _class(module: Any, class_path: str | None) -> type | None:
+    """The class ``class_path`` (dotted) of ``module``, or None."""
     klass = module
-    for part in class_path.split("."):
+    for part in (class_path or "").split("."):
         klass = getattr(klass, part, None)
-    if not isinstance(klass, type):
-        return None
+    return klass if isinstance(klass, type) else None
+
+
+def _listed_attributes(klass: type) -> set[str]:
+    """The names a class's docstring lists under "Attributes:" (napoleon renders them inside the class)."""
+    doc = inspect.getdoc(klass) or ""
+    section = re.search(r"^Attributes:\n((?:(?: {4}.*)?\n?)+)", doc, re.MULTILINE)
+    return set(re.findall(r"^ {4}(\w+)\b[^:\n]*:", section.group(1), re.MULTILINE)) if section else set()
+
+
+def _class_member(klass: type, name: str) -> tuple[str, str] | None:
+    """``klass.name`` as Python finds it: (full name, its role) in the first class of the MRO defining it.
+
+    An attribute only listed under a class's "Attributes:" resolves to that class, where it is described.
+    """
     for base in klass.__mro__:
         if name in vars(base) or name in getattr(base, "__annotations__", {}):
-            return f"{base.__module__}.{base.__qualname__}.{name}"
+            return f"{base.__module__}.{base.__qualname__}.{name}", ""
+        if name in _listed_attributes(base):
+            return f"{base.__module__}.{base.__qualname__}", "class"
     return None
 
 
-def _in_namespace(module_name: str, class_path: str | None, target: str, objects: dict[str, Any]) -> str | None:
-    """The documented full name of ``target`` as Python resolves it where the docstring is.
+def _named(module: Any, target: str) -> list[tuple[str, str]]:
+    """The full names ``target`` may stand for in ``module``'s namespace (a name it defines or imports)."""
+    head, _, rest = target.partition(".")
+    if not hasattr(module, head):
+        return []
+    value = getattr(module, head)
+    suffix = f".{rest}" if rest else ""
+    owner, qualname = getattr(value, "__module__", None), getattr(value, "__qualname__", None)
+    if inspect.ismodule(value):
+        return [(value.__name__ + suffix, "")]
+    if isinstance(value, type) and rest and "." not in rest:
+        member = _class_member(value, rest)
+        return [member] if member else []
+    if isinstance(owner, str) and isinstance(qualname, str):
+        return [(f"{owner}.{qualname}{suffix}", "")]
+    return [(f"{name}.{head}{suffix}", "") for name, m in sorted(sys.modules.items())  # a constant
+            if name.startswith("gtsam_handeye") and getattr(m, head, None) is value]
+
+
+def _in_namespace(module_name: str, class_path: str | None, target: str,
+                  objects: dict[str, Any]) -> tuple[str, str] | None:
+    """The documented full name of ``target`` (and the role to resolve it by; "" keeps the reference's)
+    as Python resolves it where the docstring is.
 
     In a docstring of module M, ``ToolError`` is M's ``ToolError``, which M may import; in a docstring of
-    a class, ``optimize`` is the class's method, which it may inherit. None when there is no such name or
-    its object is documented nowhere.
+    a class, ``optimize`` is the class's method, which it may inherit, and an inherited docstring's names
+    are those of the module it was written in. None when there is no such name or its object is
+    documented nowhere.
     """
-    head, _, rest = target.partition(".")
-    suffix = f".{rest}" if rest else ""
     module = sys.modules.get(module_name)
     if module is None:
         return None
+    klass = _class(module, class_path) if class_path else None
     candidates = []
-    if class_path and not rest:
-        candidates.append(_class_member(module, class_path, head))
-    if hasattr(module, head):
-        value = getattr(module, head)
-        owner, qualname = getattr(value, "__module__", None), getattr(value, "__qualname__", None)
-        if inspect.ismodule(value):
-            candidates.append(value.__name__ + suffix)
-        elif isinstance(owner, str) and isinstance(qualname, str):
-            candidates.append(f"{owner}.{qualname}{suffix}")
-        else:  # a constant: the module that documents it
-            candidates += [f"{name}.{head}{suffix}" for name, m in sorted(sys.modules.items())
-                           if name.startswith("gtsam_handeye") and getattr(m, head, None) is value]
-    return next((c for c in candidates if c in objects and not objects[c].aliased), None)
+    if klass is not None and "." not in target:
+        candidates.append(_class_member(klass, target))
+    modules = [module] + ([sys.modules[b.__module__] for b in klass.__mro__[1:]] if klass is not None else [])
+    for namespace in modules:
+        candidates += _named(namespace, target)
+    return next((c for c in candidates if c and c[0] in objects and not objects[c[0]].aliased), None)
 
 
 def _resolve_imported(app: Any, env: Any, node: Any, contnode: Any) -> Any:
@@ -232,10 +261,11 @@ def _resolve_imported(app: Any, env: Any, node: Any, contnode: Any) -> Any:
     if node.get("refdomain") != "py" or not node.get("py:module"):
         return None
     domain = env.get_domain("py")
-    full = _in_namespace(node["py:module"], node.get("py:class"), node["reftarget"].lstrip("."), domain.objects)
-    if full is None:
+    found = _in_namespace(node["py:module"], node.get("py:class"), node["reftarget"].lstrip("."), domain.objects)
+    if found is None:
         return None
-    return domain.resolve_xref(env, node["refdoc"], app.builder, node["reftype"], full, node, contnode)
+    full, role = found
+    return domain.resolve_xref(env, node["refdoc"], app.builder, role or node["reftype"], full, node, contnode)
 
 
 def _public_signature(obj: object) -> str | None:

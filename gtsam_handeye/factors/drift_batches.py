@@ -1,6 +1,6 @@
 """A drift model's stations and random-walk links in batches: one factor of a few stations each.
 
-Frames and the model: :mod:`gtsam_handeye.factors.sequence_terms` (:class:`DriftTerm`, a link between the
+Frames and the model: :mod:`gtsam_handeye.factors.sequence_terms` (:class:`~.DriftTerm`, a link between the
 robot-world poses of two stations) and :mod:`gtsam_handeye.pipeline.joint`. A drift model holds a
 robot-world pose ``base_T_fixed`` per station: thousands of keys for a recording. Its terms:
 
@@ -86,7 +86,7 @@ class SparseKeysTerm(HandEyeTerm):
 
     @property
     def robot_world_count(self) -> int:
-        """The number of robot-world keys (the keys after the first :attr:`_HEAD`)."""
+        """The number of robot-world keys (the keys after the first ``_HEAD``)."""
         return len(self.robot_world_keys)  # type: ignore[attr-defined]
 
     def batch_evaluate(self, values: gtsam.Values, poses: list[np.ndarray], point: bytes
@@ -286,7 +286,7 @@ class DriftStationTerm(SparseKeysTerm):
 class DriftChainTerm(SparseKeysTerm):
     """The random-walk links of a chain of robot-world poses in one factor: link i joins keys i and i + 1.
 
-    Link i is a :class:`DriftTerm` between ``robot_world_keys[i]`` and ``robot_world_keys[i + 1]`` with
+    Link i is a :class:`~.DriftTerm` between ``robot_world_keys[i]`` and ``robot_world_keys[i + 1]`` with
     ``steps[i]``: the residual ``[phi; a]`` of ``inv(base_T_fixed_i) @ base_T_fixed_i+1`` (its translation in
     sensor units with a scale key).
 

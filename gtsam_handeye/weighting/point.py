@@ -41,7 +41,7 @@ def _roles(term: HandEyeTerm) -> tuple[np.ndarray, tuple[int, ...]]:
 
 
 def evaluate(term: HandEyeTerm, poses: Sequence[np.ndarray]) -> tuple[np.ndarray, list[np.ndarray]]:
-    """A term's residuals (n, 6) and its Jacobians (n, 6, d) per role (:func:`_roles`), remembered."""
+    """A term's residuals (n, 6) and its Jacobians (n, 6, d) per role (``_roles``), remembered."""
     if isinstance(term, SparseKeysTerm):
         r, J = term.evaluate_compact(list(poses))
     else:
@@ -55,7 +55,7 @@ class Columns:
 
     Attributes:
         keys: the terms' keys, sorted; the coordinates are their tangents in this order (6 per pose, 1
-            per float): :attr:`columns`.
+            per float): ``columns``.
         p: the number of coordinates.
         support: (N, m) the columns of each station of all terms, in term order (``p`` for padding).
     """
