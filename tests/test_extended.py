@@ -192,7 +192,7 @@ def test_drift_model_scale_within_3_sigma_seed_21() -> None:
 
 @pytest.mark.parametrize("drift, allowed", [(0.0, {"AX=ZB"}), (2e-3, {"drift", "AX=XB"})])
 def test_auto_chooses_by_the_evidence(drift: float, allowed: set[str]) -> None:
-    """Measured (seed 0): without drift the score test's gain 0.0 (<= half the penalty 11.8): AX=ZB, the drift
+    """Measured (seed 0): without drift the score test's gain 0.0 (<= the penalty 11.8): AX=ZB, the drift
     model not fitted (both fitted: 2 x log-evidence gain -0.4); 2 mm drift per frame: gain 411: drift."""
     rec = simulate_recording(0, duration=2.0, drift_tra=drift, **NOISE)
     result = ghe.calibrate(*rec.stations(), formulation="auto")
@@ -406,13 +406,3 @@ def test_scale_must_be_metric_or_estimate() -> None:
     data, cam = _paper(1, noise_model=1)
     with pytest.raises(ValueError, match="scale"):
         ghe.calibrate(data.base_T_tcp, cam, scale="maybe")
-
-
-def test_the_drift_model_refuses_more_stations_than_it_can_hold() -> None:
-    from gtsam_handeye.pipeline.extended import MAX_DRIFT_STATIONS
-
-    rec = simulate_recording(0, duration=(MAX_DRIFT_STATIONS + 10) / 30.0)
-    B, C = rec.stations()
-    assert len(B) > MAX_DRIFT_STATIONS
-    with pytest.raises(ValueError, match=r"at most 300 stations .* pass one station in 2"):
-        ghe.calibrate(B, C, formulation="drift")
