@@ -98,7 +98,7 @@ class Start:
     first: CalibrationResult
     keep: np.ndarray
     scale0: float | None
-    #: The first calibration's stages while its AX=XB covariance is still to be computed (:func:`_honest`).
+    #: The first calibration's stages while its AX=XB covariance is still to be computed (``_honest``).
     stages: tuple[standard.Problem, standard.Solved, CalibrationOptions] | None = None
 
     @property

@@ -197,7 +197,7 @@ def best_closed_form(p: Problem, options: CalibrationOptions,
 
     Candidates are ranked by ``sum theta^2/s_rot^2 + O_tra^2/s_tra^2`` over the terms, with the fixed
     sigmas when given, else with the median over candidates of their RMS errors (a scale-free choice).
-    ``found``: the candidates and the failures' messages (:func:`_candidates`) if the caller has them.
+    ``found``: the candidates and the failures' messages (``_candidates``) if the caller has them.
     """
     candidates, failures = _candidates(p, options.formulation) if found is None else found
     if not candidates:
