@@ -51,6 +51,9 @@ the CPU time (``time.process_time``, one BLAS thread per worker) of ``calibrate(
 over that of ``calibrate(..., formulation=<the formulation auto kept>)`` with the same scale option, per
 recording; the table gives the formulations kept and the median and largest ratio per case (target: the
 median <= 1.5 in every case). Each worker calibrates a small data set first (imports, thread pools).
+Measured (``--mode auto --trials 2``, 2 workers on a shared 2-core machine, about 10 min): 14 of 15 met;
+no drift 0.99-1.11x, the drift model kept 1.04-1.26x (largest 1.35x), AX=XB kept 1.18-1.33x and 2.15x at
+200 frames (one recording 2.9x: both models fitted there); docs/streams.md has the table.
 
 A drift-model call (``drift``, and ``auto``, which fits the drift model too) takes 7-15 s. The default run
 (10 trials, 2 drifts) took 250 s wall with 2 workers (480 s of worker time) on an otherwise idle 2-core
