@@ -155,6 +155,29 @@ def test_axzb_noisy(noisy_scene, name: str) -> None:
     assert_close(Z, base_T_target, ROT_TOL, TRA_TOL)
 
 
+@pytest.mark.parametrize("name", sorted(AXZB_METHODS))
+@pytest.mark.parametrize("seed", [0, 1])
+def test_axzb_fast_is_the_same_estimate(noisy_scene, name: str, seed: int) -> None:
+    """``fast=True`` (normal equations, matrix products) gives the published computation's estimate to rounding."""
+    _, _, base_T_tcp, target_T_cam = noisy_scene
+    for exact, fast in zip(AXZB_METHODS[name](base_T_tcp, target_T_cam),
+                           AXZB_METHODS[name](base_T_tcp, target_T_cam, fast=True)):
+        np.testing.assert_allclose(fast, exact, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("name", sorted(AXZB_METHODS))
+def test_axzb_fast_refuses_one_axis_as_the_exact(name: str) -> None:
+    """The fast form's rank tests refuse rotations about one axis like the SVD's."""
+    rng = np.random.default_rng(3)
+    tcp_T_cam, base_T_target = make_truth(rng)
+    base_T_tcp = np.array([se3(so3_exp(a * np.array([0.0, 0.0, 1.0])), rng.normal(size=3))
+                           for a in np.linspace(0.1, 2.0, 6)])
+    target_T_cam = camera_poses(base_T_tcp, tcp_T_cam, base_T_target)
+    for fast in (False, True):
+        with pytest.raises(ValueError, match="degenerate|rank deficient"):
+            AXZB_METHODS[name](base_T_tcp, target_T_cam, fast=fast)
+
+
 def test_motion_near_180_deg_with_sign_flip() -> None:
     """A motion at 179.99 deg pushed to 180.01 deg by a 0.02 deg error on one robot reading.
 

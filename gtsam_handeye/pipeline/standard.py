@@ -171,9 +171,10 @@ def _candidates(p: Problem, formulation: str) -> tuple[dict[str, tuple[np.ndarra
     candidates: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     failures: list[str] = []
     if formulation == "AX=ZB":
+        fast = p.term.metric != "paper"  # the paper's estimator: the closed forms as published, to the bit
         for name, method in initialization.AXZB_METHODS.items():
             try:
-                candidates[name] = method(p.base_T_tcp, p.fixed_T_mounted)
+                candidates[name] = method(p.base_T_tcp, p.fixed_T_mounted, fast=fast)
             except ValueError as exc:
                 failures.append(f"{name}: {exc}")
         return candidates, failures

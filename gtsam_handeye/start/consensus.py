@@ -90,7 +90,7 @@ from gtsam_handeye.conventions import OUTLIER_SIGMAS
 from gtsam_handeye.factors.factories import motion_pairs
 from gtsam_handeye.factors.terms import inputs_checked
 from gtsam_handeye.geometry.poses import se3_inv, so3_log
-from gtsam_handeye.geometry.residuals import metric_errors, predict_base_T_tcp
+from gtsam_handeye.geometry.residuals import Stations, station_errors
 from gtsam_handeye.start import initialization
 from gtsam_handeye.validation import as_pose_stack
 
@@ -187,7 +187,7 @@ def consensus_axzb(
         min_trials: fit at least this many minimal sets (fewer only if there are fewer distinct sets); default: the
             number ``confidence`` needs at the design inlier fraction (module rule 3).
         confidence: stop once an all-inlier minimal set has been drawn with this probability, in (0, 1).
-        closed_form: ``shah(base_T_tcp, fixed_T_mounted)`` (every station) if the caller has it: the refit on
+        closed_form: ``shah(base_T_tcp, fixed_T_mounted, fast=True)`` (every station) if the caller has it: the refit on
             all stations (module rule 6) takes it instead of computing it again.
 
     Returns:
@@ -204,7 +204,9 @@ def consensus_axzb(
     R_A = A[:, :3, :3]
 
     def fit(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return closed_form if closed_form is not None and len(idx) == len(A) else initialization.shah(A[idx], B[idx])
+        if closed_form is not None and len(idx) == len(A):
+            return closed_form
+        return initialization.shah(A[idx], B[idx], fast=True)
 
     problem = _Problem(A, B, 3, 12, _clean_stations(len(A)) / len(A), _lever_arm(A, B), fit,
                        lambda sets: np.swapaxes(R_A[sets[:, :1]], 2, 3) @ R_A[sets[:, 1:]],  # R_A0^T R_Ak
@@ -352,7 +354,8 @@ def _refit(problem: _Problem, hyp: tuple[np.ndarray, np.ndarray],
     """Rule 6: the hypothesis fitted to ``fitted_set`` scored on all items, then the closed form on its inliers
     until the inlier set repeats; the refit, its inliers and their scale."""
     n, m, L = len(problem.A), problem.m, problem.lever_arm
-    e = metric_errors(predict_base_T_tcp(hyp[0], hyp[1], problem.B), problem.A)
+    items = Stations.of(problem.A, problem.B)  # the errors of P = L B X^-1 against A, as station_errors computes
+    e = station_errors(hyp[0], hyp[1], items)
     fitted = np.any(np.arange(n)[:, None] == fitted_set, axis=1)
     start = _smallest(np.where(fitted, 0.0, e[:, 1] + L * e[:, 0]), _order(n, problem.quantile, m))
     inliers, scale = _inliers(e, start, 0, L, m, fitted)
@@ -362,7 +365,7 @@ def _refit(problem: _Problem, hyp: tuple[np.ndarray, np.ndarray],
             hyp = problem.fit(np.flatnonzero(inliers))
         except ValueError:  # the inliers alone are degenerate: keep the previous hypothesis
             break
-        e = metric_errors(predict_base_T_tcp(hyp[0], hyp[1], problem.B), problem.A)
+        e = station_errors(hyp[0], hyp[1], items)
         inliers, scale = _inliers(e, inliers, problem.n_params, L, m, no_fit)
         if any(np.array_equal(inliers, s) for s in seen):
             break
