@@ -40,7 +40,7 @@ from gtsam_handeye.factors.factories import fixed_T_mounted as fixed_T_mounted_o
 from gtsam_handeye.factors.factories import motion_pairs, mounted_motion, tcp_motion
 from gtsam_handeye.factors.keys import HAND_EYE_KEY, OFFSET_KEY, SCALE_KEY
 from gtsam_handeye.geometry import timing
-from gtsam_handeye.geometry.poses import rotation_angles, se3_inv
+from gtsam_handeye.geometry.poses import rotation_angles, se3_inv, to_pose3
 from gtsam_handeye.geometry.residuals import metric_errors, scale_translations
 from gtsam_handeye.pipeline import standard
 from gtsam_handeye.pipeline.drift_score import DriftScore, drift_score, walk_moments
@@ -54,15 +54,17 @@ from gtsam_handeye.pipeline.joint import (
 )
 from gtsam_handeye.pipeline.options import DEFAULT_PAIRS, CalibrationOptions
 from gtsam_handeye.results import CalibrationResult
-from gtsam_handeye.start import initialization_scale
+from gtsam_handeye.start import initialization, initialization_scale
 from gtsam_handeye.validation import check_motions_determine
 from gtsam_handeye.weighting import fitting, variance
 from gtsam_handeye.weighting.components import VarianceComponents
 
 #: ``formulation="auto"`` keeps AX=ZB without fitting the drift model when the score test's gain is at most
-#: this share of the drift model's BIC penalty (no-drift data exceed it about 1 % of the time and then take
-#: the full comparison; the gain over-estimates the likelihood-ratio gain it approximates).
-SCORE_SHARE = 0.5
+#: this share of the drift model's BIC penalty. The gain over-estimates the fitted models' evidence gain
+#: (measured, bench_vo's set-up: a drift of 0.1-0.2 mm per frame gives 31-194 x the penalty where the fitted
+#: models' evidence gains 9-36 x it); no-drift recordings of 100-300 frames give 0-0.9 x (one with rotations
+#: nearly about one axis 6-12 x: both models are then fitted).
+SCORE_SHARE = 1.0
 #: The fewest stations the score test decides on (fewer: both models are fitted).
 MIN_SCORE_STATIONS = 8
 #: ``formulation="auto"`` keeps AX=XB without fitting the drift model when the score test shows a drift and
@@ -96,6 +98,8 @@ class Start:
     first: CalibrationResult
     keep: np.ndarray
     scale0: float | None
+    #: The first calibration's stages while its AX=XB covariance is still to be computed (:func:`_honest`).
+    stages: tuple[standard.Problem, standard.Solved, CalibrationOptions] | None = None
 
     @property
     def kept(self) -> np.ndarray:
@@ -153,12 +157,40 @@ def first_calibration(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options:
         check_motions_determine(tcp_motion(base_T_tcp[i], base_T_tcp[j]),
                                 mounted_motion(metric_cam[i], metric_cam[j], options.setup))
     first_options = options.replaced(formulation=formulation, scale="metric", pairs=pairs, time_offset=None)
-    first = standard.solve(base_T_tcp, metric_cam, first_options, []).result
+    stages = None
+    if formulation == "AX=XB" and options.formulation != "AX=XB":
+        # Only the start of a joint solve: the overlapping motions' covariance (O(n^3)) waits for _honest().
+        p = standard.problem(base_T_tcp, metric_cam, first_options)
+        begin = standard.closed_form_start(p, first_options)
+        solved = standard.fit(p, begin.values, first_options)
+        first = standard.result(p, begin, solved, _start_covariances(p, solved, first_options), first_options, [])
+        stages = (p, solved, first_options)
+    else:
+        first = standard.solve(base_T_tcp, metric_cam, first_options, []).result
     if first.noise_model not in variance.MODELS:
         raise ValueError(f"scale, drift and clock offset need a Gaussian noise model, got {first.noise_model!r}: "
                          "pass `noise='auto'`")
     return Start(base_T_tcp, cam_T_target, fixed_T_mounted_of(cam_T_target, options.setup), options, stream,
-                 warnings, first, _kept(first, n), scale0)
+                 warnings, first, _kept(first, n), scale0, stages)
+
+
+def _start_covariances(p: standard.Problem, solved: standard.Solved,
+                       options: CalibrationOptions) -> standard.Covariances:
+    """An AX=XB start's poses without its covariances (NaN): the robot-world from the stations."""
+    X = solved.values.atPose3(options.keys.hand_eye)
+    Z = initialization.robot_world_from_stations(X.matrix(), p.base_T_tcp, p.fixed_T_mounted)
+    nan = np.full((6, 6), np.nan)
+    return standard.Covariances(X, to_pose3(Z), nan, nan)
+
+
+def _honest(start: Start) -> CalibrationResult:
+    """The first calibration with its AX=XB covariances (computed now if :func:`first_calibration` left them)."""
+    if start.stages is None:
+        return start.first
+    p, solved, options = start.stages
+    cov = standard.covariances(p, solved, options)
+    return dataclasses.replace(start.first, robot_world=cov.robot_world, covariance_hand_eye=cov.hand_eye_cov,
+                               covariance_robot_world=cov.robot_world_cov)
 
 
 def _kept(first: CalibrationResult, n: int) -> np.ndarray:
@@ -195,7 +227,7 @@ def _common(start: Start, **changes: Any) -> dict[str, Any]:
 
 def _axxb(start: Start, reason: str) -> CalibrationResult:
     """The AX=XB result: the first calibration, with the scale a variable of the inliers' motions."""
-    first, o = start.first, start.options
+    first, o = _honest(start), start.options
     if start.scale0 is None:
         return amend(first, reason, start.warnings, start.time_offset)
     joint = solve_axxb_scaled(first, start.base_T_tcp, start.cam_T_target, o.setup, start.scale0, first.noise_model,
@@ -220,7 +252,7 @@ def _auto(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibration
     zb = options.replaced(formulation="AX=ZB")
     kept = (_metric_axzb(base_T_tcp, cam_T_target, zb, warnings) if options.scale == "metric" and stream is None
             else _joint_axzb(base_T_tcp, cam_T_target, zb, stream, warnings))
-    penalty = 2.0 * np.log(6 * len(base_T_tcp))  # BIC: the drift model's two components
+    penalty = _penalty(len(base_T_tcp))
     reason = "" if kept.test is None or kept.result is None else _axzb_reason(kept.test, penalty)
     if reason:
         assert kept.result is not None
@@ -242,6 +274,11 @@ def _auto(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibration
     return dataclasses.replace(result, formulation_reason=reason)  # the stations' own noise and outliers
 
 
+def _penalty(n: int) -> float:
+    """The BIC penalty of the drift model's two components for n stations: ``2 log(6 n)``."""
+    return 2.0 * float(np.log(6 * n))
+
+
 def _metric_axzb(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: CalibrationOptions,
                  warnings: list[str]) -> _Kept:
     """The standard AX=ZB calibration (``zb``: its options) and the score test at its plain fit of every
@@ -250,7 +287,7 @@ def _metric_axzb(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: Calibrati
     start = standard.closed_form_start(p, zb)
     plain = fitting.solve_plain(p.term, start.values, zb)
     test = _score(plain.weighting, plain.values, len(base_T_tcp), None)
-    if test is None or test.gain > SCORE_SHARE * 2.0 * np.log(6 * len(base_T_tcp)):
+    if test is None or test.gain > SCORE_SHARE * _penalty(len(base_T_tcp)):
         return _Kept(None, test)
     solved = standard.fit(p, start.values, zb, plain, start.candidates)
     result = standard.result(p, start, solved, standard.covariances(p, solved, zb), zb, warnings)
@@ -292,7 +329,7 @@ def _axzb_reason(test: DriftScore, penalty: float) -> str:
     if test.gain > SCORE_SHARE * penalty:
         return ""
     return (f"AX=ZB: a drifting world does not explain the data better (the score test at the AX=ZB solution: "
-            f"2 x log-evidence gain at most {test.gain:.1f} <= {SCORE_SHARE:g} x BIC penalty {penalty:.1f}; the "
+            f"2 x log-evidence gain at most {test.gain:.1f} <= BIC penalty {SCORE_SHARE * penalty:.1f}; the "
             "drift model was not fitted)")
 
 
