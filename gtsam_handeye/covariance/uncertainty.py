@@ -428,10 +428,11 @@ def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.n
     theta, Phi = np.asarray(variances, dtype=float), np.asarray(covariance, dtype=float)
     W = np.linalg.inv(variance.covariances(Q, theta))  # (n, 6, 6)
     U = W @ J  # (n, 6, p)
+    (K, n), p = Q.shape[:2], J.shape[2]
     B = Q @ U[None]  # (K, n, 6, p): Q_k,i U_i
     WQ = W[None] @ Q
     V = U @ Phi @ np.swapaxes(U, -1, -2)  # (n, 6, 6)
-    A = np.einsum("nai,knaj->kij", U, B)  # P_k (K, p, p)
+    A = U.reshape(n * 6, p).T @ B.reshape(K, n * 6, p)  # P_k = sum_i U_i^T Q_k,i U_i (K, p, p)
     PhiA = Phi[None] @ A
     S = (np.einsum("knab,lnba->kl", WQ, WQ) - 2.0 * np.einsum("knab,lnba->kl", V[None] @ Q, WQ)
          + np.einsum("kij,lji->kl", PhiA, PhiA))
@@ -442,5 +443,8 @@ def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.n
         return Phi.copy()
     cov_theta = D @ (E[:, keep] / ev[keep]) @ E[:, keep].T @ D * 2.0
     G = np.tensordot(cov_theta, B, axes=(1, 0))  # sum_l Cov_kl Q_l,i U_i (K, n, 6, p)
-    M = np.einsum("knai,nab,knbj->ij", B, W, G) - np.einsum("kl,kij,jm,lmq->iq", cov_theta, A, Phi, A)
+    # sum_kl Cov_kl Q_kl = sum_k,i B_k,i^T W_i G_k,i and sum_kl Cov_kl P_k Phi P_l = sum_k P_k Phi (sum_l Cov_kl P_l),
+    # as matrix products (the sums over stations and components in one product each).
+    T = np.tensordot(cov_theta, A, axes=(1, 0))  # sum_l Cov_kl P_l (K, p, p)
+    M = B.reshape(K * n * 6, p).T @ (W[None] @ G).reshape(K * n * 6, p) - (A @ (Phi[None] @ T)).sum(axis=0)
     return symmetric(Phi + 2.0 * Phi @ M @ Phi)
