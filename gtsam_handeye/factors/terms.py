@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import dataclasses
+import functools
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Hashable, Iterator, Sequence
 from dataclasses import dataclass
@@ -44,6 +45,11 @@ Jacobians = list[np.ndarray] | None
 _REMEMBERED_POINTS = 3
 
 
+#: What a term computes from its data and keeps (:meth:`HandEyeTerm.evaluate`, :meth:`HandEyeTerm.remember`, the
+#: stations' layout of :class:`StationTerm`): left out of its pickles.
+_NOT_PICKLED = ("_evaluated", "_remembered", "_stations")
+
+
 #: True while library code builds terms from pose stacks it has checked already (:func:`checked_inputs`).
 _CHECKED_INPUTS: contextvars.ContextVar[bool] = contextvars.ContextVar("gtsam_handeye_checked_inputs", default=False)
 
@@ -62,6 +68,11 @@ def checked_inputs(checked: bool = True) -> Iterator[None]:
         yield
     finally:
         _CHECKED_INPUTS.reset(token)
+
+
+def inputs_checked() -> bool:
+    """Whether the caller runs inside :func:`checked_inputs` (library code on stacks checked already)."""
+    return _CHECKED_INPUTS.get()
 
 
 def read_only(stack: np.ndarray) -> np.ndarray:
@@ -90,7 +101,7 @@ def pose_stack(poses: PoseLike | Sequence[PoseLike], name: str, item: str = "sta
             rotation, ...; :func:`gtsam_handeye.validation.as_pose_stack`);
             :class:`~gtsam_handeye.validation.ArgumentTypeError` for input that is not poses at all.
     """
-    if _CHECKED_INPUTS.get() and isinstance(poses, np.ndarray) and poses.dtype == float and poses.ndim == 3:
+    if inputs_checked() and isinstance(poses, np.ndarray) and poses.dtype == float and poses.ndim == 3:
         return poses if not poses.flags.writeable else read_only(np.array(poses))
     return read_only(validation.as_pose_stack(poses, name, single=True, item=item))
 
@@ -201,7 +212,7 @@ class HandEyeTerm(ABC):
 
     def __getstate__(self) -> dict[str, Any]:
         """The term's data without its remembered evaluations (pickles stay small)."""
-        return {k: v for k, v in self.__dict__.items() if k not in ("_evaluated", "_remembered")}
+        return {k: v for k, v in self.__dict__.items() if k not in _NOT_PICKLED}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
@@ -325,6 +336,11 @@ class StationTerm(HandEyeTerm):
         keys = (self.hand_eye_key, self.robot_world_key)
         return keys if self.scale_key is None else (*keys, self.scale_key)
 
+    @functools.cached_property
+    def _stations(self) -> residuals.Stations:
+        """The stations in the layout of the fast "gaussian" residual (pose-free: built once, not pickled)."""
+        return residuals.Stations.of(self.base_T_tcp, self.fixed_T_mounted)
+
     def _sensor(self, poses: list[np.ndarray]) -> np.ndarray:
         """The sensor's poses in metres: scaled by the scale variable when there is one."""
         if self.scale_key is None:
@@ -333,9 +349,14 @@ class StationTerm(HandEyeTerm):
 
     def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
         tcp_T_mounted, base_T_fixed = poses[:2]
-        r, H = residuals.station_residual(
-            tcp_T_mounted, base_T_fixed, self.base_T_tcp, self._sensor(poses), jacobians, self.metric
-        )
+        if self.metric == "gaussian" and np.ndim(base_T_fixed) == 2:  # one robot-world pose (a drift: a stack)
+            stations = (self._stations if self.scale_key is None
+                        else residuals.Stations.of(self.base_T_tcp, self._sensor(poses)))
+            r, H = residuals.gaussian_station_residual(tcp_T_mounted, base_T_fixed, stations, jacobians)
+        else:
+            r, H = residuals.station_residual(
+                tcp_T_mounted, base_T_fixed, self.base_T_tcp, self._sensor(poses), jacobians, self.metric
+            )
         if H is None:
             return r, None
         if self.scale_key is None:
@@ -345,6 +366,14 @@ class StationTerm(HandEyeTerm):
     def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         tcp_T_mounted, base_T_fixed = poses[:2]
         return residuals.predict_base_T_tcp(tcp_T_mounted, base_T_fixed, self._sensor(poses)), self.base_T_tcp
+
+    def errors(self, values: gtsam.Values) -> np.ndarray:
+        if self.metric != "gaussian":  # the paper's estimator: its own metric_errors, to the bit
+            return super().errors(values)
+        poses = self.poses_at(values)
+        stations = self._stations if self.scale_key is None else residuals.Stations.of(self.base_T_tcp,
+                                                                                        self._sensor(poses))
+        return residuals.station_errors(poses[0], poses[1], stations)
 
 
 @dataclass(frozen=True, eq=False)
