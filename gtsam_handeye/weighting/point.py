@@ -78,6 +78,9 @@ class Columns:
         m = max(self.widths)
         self.support = np.concatenate([np.pad(b, ((0, 0), (0, m - b.shape[1])), constant_values=self.p)
                                        for b in blocks])
+        #: Whether every station sees every column, in order (e.g. AX=ZB's hand-eye and robot-world): the
+        #: Jacobians on the stations' own columns are then those on all columns.
+        self.dense = m == self.p and bool((self.support == np.arange(self.p)).all())
 
     @property
     def sparse(self) -> bool:
@@ -132,6 +135,8 @@ class Point:
 
     @cached_property
     def J(self) -> np.ndarray:
+        if self.columns.dense:
+            return self.Jc
         support = self.columns.support
         J = np.zeros((len(support), 6, self.columns.p + 1))
         np.put_along_axis(J, np.broadcast_to(support[:, None, :], self.Jc.shape), self.Jc, axis=2)
