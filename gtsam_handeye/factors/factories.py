@@ -229,7 +229,10 @@ def drift_term(robot_world_i_key: int, robot_world_j_key: int, steps: float = 1.
     return DriftTerm(robot_world_i_key, robot_world_j_key, steps, scale_key=scale_key)
 
 
-def stream_station_term(
+# A public factory since issue 10: its arguments are the term's keys and measured streams as the math names
+# them (three keys, two streams, the set-up, the scale's key, the reference offset); bundling them would break
+# users' graphs.
+def stream_station_term(  # noqa: PLR0913
     hand_eye_key: int,
     robot_world_key: int,
     offset_key: int | None,

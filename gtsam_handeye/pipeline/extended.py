@@ -46,6 +46,7 @@ from gtsam_handeye.pipeline import standard
 from gtsam_handeye.pipeline.drift_score import DriftScore, drift_score, walk_moments
 from gtsam_handeye.pipeline.joint import (
     Joint,
+    JointSettings,
     Stream,
     implied_sigmas,
     joint_covariances,
@@ -129,7 +130,7 @@ def solve(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibration
     if options.formulation == "AX=XB":
         return _axxb(start, "")
     joint = solve_joint(start.base_T_tcp[start.kept], start.fixed[start.kept], start.first.hand_eye.matrix(),
-                        drift=options.formulation == "drift", steps=_steps(start), **_common(start))
+                        _common(start), drift=options.formulation == "drift", steps=_steps(start))
     return _result(start, joint, options.formulation, "")
 
 
@@ -213,16 +214,13 @@ def _steps(start: Start) -> np.ndarray:
     return np.maximum(np.diff(stamps[kept]) / period, 1e-3)
 
 
-def _common(start: Start, **changes: Any) -> dict[str, Any]:
-    """The keyword arguments of :func:`~gtsam_handeye.pipeline.joint.solve_joint` that every joint solve of
-    ``start`` shares (``changes`` replace some)."""
+def _common(start: Start) -> JointSettings:
+    """The settings every joint solve of ``start`` shares (:func:`~gtsam_handeye.pipeline.joint.solve_joint`)."""
     stream = start.stream
     sub = None if stream is None else Stream(stream.robot_stamps, stream.robot_poses,
                                              stream.camera_stamps[start.kept], stream.offset, stream.estimate)
-    common: dict[str, Any] = {"model": start.first.noise_model, "start_sigmas": start.first.noise_components,
-                              "camera_frame": start.options.camera_frame, "scale0": start.scale0, "stream": sub,
-                              "max_rounds": start.options.max_rounds, "progress": start.options.progress}
-    return {**common, **changes}
+    return JointSettings(start.first.noise_model, start.first.noise_components, start.options.camera_frame,
+                         start.scale0, sub, start.options.max_rounds, start.options.progress)
 
 
 def _axxb(start: Start, reason: str) -> CalibrationResult:
@@ -230,8 +228,9 @@ def _axxb(start: Start, reason: str) -> CalibrationResult:
     first, o = _honest(start), start.options
     if start.scale0 is None:
         return amend(first, reason, start.warnings, start.time_offset)
-    joint = solve_axxb_scaled(first, start.base_T_tcp, start.cam_T_target, o.setup, start.scale0, first.noise_model,
-                              o.camera_frame, o.max_rounds, o.progress)
+    settings = JointSettings(first.noise_model, first.noise_components, o.camera_frame, start.scale0, None,
+                             o.max_rounds, o.progress)
+    joint = solve_axxb_scaled(first, start.base_T_tcp, start.cam_T_target, o.setup, settings)
     return amend(_result_axxb(first, joint, reason, start.warnings), reason, None, start.time_offset)
 
 
@@ -263,8 +262,8 @@ def _auto(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibration
         return _axxb(start, reason)
     B, F = start.base_T_tcp[start.kept], start.fixed[start.kept]
     X1 = start.first.hand_eye.matrix()
-    candidates = {"AX=ZB": solve_joint(B, F, X1, drift=False, **_common(start)),
-                  "drift": solve_joint(B, F, X1, drift=True, steps=_steps(start), **_common(start))}
+    candidates = {"AX=ZB": solve_joint(B, F, X1, _common(start), drift=False),
+                  "drift": solve_joint(B, F, X1, _common(start), drift=True, steps=_steps(start))}
     chosen, reason = _choose(candidates, start.first, len(start.base_T_tcp))
     if chosen == "AX=XB":
         return _axxb(start, reason)
@@ -300,7 +299,7 @@ def _joint_axzb(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: Calibratio
     at its solution (when every station is an inlier)."""
     start = first_calibration(base_T_tcp, cam_T_target, zb, stream, warnings)
     joint = solve_joint(start.base_T_tcp[start.kept], start.fixed[start.kept], start.first.hand_eye.matrix(),
-                        drift=False, **_common(start))
+                        _common(start), drift=False)
     result = _result(start, joint, "AX=ZB", "")
     test = _score(joint.weighting, joint.values, len(base_T_tcp), stream) if result.inliers.all() else None
     return _Kept(result, test)

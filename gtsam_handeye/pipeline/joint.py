@@ -116,18 +116,35 @@ def joint_terms(
     return list(station_terms), list(link_terms), z_keys
 
 
+@dataclass(frozen=True)
+class JointSettings:
+    """What every joint solve of one calibration shares.
+
+    Attributes:
+        model: the noise model (a name of :data:`gtsam_handeye.weighting.variance.MODELS`).
+        start_sigmas: sigmas per component label to start from (e.g. the standard calibration's).
+        camera_frame: "mounted" (eye-in-hand) or "fixed" (eye-to-hand).
+        scale0: the start scale [m per sensor unit], or None for a metric sensor.
+        stream: the robot stream when the clock offset is a variable (or held: ``stream.estimate``), or None.
+        max_rounds: the weighting's round limit.
+        progress: called with every round, or None.
+    """
+
+    model: str
+    start_sigmas: dict[str, float]
+    camera_frame: str
+    scale0: float | None
+    stream: Stream | None
+    max_rounds: int
+    progress: Callable[[WeightingRound], None] | None
+
+
 def solve_joint(
     base_T_tcp: np.ndarray,
     fixed_T_mounted: np.ndarray,
     tcp_T_mounted0: np.ndarray,
-    model: str,
-    start_sigmas: dict[str, float],
-    camera_frame: str,
-    drift: bool,
-    scale0: float | None,
-    stream: Stream | None,
-    max_rounds: int,
-    progress: Callable[[WeightingRound], None] | None,
+    settings: JointSettings,
+    drift: bool = False,
     steps: np.ndarray | None = None,
     base_T_fixed0: np.ndarray | None = None,
 ) -> Joint:
@@ -137,17 +154,13 @@ def solve_joint(
         base_T_tcp: (n, 4, 4) robot readings at the stations [m] (at the start offset with a stream).
         fixed_T_mounted: (n, 4, 4) the sensor's poses as measured [m, or sensor units].
         tcp_T_mounted0: (4, 4) the start hand-eye [m].
-        model: the noise model (a name of :data:`gtsam_handeye.weighting.variance.MODELS`).
-        start_sigmas: sigmas per component label to start from (e.g. the standard calibration's).
-        camera_frame: "mounted" (eye-in-hand) or "fixed" (eye-to-hand).
+        settings: the model, start, frames, scale, stream and rounds (:class:`JointSettings`).
         drift: the drift model (one robot-world pose per station) instead of one robot-world pose.
-        scale0: the start scale [m per sensor unit], or None for a metric sensor.
-        stream: the robot stream when the clock offset is a variable (or held: ``stream.estimate``).
-        max_rounds: the weighting's round limit.
-        progress: called with every round.
         steps: (n - 1,) the drift's random-walk length between neighbouring stations.
         base_T_fixed0: (4, 4) start robot-world pose without drift (default: from the stations).
     """
+    scale0, stream, model, camera_frame = settings.scale0, settings.stream, settings.model, settings.camera_frame
+    start_sigmas, max_rounds, progress = settings.start_sigmas, settings.max_rounds, settings.progress
     stations, links, z_keys = joint_terms(base_T_tcp, fixed_T_mounted, drift, scale0 is not None, stream, steps)
     metric_sensor = fixed_T_mounted if scale0 is None else scale_translations(fixed_T_mounted, scale0)
     values = gtsam.Values()
@@ -258,8 +271,7 @@ def joint_covariances(joint: Joint, keys: list[int], corrected: bool) -> dict[in
 
 
 def solve_axxb_scaled(first: CalibrationResult, base_T_tcp: np.ndarray, cam_T_target: np.ndarray, setup: str,
-                      scale0: float, model: str, camera_frame: str, max_rounds: int,
-                      progress: Callable[[WeightingRound], None] | None) -> Joint:
+                      settings: JointSettings) -> Joint:
     """AX=XB motions of the inliers with the scale as a variable, from the standard AX=XB solution."""
     used = [p for p, ok in zip(first.motion_pairs, first.inliers) if ok]
     i, j = np.array(used).T
@@ -267,13 +279,15 @@ def solve_axxb_scaled(first: CalibrationResult, base_T_tcp: np.ndarray, cam_T_ta
                       mounted_motion(cam_T_target[i], cam_T_target[j], setup), "gaussian", SCALE_KEY)
     values = gtsam.Values()
     values.insert(HAND_EYE_KEY, first.hand_eye)
-    values.insert(SCALE_KEY, float(scale0))
-    groups = variance.MODELS[model]
-    weighting = VarianceComponents([term], groups=groups, camera_frame=camera_frame,
-                                   variances=variance.refine(first.noise_components, groups))
+    assert settings.scale0 is not None  # the scaled AX=XB solve: a sensor known up to scale
+    values.insert(SCALE_KEY, float(settings.scale0))
+    groups = variance.MODELS[settings.model]
+    weighting = VarianceComponents([term], groups=groups, camera_frame=settings.camera_frame,
+                                   variances=variance.refine(settings.start_sigmas, groups))
     graph = gtsam.NonlinearFactorGraph()
     weighting.add_to(graph)
-    values = weighting.optimize(graph, values, max_rounds=max_rounds, rtol=JOINT_RTOL, progress=progress)
+    values = weighting.optimize(graph, values, max_rounds=settings.max_rounds, rtol=JOINT_RTOL,
+                                progress=settings.progress)
     return Joint(weighting, graph, values, [term], [])
 
 
