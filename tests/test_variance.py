@@ -248,3 +248,21 @@ def test_given_camera_covariances_are_scaled_and_used() -> None:
         without.append(pose_difference(ghe.calibrate(d["base_T_tcp"], noisy).hand_eye, d["tcp_T_cam"]))
     rms = lambda e: np.sqrt(np.mean(np.square(e), axis=0))
     assert np.all(rms(with_cov) < rms(without)), (rms(with_cov), rms(without))
+
+
+@pytest.mark.parametrize("n", [5, variance.VECTORISED_INVERSE + 3])
+def test_inverses_of_many_covariances_match_lapack(n: int) -> None:
+    """sqrt_information and inverse_covariances (vectorised over the stations from VECTORISED_INVERSE on)
+    equal numpy's per-station inverses to rounding, on covariances of mixed rad^2 / m^2 scales."""
+    rng = np.random.default_rng(4)
+    M = rng.normal(size=(n, 6, 6))
+    scale = np.sqrt(np.r_[1e-6, 1e-6, 1e-6, 1e-7, 1e-7, 1e-7])
+    cov = scale[:, None] * (M @ np.swapaxes(M, 1, 2)) * scale + np.diag([1e-9] * 3 + [1e-10] * 3)
+    expected = np.linalg.inv(cov)
+    S = variance.sqrt_information(cov)
+    atol = 1e-9 * np.abs(expected).max()
+    np.testing.assert_allclose(np.swapaxes(S, 1, 2) @ S, expected, rtol=1e-9, atol=atol)
+    np.testing.assert_array_equal(np.triu(S, 1), 0.0)  # the inverse of a Cholesky factor: lower triangular
+    np.testing.assert_allclose(variance.inverse_covariances(cov), expected, rtol=1e-9, atol=atol)
+    L = np.linalg.cholesky(cov)
+    np.testing.assert_allclose(variance.lower_inverse(L), np.linalg.inv(L), rtol=1e-12, atol=1e-12 * np.abs(S).max())

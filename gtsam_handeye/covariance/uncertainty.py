@@ -426,7 +426,7 @@ def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.n
     """
     J, Q = np.asarray(jacobians, dtype=float), np.asarray(components, dtype=float)
     theta, Phi = np.asarray(variances, dtype=float), np.asarray(covariance, dtype=float)
-    W = np.linalg.inv(variance.covariances(Q, theta))  # (n, 6, 6)
+    W = variance.inverse_covariances(variance.covariances(Q, theta))  # (n, 6, 6)
     U = W @ J  # (n, 6, p)
     (K, n), p = Q.shape[:2], J.shape[2]
     B = Q @ U[None]  # (K, n, 6, p): Q_k,i U_i

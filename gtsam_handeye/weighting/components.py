@@ -37,6 +37,7 @@ from gtsam_handeye.weighting.variance import (
     NoiseGroup,
     component_labels,
     covariances,
+    inverse_covariances,
     scoring_step,
     sqrt_information,
 )
@@ -413,7 +414,7 @@ class VarianceComponents(FactorWeighting):
         :meth:`~gtsam_handeye.weighting.base.FactorWeighting.optimize` runs. Dense: for few keys
         (:meth:`information_logdet` holds its determinant for many)."""
         point = self._point(values)
-        W = np.linalg.inv(covariances(point.Q, self._current()))
+        W = inverse_covariances(covariances(point.Q, self._current()))
         J = point.J
         p = J.shape[2]
         other = self._other_information(values, point)

@@ -73,6 +73,9 @@ FISHER_SCORING_LIMIT = 20_000
 SPARSE_COLUMNS = 60
 #: Every variance of a covariance is kept at least this fraction of its block's mean (see covariances()).
 RELATIVE_FLOOR = 1e-6
+#: From this many stations on, the stations' 6x6 inverses are vectorised over the stations
+#: (:func:`lower_inverse`), not one LAPACK call each (faster from about 100 on, 4x on 10,000).
+VECTORISED_INVERSE = 100
 
 
 @dataclass(frozen=True)
@@ -244,9 +247,35 @@ def covariances(Q: np.ndarray, variances: np.ndarray) -> np.ndarray:
 
 
 def sqrt_information(cov: np.ndarray) -> np.ndarray:
-    """``S_i`` (n, 6, 6) with ``S_i^T S_i = inv(Cov_i)`` (the inverse of the Cholesky factor)."""
+    """``S_i`` (n, 6, 6) with ``S_i^T S_i = inv(Cov_i)`` (the inverse of the Cholesky factor).
+
+    From :data:`VECTORISED_INVERSE` stations on, the Cholesky factors are inverted by forward substitution
+    vectorised over the stations (:func:`lower_inverse`: 4x faster than a LAPACK call per station on
+    10,000, equal to rounding).
+    """
     L = np.linalg.cholesky(cov)
-    return np.linalg.inv(L)
+    return np.linalg.inv(L) if len(L) < VECTORISED_INVERSE else lower_inverse(L)
+
+
+def inverse_covariances(cov: np.ndarray) -> np.ndarray:
+    """``W_i = inv(Cov_i)`` (n, 6, 6) of positive definite covariances: LAPACK per station for fewer than
+    :data:`VECTORISED_INVERSE` stations, else ``S_i^T S_i`` (:func:`sqrt_information`; equal to rounding)."""
+    if len(cov) < VECTORISED_INVERSE:
+        return np.linalg.inv(cov)
+    S = sqrt_information(cov)
+    return np.ascontiguousarray(np.swapaxes(S, 1, 2)) @ S
+
+
+def lower_inverse(L: np.ndarray) -> np.ndarray:
+    """Inverses (n, m, m) of lower-triangular matrices L (n, m, m) with a nonzero diagonal, by forward
+    substitution: row i of ``X = L^-1`` is ``(e_i - sum_k<i L_ik X_k) / L_ii``, each step vectorised over n."""
+    X = np.zeros(L.shape)
+    d = 1.0 / np.diagonal(L, axis1=1, axis2=2)  # (n, m)
+    for i in range(L.shape[1]):
+        if i:
+            X[:, i, :i] = -np.einsum("nk,nkm->nm", L[:, i, :i], X[:, :i, :i]) * d[:, i, None]
+        X[:, i, i] = d[:, i]
+    return X
 
 
 def scoring_step(theta: np.ndarray, q: np.ndarray, trace: np.ndarray, S: np.ndarray | None,
@@ -377,7 +406,7 @@ class RemlSums:
 
     def gradient(self, cov: np.ndarray) -> np.ndarray:
         """``g = sum_i J_i^T W_i r_i`` (p,): the gradient of half the stations' cost at the covariances ``cov``."""
-        W = np.linalg.inv(cov)
+        W = inverse_covariances(cov)
         return self._gradient(W @ self.cols[:, :, :self.width])
 
     def _gradient(self, U: np.ndarray) -> np.ndarray:
@@ -388,7 +417,7 @@ class RemlSums:
 
     def information_logdet(self, cov: np.ndarray, n_other: np.ndarray | None) -> float:
         """``log det N`` of the information ``n_other + sum_i J_i^T W_i J_i`` at the covariances ``cov``."""
-        W = np.linalg.inv(cov)
+        W = inverse_covariances(cov)
         U = W @ self.cols[:, :, :self.width]
         if self.support is not None:
             self._own_covariance(np.swapaxes(self.cols[:, :, :self.width], -1, -2) @ U, n_other)
@@ -414,7 +443,7 @@ class RemlSums:
         """
         K, n, p, Q = self.K, self.n, self.p, self.Q
         w = self.width
-        W = np.linalg.inv(cov)
+        W = inverse_covariances(cov)
         WC = W @ self.cols  # (n, 6, w + 1): [U | W r]
         U = WC[:, :, :w]
         Wr = WC[:, :, w]
