@@ -19,6 +19,28 @@ if TYPE_CHECKING:
     from gtsam_handeye.factors.terms import HandEyeTerm
 
 
+#: Values that a solve created and does not modify while it runs (:func:`hold`), by id: the callbacks of a
+#: drift model's batches know such a point by its object, without reading and comparing its variables.
+_HELD: dict[int, gtsam.Values] = {}
+
+
+def hold(values: gtsam.Values) -> gtsam.Values:
+    """Mark ``values`` as unmodified until :func:`release` (for a solve that makes its own Values)."""
+    _HELD[id(values)] = values
+    return values
+
+
+def release(values: gtsam.Values) -> None:
+    """End :func:`hold` of ``values`` (it may be modified again)."""
+    if _HELD.get(id(values)) is values:
+        del _HELD[id(values)]
+
+
+def held(values: gtsam.Values) -> bool:
+    """Whether ``values`` is held (:func:`hold`): the same object means the same point."""
+    return _HELD.get(id(values)) is values
+
+
 def point_key(poses: Sequence[np.ndarray]) -> bytes:
     """The exact bytes of the variables ((4, 4) poses, (1,) floats): equal keys mean equal residuals (a cache key)."""
     return b"".join(np.ascontiguousarray(p, dtype=float).tobytes() for p in poses)
@@ -103,33 +125,43 @@ def _batch_error_function(term: Any, whitening: np.ndarray | None) -> Any:
 
     Its residuals and its Jacobians on each station's own keys come from the evaluation the batches share
     (``term.batch_evaluate``); whitening acts per station, so the compact Jacobians are whitened before
-    they are spread over the factor's keys (``term.expand``).
+    they are spread over the factor's keys (``term.expand``), when ``linearize()`` asks for them. A point
+    in held Values (:func:`hold`) is known by its object: its variables are neither read nor compared.
     """
     rows, n, dims = term.rows, term.size, term.key_dims
-    last: dict[bytes, list[Any]] = {}
+    last: list[Any] = [None, None, None]  # [the point's bytes or held Values, residual, [compact J, H]]
+
+    def entry_at(this: gtsam.CustomFactor, values: gtsam.Values) -> list[Any]:
+        if held(values):
+            if last[0] is values:
+                return last
+            r, J = term.held_evaluate(values)
+            point: Any = values
+        else:
+            poses = read_variables(values, this.keys(), dims)
+            point = point_key(poses)
+            if isinstance(last[0], bytes) and last[0] == point:
+                return last
+            r, J = term.batch_evaluate(values, poses, point)
+        if whitening is not None:
+            r = np.einsum("nij,nj->ni", whitening, r)
+        r = r.reshape(rows)
+        if not np.all(np.isfinite(r)):
+            raise ValueError(f"hand-eye factor on keys {list(term.keys)[:4]}...: non-finite residual")
+        last[:] = [point, r, [J, None]]
+        return last
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
-        poses = read_variables(values, this.keys(), dims)
-        point = point_key(poses)
-        entry = last.get(point)
-        if entry is None:
-            r, J = term.batch_evaluate(values, poses, point)
-            if whitening is not None:
-                r = np.einsum("nij,nj->ni", whitening, r)
-                J = [whitening @ Jk for Jk in J]
-            r = r.reshape(rows)
-            if not np.all(np.isfinite(r)):
-                raise ValueError(f"hand-eye factor on keys {list(term.keys)[:4]}...: non-finite residual")
-            entry = [r, J, None]
-            last.clear()
-            last[point] = entry
+        entry = entry_at(this, values)
         if H is not None:
             if len(H) != len(dims):
                 raise RuntimeError(f"hand-eye factor: {len(H)} Jacobian slots for {len(dims)} keys")
-            if entry[2] is None:
-                entry[2] = _whitened_jacobians(term.expand(entry[1]), None, dims, rows, n)
-            for i, Ji in enumerate(entry[2]):
+            jacobians = entry[2]
+            if jacobians[1] is None:
+                J = jacobians[0] if whitening is None else [whitening @ Jk for Jk in jacobians[0]]
+                jacobians[1] = _whitened_jacobians(term.expand(J), None, dims, rows, n)
+            for i, Ji in enumerate(jacobians[1]):
                 H[i] = Ji
-        return entry[0]
+        return entry[1]
 
     return error

@@ -110,6 +110,24 @@ class SparseKeysTerm(HandEyeTerm):
             hit = parent._rows_of(self, point)
         return hit if hit is not None else self.evaluate_compact(poses, point)
 
+    def held_evaluate(self, values: gtsam.Values) -> tuple[np.ndarray, list[np.ndarray]]:
+        """:meth:`batch_evaluate` at held Values (:func:`~gtsam_handeye.factors.callback.hold`): the parent's
+        evaluation at that very object, if it has one, is taken without reading the batch's variables."""
+        parent = self.parent
+        if parent is not None:
+            for entry in reversed(parent.__dict__.get("_full", ())):
+                if any(v is values for v in entry[5]):
+                    return self._rows(entry)
+        poses = read_variables(values, self.keys, self.key_dims)
+        point = point_key(poses)
+        hit = self.batch_evaluate(values, poses, point)
+        if parent is not None:
+            for entry in reversed(parent.__dict__.get("_full", ())):
+                if self._matches(entry, point):
+                    entry[5].append(values)  # a reference: the object cannot be another point while held
+                    break
+        return hit
+
     def full_evaluation(self, poses: list[np.ndarray]) -> tuple[np.ndarray, list[np.ndarray]]:
         """:meth:`evaluate_compact` of this (parent) term, remembered with the bytes of its keys' values for
         the batches' look-ups."""
@@ -123,18 +141,24 @@ class SparseKeysTerm(HandEyeTerm):
         r, J = self.compact_residual(poses)
         for a in (r, *J):
             a.setflags(write=False)
-        cache.append((head, z, tail, r, J))
+        cache.append((head, z, tail, r, J, []))
         if len(cache) > _REMEMBERED_COMPACT:
             cache.pop(0)
         return r, J
 
+    def _matches(self, entry: tuple[Any, ...], point: bytes) -> bool:
+        a, nz, size = self.first, self.robot_world_count, 128  # bytes of a (4, 4) float64 pose
+        return bool(point == entry[0] + entry[1][a * size:(a + nz) * size] + entry[2])
+
+    def _rows(self, entry: tuple[Any, ...]) -> tuple[np.ndarray, list[np.ndarray]]:
+        rows = slice(self.first, self.first + self.size)
+        return entry[3][rows], [Jk[rows] for Jk in entry[4]]
+
     def _rows_of(self, batch: SparseKeysTerm, point: bytes) -> tuple[np.ndarray, list[np.ndarray]] | None:
         """``batch``'s rows of a remembered full evaluation whose keys' values are those of ``point``."""
-        a, nz, size = batch.first, batch.robot_world_count, 128  # bytes of a (4, 4) float64 pose
-        for head, z, tail, r, J in reversed(self.__dict__.get("_full", ())):
-            if point == head + z[a * size:(a + nz) * size] + tail:
-                rows = slice(a, a + batch.size)
-                return r[rows], [Jk[rows] for Jk in J]
+        for entry in reversed(self.__dict__.get("_full", ())):
+            if batch._matches(entry, point):
+                return batch._rows(entry)
         return None
 
     # ---- the per-key form ---------------------------------------------------------------------------

@@ -58,7 +58,7 @@ SETTLED_SE = 0.1
 INNER_RESOLVED = 30
 #: The iterations with the linearised re-solve stop when every component changed by at most this many of its
 #: standard errors (a component on its way to zero would otherwise take every iteration).
-INNER_SE = 0.01
+INNER_SE = 0.05
 
 
 def _standard_errors(S: np.ndarray) -> np.ndarray:

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from gtsam_handeye.factors.callback import hold, release
+
 #: From this many keys on, :class:`LevenbergMarquardt` steps from Python (:func:`optimize`).
 PYTHON_LM_KEYS = 32
 #: GTSAM's ``LevenbergMarquardtParams.minModelFidelity`` (not exposed in Python).
@@ -67,13 +69,16 @@ def _iterate(graph: gtsam.NonlinearFactorGraph, state: _State, params: gtsam.Lev
             old_linear = linear.error(gtsam.VectorValues.Zero(delta))
             linear_change = old_linear - linear.error(delta)
             if linear_change >= 0:
-                new_values = state.values.retract(delta)
+                new_values = hold(state.values.retract(delta))
                 new_error = graph.error(new_values)
                 change = state.error - new_error
                 if linear_change > np.finfo(float).eps * old_linear:
                     accepted = change / linear_change > MIN_MODEL_FIDELITY
                 stop = abs(change) < params.getRelativeErrorTol() * state.error
+        if delta is not None and linear_change >= 0 and not accepted:
+            release(new_values)
         if accepted:
+            release(state.values)
             state.values, state.error = new_values, new_error
             state.lam = max(params.getlambdaLowerBound(), state.lam / params.getlambdaFactor())
             state.iterations += 1
@@ -98,19 +103,22 @@ def optimize(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
     Returns:
         ``(values, iterations)``: the solution and the number of accepted steps.
     """
-    values = gtsam.Values(initial)
+    values = hold(gtsam.Values(initial))  # held: the factors may know each point by its Values object
     state = _State(values, graph.error(values), params.getlambdaInitial())
-    if state.error <= params.getErrorTol() or params.getMaxIterations() <= 0:
-        return state.values, 0
-    ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
-    zero = values.zeroVectors()
-    dims = {k: len(zero.at(k)) for k in values.keys()}  # noqa: SIM118 (a gtsam.Values, not a dict)
-    while True:
-        current = state.error
-        _iterate(graph, state, params, ordering, dims)
-        if (state.iterations >= params.getMaxIterations() or _converged(params, current, state.error)
-                or not np.isfinite(current)):
-            return state.values, state.iterations
+    try:
+        if state.error <= params.getErrorTol() or params.getMaxIterations() <= 0:
+            return state.values, 0
+        ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
+        zero = values.zeroVectors()
+        dims = {k: len(zero.at(k)) for k in values.keys()}  # noqa: SIM118 (a gtsam.Values, not a dict)
+        while True:
+            current = state.error
+            _iterate(graph, state, params, ordering, dims)
+            if (state.iterations >= params.getMaxIterations() or _converged(params, current, state.error)
+                    or not np.isfinite(current)):
+                return state.values, state.iterations
+    finally:
+        release(state.values)  # the caller's now: it may modify it
 
 
 @dataclass(frozen=True)
