@@ -8,7 +8,6 @@ method: a CustomFactor holding one leaks, measured on the gtsam 4.3 wheel) with 
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -90,11 +89,8 @@ def _whitened_jacobians(J: Sequence[np.ndarray] | None, whitening: np.ndarray | 
                 f"hand-eye factor: Jacobian {i} has shape {Ji.shape} ({Ji.dtype}), expected {(rows, d)}"
             )
         out.append(Ji)
-    if whitening is not None:
-        stacked = np.concatenate([Ji.reshape(n, -1, d) for Ji, d in zip(out, dims)], axis=2)  # (n, k, sum d)
-        white = whitening @ stacked  # a stacked product: 5x faster than einsum, on 18 stations as on 10,000
-        starts = np.cumsum([0, *dims])
-        out = [white[:, :, a:b] for a, b in itertools.pairwise(starts)]
+    if whitening is not None:  # one stacked product per key: contiguous (n, k, d) blocks, no copies after
+        out = [whitening @ Ji.reshape(n, -1, d) for Ji, d in zip(out, dims)]
     return [np.ascontiguousarray(Ji.reshape(rows, d)) for Ji, d in zip(out, dims)]
 
 
