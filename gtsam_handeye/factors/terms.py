@@ -157,8 +157,11 @@ class HandEyeTerm(ABC):
     @property
     def key_dims(self) -> tuple[int, ...]:
         """The tangent dimension of each key in :attr:`keys`: 6 for a Pose3, 1 for a float (:data:`SCALAR_KEYS`)."""
-        role = {key: name for name, key in self._named_keys().items()}
-        return tuple(1 if role[k] in SCALAR_KEYS else 6 for k in self.keys)
+        dims = self.__dict__.get("_key_dims")
+        if dims is None:  # the keys of a frozen term never change: found once
+            role = {key: name for name, key in self._named_keys().items()}
+            dims = self.__dict__["_key_dims"] = tuple(1 if role[k] in SCALAR_KEYS else 6 for k in self.keys)
+        return dims
 
     @abstractmethod
     def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:

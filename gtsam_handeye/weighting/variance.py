@@ -41,6 +41,7 @@ one group it is the paper's rule ``sigma^2 = mean(e^2)`` with the degrees of fre
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -105,30 +106,38 @@ class NoiseGroup:
             raise ValueError("the clock group (and only it) has one scalar component: structure='scalar'")
 
     def components(self) -> list[tuple[str, np.ndarray | None]]:
-        """``(label, E)`` per component: E (6, 6) the pattern, None for the given covariances."""
-        if self.structure == "given":
-            return [(f"{self.name}.given", None)]
-        if self.structure == "scalar":  # the map's first column carries it
+        """``(label, E)`` per component: E (6, 6) the pattern (read-only), None for the given covariances."""
+        return list(_components(self.name, self.structure))
+
+
+@functools.lru_cache(maxsize=64)
+def _components(name: str, structure: str) -> tuple[tuple[str, np.ndarray | None], ...]:
+    """:meth:`NoiseGroup.components` of a group, built once per group (the patterns read-only)."""
+    out: list[tuple[str, np.ndarray | None]] = []
+    if structure == "given":
+        out.append((f"{name}.given", None))
+    elif structure == "scalar":  # the map's first column carries it
+        E = np.zeros((6, 6))
+        E[0, 0] = 1.0
+        out.append((f"{name}.jitter", E))
+    elif structure in ("isotropic", "rotation"):
+        rot, tra = np.zeros((6, 6)), np.zeros((6, 6))
+        rot[:3, :3] = tra[3:, 3:] = np.eye(3)
+        out += [(f"{name}.rot", rot), (f"{name}.tra", tra)] if structure == "isotropic" else [(f"{name}.rot", rot)]
+    elif structure == "axial":  # symmetric about the sensor's z axis (a camera's optical axis)
+        for axis, axes in (("rxy", (0, 1)), ("rz", (2,)), ("txy", (3, 4)), ("tz", (5,))):
             E = np.zeros((6, 6))
-            E[0, 0] = 1.0
-            return [(f"{self.name}.jitter", E)]
-        if self.structure in ("isotropic", "rotation"):
-            rot, tra = np.zeros((6, 6)), np.zeros((6, 6))
-            rot[:3, :3] = tra[3:, 3:] = np.eye(3)
-            both: list[tuple[str, np.ndarray | None]] = [(f"{self.name}.rot", rot), (f"{self.name}.tra", tra)]
-            return both if self.structure == "isotropic" else both[:1]
-        out: list[tuple[str, np.ndarray | None]] = []
-        if self.structure == "axial":  # symmetric about the sensor's z axis (a camera's optical axis)
-            for name, axes in (("rxy", (0, 1)), ("rz", (2,)), ("txy", (3, 4)), ("tz", (5,))):
-                E = np.zeros((6, 6))
-                E[axes, axes] = 1.0
-                out.append((f"{self.name}.{name}", E))
-            return out
+            E[axes, axes] = 1.0
+            out.append((f"{name}.{axis}", E))
+    else:
         for j, axis in enumerate(_AXES):
             E = np.zeros((6, 6))
             E[j, j] = 1.0
-            out.append((f"{self.name}.{axis}", E))
-        return out
+            out.append((f"{name}.{axis}", E))
+    for _, pattern in out:
+        if pattern is not None:
+            pattern.setflags(write=False)
+    return tuple(out)
 
 
 #: Named noise models, from the simplest. "isotropic": the robot's errors in both of its frames, as the
@@ -238,8 +247,8 @@ def covariances(Q: np.ndarray, variances: np.ndarray) -> np.ndarray:
     A component estimated at zero may leave an axis without variance: every diagonal entry is kept at
     least :data:`RELATIVE_FLOOR` times the station's mean variance of its block (rotation or translation).
     """
-    n = Q.shape[1]
-    cov = np.einsum("k,knij->nij", variances, Q).reshape(n, 36)
+    K, n = Q.shape[:2]
+    cov = (np.asarray(variances, dtype=float) @ Q.reshape(K, n * 36)).reshape(n, 36)  # one product over the K
     diag = cov[:, ::7]  # a view: the (n, 6) diagonals
     block_mean = np.add.reduce(diag.reshape(n, 2, 3), axis=2) / 3.0  # (n, 2): rotation, translation
     diag += np.repeat(np.maximum(RELATIVE_FLOOR * block_mean, VARIANCE_FLOOR), 3, axis=1)
