@@ -197,7 +197,12 @@ class StreamStationTerm(HandEyeTerm):
         return r, H, np.einsum("nkj,nj->nk", J_P @ adjoint(E), rates)[..., None]
 
     def time_jacobian(self, poses: list[np.ndarray]) -> np.ndarray:
-        """d r / d d (n, 6, 1) [per s] at the keys' values: a stamp off by dt moves the residual by minus it."""
+        """d r / d d (n, 6, 1) [per s] at the keys' values: a stamp off by dt moves the residual by minus it.
+
+        With the offset a variable this is its Jacobian, taken from :meth:`evaluate` (the point's evaluation
+        the factor and the re-estimation share)."""
+        if self.offset_key is not None:
+            return self.evaluate(poses)[1][-1]
         return self._residual(poses)[2]
 
     def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:

@@ -52,6 +52,11 @@ INNER_PER_ROUND = 3
 #: at most this many of its standard errors (``sqrt(2 diag(S^-1))``): a component the data hardly determine
 #: (e.g. a station noise beside a drift) wanders within its uncertainty without changing the estimate.
 SETTLED_SE = 0.1
+#: From this many stations on, the rounds re-estimate with the linearised re-solve as a drift model's do
+#: (measured, 10 min of a 30 Hz stream, 16,201 stations: 4 rounds instead of 32, 33 s instead of 39 s; 10,000
+#: stations, default calibrate(): 4 rounds instead of 20 (the poses held, a component on its way to zero
+#: creeps), 10-12 s instead of 15-16 s; the same estimates within 0.1 of their standard errors).
+RESOLVE_STATIONS = 5000
 #: Fixed-point iterations per round with the linearised re-solve: each is a step of restricted maximum
 #: likelihood of the linearised model, so they converge within a round (measured, drift model of 1,000
 #: stations: 4 rounds; 3 iterations per round took 13 rounds, iterations at poses held 20 and more).
@@ -297,8 +302,10 @@ class VarianceComponents(FactorWeighting):
 
     def _estimate_round(self, values: gtsam.Values) -> Any:
         """The re-estimation of a round of :meth:`optimize`: with the linearised re-solve for many keys (a
-        drift model's track moves with the weights: iterated at poses held, the rounds would creep)."""
-        if self._point(values).columns.sparse:
+        drift model's track moves with the weights: iterated at poses held, the rounds would creep) or many
+        stations (:data:`RESOLVE_STATIONS`)."""
+        point = self._point(values)
+        if point.columns.sparse or len(point.r) >= RESOLVE_STATIONS:
             return self._estimate(values, inner=INNER_RESOLVED, resolve=True)
         return self._estimate(values, inner=INNER_PER_ROUND)
 
