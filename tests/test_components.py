@@ -393,3 +393,38 @@ def test_fisher_matrix_is_the_sums_and_kenward_rogers_s() -> None:
     C = np.linalg.inv(np.einsum("nai,naj->ij", J, U) + n_other)
     np.testing.assert_allclose(variance.fisher_matrix(W, U @ C @ np.swapaxes(U, -1, -2), Q, U, C), S, rtol=1e-10)
     np.testing.assert_allclose(S, _dense(r, J, Q, cov, n_other)[2], rtol=1e-9)
+
+
+def test_other_factors_enter_the_sparse_sums_packed_in_the_chain() -> None:
+    """Priors on a drift model's poses and scale (other factors of the graph, on its keys, in the chain's
+    pattern) enter the selected inverse packed: the information's log det is that of the dense information
+    with the other factors' Hessian, and a prior outside the pattern (two poses apart) falls back to the
+    dense conditioning."""
+    from gtsam_handeye.factors.keys import HAND_EYE_KEY, SCALE_KEY
+    from gtsam_handeye.paper.recordings import simulate_recording
+    from gtsam_handeye.pipeline import joint
+
+    rec = simulate_recording(3, duration=39 / 30.0, scale=2.0, drift_tra=1e-3)
+    B, C = rec.stations()
+    stations, links, z = joint.joint_terms(B, se3_inv(C), True, True, None)
+    weighting = components.VarianceComponents(stations + links, groups=variance.MODELS["isotropic"] + (variance.DRIFT,),
+                                              variances=np.array([1e-7, 1e-8, 1e-9, 1e-7, 1e-6]))
+    graph = gtsam.NonlinearFactorGraph()
+    weighting.add_to(graph)
+    values = gtsam.Values()
+    values.insert(HAND_EYE_KEY, gtsam.Pose3(rec.tcp_T_cam))
+    values.insert(SCALE_KEY, 2.0)
+    for key, pose in zip(z, rec.base_T_world):
+        values.insert(key, gtsam.Pose3(pose))
+    graph.add(gtsam.PriorFactorPose3(z[0], gtsam.Pose3(rec.base_T_world[0]), gtsam.noiseModel.Isotropic.Sigma(6, 1e-3)))
+    graph.add(gtsam.PriorFactorDouble(SCALE_KEY, 2.0, gtsam.noiseModel.Isotropic.Sigma(1, 1e-2)))
+    graph.add(gtsam.BetweenFactorPose3(z[5], z[6], gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 1e-2)))
+    weighting._graph = graph  # as while optimize() runs
+    point = weighting._point(values)
+    other = weighting._other_information(values, point)
+    assert other is not None and other.ndim == 1  # packed in the chain layout
+    logdet, _ = weighting.information_logdet(values)
+    assert logdet == pytest.approx(np.linalg.slogdet(weighting.information(values))[1], rel=1e-10)
+    graph.add(gtsam.BetweenFactorPose3(z[5], z[7], gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 1e-2)))
+    dense = weighting._other_information(values, point)
+    assert dense is not None and dense.shape == (point.columns.p, point.columns.p)

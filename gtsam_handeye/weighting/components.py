@@ -434,15 +434,19 @@ class VarianceComponents(FactorWeighting):
         return N if other is None else N + other
 
     def _other_information_dense(self, values: gtsam.Values, point: Point) -> np.ndarray:
+        """The (p, p) sum of the other factors' information (they see only these keys: the packed case)."""
         graph = self._graph
         assert graph is not None
-        lin = gtsam.NonlinearFactorGraph()
+        cols = point.columns.columns
+        out = np.zeros((point.columns.p, point.columns.p))
         own = set(self.indices)
         for i in range(graph.size()):
-            if i not in own and graph.at(i) is not None:
-                lin.add(graph.at(i))
-        H = lin.linearize(values).hessian(gtsam.Ordering(point.keys))[0]
-        return 0.5 * (H + H.T)
+            factor = graph.at(i)
+            if i in own or factor is None:
+                continue
+            idx = np.concatenate([np.arange(cols[k].start, cols[k].stop) for k in factor.keys()])  # noqa: SIM118
+            out[np.ix_(idx, idx)] += factor.linearize(values).information()
+        return out
 
     def information_logdet(self, values: gtsam.Values) -> tuple[float, int]:
         """``(log det N, p)`` of the information about the terms' p coordinates at ``values`` (that of
