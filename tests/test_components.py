@@ -428,3 +428,25 @@ def test_other_factors_enter_the_sparse_sums_packed_in_the_chain() -> None:
     graph.add(gtsam.BetweenFactorPose3(z[5], z[7], gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 1e-2)))
     dense = weighting._other_information(values, point)
     assert dense is not None and dense.shape == (point.columns.p, point.columns.p)
+
+
+def test_dense_information_of_a_long_drift_model_is_refused_with_the_remedy() -> None:
+    """A drift model of 400 stations has 2,407 coordinates: information() says what to use instead."""
+    from gtsam_handeye.factors.keys import HAND_EYE_KEY, SCALE_KEY
+    from gtsam_handeye.paper.recordings import simulate_recording
+    from gtsam_handeye.pipeline import joint
+
+    rec = simulate_recording(0, duration=399 / 30.0, scale=2.0)
+    B, C = rec.stations()
+    stations, links, z = joint.joint_terms(B, se3_inv(C), True, True, None)
+    weighting = components.VarianceComponents(stations + links, groups=variance.MODELS["isotropic"] + (variance.DRIFT,),
+                                              variances=np.full(5, 1e-7))
+    values = gtsam.Values()
+    values.insert(HAND_EYE_KEY, gtsam.Pose3(rec.tcp_T_cam))
+    values.insert(SCALE_KEY, 2.0)
+    for key, pose in zip(z, rec.base_T_world):
+        values.insert(key, gtsam.Pose3(pose))
+    with pytest.raises(ValueError, match=r"2407 coordinates .* information_logdet\(\) .* gtsam.Marginals"):
+        weighting.information(values)
+    logdet, p = weighting.information_logdet(values)
+    assert p == 2407 and np.isfinite(logdet)

@@ -52,6 +52,9 @@ INNER_PER_ROUND = 3
 #: at most this many of its standard errors (``sqrt(2 diag(S^-1))``): a component the data hardly determine
 #: (e.g. a station noise beside a drift) wanders within its uncertainty without changing the estimate.
 SETTLED_SE = 0.1
+#: The most coordinates :meth:`VarianceComponents.information` forms densely (a drift model of about 330
+#: stations; its dense Jacobians then take 60 MB).
+DENSE_COORDINATES = 2000
 #: From this many stations on, the rounds re-estimate with the linearised re-solve as a drift model's do
 #: (measured, 10 min of a 30 Hz stream, 16,201 stations: 4 rounds instead of 32, 33 s instead of 39 s; 10,000
 #: stations, default calibrate(): 4 rounds instead of 20 (the poses held, a component on its way to zero
@@ -411,6 +414,9 @@ class VarianceComponents(FactorWeighting):
         Returns:
             ``(keys, covariance)``: the keys, sorted, and their joint covariance [rad, m; a float key in its
             unit] with the block of each key at :meth:`columns` ``[key]`` (6 rows per pose, 1 per float).
+
+        Raises:
+            ValueError: too many coordinates for the dense correction (:meth:`information`).
         """
         from gtsam_handeye.covariance.uncertainty import kenward_roger
 
@@ -422,8 +428,17 @@ class VarianceComponents(FactorWeighting):
         """The information ``sum_i J_i^T inv(Cov_i) J_i`` (p, p) about the terms' keys at ``values`` (columns:
         :meth:`columns`), with the graph's other factors' while
         :meth:`~gtsam_handeye.weighting.base.FactorWeighting.optimize` runs. Dense: for few keys
-        (:meth:`information_logdet` holds its determinant for many)."""
+        (:meth:`information_logdet` holds its determinant for many).
+
+        Raises:
+            ValueError: more than :data:`DENSE_COORDINATES` coordinates (a long drift model): its dense
+                matrices would not fit; take ``gtsam.Marginals`` of the graph for covariances.
+        """
         point = self._point(values)
+        if point.columns.p > DENSE_COORDINATES:
+            raise ValueError(f"the dense information of {point.columns.p} coordinates would need "
+                             f"{8e-9 * len(point.r) * 6 * point.columns.p:.1f} GB for its Jacobians: use "
+                             "information_logdet() for its determinant, gtsam.Marginals(graph, values) for covariances")
         W = np.linalg.inv(covariances(point.Q, self._current()))
         J = point.J
         p = J.shape[2]
