@@ -375,6 +375,7 @@ class RemlSums:
         self.J_t = self.cols.reshape(self.n * 6, self.width + 1)[:, :self.width].T  # (p, 6N)
         #: log det of the information at the last call's covariances.
         self.logdet = float("nan")
+        self._buffers: dict[str, np.ndarray] = {}
 
     def _scatter(self, blocks: np.ndarray) -> np.ndarray:
         """The (p + 1, p + 1) sum of the stations' (n, m, m) blocks at their columns (:attr:`support`)."""
@@ -412,6 +413,19 @@ class RemlSums:
         sign, logdet = np.linalg.slogdet(N)
         self.logdet = float(logdet) if sign > 0 else -np.inf
         return C[idx[:, :, None], idx[:, None, :]], None if rhs is None else C[:p, :p] @ rhs
+
+    def _work(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        """A workspace array of ``shape`` for one call's temporaries, reused by the next call (on many stations
+        fresh multi-megabyte arrays cost as much in page faults as the products that fill them)."""
+        buffer = self._buffers.get(name)
+        if buffer is None or buffer.shape != shape:
+            buffer = self._buffers[name] = np.empty(shape)
+        return buffer
+
+    def _fitted(self, U: np.ndarray, C: np.ndarray) -> np.ndarray:
+        """``V_i = U_i C U_i^T`` (n, 6, 6) (C (w, w) shared, or (n, w, w) per station), in the workspace."""
+        UC = np.matmul(U, C, out=self._work("UC", U.shape))
+        return np.matmul(UC, np.swapaxes(U, -1, -2), out=self._work("V", (self.n, 6, 6)))
 
     def gradient(self, cov: np.ndarray) -> np.ndarray:
         """``g = sum_i J_i^T W_i r_i`` (p,): the gradient of half the stations' cost at the covariances ``cov``."""
@@ -453,23 +467,23 @@ class RemlSums:
         K, n, p, Q = self.K, self.n, self.p, self.Q
         w = self.width
         W = inverse_covariances(cov)
-        WC = W @ self.cols  # (n, 6, w + 1): [U | W r]
+        WC = np.matmul(W, self.cols, out=self._work("WC", (n, 6, w + 1)))  # [U | W r]
         U = WC[:, :, :w]
         Wr = WC[:, :, w]
         rhs = None if shift_from is None else self._gradient(U) - shift_from
         if self.support is not None:  # N summed from each station's own blocks, C's blocks per station
             C_own, dx = self._own_covariance(np.swapaxes(self.cols[:, :, :w], -1, -2) @ U, n_other, rhs)
-            V = (U @ C_own) @ np.swapaxes(U, -1, -2)
+            V = self._fitted(U, C_own)
             if dx is not None:  # W (r + J dx) = W r + U dx at each station's columns
                 Wr = Wr - (U @ np.append(dx, 0.0)[self.support][:, :, None])[:, :, 0]
         else:
             U_flat = WC.reshape(n * 6, w + 1)[:, :w]
             N = self.J_t @ U_flat
             C = inverse_information(N if n_other is None else n_other + N)
-            V = (U @ C) @ np.swapaxes(U, -1, -2)  # (n, 6, 6): the fitted part of W
+            V = self._fitted(U, C)  # (n, 6, 6): the fitted part of W
             if rhs is not None:
                 Wr = Wr - U @ (C @ rhs)
-        Y = np.empty((2, n, 6, 6))
+        Y = self._work("Y", (2, n, 6, 6))
         np.multiply(Wr[:, :, None], Wr[:, None, :], out=Y[0])
         np.subtract(W, V, out=Y[1])  # P_i = W_i - V_i
         q, trace = Y.reshape(2, n * 36) @ self.Qf_t  # (K,) each: <Q_k, Wr Wr^T>, <Q_k, P> = tr(P Q_k)
