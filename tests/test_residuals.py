@@ -181,3 +181,23 @@ def test_fast_station_forms_match_the_general_ones(angle: float) -> None:
         np.testing.assert_allclose(Hk, Ek, rtol=0, atol=atol)
     np.testing.assert_allclose(residuals.station_errors(X.matrix(), Z.matrix(), stations),
                                residuals.metric_errors(P, A), rtol=0, atol=1e-12)
+
+
+def test_fast_station_forms_give_each_station_its_rows_to_the_bit() -> None:
+    """A station evaluated alone gives exactly its rows of the batch (a term split into stations, e.g. for
+    a robust kernel or the inliers, must not change its residuals)."""
+    rng = np.random.default_rng(12)
+    X, Z = _pose(rng).matrix(), _pose(rng).matrix()
+    B = np.array([_pose(rng).matrix() for _ in range(23)])
+    A = np.array([_noisy(residuals.predict_base_T_tcp(X, Z, b), rng, 1e-2).matrix() for b in B])
+    r, H = residuals.gaussian_station_residual(X, Z, residuals.Stations.of(A, B), True)
+    e = residuals.station_errors(X, Z, residuals.Stations.of(A, B))
+    assert H is not None
+    for k in range(len(A)):
+        one = residuals.Stations.of(A[k : k + 1], B[k : k + 1])
+        rk, Hk = residuals.gaussian_station_residual(X, Z, one, True)
+        assert Hk is not None
+        np.testing.assert_array_equal(rk[0], r[k])
+        for Hj, Hjk in zip(H, Hk):
+            np.testing.assert_array_equal(Hjk[0], Hj[k])
+        np.testing.assert_array_equal(residuals.station_errors(X, Z, one)[0], e[k])

@@ -290,7 +290,7 @@ class Stations:
         t_A = np.ascontiguousarray(A[:, :3, 3])
         parts = (np.ascontiguousarray(np.swapaxes(A[:, :3, :3], 1, 2)).reshape(-1, 3), t_A, R_B,
                  R_B.reshape(-1, 3), t_B, (-skew(t_B) @ R_B).reshape(-1, 3),
-                 np.einsum("nji,nj->ni", A[:, :3, :3], t_A))
+                 _transposed_times(A[:, :3, :3], t_A))
         for part in parts:
             part.setflags(write=False)
         return cls(*parts)
@@ -338,9 +338,35 @@ def _residual_pose(X: np.ndarray, Z: np.ndarray, stations: Stations) -> tuple[np
     n = len(stations.t_A)
     R_X, t_X, R_Z, t_Z = X[:3, :3], X[:3, 3], Z[:3, :3], Z[:3, 3]
     D_t = (stations.R_A_t @ R_Z).reshape(n, 3, 3) @ stations.R_B  # D^T = R_A^T R_Z R_B
-    v = (stations.t_A - t_Z) @ R_Z - stations.t_B  # R_Z^T (t_A - t_Z) - t_B
-    w = np.einsum("nji,nj->ni", stations.R_B, v)  # R_B^T v
-    return (D_t.reshape(-1, 3) @ R_X.T).reshape(n, 3, 3), w @ R_X.T + t_X  # R_E^T = D^T R_X^T, a = R_X w + t_X
+    v = _rows(stations.t_A - t_Z, R_Z) - stations.t_B  # R_Z^T (t_A - t_Z) - t_B
+    w = _transposed_times(stations.R_B, v)  # R_B^T v
+    return (D_t.reshape(-1, 3) @ R_X.T).reshape(n, 3, 3), _rows(w, R_X.T) + t_X  # R_E^T = D^T R_X^T, a = R_X w + t_X
+
+
+# The stations' fast forms compute each station's rows as they would for that station alone (a term split into
+# stations must give its rows to the bit): no product or reduction whose path depends on the number of
+# stations (a matrix product of one row takes another BLAS path, einsum's reductions another loop), only
+# elementwise arithmetic and products of a fixed size per station (stacked, or rows times a shared 3x3).
+
+
+def _rows(v: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """``v @ R`` (N, 3) for vectors v (N, 3) and one R (3, 3), elementwise."""
+    return v[:, 0, None] * R[0] + v[:, 1, None] * R[1] + v[:, 2, None] * R[2]
+
+
+def _times(R: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``R_i v_i`` (N, 3) for R (N, 3, 3) and v (N, 3), elementwise."""
+    return R[:, :, 0] * v[:, 0, None] + R[:, :, 1] * v[:, 1, None] + R[:, :, 2] * v[:, 2, None]
+
+
+def _transposed_times(R: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``R_i^T v_i`` (N, 3) for R (N, 3, 3) and v (N, 3), elementwise."""
+    return R[:, 0, :] * v[:, 0, None] + R[:, 1, :] * v[:, 1, None] + R[:, 2, :] * v[:, 2, None]
+
+
+def _norms(v: np.ndarray) -> np.ndarray:
+    """``|v_i|`` (N,) of vectors (N, 3), elementwise."""
+    return np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2])
 
 
 def station_errors(tcp_T_mounted: np.ndarray, base_T_fixed: np.ndarray, stations: Stations) -> np.ndarray:
@@ -352,11 +378,11 @@ def station_errors(tcp_T_mounted: np.ndarray, base_T_fixed: np.ndarray, stations
     X, Z = np.asarray(tcp_T_mounted, dtype=float), np.asarray(base_T_fixed, dtype=float)
     R_X, t_X, R_Z, t_Z = X[:3, :3], X[:3, 3], Z[:3, :3], Z[:3, 3]
     R_E_t, a = _residual_pose(X, Z, stations)
-    b = (stations.t_B - np.einsum("nij,nj->ni", stations.R_B, (stations.u_A + t_X) @ R_X)) @ R_Z.T + t_Z
-    cos_theta = (np.trace(R_E_t, axis1=1, axis2=2) - 1.0) * 0.5
+    b = _rows(stations.t_B - _times(stations.R_B, _rows(stations.u_A + t_X, R_X)), R_Z.T) + t_Z
+    cos_theta = (R_E_t[:, 0, 0] + R_E_t[:, 1, 1] + R_E_t[:, 2, 2] - 1.0) * 0.5
     w = R_E_t[:, _AXIS_B, _AXIS_A] - R_E_t[:, _AXIS_A, _AXIS_B]  # the axis of R_E = swapped R_E^T
-    theta = np.arctan2(0.5 * np.sqrt(np.einsum("ni,ni->n", w, w)), cos_theta)
-    o_tra = 0.5 * (np.sqrt(np.einsum("ni,ni->n", a, a)) + np.sqrt(np.einsum("ni,ni->n", b, b)))
+    theta = np.arctan2(0.5 * _norms(w), cos_theta)
+    o_tra = 0.5 * (_norms(a) + _norms(b))
     return np.stack((theta, o_tra), axis=1)
 
 
