@@ -38,6 +38,7 @@ from gtsam_handeye.weighting.variance import (
     component_labels,
     covariances,
     inverse_covariances,
+    inverse_information,
     scoring_step,
     sqrt_information,
 )
@@ -52,14 +53,13 @@ INNER_PER_ROUND = 3
 #: at most this many of its standard errors (``sqrt(2 diag(S^-1))``): a component the data hardly determine
 #: (e.g. a station noise beside a drift) wanders within its uncertainty without changing the estimate.
 SETTLED_SE = 0.1
-RESOLVE_DENSE = False
 #: Fixed-point iterations per round with the linearised re-solve: each is a step of restricted maximum
 #: likelihood of the linearised model, so they converge within a round (measured, drift model of 1,000
 #: stations: 4 rounds; 3 iterations per round took 13 rounds, iterations at poses held 20 and more).
 INNER_RESOLVED = 30
 #: The iterations with the linearised re-solve stop when every component changed by at most this many of its
 #: standard errors (a component on its way to zero would otherwise take every iteration).
-INNER_SE = 0.01
+INNER_SE = 0.05
 
 
 def _standard_errors(S: np.ndarray) -> np.ndarray:
@@ -277,8 +277,12 @@ class VarianceComponents(FactorWeighting):
         scoring = resolve or len(theta) * len(r) <= FISHER_SCORING_LIMIT
         sums = point.sums
         shift_from = sums.gradient(covariances(Q, self._current())) if resolve else None
+        S = None
         for _ in range(inner):
-            q, trace, S = sums(covariances(Q, theta), n_other, scoring, shift_from)
+            # The per-station S of the re-solved iterations is an approximation anyway: formed once per call.
+            fresh = scoring and (S is None or not resolve)
+            q, trace, S_new = sums(covariances(Q, theta), n_other, fresh, shift_from)
+            S = S_new if fresh else S
             new = scoring_step(theta, q, trace, S, quasi=not sums.exact_fisher)
             if self.minimum is not None:
                 new = np.maximum(new, self.minimum)
@@ -295,7 +299,7 @@ class VarianceComponents(FactorWeighting):
     def _estimate_round(self, values: gtsam.Values) -> Any:
         """The re-estimation of a round of :meth:`optimize`: with the linearised re-solve for many keys (a
         drift model's track moves with the weights: iterated at poses held, the rounds would creep)."""
-        if RESOLVE_DENSE or self._point(values).columns.sparse:
+        if self._point(values).columns.sparse:
             return self._estimate(values, inner=INNER_RESOLVED, resolve=True)
         return self._estimate(values, inner=INNER_PER_ROUND)
 
@@ -402,7 +406,7 @@ class VarianceComponents(FactorWeighting):
             ``(keys, covariance)``: the keys, sorted, and their joint covariance [rad, m; a float key in its
             unit] with the block of each key at :meth:`columns` ``[key]`` (6 rows per pose, 1 per float).
         """
-        from gtsam_handeye.covariance.uncertainty import inverse_information, kenward_roger
+        from gtsam_handeye.covariance.uncertainty import kenward_roger
 
         point = self._point(values)
         N = self.information(values)
