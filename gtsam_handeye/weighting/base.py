@@ -225,15 +225,23 @@ class FactorWeighting(ABC):
         validation.check_callable(optimizer, "optimizer")
         if optimizer is not None and params is not None:
             raise ValueError("optimize() takes params (LM settings) or optimizer (a solve function), not both")
-        if len(self.indices) != len(self.terms):
+        # In a graph of nothing else, the first weights come from the start alone: the factors are then placed
+        # once, with them, not placed and swapped at once (the same factors).
+        place_weighted = (len(self.indices) != len(self.terms) and graph.size() == 0 and not self.fixed
+                          and sigmas_from_initial and all(initial.exists(k) for t in self.terms for k in t.keys))
+        if len(self.indices) != len(self.terms) and not place_weighted:
             self.add_to(graph)
         validation.check_initial(graph, initial)
         step, final = self._solvers(params, optimizer)
         with self._solving(graph):
             values = initial
             self.converged = self.fixed
+            if place_weighted:
+                self._set_state(self._estimate_round(initial), initial)
+                self.add_to(graph)
             if not self.fixed:
-                values = self._reweight(graph, initial, step, _Rounds(max_rounds, rtol, progress, sigmas_from_initial))
+                rounds = _Rounds(max_rounds, rtol, progress, sigmas_from_initial and not place_weighted)
+                values = self._reweight(graph, initial, step, rounds)
             if self.fixed or self.final_solve:
                 values, iterations = final(graph, values)
                 rnd = self._record(values, iterations, self._final_state(values))

@@ -120,8 +120,7 @@ def fit(term: HandEyeTerm, model: str, initial: gtsam.Values, options: Calibrati
     weighting = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.kernel,
                                    variances=fixed if fixed is not None else start, fixed=fixed is not None,
                                    camera_covariances=covs)
-    graph = gtsam.NonlinearFactorGraph()
-    weighting.add_to(graph)
+    graph = gtsam.NonlinearFactorGraph()  # optimize() places the factors, with the first weights from initial
     values = weighting.optimize(graph, initial, max_rounds=options.max_rounds, progress=options.progress)
     return Fit(weighting, graph, values, model, {}, np.ones(term.size, dtype=bool))
 
