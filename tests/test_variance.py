@@ -266,3 +266,17 @@ def test_inverses_of_many_covariances_match_lapack(n: int) -> None:
     np.testing.assert_allclose(variance.inverse_covariances(cov), expected, rtol=1e-9, atol=atol)
     L = np.linalg.cholesky(cov)
     np.testing.assert_allclose(variance.lower_inverse(L), np.linalg.inv(L), rtol=1e-12, atol=1e-12 * np.abs(S).max())
+
+
+@pytest.mark.parametrize("n", [5, variance.VECTORISED_INVERSE + 3])
+def test_squared_distances_and_log_determinants_match_numpy(n: int) -> None:
+    """squared_distances_logdets (a vectorised Cholesky substitution from VECTORISED_INVERSE stations on) gives
+    numpy's ``r^T inv(Cov) r`` and ``log det Cov`` to rounding."""
+    rng = np.random.default_rng(6)
+    M = rng.normal(size=(n, 6, 6))
+    scale = np.sqrt(np.r_[1e-6, 1e-6, 1e-6, 1e-7, 1e-7, 1e-7])
+    cov = scale[:, None] * (M @ np.swapaxes(M, 1, 2)) * scale + np.diag([1e-9] * 3 + [1e-10] * 3)
+    r = rng.normal(size=(n, 6)) * scale
+    d2, logdet = variance.squared_distances_logdets(cov, r)
+    np.testing.assert_allclose(d2, np.einsum("na,na->n", r, np.linalg.solve(cov, r[..., None])[..., 0]), rtol=1e-9)
+    np.testing.assert_allclose(logdet, np.linalg.slogdet(cov)[1], rtol=1e-12)

@@ -41,6 +41,7 @@ from gtsam_handeye.weighting.variance import (
     inverse_information,
     scoring_step,
     sqrt_information,
+    squared_distances_logdets,
 )
 
 #: Linearisation points whose residuals and component matrices a weighting remembers.
@@ -370,9 +371,7 @@ class VarianceComponents(FactorWeighting):
     def log_likelihood(self, values: gtsam.Values) -> float:
         """Gaussian log-likelihood of the residuals at ``values`` with the current covariances."""
         point = self._point(values)
-        cov = covariances(point.Q, self._current())
-        _, logdet = np.linalg.slogdet(cov)
-        d2 = np.einsum("na,na->n", point.r, np.linalg.solve(cov, point.r[..., None])[..., 0])
+        d2, logdet = squared_distances_logdets(covariances(point.Q, self._current()), point.r)
         return -0.5 * float(np.sum(d2 + logdet + 6 * np.log(2 * np.pi)))
 
     def _round(self, values: gtsam.Values, iterations: int | None, new: Any) -> WeightingRound:

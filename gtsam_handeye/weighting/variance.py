@@ -275,6 +275,23 @@ def inverse_covariances(cov: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.swapaxes(S, 1, 2)) @ S
 
 
+def squared_distances_logdets(cov: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(r_i^T inv(Cov_i) r_i, log det Cov_i)``, (n,) each, of residuals r (n, 6) under covariances (n, 6, 6).
+
+    numpy's per-station solve and determinant for fewer than :data:`VECTORISED_INVERSE` stations, else one
+    Cholesky factorisation and a forward substitution vectorised over the stations (equal to rounding).
+    """
+    if len(cov) < VECTORISED_INVERSE:
+        _, logdet = np.linalg.slogdet(cov)
+        return np.einsum("na,na->n", r, np.linalg.solve(cov, r[..., None])[..., 0]), logdet
+    L = np.linalg.cholesky(cov)
+    diag = np.diagonal(L, axis1=1, axis2=2)
+    y = np.empty(r.shape)  # L y = r
+    for i in range(r.shape[1]):
+        y[:, i] = (r[:, i] - np.einsum("nk,nk->n", L[:, i, :i], y[:, :i])) / diag[:, i]
+    return np.einsum("na,na->n", y, y), 2.0 * np.log(diag).sum(axis=1)
+
+
 def lower_inverse(L: np.ndarray) -> np.ndarray:
     """Inverses (n, m, m) of lower-triangular matrices L (n, m, m) with a nonzero diagonal, by forward
     substitution: row i of ``X = L^-1`` is ``(e_i - sum_k<i L_ik X_k) / L_ii``, each step vectorised over n."""
