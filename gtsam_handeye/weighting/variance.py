@@ -275,6 +275,23 @@ def inverse_covariances(cov: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.swapaxes(S, 1, 2)) @ S
 
 
+def squared_distances_logdets(cov: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(r_i^T inv(Cov_i) r_i, log det Cov_i)``, (n,) each, of residuals r (n, 6) under covariances (n, 6, 6).
+
+    numpy's per-station solve and determinant for fewer than :data:`VECTORISED_INVERSE` stations, else one
+    Cholesky factorisation and a forward substitution vectorised over the stations (equal to rounding).
+    """
+    if len(cov) < VECTORISED_INVERSE:
+        _, logdet = np.linalg.slogdet(cov)
+        return np.einsum("na,na->n", r, np.linalg.solve(cov, r[..., None])[..., 0]), logdet
+    L = np.linalg.cholesky(cov)
+    diag = np.diagonal(L, axis1=1, axis2=2)
+    y = np.empty(r.shape)  # L y = r
+    for i in range(r.shape[1]):
+        y[:, i] = (r[:, i] - np.einsum("nk,nk->n", L[:, i, :i], y[:, :i])) / diag[:, i]
+    return np.einsum("na,na->n", y, y), 2.0 * np.log(diag).sum(axis=1)
+
+
 def lower_inverse(L: np.ndarray) -> np.ndarray:
     """Inverses (n, m, m) of lower-triangular matrices L (n, m, m) with a nonzero diagonal, by forward
     substitution: row i of ``X = L^-1`` is ``(e_i - sum_k<i L_ik X_k) / L_ii``, each step vectorised over n."""
@@ -377,6 +394,7 @@ class RemlSums:
         self.J_t = self.cols.reshape(self.n * 6, self.width + 1)[:, :self.width].T  # (p, 6N)
         #: log det of the information at the last call's covariances.
         self.logdet = float("nan")
+        self._buffers: dict[str, np.ndarray] = {}
 
     def _scatter(self, blocks: np.ndarray) -> np.ndarray:
         """The (p + 1, p + 1) sum of the stations' (n, m, m) blocks at their columns (:attr:`support`)."""
@@ -414,6 +432,19 @@ class RemlSums:
         sign, logdet = np.linalg.slogdet(N)
         self.logdet = float(logdet) if sign > 0 else -np.inf
         return C[idx[:, :, None], idx[:, None, :]], None if rhs is None else C[:p, :p] @ rhs
+
+    def _work(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        """A workspace array of ``shape`` for one call's temporaries, reused by the next call (on many stations
+        fresh multi-megabyte arrays cost as much in page faults as the products that fill them)."""
+        buffer = self._buffers.get(name)
+        if buffer is None or buffer.shape != shape:
+            buffer = self._buffers[name] = np.empty(shape)
+        return buffer
+
+    def _fitted(self, U: np.ndarray, C: np.ndarray) -> np.ndarray:
+        """``V_i = U_i C U_i^T`` (n, 6, 6) (C (w, w) shared, or (n, w, w) per station), in the workspace."""
+        UC = np.matmul(U, C, out=self._work("UC", U.shape))
+        return np.matmul(UC, np.swapaxes(U, -1, -2), out=self._work("V", (self.n, 6, 6)))
 
     def gradient(self, cov: np.ndarray) -> np.ndarray:
         """``g = sum_i J_i^T W_i r_i`` (p,): the gradient of half the stations' cost at the covariances ``cov``."""
@@ -455,23 +486,23 @@ class RemlSums:
         K, n, Q = self.K, self.n, self.Q
         w = self.width
         W = inverse_covariances(cov)
-        WC = W @ self.cols  # (n, 6, w + 1): [U | W r]
+        WC = np.matmul(W, self.cols, out=self._work("WC", (n, 6, w + 1)))  # [U | W r]
         U = WC[:, :, :w]
         Wr = WC[:, :, w]
         rhs = None if shift_from is None else self._gradient(U) - shift_from
         if self.support is not None:  # N summed from each station's own blocks, C's blocks per station
             C_own, dx = self._own_covariance(np.swapaxes(self.cols[:, :, :w], -1, -2) @ U, n_other, rhs)
-            V = (U @ C_own) @ np.swapaxes(U, -1, -2)
+            V = self._fitted(U, C_own)
             if dx is not None:  # W (r + J dx) = W r + U dx at each station's columns
                 Wr = Wr - (U @ np.append(dx, 0.0)[self.support][:, :, None])[:, :, 0]
         else:
             U_flat = WC.reshape(n * 6, w + 1)[:, :w]
             N = self.J_t @ U_flat
             C = inverse_information(N if n_other is None else n_other + N, symmetrise=False)
-            V = (U @ C) @ np.swapaxes(U, -1, -2)  # (n, 6, 6): the fitted part of W
+            V = self._fitted(U, C)  # (n, 6, 6): the fitted part of W
             if rhs is not None:
                 Wr = Wr - U @ (C @ rhs)
-        Y = np.empty((2, n, 6, 6))
+        Y = self._work("Y", (2, n, 6, 6))
         np.multiply(Wr[:, :, None], Wr[:, None, :], out=Y[0])
         np.subtract(W, V, out=Y[1])  # P_i = W_i - V_i
         q, trace = Y.reshape(2, n * 36) @ self.Qf_t  # (K,) each: <Q_k, Wr Wr^T>, <Q_k, P> = tr(P Q_k)
