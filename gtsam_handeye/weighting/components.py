@@ -57,11 +57,6 @@ SETTLED_SE = 0.1
 #: The most coordinates :meth:`VarianceComponents.information` forms densely (a drift model of about 330
 #: stations; its dense Jacobians then take 60 MB).
 DENSE_COORDINATES = 2000
-#: From this many stations on, the rounds re-estimate with the linearised re-solve as a drift model's do
-#: (measured, 10 min of a 30 Hz stream, 16,201 stations: 4 rounds instead of 32, 33 s instead of 39 s; 10,000
-#: stations, default calibrate(): 4 rounds instead of 20 (the poses held, a component on its way to zero
-#: creeps), 10-12 s instead of 15-16 s; the same estimates within 0.1 of their standard errors).
-RESOLVE_STATIONS = 5000
 #: Fixed-point iterations per round with the linearised re-solve: each is a step of restricted maximum
 #: likelihood of the linearised model, so they converge within a round (measured, drift model of 1,000
 #: stations: 4 rounds; 3 iterations per round took 13 rounds, iterations at poses held 20 and more).
@@ -307,10 +302,11 @@ class VarianceComponents(FactorWeighting):
 
     def _estimate_round(self, values: gtsam.Values) -> Any:
         """The re-estimation of a round of :meth:`optimize`: with the linearised re-solve for many keys (a
-        drift model's track moves with the weights: iterated at poses held, the rounds would creep) or many
-        stations (:data:`RESOLVE_STATIONS`)."""
+        drift model's track moves with the weights: iterated at poses held, the rounds would creep). Not for many
+        stations of few keys: on 10,000 AX=ZB stations with noise model #1 the re-solve took 11 s of CPU instead
+        of 1.6 s, and its rejection kept other stations (9,787 instead of 9,796 inliers)."""
         point = self._point(values)
-        if point.columns.sparse or len(point.r) >= RESOLVE_STATIONS:
+        if point.columns.sparse:
             return self._estimate(values, inner=INNER_RESOLVED, resolve=True)
         return self._estimate(values, inner=INNER_PER_ROUND)
 
