@@ -113,6 +113,9 @@ class VarianceComponents(FactorWeighting):
     #: The last re-estimation's S (the components' information is S / 2), or None.
     _fisher: np.ndarray | None = field(default=None, repr=False)
     _offsets: list[int] = field(default_factory=list, repr=False)
+    #: The last re-solved round's change of log theta, and the share of it the rounds take (:meth:`_estimate_round`).
+    _last_change: np.ndarray | None = field(default=None, repr=False)
+    _damping: float = field(default=1.0, repr=False)
 
     default_rtol: ClassVar[float] = 1e-2
     round_tol: ClassVar[float] = 1e-10
@@ -308,9 +311,17 @@ class VarianceComponents(FactorWeighting):
         drift model's track moves with the weights: iterated at poses held, the rounds would creep) or many
         stations (:data:`RESOLVE_STATIONS`)."""
         point = self._point(values)
-        if point.columns.sparse or len(point.r) >= RESOLVE_STATIONS:
-            return self._estimate(values, inner=INNER_RESOLVED, resolve=True)
-        return self._estimate(values, inner=INNER_PER_ROUND)
+        if not (point.columns.sparse or len(point.r) >= RESOLVE_STATIONS):
+            return self._estimate(values, inner=INNER_PER_ROUND)
+        current = np.maximum(self._current(), VARIANCE_FLOOR)
+        estimate = self._estimate(values, inner=INNER_RESOLVED, resolve=True)
+        # The linearised re-solve can overshoot (a nonlinear model: rounds alternating between two states).
+        # A round that reverses the last one's direction halves the steps of the rounds after it.
+        change = np.log(estimate) - np.log(current)
+        last, self._last_change = self._last_change, change
+        if last is not None and float(change @ last) < -0.5 * float(np.linalg.norm(change) * np.linalg.norm(last)):
+            self._damping = 0.5
+        return current * np.exp(self._damping * change) if self._damping < 1.0 else estimate
 
     def _other_information(self, values: gtsam.Values, point: Point) -> np.ndarray | None:
         """The information about the point's coordinates from the graph's other factors: None without any,
@@ -505,6 +516,7 @@ class VarianceComponents(FactorWeighting):
     @contextlib.contextmanager
     def _solving(self, graph: gtsam.NonlinearFactorGraph) -> Iterator[None]:
         self._graph = graph  # the other factors' information enters the re-estimation
+        self._last_change, self._damping = None, 1.0
         try:
             yield
         finally:
