@@ -70,13 +70,19 @@ class Columns:
         starts = np.concatenate(([0], np.cumsum(self.dims)))
         blocks = []
         for term in terms:
-            station_keys, role_dims = _roles(term)
-            first = starts[np.searchsorted(sorted_keys, station_keys)]  # (n, c)
-            blocks.append(np.concatenate([first[:, c, None] + np.arange(d) for c, d in enumerate(role_dims)],
-                                         axis=1))
+            if isinstance(term, SparseKeysTerm):
+                station_keys, role_dims = _roles(term)
+                first = starts[np.searchsorted(sorted_keys, station_keys)]  # (n, c)
+                blocks.append(np.concatenate([first[:, c, None] + np.arange(d) for c, d in enumerate(role_dims)],
+                                             axis=1))
+            else:  # every station sees the term's keys: one row for all
+                first = starts[np.searchsorted(sorted_keys, np.array(term.keys, dtype=np.uint64))]
+                row = np.concatenate([a + np.arange(d) for a, d in zip(first, term.key_dims)])
+                blocks.append(np.broadcast_to(row, (term.size, len(row))))
         self.widths = [b.shape[1] for b in blocks]
         m = max(self.widths)
-        self.support = np.concatenate([np.pad(b, ((0, 0), (0, m - b.shape[1])), constant_values=self.p)
+        self.support = np.concatenate([b if b.shape[1] == m else
+                                       np.pad(b, ((0, 0), (0, m - b.shape[1])), constant_values=self.p)
                                        for b in blocks])
         #: Whether every station sees every column, in order (e.g. AX=ZB's hand-eye and robot-world): the
         #: Jacobians on the stations' own columns are then those on all columns.
