@@ -54,6 +54,14 @@ INNER_PER_ROUND = 3
 #: at most this many of its standard errors (``sqrt(2 diag(S^-1))``): a component the data hardly determine
 #: (e.g. a station noise beside a drift) wanders within its uncertainty without changing the estimate.
 SETTLED_SE = 0.1
+#: The most coordinates :meth:`VarianceComponents.information` forms densely (a drift model of about 330
+#: stations; its dense Jacobians then take 60 MB).
+DENSE_COORDINATES = 2000
+#: From this many stations on, the rounds re-estimate with the linearised re-solve as a drift model's do
+#: (measured, 10 min of a 30 Hz stream, 16,201 stations: 4 rounds instead of 32, 33 s instead of 39 s; 10,000
+#: stations, default calibrate(): 4 rounds instead of 20 (the poses held, a component on its way to zero
+#: creeps), 10-12 s instead of 15-16 s; the same estimates within 0.1 of their standard errors).
+RESOLVE_STATIONS = 5000
 #: Fixed-point iterations per round with the linearised re-solve: each is a step of restricted maximum
 #: likelihood of the linearised model, so they converge within a round (measured, drift model of 1,000
 #: stations: 4 rounds; 3 iterations per round took 13 rounds, iterations at poses held 20 and more).
@@ -299,8 +307,10 @@ class VarianceComponents(FactorWeighting):
 
     def _estimate_round(self, values: gtsam.Values) -> Any:
         """The re-estimation of a round of :meth:`optimize`: with the linearised re-solve for many keys (a
-        drift model's track moves with the weights: iterated at poses held, the rounds would creep)."""
-        if self._point(values).columns.sparse:
+        drift model's track moves with the weights: iterated at poses held, the rounds would creep) or many
+        stations (:data:`RESOLVE_STATIONS`)."""
+        point = self._point(values)
+        if point.columns.sparse or len(point.r) >= RESOLVE_STATIONS:
             return self._estimate(values, inner=INNER_RESOLVED, resolve=True)
         return self._estimate(values, inner=INNER_PER_ROUND)
 
@@ -404,6 +414,9 @@ class VarianceComponents(FactorWeighting):
         Returns:
             ``(keys, covariance)``: the keys, sorted, and their joint covariance [rad, m; a float key in its
             unit] with the block of each key at :meth:`columns` ``[key]`` (6 rows per pose, 1 per float).
+
+        Raises:
+            ValueError: too many coordinates for the dense correction (:meth:`information`).
         """
         from gtsam_handeye.covariance.uncertainty import kenward_roger
 
@@ -415,8 +428,17 @@ class VarianceComponents(FactorWeighting):
         """The information ``sum_i J_i^T inv(Cov_i) J_i`` (p, p) about the terms' keys at ``values`` (columns:
         :meth:`columns`), with the graph's other factors' while
         :meth:`~gtsam_handeye.weighting.base.FactorWeighting.optimize` runs. Dense: for few keys
-        (:meth:`information_logdet` holds its determinant for many)."""
+        (:meth:`information_logdet` holds its determinant for many).
+
+        Raises:
+            ValueError: more than :data:`DENSE_COORDINATES` coordinates (a long drift model): its dense
+                matrices would not fit; take ``gtsam.Marginals`` of the graph for covariances.
+        """
         point = self._point(values)
+        if point.columns.p > DENSE_COORDINATES:
+            raise ValueError(f"the dense information of {point.columns.p} coordinates would need "
+                             f"{8e-9 * len(point.r) * 6 * point.columns.p:.1f} GB for its Jacobians: use "
+                             "information_logdet() for its determinant, gtsam.Marginals(graph, values) for covariances")
         W = inverse_covariances(covariances(point.Q, self._current()))
         J = point.J
         p = J.shape[2]
@@ -427,15 +449,19 @@ class VarianceComponents(FactorWeighting):
         return N if other is None else N + other
 
     def _other_information_dense(self, values: gtsam.Values, point: Point) -> np.ndarray:
+        """The (p, p) sum of the other factors' information (they see only these keys: the packed case)."""
         graph = self._graph
         assert graph is not None
-        lin = gtsam.NonlinearFactorGraph()
+        cols = point.columns.columns
+        out = np.zeros((point.columns.p, point.columns.p))
         own = set(self.indices)
         for i in range(graph.size()):
-            if i not in own and graph.at(i) is not None:
-                lin.add(graph.at(i))
-        H = lin.linearize(values).hessian(gtsam.Ordering(point.keys))[0]
-        return 0.5 * (H + H.T)
+            factor = graph.at(i)
+            if i in own or factor is None:
+                continue
+            idx = np.concatenate([np.arange(cols[k].start, cols[k].stop) for k in factor.keys()])  # noqa: SIM118
+            out[np.ix_(idx, idx)] += factor.linearize(values).information()
+        return out
 
     def information_logdet(self, values: gtsam.Values) -> tuple[float, int]:
         """``(log det N, p)`` of the information about the terms' p coordinates at ``values`` (that of
