@@ -420,13 +420,14 @@ def _axis(a: np.ndarray) -> str:
     return f"[{a[0]:.2f}, {a[1]:.2f}, {a[2]:.2f}]"
 
 
-def check_rotations_determine(base_T_tcp: np.ndarray) -> list[str]:
+def check_rotations_determine(base_T_tcp: np.ndarray, spread: tuple[float, np.ndarray] | None = None) -> list[str]:
     """Raise ValueError when the robot's rotations are all about one axis; return warnings otherwise.
 
     With every rotation about one axis, the hand-eye translation along that axis (and the rotation about
-    it) is not determined by the data, whatever the solver.
+    it) is not determined by the data, whatever the solver. ``spread``: :func:`rotation_spread` of
+    ``base_T_tcp`` if the caller has it.
     """
-    off, axis = rotation_spread(base_T_tcp)
+    off, axis = rotation_spread(base_T_tcp) if spread is None else spread
     hint = (f"add stations that tilt the tool about an axis perpendicular to tcp axis {_axis(axis)} "
             "(by 20 degrees or more)")
     if off < ONE_AXIS_ERROR_RAD:
@@ -448,7 +449,8 @@ def check_rotations_determine(base_T_tcp: np.ndarray) -> list[str]:
     return []
 
 
-def check_camera_rotations_determine(cam_T_target: np.ndarray, base_T_tcp: np.ndarray) -> list[str]:
+def check_camera_rotations_determine(cam_T_target: np.ndarray, base_T_tcp: np.ndarray,
+                                     robot_off: float | None = None) -> list[str]:
     """Raise ValueError when the camera's rotations do not determine the calibration; return warnings.
 
     The camera's relative rotations are the robot's conjugated by the hand-eye rotation, so with data that
@@ -460,10 +462,12 @@ def check_camera_rotations_determine(cam_T_target: np.ndarray, base_T_tcp: np.nd
     Args:
         cam_T_target: (N, 4, 4) the camera's poses of the target.
         base_T_tcp: (N, 4, 4) the robot's poses, already checked by :func:`check_rotations_determine`.
+        robot_off: their off-axis RMS (:func:`rotation_spread`) if the caller has it [rad].
     """
     R = cam_T_target[:, :3, :3]
     off, axis = _off_axis(so3_log_stack(R[0] @ np.swapaxes(R[1:], 1, 2)))  # camera frame
-    robot_off, _ = rotation_spread(base_T_tcp)
+    if robot_off is None:
+        robot_off = rotation_spread(base_T_tcp)[0]
     pairing = ("the camera poses do not follow the robot's: check that cam_T_target[i] is the camera's pose of "
                "the target at station i (not one pose repeated, not paired with another station's robot pose)")
     n = len(cam_T_target)

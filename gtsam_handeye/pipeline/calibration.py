@@ -48,6 +48,7 @@ from gtsam_handeye.validation import (
     check_rotations_determine,
     check_station_pair,
     key_name,
+    rotation_spread,
 )
 
 if sys.version_info >= (3, 11):
@@ -183,8 +184,9 @@ def diagnose(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibrat
     or camera rotations all about one axis, and the AX=XB motions of ``pairs`` (default: those of
     ``options`` when the formulation is AX=XB).
     """
-    warnings = check_rotations_determine(base_T_tcp)
-    warnings += check_camera_rotations_determine(cam_T_target, base_T_tcp)
+    spread = rotation_spread(base_T_tcp)  # the robot's, for both checks
+    warnings = check_rotations_determine(base_T_tcp, spread)
+    warnings += check_camera_rotations_determine(cam_T_target, base_T_tcp, spread[0])
     if pairs is None and options.formulation == "AX=XB":
         pairs = options.motion_pairs(len(base_T_tcp))
     if pairs:

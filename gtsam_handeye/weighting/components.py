@@ -240,15 +240,22 @@ class VarianceComponents(FactorWeighting):
         """Recompute the covariances (and the factors' whitening) at ``values`` with the current components."""
         self._set_state(self._current(), values)
 
-    def reestimate(self, values: gtsam.Values, inner: int = 30) -> None:
+    def reestimate(self, values: gtsam.Values, inner: int = 30, whiten: bool = True) -> None:
         """Re-estimate the variance components at ``values`` (the poses held) and adopt them.
 
         Args:
             values: the poses of the terms' keys.
             inner: iterations of the fixed point at these poses.
+            whiten: also whiten the factors with them (False: only :attr:`variances` change, e.g. to compare
+                models by their likelihood before any factor is built).
         """
         inner = validation.as_count(inner, "inner")
-        self._set_state(self._estimate(values, inner=inner), values)
+        estimate = self._estimate(values, inner=inner)
+        if whiten:
+            self._set_state(estimate, values)
+        else:
+            self.variances = np.array(estimate, dtype=float)
+            self._sqrt_information = None
 
     def _state(self) -> Any:
         return self.variances

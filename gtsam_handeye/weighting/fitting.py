@@ -176,7 +176,7 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
         screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.kernel,
                                     camera_covariances=covs,
                                     variances=variance.refine(known, groups))
-        screen.reestimate(simple.values, inner=SCREEN_INNER)
+        screen.reestimate(simple.values, inner=SCREEN_INNER, whiten=False)  # only its likelihood is used
         screened = bic(screen, simple.values)
         known = {**known, **screen.sigmas_by_component}  # warm starts for the richer models that follow
         if sub is None:
