@@ -248,10 +248,14 @@ def covariances(Q: np.ndarray, variances: np.ndarray) -> np.ndarray:
     least :data:`RELATIVE_FLOOR` times the station's mean variance of its block (rotation or translation).
     """
     K, n = Q.shape[:2]
-    cov = (np.asarray(variances, dtype=float) @ Q.reshape(K, n * 36)).reshape(n, 36)  # one product over the K
-    diag = cov[:, ::7]  # a view: the (n, 6) diagonals
-    block_mean = np.add.reduce(diag.reshape(n, 2, 3), axis=2) / 3.0  # (n, 2): rotation, translation
-    diag += np.repeat(np.maximum(RELATIVE_FLOOR * block_mean, VARIANCE_FLOOR), 3, axis=1)
+    cov = np.dot(variances, Q.reshape(K, n * 36))  # one product over the K
+    if n < VECTORISED_INVERSE:  # a view: the diagonals by block, (n, 2, 3) (rotation, translation)
+        diag = cov.reshape(n, 36)[:, ::7].reshape(n, 2, 3)
+        diag += np.maximum(RELATIVE_FLOOR * (np.add.reduce(diag, axis=2, keepdims=True) / 3.0), VARIANCE_FLOOR)
+    else:  # the same numbers; on many stations faster through a copy of the diagonals
+        flat = cov.reshape(n, 36)[:, ::7]
+        block_mean = np.add.reduce(flat.reshape(n, 2, 3), axis=2) / 3.0
+        flat += np.repeat(np.maximum(RELATIVE_FLOOR * block_mean, VARIANCE_FLOOR), 3, axis=1)
     return cov.reshape(n, 6, 6)
 
 
