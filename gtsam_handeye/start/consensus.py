@@ -495,9 +495,22 @@ def _inliers(e: np.ndarray, start: np.ndarray, n_params: int, lever_arm: float, 
 
 
 def _nearly_one_axis(R: np.ndarray) -> np.ndarray:
-    """Whether rotations (T, j, 3, 3) are (nearly) about one axis, per stack: sigma_min / sigma_max of ``R - I``."""
-    s = np.linalg.svd((R - _I3).reshape(len(R), -1, 3), compute_uv=False)
-    return s[:, 2] < math.sin(MIN_AXIS_SPREAD_RAD / 2.0) * s[:, 0]
+    """Whether rotations (T, j, 3, 3) are (nearly) about one axis, per stack: sigma_min / sigma_max of ``R - I``.
+
+    The squared singular values are the eigenvalues of ``G = sum_k (R_k - I)^T (R_k - I)``, that is
+    ``2 j I - sum_k (R_k + R_k^T)``, here in closed form (the trigonometric roots of its characteristic cubic,
+    all T at once: no SVD per set).
+    """
+    S = R.sum(axis=1)
+    G = 2.0 * R.shape[1] * _I3 - S - np.swapaxes(S, 1, 2)
+    g01, g02, g12 = G[:, 0, 1], G[:, 0, 2], G[:, 1, 2]
+    q = (G[:, 0, 0] + G[:, 1, 1] + G[:, 2, 2]) / 3.0
+    d0, d1, d2 = G[:, 0, 0] - q, G[:, 1, 1] - q, G[:, 2, 2] - q
+    p = np.sqrt((d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * (g01 * g01 + g02 * g02 + g12 * g12)) / 6.0)
+    det = d0 * (d1 * d2 - g12 * g12) - g01 * (g01 * d2 - g12 * g02) + g02 * (g01 * g12 - d1 * g02)  # det(G - q I)
+    phi = np.arccos(np.clip(0.5 * det / np.where(p > 0, p, 1.0) ** 3, -1.0, 1.0)) / 3.0
+    lam_max, lam_min = q + 2.0 * p * np.cos(phi), q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    return lam_min < math.sin(MIN_AXIS_SPREAD_RAD / 2.0) ** 2 * lam_max
 
 
 def _lever_arm(A: np.ndarray, B: np.ndarray) -> float:
