@@ -265,7 +265,9 @@ def test_inverses_of_many_covariances_match_lapack(n: int) -> None:
     np.testing.assert_array_equal(np.triu(S, 1), 0.0)  # the inverse of a Cholesky factor: lower triangular
     np.testing.assert_allclose(variance.inverse_covariances(cov), expected, rtol=1e-9, atol=atol)
     L = np.linalg.cholesky(cov)
-    np.testing.assert_allclose(variance.lower_inverse(L), np.linalg.inv(L), rtol=1e-12, atol=1e-12 * np.abs(S).max())
+    np.testing.assert_allclose(S, np.linalg.inv(L), rtol=1e-12, atol=1e-12 * np.abs(S).max())
+    with pytest.raises(np.linalg.LinAlgError):
+        variance.sqrt_information(-cov)
 
 
 @pytest.mark.parametrize("n", [5, variance.VECTORISED_INVERSE + 3])

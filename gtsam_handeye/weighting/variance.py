@@ -74,8 +74,8 @@ FISHER_SCORING_LIMIT = 20_000
 SPARSE_COLUMNS = 60
 #: Every variance of a covariance is kept at least this fraction of its block's mean (see covariances()).
 RELATIVE_FLOOR = 1e-6
-#: From this many stations on, the stations' 6x6 inverses are vectorised over the stations
-#: (:func:`lower_inverse`), not one LAPACK call each (faster from about 100 on, 4x on 10,000).
+#: From this many stations on, the stations' 6x6 Cholesky factors and inverses are computed elementwise over
+#: the stations (:func:`sqrt_information`, :func:`inverse_covariances`), not by one LAPACK call each.
 VECTORISED_INVERSE = 100
 
 
@@ -262,21 +262,65 @@ def covariances(Q: np.ndarray, variances: np.ndarray) -> np.ndarray:
 def sqrt_information(cov: np.ndarray) -> np.ndarray:
     """``S_i`` (n, 6, 6) with ``S_i^T S_i = inv(Cov_i)`` (the inverse of the Cholesky factor).
 
-    From :data:`VECTORISED_INVERSE` stations on, the Cholesky factors are inverted by forward substitution
-    vectorised over the stations (:func:`lower_inverse`: 4x faster than a LAPACK call per station on
-    10,000, equal to rounding).
+    From :data:`VECTORISED_INVERSE` stations on, elementwise over the stations (:func:`_cholesky_inverse`:
+    about 2x faster than a LAPACK call per station on 10,000, equal to rounding).
     """
-    L = np.linalg.cholesky(cov)
-    return np.linalg.inv(L) if len(L) < VECTORISED_INVERSE else lower_inverse(L)
+    if len(cov) < VECTORISED_INVERSE:
+        return np.linalg.inv(np.linalg.cholesky(cov))
+    X = _cholesky_inverse(cov)
+    S = np.zeros((cov.shape[1], cov.shape[1], len(cov)))  # filled by contiguous rows, then laid out per station
+    for i, row in enumerate(X):
+        for j, x in enumerate(row):
+            S[i, j] = x
+    return np.ascontiguousarray(np.moveaxis(S, -1, 0))
 
 
 def inverse_covariances(cov: np.ndarray) -> np.ndarray:
     """``W_i = inv(Cov_i)`` (n, 6, 6) of positive definite covariances: LAPACK per station for fewer than
-    :data:`VECTORISED_INVERSE` stations, else ``S_i^T S_i`` (:func:`sqrt_information`; equal to rounding)."""
+    :data:`VECTORISED_INVERSE` stations, else ``S_i^T S_i`` elementwise over the stations
+    (:func:`_cholesky_inverse`; equal to rounding)."""
     if len(cov) < VECTORISED_INVERSE:
         return np.linalg.inv(cov)
-    S = sqrt_information(cov)
-    return np.ascontiguousarray(np.swapaxes(S, 1, 2)) @ S
+    X, m = _cholesky_inverse(cov), cov.shape[1]
+    W = np.empty((m, m, len(cov)))  # filled by contiguous rows, then laid out per station
+    for a in range(m):
+        for b in range(a + 1):  # (X^T X)_ab = sum_k>=a X_ka X_kb (X lower triangular, b <= a)
+            w = X[a][a] * X[a][b]
+            for k in range(a + 1, m):
+                w = w + X[k][a] * X[k][b]
+            W[a, b] = W[b, a] = w
+    return np.ascontiguousarray(np.moveaxis(W, -1, 0))
+
+
+def _cholesky_inverse(cov: np.ndarray) -> list[list[np.ndarray]]:
+    """``X = L^-1`` of the Cholesky factors ``L L^T = Cov_i`` of positive definite (n, m, m), as the rows of its
+    lower triangle, ``X[i][j]`` (n,) for j <= i: the factorisation and the forward substitution elementwise
+    over the stations, on contiguous (n,) columns.
+
+    Raises:
+        numpy.linalg.LinAlgError: a covariance is not positive definite.
+    """
+    m = cov.shape[1]
+    A = np.ascontiguousarray(np.moveaxis(cov, 0, -1))  # (m, m, n)
+    L: list[list[np.ndarray]] = []
+    for i in range(m):  # row i of L: L_ij = (A_ij - sum_k<j L_ik L_jk) / L_jj, then L_ii
+        row: list[np.ndarray] = []
+        for j in range(i + 1):
+            other = L[j] if j < i else row  # L_jk for k < j (row i itself on the diagonal)
+            t = A[i, j] - sum((row[k] * other[k] for k in range(j)), np.zeros(A.shape[2])) if j else A[i, j]
+            if j < i:
+                row.append(t / L[j][j])
+                continue
+            if not (t > 0).all():
+                raise np.linalg.LinAlgError("Matrix is not positive definite")
+            row.append(np.sqrt(t))
+        L.append(row)
+    X: list[list[np.ndarray]] = []
+    for i in range(m):  # X_ii = 1 / L_ii, X_ij = -(sum_{j<=k<i} L_ik X_kj) / L_ii
+        inv_d = 1.0 / L[i][i]
+        row = [-sum((L[i][k] * X[k][j] for k in range(j, i)), np.zeros(A.shape[2])) * inv_d for j in range(i)]
+        X.append([*row, inv_d])
+    return X
 
 
 def squared_distances_logdets(cov: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -294,18 +338,6 @@ def squared_distances_logdets(cov: np.ndarray, r: np.ndarray) -> tuple[np.ndarra
     for i in range(r.shape[1]):
         y[:, i] = (r[:, i] - np.einsum("nk,nk->n", L[:, i, :i], y[:, :i])) / diag[:, i]
     return np.einsum("na,na->n", y, y), 2.0 * np.log(diag).sum(axis=1)
-
-
-def lower_inverse(L: np.ndarray) -> np.ndarray:
-    """Inverses (n, m, m) of lower-triangular matrices L (n, m, m) with a nonzero diagonal, by forward
-    substitution: row i of ``X = L^-1`` is ``(e_i - sum_k<i L_ik X_k) / L_ii``, each step vectorised over n."""
-    X = np.zeros(L.shape)
-    d = 1.0 / np.diagonal(L, axis1=1, axis2=2)  # (n, m)
-    for i in range(L.shape[1]):
-        if i:
-            X[:, i, :i] = -np.einsum("nk,nkm->nm", L[:, i, :i], X[:, :i, :i]) * d[:, i, None]
-        X[:, i, i] = d[:, i]
-    return X
 
 
 def scoring_step(theta: np.ndarray, q: np.ndarray, trace: np.ndarray, S: np.ndarray | None,
