@@ -326,18 +326,17 @@ def _cholesky_inverse(cov: np.ndarray) -> list[list[np.ndarray]]:
 def squared_distances_logdets(cov: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(r_i^T inv(Cov_i) r_i, log det Cov_i)``, (n,) each, of residuals r (n, 6) under covariances (n, 6, 6).
 
-    numpy's per-station solve and determinant for fewer than :data:`VECTORISED_INVERSE` stations, else one
-    Cholesky factorisation and a forward substitution vectorised over the stations (equal to rounding).
+    numpy's per-station solve and determinant for fewer than :data:`VECTORISED_INVERSE` stations, else from the
+    Cholesky factors' inverses elementwise over the stations (:func:`_cholesky_inverse`; equal to rounding).
     """
     if len(cov) < VECTORISED_INVERSE:
         _, logdet = np.linalg.slogdet(cov)
         return np.einsum("na,na->n", r, np.linalg.solve(cov, r[..., None])[..., 0]), logdet
-    L = np.linalg.cholesky(cov)
-    diag = np.diagonal(L, axis1=1, axis2=2)
-    y = np.empty(r.shape)  # L y = r
-    for i in range(r.shape[1]):
-        y[:, i] = (r[:, i] - np.einsum("nk,nk->n", L[:, i, :i], y[:, :i])) / diag[:, i]
-    return np.einsum("na,na->n", y, y), 2.0 * np.log(diag).sum(axis=1)
+    X = _cholesky_inverse(cov)  # y = L^-1 r, |y|^2 = r^T inv(Cov) r, log det Cov = -2 sum log X_ii
+    columns = np.ascontiguousarray(r.T)
+    y = [sum((x * columns[j] for j, x in enumerate(row[1:], 1)), row[0] * columns[0]) for row in X]
+    d2 = np.sum([yi * yi for yi in y], axis=0)
+    return d2, -2.0 * np.sum([np.log(row[-1]) for row in X], axis=0)
 
 
 def scoring_step(theta: np.ndarray, q: np.ndarray, trace: np.ndarray, S: np.ndarray | None,
