@@ -355,7 +355,8 @@ class StationTerm(HandEyeTerm):
         if self.metric == "gaussian" and np.ndim(base_T_fixed) == 2:  # one robot-world pose (a drift: a stack)
             stations = (self._stations if self.scale_key is None
                         else residuals.Stations.of(self.base_T_tcp, self._sensor(poses)))
-            r, H = residuals.gaussian_station_residual(tcp_T_mounted, base_T_fixed, stations, jacobians)
+            r, H = residuals.gaussian_station_residual(tcp_T_mounted, base_T_fixed, stations, jacobians,
+                                                       sensor=self.scale_key is not None)
         else:
             r, H = residuals.station_residual(
                 tcp_T_mounted, base_T_fixed, self.base_T_tcp, self._sensor(poses), jacobians, self.metric

@@ -267,6 +267,7 @@ class Stations:
         R_A_t: (3N, 3) the robot rotations transposed, ``R_A[i]^T`` stacked by rows.
         t_A: (N, 3) the robot translations [m].
         R_B: (N, 3, 3) the sensor rotations.
+        R_B_t: (N, 3, 3) their transposes.
         R_B_rows: (3N, 3) the same stacked by rows.
         t_B: (N, 3) the sensor translations [m].
         Y_t_rows: (3N, 3) ``(R_B^T [t_B]x)^T = -[t_B]x R_B`` stacked by rows [m].
@@ -276,6 +277,7 @@ class Stations:
     R_A_t: np.ndarray
     t_A: np.ndarray
     R_B: np.ndarray
+    R_B_t: np.ndarray
     R_B_rows: np.ndarray
     t_B: np.ndarray
     Y_t_rows: np.ndarray
@@ -289,15 +291,15 @@ class Stations:
         t_B = np.ascontiguousarray(B[:, :3, 3])
         t_A = np.ascontiguousarray(A[:, :3, 3])
         parts = (np.ascontiguousarray(np.swapaxes(A[:, :3, :3], 1, 2)).reshape(-1, 3), t_A, R_B,
-                 R_B.reshape(-1, 3), t_B, (-skew(t_B) @ R_B).reshape(-1, 3),
-                 _transposed_times(A[:, :3, :3], t_A))
+                 np.ascontiguousarray(np.swapaxes(R_B, 1, 2)), R_B.reshape(-1, 3), t_B,
+                 (-skew(t_B) @ R_B).reshape(-1, 3), _transposed_times(A[:, :3, :3], t_A))
         for part in parts:
             part.setflags(write=False)
         return cls(*parts)
 
 
 def gaussian_station_residual(tcp_T_mounted: np.ndarray, base_T_fixed: np.ndarray, stations: Stations,
-                              jacobians: bool) -> tuple[np.ndarray, list[np.ndarray] | None]:
+                              jacobians: bool, sensor: bool = True) -> tuple[np.ndarray, list[np.ndarray] | None]:
     """:func:`station_residual` with the "gaussian" metric on stations (N,): equal to rounding, faster.
 
     ``E = inv(P) A = X inv(B) inv(Z) A``: its rotation ``R_E = R_X D``, ``D = R_B^T R_Z^T R_A`` (the one stacked
@@ -307,8 +309,16 @@ def gaussian_station_residual(tcp_T_mounted: np.ndarray, base_T_fixed: np.ndarra
     ``J Ad(X) = [[-Jl^-1 R_X, 0], [[a - t_X]x R_X, -R_X]]``, and that times
     ``Ad(inv(B)) = [[R_B^T, 0], [-R_B^T [t_B]x, R_B^T]]`` for the robot-world pose.
 
+    Args:
+        tcp_T_mounted: hand-eye X (4, 4) [m].
+        base_T_fixed: robot-world Z (4, 4) [m].
+        stations: the measurements (:class:`Stations`).
+        jacobians: also return the Jacobians.
+        sensor: also return the sensor poses' Jacobian (a variable sensor or a scale; else two Jacobians).
+
     Returns:
-        ``(r (N, 6), [H_tcp_T_mounted, H_base_T_fixed, H_fixed_T_mounted] (N, 6, 6) each)`` or ``(r, None)``.
+        ``(r (N, 6), [H_tcp_T_mounted, H_base_T_fixed, H_fixed_T_mounted] (N, 6, 6) each)`` (without the last
+        unless ``sensor``) or ``(r, None)``.
     """
     X, Z = np.asarray(tcp_T_mounted, dtype=float), np.asarray(base_T_fixed, dtype=float)
     n = len(stations.t_A)
@@ -318,19 +328,20 @@ def gaussian_station_residual(tcp_T_mounted: np.ndarray, base_T_fixed: np.ndarra
     r = np.concatenate((phi, a), axis=1)
     if not jacobians:
         return r, None
-    left = np.empty((n, 6, 3))
-    left[:, :3] = -Jl_inv
-    left[:, 3:] = skew(a - t_X)
-    left = (left.reshape(-1, 3) @ R_X).reshape(n, 6, 3)  # [-Jl^-1 R_X; [a - t_X]x R_X]
-    J_mounted = np.zeros((n, 6, 6))
-    J_mounted[:, :, :3] = left
-    J_mounted[:, 3:, 3:] = -R_X
-    R_i = np.swapaxes((stations.R_B_rows @ R_X.T).reshape(n, 3, 3), 1, 2)  # R_X R_B^T
-    J_fixed = np.zeros((n, 6, 6))
-    J_fixed[:, :, :3] = left @ np.swapaxes(stations.R_B, 1, 2)
-    J_fixed[:, 3:, :3] += np.swapaxes((stations.Y_t_rows @ R_X.T).reshape(n, 3, 3), 1, 2)  # R_X R_B^T [t_B]x
-    J_fixed[:, 3:, 3:] = -R_i
-    return r, [-J_mounted, J_fixed, J_mounted]
+    rows = np.empty((n, 6, 3))
+    rows[:, :3] = Jl_inv
+    rows[:, 3:] = skew(t_X - a)
+    rows = (rows.reshape(-1, 3) @ R_X).reshape(n, 6, 3)  # -[-Jl^-1 R_X; [a - t_X]x R_X], J Ad(X)'s first columns
+    H_X = np.empty((n, 6, 6))  # -J Ad(X)
+    H_X[:, :, :3] = rows
+    H_X[:, :3, 3:] = 0.0
+    H_X[:, 3:, 3:] = R_X
+    H_Z = np.empty((n, 6, 6))  # J Ad(X) Ad(inv(B))
+    H_Z[:, :, :3] = -(rows @ stations.R_B_t)
+    H_Z[:, 3:, :3] += np.swapaxes((stations.Y_t_rows @ R_X.T).reshape(n, 3, 3), 1, 2)  # R_X R_B^T [t_B]x
+    H_Z[:, :3, 3:] = 0.0
+    H_Z[:, 3:, 3:] = -np.swapaxes((stations.R_B_rows @ R_X.T).reshape(n, 3, 3), 1, 2)  # -R_X R_B^T
+    return r, [H_X, H_Z, -H_X] if sensor else [H_X, H_Z]
 
 
 def _residual_pose(X: np.ndarray, Z: np.ndarray, stations: Stations) -> tuple[np.ndarray, np.ndarray]:
