@@ -262,7 +262,7 @@ def covariances(Q: np.ndarray, variances: np.ndarray) -> np.ndarray:
 def sqrt_information(cov: np.ndarray) -> np.ndarray:
     """``S_i`` (n, 6, 6) with ``S_i^T S_i = inv(Cov_i)`` (the inverse of the Cholesky factor).
 
-    From :data:`VECTORISED_INVERSE` stations on, elementwise over the stations (:func:`_cholesky_inverse`:
+    From :data:`VECTORISED_INVERSE` stations on, elementwise over the stations (``_cholesky_inverse``:
     about 2x faster than a LAPACK call per station on 10,000, equal to rounding).
     """
     if len(cov) < VECTORISED_INVERSE:
@@ -278,7 +278,7 @@ def sqrt_information(cov: np.ndarray) -> np.ndarray:
 def inverse_covariances(cov: np.ndarray) -> np.ndarray:
     """``W_i = inv(Cov_i)`` (n, 6, 6) of positive definite covariances: LAPACK per station for fewer than
     :data:`VECTORISED_INVERSE` stations, else ``S_i^T S_i`` elementwise over the stations
-    (:func:`_cholesky_inverse`; equal to rounding)."""
+    (``_cholesky_inverse``; equal to rounding)."""
     if len(cov) < VECTORISED_INVERSE:
         return np.linalg.inv(cov)
     X, m = _cholesky_inverse(cov), cov.shape[1]
@@ -327,7 +327,7 @@ def squared_distances_logdets(cov: np.ndarray, r: np.ndarray) -> tuple[np.ndarra
     """``(r_i^T inv(Cov_i) r_i, log det Cov_i)``, (n,) each, of residuals r (n, 6) under covariances (n, 6, 6).
 
     numpy's per-station solve and determinant for fewer than :data:`VECTORISED_INVERSE` stations, else from the
-    Cholesky factors' inverses elementwise over the stations (:func:`_cholesky_inverse`; equal to rounding).
+    Cholesky factors' inverses elementwise over the stations (``_cholesky_inverse``; equal to rounding).
     """
     if len(cov) < VECTORISED_INVERSE:
         _, logdet = np.linalg.slogdet(cov)
