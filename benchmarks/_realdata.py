@@ -31,7 +31,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -365,7 +365,7 @@ def detect_charuco(gray: np.ndarray, target: Target, cam: Intrinsics) -> Detecti
     corners, ids, _, _ = cv2.aruco.CharucoDetector(board).detectBoard(gray)
     if ids is None or len(ids) < MIN_CHARUCO_CORNERS:
         return None
-    obj, img = board.matchImagePoints(corners, ids)
+    obj, img = cast(Any, board).matchImagePoints(corners, ids)
     det = solve_pnp(np.asarray(obj, dtype=float).reshape(-1, 3), np.asarray(img, dtype=float).reshape(-1, 2), cam)
     return replace(det, detector="CharucoDetector")
 

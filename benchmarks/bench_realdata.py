@@ -6,11 +6,11 @@ eye-to-hand (AprilTag 36h11, 8), Koide's ``calib_a`` (22) and ``calib_b`` (19, c
 ``20231006`` (7, ChArUco). Frames: ``docs/frames.md``; the hand-eye is ``tcp_T_cam`` (eye-in-hand) or
 ``tcp_T_target`` (eye-to-hand).
 
-Per set and estimator (``ghe.calibrate()`` default, ``formulation="AX=ZB"``, ``formulation="AX=XB"``, and
-OpenCV's methods of :data:`gtsam_handeye.paper.opencv.OPENCV_METHODS`, eye-to-hand through the inverted
-robot poses):
+Per set and estimator (``ghe.calibrate()`` default, ``formulation="AX=ZB"``, ``formulation="AX=XB"``,
+``robust=None`` and ``noise="paper"`` for comparison, and OpenCV's methods of
+:data:`gtsam_handeye.paper.opencv.OPENCV_METHODS`, eye-to-hand through the inverted robot poses):
 
-* the estimate (translation [mm], rotation vector [deg]);
+* the estimate (translation [mm], roll-pitch-yaw [deg] as in the result file);
 * ``rep``: the reported 1-sigma from ``result.covariance_hand_eye`` ``C`` (GTSAM tangent of the estimate,
   rotation first): ``sigma_rot = sqrt(trace C_rr)`` [deg] and ``sigma_tra = sqrt(trace C_tt)`` [mm], the RMS
   length of the error vector (the per-axis 1-sigmas go to the JSON);
@@ -22,11 +22,12 @@ robot poses):
 
 Also the sets' detection (stations with a pose, reprojection RMS), the package's convention check
 (:func:`gtsam_handeye.files.diagnostics.check_convention`: the data as read against the robot / camera poses
-inverted), OpenCV's wrappers' own convention self-check, the largest leave-one-out shift (an influential
-station), the split-halves disagreement for sets with at least 19 stations (``--splits`` random halves,
-fixed seed; RMS over the splits of the angle and distance between the two halves' hand-eyes; the default
-and every OpenCV method; the default's reported covariances predict ``sqrt(mean tr(C_1 + C_2))``) and,
-for ViSP's sets, the distance to ViSP's published result.
+inverted), OpenCV's wrappers' own convention self-check, the largest leave-one-out shift of the translation
+(an influential station; ``#k`` the k-th detected station in image order), the split-halves disagreement
+for sets with at least 19 stations (``--splits`` random halves, fixed seed; RMS over the splits of the
+angle and distance between the two halves' hand-eyes; the default and every OpenCV method; the default's
+reported covariances predict ``sqrt(mean tr(C_1 + C_2))``) and, for ViSP's sets, the distance to ViSP's
+published result.
 
 Run from the repository root (OpenCV >= 4.7)::
 
@@ -53,7 +54,7 @@ import numpy as np
 import gtsam_handeye as ghe
 from _common import format_table, verdict, write_json
 from gtsam_handeye.conventions import DEG, MM
-from gtsam_handeye.geometry.poses import pose_difference, se3_inv, so3_log
+from gtsam_handeye.geometry.poses import pose_difference, se3_inv
 
 #: The target: the reported 1-sigma within this factor range of the jackknife's.
 RATIO_RANGE = (0.7, 1.3)
@@ -118,7 +119,8 @@ def estimators() -> dict[str, Estimator]:
     from gtsam_handeye.paper.opencv import OPENCV_METHODS
 
     out: dict[str, Estimator] = {DEFAULT: ghe_estimator(), "AX=ZB": ghe_estimator(formulation="AX=ZB"),
-                                 "AX=XB": ghe_estimator(formulation="AX=XB")}
+                                 "AX=XB": ghe_estimator(formulation="AX=XB"),
+                                 "robust=None": ghe_estimator(robust=None), "noise=paper": ghe_estimator(noise="paper")}
     out.update({name: opencv_estimator(name) for name in OPENCV_METHODS})
     return out
 
@@ -223,8 +225,8 @@ def ratio_ok(ratio: float) -> bool:
 
 
 def _estimate_text(T: np.ndarray) -> str:
-    """``t [mm] | r [deg]`` of a pose (rotation vector)."""
-    t, r = T[:3, 3] * MM, so3_log(T[:3, :3]) * DEG
+    """``t [mm] | rpy [deg]`` of a pose (roll-pitch-yaw as in the result file, ``R = Rz Ry Rx``)."""
+    t, r = T[:3, 3] * MM, np.asarray(gtsam.Rot3(T[:3, :3]).rpy()) * DEG
     return " ".join(f"{v:7.1f}" for v in t) + " | " + " ".join(f"{v:7.2f}" for v in r)
 
 
@@ -263,10 +265,13 @@ def _row(m: dict[str, Any], reference: np.ndarray | None) -> list[str]:
 def _detection_text(data: rd.RealSet, st: rd.Stations) -> str:
     """One line on the set's detection."""
     rms = [d.rms_px for d in st.detections]
-    kinds = sorted({d.detector for d in st.detections})
+    kinds = [f"{sum(d.detector == k for d in st.detections)} {k}" for k in
+             sorted({d.detector for d in st.detections})]
     missing = [k + 1 for k in np.flatnonzero(~st.kept)]
+    flipped = [k + 1 for k in np.flatnonzero(st.flipped)]
     return (f"detected {len(st.detections)}/{len(data.images)} images ({', '.join(kinds)}); reprojection RMS "
-            f"{min(rms):.2f}-{max(rms):.2f} px" + (f"; no target in image(s) {missing}" if missing else ""))
+            f"{min(rms):.2f}-{max(rms):.2f} px" + (f"; no target in image(s) {missing}" if missing else "")
+            + (f"; symmetric board renumbered in station(s) {flipped}" if flipped else ""))
 
 
 def _convention_text(B: np.ndarray, C: np.ndarray, setup: str) -> tuple[str, bool]:
@@ -289,7 +294,7 @@ def evaluate_set(data: rd.RealSet, methods: dict[str, Estimator], splits: int, s
     text, suspicious = _convention_text(B, C, data.setup)
     print("  " + text)
     rows = [evaluate_method(name, est, B, C, data.setup) for name, est in methods.items()]
-    headers = ["method", "t [mm] | r [deg]", "rep deg", "jk deg", "r/j", "rep mm", "jk mm", "r/j",
+    headers = ["method", "t [mm] | rpy [deg]", "rep deg", "jk deg", "r/j", "rep mm", "jk mm", "r/j",
                "max shift mm", "vs ref deg/mm"]
     print(format_table(headers, [_row(m, data.reference) for m in rows]))
     default = next(m for m in rows if m["method"] == DEFAULT)
@@ -314,11 +319,13 @@ def _split_halves(methods: dict[str, Estimator], B: np.ndarray, C: np.ndarray, s
     halves = random_halves(len(B), splits, seed)
     names = [DEFAULT] + [m for m in methods if m.startswith("cv_")]
     res = {name: split_disagreement(methods[name], B, C, setup, halves) for name in names}
-    rows = [[name, f"{r['rot_deg']:.3f}", f"{r['tra_mm']:.2f}",
-             "-" if math.isnan(r["pred_rot_deg"]) else f"{r['pred_rot_deg']:.3f}",
-             "-" if math.isnan(r["pred_tra_mm"]) else f"{r['pred_tra_mm']:.2f}"] for name, r in res.items()]
+    f = lambda v, fmt: "-" if math.isnan(v) else format(v, fmt)
+    rows = [[name, f"{r['rot_deg']:.3f}", f"{r['tra_mm']:.2f}", f(r["pred_rot_deg"], ".3f"),
+             f(r["pred_rot_deg"] / r["rot_deg"], ".2f"), f(r["pred_tra_mm"], ".2f"),
+             f(r["pred_tra_mm"] / r["tra_mm"], ".2f")] for name, r in res.items()]
     print(f"  split halves ({splits} random splits, seed {seed}, halves of {len(B) // 2} / {len(B) - len(B) // 2}):")
-    print(format_table(["method", "RMS deg", "RMS mm", "predicted deg", "predicted mm"], rows))
+    print(format_table(["method", "RMS deg", "RMS mm", "predicted deg", "pred/RMS", "predicted mm", "pred/RMS"],
+                       rows))
     cv = {k: v for k, v in res.items() if k != DEFAULT}
     if cv:
         best_rot = min(cv, key=lambda k: cv[k]["rot_deg"])
