@@ -72,11 +72,15 @@ class Estimate:
         hand_eye: (4, 4) ``tcp_T_mounted`` [m].
         covariance: (6, 6) its reported covariance (GTSAM tangent, rotation first, rad^2 / m^2), or None.
         inliers: stations the estimator kept, or None when it keeps all.
+        robot_world: (4, 4) ``base_T_fixed`` [m], or None.
+        sigmas: the package's ``(sigma_rot [rad], sigma_tra [m])``: RMS error angle and length per station.
     """
 
     hand_eye: np.ndarray
     covariance: np.ndarray | None = None
     inliers: np.ndarray | None = None
+    robot_world: np.ndarray | None = None
+    sigmas: tuple[float, float] | None = None
 
 
 #: ``estimator(base_T_tcp (n, 4, 4), cam_T_target (n, 4, 4), setup) -> Estimate``.
@@ -88,7 +92,8 @@ def ghe_estimator(**options: Any) -> Estimator:
 
     def run(B: np.ndarray, C: np.ndarray, setup: str) -> Estimate:
         r = ghe.calibrate(B, C, setup=setup, **options)
-        return Estimate(np.asarray(r.hand_eye.matrix()), np.asarray(r.covariance_hand_eye), np.asarray(r.inliers))
+        return Estimate(np.asarray(r.hand_eye.matrix()), np.asarray(r.covariance_hand_eye), np.asarray(r.inliers),
+                        np.asarray(r.robot_world.matrix()), (float(r.sigma_rot), float(r.sigma_tra)))
 
     return run
 
@@ -215,6 +220,56 @@ def split_disagreement(estimator: Estimator, B: np.ndarray, C: np.ndarray, setup
             "pred_tra_mm": rms(pred_tra, MM)}
 
 
+def simulate_like(B: np.ndarray, full: Estimate, setup: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Stations of a real set's geometry whose noise the package models exactly.
+
+    The camera readings are exact for the estimated hand-eye X and robot-world Z (``fixed_T_mounted[i] =
+    inv(Z) B_i X``); the robot readings are ``B_i Exp(e_i)``, ``e_i`` Gaussian in the tcp frame with
+    ``sigma_rot^2 / 3`` and ``sigma_tra^2 / 3`` per axis (the fitted sigmas, isotropic).
+
+    Args:
+        B: (n, 4, 4) the set's robot readings [m].
+        full: the estimate on the set (with ``robot_world`` and ``sigmas``).
+        setup: "eye_in_hand" or "eye_to_hand".
+        rng: the noise.
+
+    Returns:
+        ((n, 4, 4) noisy ``base_T_tcp``, (n, 4, 4) exact ``cam_T_target``).
+    """
+    if full.robot_world is None or full.sigmas is None:
+        raise ValueError("simulate_like needs an estimate with robot_world and sigmas (a ghe estimator)")
+    F = np.einsum("ij,njk,kl->nil", se3_inv(full.robot_world), B, full.hand_eye)
+    C = se3_inv(F) if setup == "eye_in_hand" else F
+    scale = np.r_[[full.sigmas[0]] * 3, [full.sigmas[1]] * 3] / math.sqrt(3.0)
+    noisy = np.array([b @ gtsam.Pose3.Expmap(rng.normal(size=6) * scale).matrix() for b in B])
+    return noisy, C
+
+
+def control_ratios(estimator: Estimator, B: np.ndarray, full: Estimate, setup: str, trials: int,
+                   seed: int) -> dict[str, float]:
+    """What rep/jk is when the noise model is right: the set's geometry simulated ``trials`` times.
+
+    Returns:
+        ``ratio_rot``, ``ratio_tra``: ``sqrt(mean rep^2 / mean jk^2)`` over the trials; ``honest_rot``,
+        ``honest_tra``: ``sqrt(mean rep^2 / mean err^2)``, the reported sigma against the actual error of the
+        simulated estimates (1 for an honest covariance).
+    """
+    rng = np.random.default_rng(seed)
+    rep, jk, err = np.zeros((trials, 2)), np.zeros((trials, 2)), np.zeros((trials, 2))
+    for k in range(trials):
+        Bk, Ck = simulate_like(B, full, setup, rng)
+        est, d = leave_one_out(estimator, Bk, Ck, setup)
+        if est.covariance is None:
+            raise ValueError("control_ratios needs an estimator that reports a covariance")
+        rep[k] = block_sigmas(est.covariance)
+        jk[k] = block_sigmas(jackknife_covariance(d))
+        xi = tangent(full.hand_eye, est.hand_eye)  # the simulation's truth is the set's estimate
+        err[k] = np.linalg.norm(xi[:3]), np.linalg.norm(xi[3:])
+    ms = lambda a: np.mean(a**2, axis=0)
+    r, h = np.sqrt(ms(rep) / ms(jk)), np.sqrt(ms(rep) / ms(err))
+    return {"ratio_rot": float(r[0]), "ratio_tra": float(r[1]), "honest_rot": float(h[0]), "honest_tra": float(h[1])}
+
+
 def ratio_ok(ratio: float) -> bool:
     """Whether a ratio lies in :data:`RATIO_RANGE`."""
     return RATIO_RANGE[0] <= ratio <= RATIO_RANGE[1]
@@ -267,8 +322,8 @@ def _detection_text(data: rd.RealSet, st: rd.Stations) -> str:
     rms = [d.rms_px for d in st.detections]
     kinds = [f"{sum(d.detector == k for d in st.detections)} {k}" for k in
              sorted({d.detector for d in st.detections})]
-    missing = [k + 1 for k in np.flatnonzero(~st.kept)]
-    flipped = [k + 1 for k in np.flatnonzero(st.flipped)]
+    missing = [int(k) + 1 for k in np.flatnonzero(~st.kept)]
+    flipped = [int(k) + 1 for k in np.flatnonzero(st.flipped)]
     return (f"detected {len(st.detections)}/{len(data.images)} images ({', '.join(kinds)}); reprojection RMS "
             f"{min(rms):.2f}-{max(rms):.2f} px" + (f"; no target in image(s) {missing}" if missing else "")
             + (f"; symmetric board renumbered in station(s) {flipped}" if flipped else ""))
@@ -284,8 +339,10 @@ def _convention_text(B: np.ndarray, C: np.ndarray, setup: str) -> tuple[str, boo
                                                               if check.suspicious else ""), check.suspicious
 
 
-def evaluate_set(data: rd.RealSet, methods: dict[str, Estimator], splits: int, seed: int) -> dict[str, Any]:
-    """Detect, check the conventions, evaluate every method and (>= 19 stations) split halves; print it all."""
+def evaluate_set(data: rd.RealSet, methods: dict[str, Estimator], splits: int, seed: int,
+                 control_trials: int) -> dict[str, Any]:
+    """Detect, check the conventions, evaluate every method, the simulated control and (>= 19 stations)
+    split halves; print it all."""
     t0 = time.perf_counter()
     st = rd.detect_stations(data)
     B, C, n = st.base_T_tcp, st.cam_T_target, len(st.base_T_tcp)
@@ -306,11 +363,26 @@ def evaluate_set(data: rd.RealSet, methods: dict[str, Estimator], splits: int, s
     out: dict[str, Any] = {"name": data.name, "setup": data.setup, "stations": n, "images": len(data.images),
                            "detection_rms_px": [d.rms_px for d in st.detections], "convention_suspicious": suspicious,
                            "methods": rows, "pass": ok, "jackknife_relative_error": rel}
+    if control_trials > 0:
+        out["control"] = _control(methods[DEFAULT], B, C, data.setup, control_trials, seed, default)
     if data.reference is not None:
         out["reference"] = data.reference_label
     if n >= SPLIT_MIN_STATIONS:
         out["split_halves"] = _split_halves(methods, B, C, data.setup, splits, seed)
     return out
+
+
+def _control(estimator: Estimator, B: np.ndarray, C: np.ndarray, setup: str, trials: int, seed: int,
+             default: dict[str, Any]) -> dict[str, float]:
+    """:func:`control_ratios` of the default on the set's geometry, printed with the real ratios relative to it."""
+    ctl = control_ratios(estimator, B, estimator(B, C, setup), setup, trials, seed)
+    ctl["relative_rot"] = default["ratio_rot"] / ctl["ratio_rot"]
+    ctl["relative_tra"] = default["ratio_tra"] / ctl["ratio_tra"]
+    print(f"  control ({trials} simulations of this geometry, isotropic robot noise at the fitted sigmas): rep/jk "
+          f"rotation {ctl['ratio_rot']:.2f}, translation {ctl['ratio_tra']:.2f}; rep/actual error "
+          f"{ctl['honest_rot']:.2f} / {ctl['honest_tra']:.2f}; the real rep/jk relative to the control: "
+          f"{ctl['relative_rot']:.2f} / {ctl['relative_tra']:.2f}")
+    return ctl
 
 
 def _split_halves(methods: dict[str, Estimator], B: np.ndarray, C: np.ndarray, setup: str, splits: int,
@@ -347,7 +419,9 @@ def parser() -> argparse.ArgumentParser:
                    help="folder holding visp_franka/ and koide_st_handeye/")
     p.add_argument("--sets", nargs="*", default=None, help="only these sets (names as printed)")
     p.add_argument("--splits", type=int, default=30, help="random split-halves partitions (default 30)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the split halves (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the split halves and the control (default 0)")
+    p.add_argument("--control-trials", type=int, default=20,
+                   help="simulations of each set's geometry for the control (default 20; 0: none)")
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     return p
 
@@ -367,10 +441,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     print(f"OpenCV wrappers' convention self-check: largest error {check_conventions():.1e} on noise-free data")
     methods = estimators()
-    results = [evaluate_set(s, methods, args.splits, args.seed) for s in sets]
-    print("\n" + format_table(["set", "n", "rep/jk rot", "rep/jk tra", "target [0.7, 1.3]"],
-                              [[r["name"], r["stations"], f"{r['methods'][0]['ratio_rot']:.2f}",
-                                f"{r['methods'][0]['ratio_tra']:.2f}", verdict(r["pass"])] for r in results]))
+    results = [evaluate_set(s, methods, args.splits, args.seed, args.control_trials) for s in sets]
+    ctl = lambda r, key: f"{r['control'][key]:.2f}" if "control" in r else "-"
+    print("\n" + format_table(
+        ["set", "n", "rep/jk rot", "rep/jk tra", "target [0.7, 1.3]", "control rot", "control tra"],
+        [[r["name"], r["stations"], f"{r['methods'][0]['ratio_rot']:.2f}", f"{r['methods'][0]['ratio_tra']:.2f}",
+          verdict(r["pass"]), ctl(r, "ratio_rot"), ctl(r, "ratio_tra")] for r in results]))
     overall = all(r["pass"] for r in results)
     print(f"overall: {verdict(overall)}")
     if args.json:
