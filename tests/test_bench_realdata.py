@@ -158,3 +158,18 @@ def test_detection_on_real_images() -> None:
             candidates.append(det.cam_T_target @ rd.board_flip(real.target))
         rot, tra = min(pose_difference(T, np.asarray(stored)) for T in candidates)
         assert rot < np.deg2rad(0.2) and tra < 1e-3, (setup, rot, tra)
+
+
+def test_simulate_like_closes_the_loop_without_noise(setup_name: str) -> None:
+    """Zero sigmas: the simulated stations of a geometry fit the estimate they were made from exactly."""
+    from gtsam_handeye.geometry.poses import se3_inv
+
+    d = simulation.simulate(3, 0)
+    C = d.cam_T_target if setup_name == "eye_in_hand" else se3_inv(d.cam_T_target)
+    full = bench.ghe_estimator()(d.base_T_tcp, C, setup_name)
+    B, C_sim = bench.simulate_like(d.base_T_tcp, bench.Estimate(full.hand_eye, robot_world=full.robot_world,
+                                                                sigmas=(0.0, 0.0)), setup_name,
+                                   np.random.default_rng(0))
+    assert np.allclose(B, d.base_T_tcp) and np.allclose(C_sim, C, atol=1e-9)
+    with pytest.raises(ValueError, match="robot_world and sigmas"):
+        bench.simulate_like(d.base_T_tcp, bench.Estimate(full.hand_eye), setup_name, np.random.default_rng(0))
