@@ -425,21 +425,31 @@ def _angles(R_ref: np.ndarray, R: np.ndarray, left: bool) -> np.ndarray:
     return np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0))
 
 
-def resolve_flips(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, flip: np.ndarray, setup: str,
-                  ref: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Per station ``cam_T_target`` or ``cam_T_target @ flip``: whichever turns from ``ref`` by the robot's angle.
+def _flips_from(ref: int, B: np.ndarray, C: np.ndarray, C_flip: np.ndarray, left: bool) -> tuple[np.ndarray, float]:
+    """The flips relative to station ``ref`` and their summed angle mismatch [rad]."""
+    robot = _angles(B[ref, :3, :3], B[:, :3, :3], left=False)
+    as_detected = np.abs(_angles(C[ref, :3, :3], C[:, :3, :3], left) - robot)
+    turned = np.abs(_angles(C[ref, :3, :3], C_flip[:, :3, :3], left) - robot)
+    flipped = turned < as_detected
+    flipped[ref] = False
+    return flipped, float(np.sum(np.minimum(as_detected, turned)))
+
+
+def resolve_flips(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, flip: np.ndarray,
+                  setup: str) -> tuple[np.ndarray, np.ndarray]:
+    """Per station ``cam_T_target`` or ``cam_T_target @ flip``: whichever turns by the robot's angles.
 
     The rotation angle of a motion is the same for the tcp and for the mounted frame (``A X = X B``):
-    eye-in-hand the camera's ``cam_ref_T_cam_j = C_ref inv(C_j)``, eye-to-hand the target's
-    ``inv(C_ref) C_j``. When more than half the stations would be flipped, the others are flipped instead
-    (one target frame for all, the detector's in most).
+    eye-in-hand the camera's ``cam_i_T_cam_j = C_i inv(C_j)``, eye-to-hand the target's ``inv(C_i) C_j``.
+    The flips are chosen relative to each station in turn, and the reference whose motions then match the
+    robot's best is kept (one bad station does not decide). When more than half the stations would be
+    flipped, the others are flipped instead (one target frame for all, the detector's in most).
 
     Args:
         base_T_tcp: (n, 4, 4) robot readings [m].
         cam_T_target: (n, 4, 4) detected target poses [m].
         flip: (4, 4) ``old_T_new`` of the other numbering (:func:`board_flip`).
         setup: "eye_in_hand" or "eye_to_hand".
-        ref: the station the others are compared with.
 
     Returns:
         ((n, 4, 4) the chosen poses, (n,) bool: which are flipped).
@@ -448,11 +458,7 @@ def resolve_flips(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, flip: np.nda
     C = np.asarray(cam_T_target, dtype=float)
     C_flip = C @ flip
     left = setup == "eye_in_hand"
-    robot = _angles(B[ref, :3, :3], B[:, :3, :3], left=False)
-    as_detected = np.abs(_angles(C[ref, :3, :3], C[:, :3, :3], left) - robot)
-    turned = np.abs(_angles(C[ref, :3, :3], C_flip[:, :3, :3], left) - robot)
-    flipped = turned < as_detected
-    flipped[ref] = False
+    flipped, _ = min((_flips_from(ref, B, C, C_flip, left) for ref in range(len(C))), key=lambda fc: fc[1])
     if flipped.sum() > len(C) / 2:
         flipped = ~flipped
     return np.where(flipped[:, None, None], C_flip, C), flipped

@@ -19,6 +19,12 @@ Per set and estimator (``ghe.calibrate()`` default, ``formulation="AX=ZB"``, ``f
   station i in the tangent of the full-set estimate ``x``; with n stations the jackknife sigma is itself
   uncertain by about ``1 / sqrt(2 (n - 1))`` (printed as ``+-``);
 * ``rep/jk``: their ratio. **Target** (the default only): both ratios in [0.7, 1.3] on every set.
+* the control (``--control-trials``, default 20): the same ratio for the default on simulated stations of
+  the set's own geometry (its robot poses, the estimated hand-eye and robot-world, exact camera poses,
+  isotropic Gaussian robot noise at the fitted sigmas; :func:`simulate_like`), where the noise model is
+  right, with the reported sigma against the simulated estimates' actual error. The jackknife runs large
+  on few stations even then (about 0.6-0.85 on 7-8 stations, 0.9-1 on 19-22), so the real ratio relative
+  to the control's is what shows a covariance that is too small or too large.
 
 Also the sets' detection (stations with a pose, reprojection RMS), the package's convention check
 (:func:`gtsam_handeye.files.diagnostics.check_convention`: the data as read against the robot / camera poses

@@ -106,6 +106,13 @@ def test_resolve_flips_recovers_the_numbering(setup_name: str) -> None:
     C_back, flipped = rd.resolve_flips(B, C_mixed, flip, setup_name)
     assert np.array_equal(flipped, mask)
     assert np.allclose(C_back, C)
+    # A gross error in the first station's camera pose does not decide the others.
+    from gtsam_handeye.geometry.poses import se3, so3_exp
+
+    C_bad = C_mixed.copy()
+    C_bad[0] = se3(so3_exp(np.array([0.0, 0.4, 0.0])), np.zeros(3)) @ C_bad[0]
+    _, flipped = rd.resolve_flips(B, C_bad, flip, setup_name)
+    assert np.array_equal(flipped[1:], mask[1:])
 
 
 def test_symmetric_board() -> None:
