@@ -450,9 +450,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     results = [evaluate_set(s, methods, args.splits, args.seed, args.control_trials) for s in sets]
     ctl = lambda r, key: f"{r['control'][key]:.2f}" if "control" in r else "-"
     print("\n" + format_table(
-        ["set", "n", "rep/jk rot", "rep/jk tra", "target [0.7, 1.3]", "control rot", "control tra"],
+        ["set", "n", "rep/jk rot", "rep/jk tra", "target [0.7, 1.3]", "control rot", "control tra",
+         "real/control rot", "real/control tra"],
         [[r["name"], r["stations"], f"{r['methods'][0]['ratio_rot']:.2f}", f"{r['methods'][0]['ratio_tra']:.2f}",
-          verdict(r["pass"]), ctl(r, "ratio_rot"), ctl(r, "ratio_tra")] for r in results]))
+          verdict(r["pass"]), ctl(r, "ratio_rot"), ctl(r, "ratio_tra"), ctl(r, "relative_rot"),
+          ctl(r, "relative_tra")] for r in results]))
     overall = all(r["pass"] for r in results)
     print(f"overall: {verdict(overall)}")
     if args.json:
