@@ -4,11 +4,17 @@ Frames and conventions: see docs/frames.md; the reasoning, and what was measured
 :mod:`gtsam_handeye.covariance.uncertainty`.
 
     motion_clusters                       independent groups of motions (connected by shared stations)
-    station_to_motion_map                 first-order map of station errors to motion residuals (6M, 6N)
+    StationMap, station_to_motion_map     first-order map L of station errors to motion residuals (6M, 6N)
     motion_residual_covariance            the full (6M, 6M) covariance of overlapping motions
     estimator_covariance, gls_covariance  covariance of a weighted estimator / of the best one, given it
     station_variances_from_motions        station-level variance components from motion residuals
     motion_uncertainty                    all of it for an AX=XB calibration (pairs "all"/"consecutive")
+
+L has two (6, 6) blocks per motion (the motion's two stations), so :class:`StationMap` keeps just those:
+everything on the calibration's path (:func:`station_variances_from_motions`, :func:`motion_uncertainty`)
+costs O(M + N) for M motions of N stations, never a dense (6M, 6N) or (6N, 6N) matrix. The dense
+matrices (``StationMap.dense``, :func:`motion_residual_covariance`, :func:`gls_covariance`) are for
+reference on small sets.
 """
 
 from __future__ import annotations
@@ -83,15 +89,70 @@ def motion_clusters(pairs: Sequence[tuple[int, int]]) -> np.ndarray:
     return np.array([roots.setdefault(find(i), len(roots)) for i, _ in ij], dtype=int)
 
 
-def station_to_motion_map(tcp_i_T_tcp_j: np.ndarray, pairs: Sequence[tuple[int, int]], n_stations: int) -> np.ndarray:
-    """First-order map L (6M, 6N) of the station errors onto the motion residuals: ``r = L e``.
+@dataclass(frozen=True)
+class StationMap:
+    """The first-order map ``r = L e`` of the station errors onto the motion residuals, by its blocks.
 
     A station error ``e_i`` (6) is a right perturbation of the robot reading, ``base_T_tcp[i] Exp(e_i)``,
     and equally whatever else enters the station residual ``r_i`` as ``+e_i`` (a camera error ``c_i``
     enters eye-in-hand as ``e_i = -Ad(X) c_i``, as in :func:`gtsam_handeye.weighting.variance.group_maps`). The
     measured motion is then ``Exp(-e_i) M_ij Exp(e_j) = M_ij Exp(e_j - Ad(inv(M_ij)) e_i)``, so
 
-        r_ij = e_j - Ad(inv(tcp_i_T_tcp_j)) e_i.
+        r_ij = e_j - Ad(inv(tcp_i_T_tcp_j)) e_i:
+
+    L's row block m (motion ``(i, j) = pairs[m]``) holds the identity at column block j and
+    ``-adjoints[m]`` at column block i, and nothing else.
+
+    Attributes:
+        pairs: (M, 2) int station indices (i, j) of the motions, i != j.
+        adjoints: (M, 6, 6) ``Ad(inv(tcp_i_T_tcp_j))``.
+        n_stations: N.
+    """
+
+    pairs: np.ndarray
+    adjoints: np.ndarray
+    n_stations: int
+
+    @classmethod
+    def of(cls, tcp_i_T_tcp_j: np.ndarray, pairs: Sequence[tuple[int, int]] | np.ndarray,
+           n_stations: int) -> StationMap:
+        """The map of the M measured tcp motions (M, 4, 4) [m] between the station ``pairs`` of N stations."""
+        M = np.asarray(tcp_i_T_tcp_j, dtype=float).reshape(-1, 4, 4)
+        ij = np.asarray(pairs, dtype=int).reshape(-1, 2)
+        if len(M) != len(ij):
+            raise ValueError(f"{len(M)} motions but {len(ij)} pairs")
+        bad = np.flatnonzero((ij[:, 0] == ij[:, 1]) | np.any((ij < 0) | (ij >= n_stations), axis=1))
+        if bad.size:
+            i, j = ij[bad[0]]
+            raise ValueError(f"motion pair ({i}, {j}) is not a pair of distinct stations in 0..{n_stations - 1}")
+        return cls(ij, adjoint(se3_inv(M)), int(n_stations))
+
+    def dense(self) -> np.ndarray:
+        """L as a (6M, 6N) matrix, motion m's rows at ``6m:6m+6``, station i's columns at ``6i:6i+6``."""
+        L = np.zeros((6 * len(self.pairs), 6 * self.n_stations))
+        for m, (i, j) in enumerate(self.pairs):
+            L[6 * m:6 * m + 6, 6 * j:6 * j + 6] = np.eye(6)
+            L[6 * m:6 * m + 6, 6 * i:6 * i + 6] = -self.adjoints[m]
+        return L
+
+    def transpose_times(self, X: np.ndarray) -> np.ndarray:
+        """``L^T X`` by station blocks, (N, 6, p), for X (M, 6, p) by motion blocks."""
+        out = np.zeros((self.n_stations, 6, X.shape[2]))
+        np.add.at(out, self.pairs[:, 1], X)
+        np.add.at(out, self.pairs[:, 0], -np.swapaxes(self.adjoints, 1, 2) @ X)
+        return out
+
+    def diagonal_blocks(self, C: np.ndarray) -> np.ndarray:
+        """The motions' own blocks ``(L blockdiag(C_i) L^T)_mm = C_j + Ad_m C_i Ad_m^T``: (..., M, 6, 6) for
+        station blocks C (..., N, 6, 6)."""
+        i, j = self.pairs.T
+        return C[..., j, :, :] + self.adjoints @ C[..., i, :, :] @ np.swapaxes(self.adjoints, 1, 2)
+
+
+def station_to_motion_map(tcp_i_T_tcp_j: np.ndarray, pairs: Sequence[tuple[int, int]], n_stations: int) -> np.ndarray:
+    """First-order map L (6M, 6N) of the station errors onto the motion residuals, ``r = L e``, as a matrix.
+
+    See :class:`StationMap` (which keeps only L's nonzero blocks).
 
     Args:
         tcp_i_T_tcp_j: (M, 4, 4) measured tcp motions [m].
@@ -101,15 +162,7 @@ def station_to_motion_map(tcp_i_T_tcp_j: np.ndarray, pairs: Sequence[tuple[int, 
     Returns:
         (6M, 6N) matrix, motion m's rows at ``6m:6m+6``, station i's columns at ``6i:6i+6``.
     """
-    M = np.asarray(tcp_i_T_tcp_j, dtype=float).reshape(-1, 4, 4)
-    if len(M) != len(pairs):
-        raise ValueError(f"{len(M)} motions but {len(pairs)} pairs")
-    ad = adjoint(se3_inv(M))
-    L = np.zeros((6 * len(M), 6 * n_stations))
-    for m, (i, j) in enumerate(pairs):
-        L[6 * m:6 * m + 6, 6 * j:6 * j + 6] += np.eye(6)
-        L[6 * m:6 * m + 6, 6 * i:6 * i + 6] -= ad[m]
-    return L
+    return StationMap.of(tcp_i_T_tcp_j, pairs, n_stations).dense()
 
 
 def _block_diag(blocks: np.ndarray) -> np.ndarray:
@@ -203,11 +256,34 @@ def gls_covariance(
     return inverse_information(UJ.T @ np.linalg.solve(USU, UJ))
 
 
+def _fit(jacobians: np.ndarray, weights: np.ndarray, station_map: StationMap) -> tuple[np.ndarray, np.ndarray]:
+    """``(A^-1, P)`` of the estimator's linearised fit: ``A = J^T W J`` (p, p), and P (N, p, 6) with
+    ``P_i = A^-1 (W J)^T L_:,i``: the estimate moves by ``-sum_i P_i e_i`` for station errors e."""
+    J = jacobians
+    WJ = weights @ J  # (M, 6, p)
+    A_inv = inverse_information(J.reshape(-1, J.shape[2]).T @ WJ.reshape(-1, J.shape[2]))
+    return A_inv, A_inv @ np.swapaxes(station_map.transpose_times(WJ), 1, 2)
+
+
+def _fitted_blocks(jacobians: np.ndarray, P: np.ndarray, station_map: StationMap, Q: np.ndarray,
+                   LQL: np.ndarray) -> np.ndarray:
+    """The motions' own blocks of ``R Q_k R^T`` (K, M, 6, 6) with ``R = L - J P`` the residuals' map after the fit.
+
+    ``R_m Q R_m^T = (L Q L^T)_mm - J_m X_m - X_m^T J_m^T + J_m S J_m^T`` with ``S = sum_i P_i Q_i P_i^T`` and
+    ``X_m = sum_i P_i Q_i L_mi^T = P_j Q_j - P_i Q_i Ad_m^T``: two stations per motion, O(M + N).
+    """
+    J, (i, j) = jacobians, station_map.pairs.T
+    S = np.einsum("npa,knab,nqb->kpq", P, Q, P, optimize=True)  # (K, p, p)
+    X = P[j] @ Q[:, j] - P[i] @ Q[:, i] @ np.swapaxes(station_map.adjoints, 1, 2)  # (K, M, p, 6)
+    JX = J @ X
+    return LQL - JX - np.swapaxes(JX, -1, -2) + J @ S[:, None] @ np.swapaxes(J, 1, 2)
+
+
 def station_variances_from_motions(
     residuals: np.ndarray,
     jacobians: np.ndarray,
     weights: np.ndarray,
-    station_map: np.ndarray,
+    station_map: StationMap,
     station_components: np.ndarray,
     iterations: int = 3,
 ) -> np.ndarray:
@@ -222,7 +298,8 @@ def station_variances_from_motions(
     that takes the correlation of the motions (and the degrees of freedom of the fit) into account,
     unlike one that treats the motions as independent. A component estimated below zero is dropped
     (set to 0) and the others re-solved, which biases the survivors a little. The weights D are
-    re-formed from the estimate ``iterations`` times.
+    re-formed from the estimate ``iterations`` times. Only the motions' own (6, 6) blocks of
+    ``R Q_l R^T`` enter, each from the motion's two stations: O(M + N).
 
     Measured on the linear model of the paper's 18 stations (300 draws, ``variance.MODELS["isotropic"]``
     at station level): mean estimate / truth 0.97, 1.10, 0.99 (robot_tcp.rot, robot_tcp.tra,
@@ -235,27 +312,20 @@ def station_variances_from_motions(
         residuals: (M, 6) unwhitened motion residuals at the estimate.
         jacobians: (M, 6, p) their unwhitened Jacobians.
         weights: (M, 6, 6) the weights ``W_m`` of the estimator that produced the estimate.
-        station_map: (6M, 6N) L of :func:`station_to_motion_map`.
+        station_map: L of the motions (:class:`StationMap`).
         station_components: (K, N, 6, 6) ``Q_k,i``.
         iterations: re-weightings of the quadratic forms.
 
     Returns:
         (K,) variances theta (non-negative) [rad^2, m^2 per axis, as the components' patterns].
     """
-    r = np.asarray(residuals, dtype=float).reshape(-1)
     J = np.asarray(jacobians, dtype=float)
-    M, _, p = J.shape
+    rm = np.asarray(residuals, dtype=float).reshape(len(J), 6)
     Q = np.asarray(station_components, dtype=float)
-    K, N = Q.shape[:2]
-    L = np.asarray(station_map, dtype=float)
-    Jf = J.reshape(-1, p)
-    WJ = (np.asarray(weights, dtype=float) @ J).reshape(-1, p)
-    R = L - Jf @ (inverse_information(Jf.T @ WJ) @ (WJ.T @ L))  # (6M, 6N)
-    R4, L4 = R.reshape(M, 6, N, 6), L.reshape(M, 6, N, 6)
-    # Diagonal motion blocks of R Q_l R^T and of L Q_k L^T: (K, M, 6, 6).
-    RQR = np.einsum("maib,libc,mdic->lmad", R4, Q, R4, optimize=True)
-    LQL = np.einsum("maib,libc,mdic->lmad", L4, Q, L4, optimize=True)
-    rm = r.reshape(M, 6)
+    K = len(Q)
+    _, P = _fit(J, np.asarray(weights, dtype=float), station_map)
+    LQL = station_map.diagonal_blocks(Q)  # (K, M, 6, 6)
+    RQR = _fitted_blocks(J, P, station_map, Q, LQL)
     theta = np.ones(K)
     for it in range(iterations + 1):
         V = np.einsum("k,kmij->mij", theta, LQL) if it else np.einsum("kmij->mij", LQL)
@@ -290,7 +360,7 @@ class MotionUncertainty:
         station_covariances: (N, 6, 6) ``Cov(e_i)`` of the station errors, tcp frame [rad^2, m^2].
         sensitivity: (6, N, 6) ``d xi_X / d e_i``: the hand-eye's error is ``sum_i sensitivity[:, i] e_i``.
         jacobians: (M, 6, 6) unwhitened motion Jacobians with respect to the hand-eye.
-        station_map: (6M, 6N) L of :func:`station_to_motion_map`.
+        station_map: L (:class:`StationMap`; ``station_map.dense()`` is the (6M, 6N) matrix).
     """
 
     hand_eye: np.ndarray
@@ -299,16 +369,17 @@ class MotionUncertainty:
     station_covariances: np.ndarray
     sensitivity: np.ndarray
     jacobians: np.ndarray
-    station_map: np.ndarray
+    station_map: StationMap
 
     @property
     def motion_covariance(self) -> np.ndarray:
-        """(6M, 6M) the full covariance ``Sigma = L blockdiag(C_i) L^T`` of the motion residuals."""
-        return symmetric(self.station_map @ _block_diag(self.station_covariances) @ self.station_map.T)
+        """(6M, 6M) the full covariance ``Sigma = L blockdiag(C_i) L^T`` of the motion residuals (dense)."""
+        L = self.station_map.dense()
+        return symmetric(L @ _block_diag(self.station_covariances) @ L.T)
 
     def hand_eye_gls(self) -> np.ndarray:
-        """(6, 6) covariance of the best linear estimator (weighting with the full Sigma), for reference."""
-        return gls_covariance(self.jacobians, self.station_map, self.station_covariances)
+        """(6, 6) covariance of the best linear estimator (weighting with the full Sigma), for reference (dense)."""
+        return gls_covariance(self.jacobians, self.station_map.dense(), self.station_covariances)
 
 
 def motion_uncertainty(
@@ -330,7 +401,8 @@ def motion_uncertainty(
     sandwich :func:`estimator_covariance` with the weights the estimator used. The whole chain is linear
     in the station errors, so :attr:`MotionUncertainty.sensitivity` also gives the hand-eye's
     correlation with anything else computed from the same stations (the robot-world step:
-    :func:`~.uncertainty.hand_eye_station_cross_covariance`).
+    :func:`~.uncertainty.hand_eye_station_cross_covariance`). The sandwich is formed station by station,
+    ``sum_i K_i C_i K_i^T`` with ``K = d xi_X / d e``: O(M + N) for M motions of N stations.
 
     This is the right model when the errors are independent per station (the paper's noise model 1:
     mean NEES 6.03 with all pairs, 6.92 with consecutive ones, 100 runs). When they are independent per
@@ -373,19 +445,16 @@ def motion_uncertainty(
     stations = station_term(_HAND_EYE_KEY, __ROBOT_WORLD_KEY, B, C, setup, "gaussian")
     camera_frame = "mounted" if setup == "eye_in_hand" else "fixed"
     Q = variance.component_matrices(stations, {_HAND_EYE_KEY: X, __ROBOT_WORLD_KEY: np.eye(4)}, groups, camera_frame)
-    L = station_to_motion_map(motions, ij, len(B))
+    L = StationMap.of(motions, ij, len(B))
     theta = station_variances_from_motions(r, J, W, L, Q)
     cov_e = variance.covariances(Q, theta)
-    Jf = J.reshape(-1, 6)
-    WJ = (W @ J).reshape(-1, 6)
-    A_inv = inverse_information(Jf.T @ WJ)
-    K = -A_inv @ WJ.T @ L  # d xi_X / d e
+    A_inv, P = _fit(J, W, L)  # d xi_X / d e_i = -P_i
     return MotionUncertainty(
-        hand_eye=symmetric(K @ _block_diag(cov_e) @ K.T),
+        hand_eye=symmetric(np.einsum("nab,nbc,ndc->ad", P, cov_e, P, optimize=True)),
         information_inverse=A_inv,
         station_variances=dict(zip(variance.component_labels(groups), (float(t) for t in theta))),
         station_covariances=cov_e,
-        sensitivity=K.reshape(6, len(B), 6),
+        sensitivity=-np.swapaxes(P, 0, 1),
         jacobians=J,
         station_map=L,
     )
