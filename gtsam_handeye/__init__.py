@@ -33,12 +33,11 @@ from gtsam_handeye.factors.factories import (
     stream_station_term,
     tcp_motion,
 )
+from gtsam_handeye.factors.motion_terms import MotionCameraTerm, MotionTerm
 from gtsam_handeye.factors.noise import metric_noise_model
 from gtsam_handeye.factors.sequence_terms import DriftTerm, StreamStationTerm
 from gtsam_handeye.factors.terms import (
     HandEyeTerm,
-    MotionCameraTerm,
-    MotionTerm,
     RobotWorldTerm,
     StationCameraTerm,
     StationTerm,

@@ -15,8 +15,9 @@ from gtsam.utils import numerical_derivative as nd
 
 from gtsam_handeye.factors import factories as factors
 from gtsam_handeye.factors.drift_batches import DriftChainTerm, DriftStationTerm, drift_terms
+from gtsam_handeye.factors.motion_terms import MotionTerm
 from gtsam_handeye.factors.sequence_terms import DriftTerm, StreamStationTerm
-from gtsam_handeye.factors.terms import MotionTerm, StationTerm
+from gtsam_handeye.factors.terms import StationTerm
 from gtsam_handeye.geometry import timing
 from gtsam_handeye.geometry.poses import se3_inv
 from gtsam_handeye.geometry.residuals import scale_translations

@@ -29,10 +29,9 @@ from collections.abc import Sequence
 import gtsam
 import numpy as np
 
+from gtsam_handeye.factors.motion_terms import MotionCameraTerm, MotionTerm
 from gtsam_handeye.factors.sequence_terms import DriftTerm, StreamStationTerm
 from gtsam_handeye.factors.terms import (
-    MotionCameraTerm,
-    MotionTerm,
     RobotWorldTerm,
     StationCameraTerm,
     StationTerm,

@@ -13,6 +13,11 @@ A term of n stations or motions is one factor of 9n rows (one numpy evaluation p
 :meth:`HandEyeTerm.split` gives one term per station, e.g. for a robust kernel on each.
 
 Terms compare and hash by identity (``eq=False``): two terms with equal data are still two factors.
+
+Here: the base :class:`HandEyeTerm`, the checked inputs (:func:`checked_inputs`, :func:`pose_stack`) and
+the station (AX=ZB) terms :class:`StationTerm`, :class:`StationCameraTerm`, :class:`RobotWorldTerm`; the
+motion (AX=XB) terms are in :mod:`gtsam_handeye.factors.motion_terms`, the terms with a drift or a clock
+in :mod:`gtsam_handeye.factors.sequence_terms`.
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ import numpy as np
 from gtsam_handeye import validation
 from gtsam_handeye.factors.callback import error_function, point_key, read_variables
 from gtsam_handeye.geometry import residuals
-from gtsam_handeye.geometry.poses import PoseLike, se3_inv
+from gtsam_handeye.geometry.poses import PoseLike
 
 #: A term's own type (what ``split``, ``select`` and ``with_metric`` return).
 TermT = TypeVar("TermT", bound="HandEyeTerm")
@@ -448,92 +453,3 @@ class RobotWorldTerm(HandEyeTerm):
     def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         predicted = residuals.predict_base_T_tcp(self.tcp_T_mounted[0], poses[0], self.fixed_T_mounted)
         return predicted, self.base_T_tcp
-
-
-@dataclass(frozen=True, eq=False)
-class MotionTerm(HandEyeTerm):
-    """AX=XB motions on the hand-eye pose: ``tcp_i_T_tcp_j @ tcp_T_mounted = tcp_T_mounted @ S(mounted_i_T_mounted_j)``.
-
-    ``S(T)``: T with its translation times the scale s (at ``scale_key``; the identity without one).
-
-    Attributes:
-        hand_eye_key: key of ``tcp_T_mounted``.
-        tcp_i_T_tcp_j: the robot's motions (n, 4, 4) [m].
-        mounted_i_T_mounted_j: the sensor's motions (n, 4, 4) [m, or sensor units with a scale]
-            (eye-in-hand ``cam_i_T_cam_j``).
-        metric: "paper", "rms" or "gaussian".
-        scale_key: None, or the key of the scale s [m per sensor unit] (a float variable).
-    """
-
-    hand_eye_key: int
-    tcp_i_T_tcp_j: np.ndarray
-    mounted_i_T_mounted_j: np.ndarray
-    metric: str = "paper"
-    scale_key: int | None = None
-    _BATCHED: ClassVar[tuple[str, ...]] = ("tcp_i_T_tcp_j", "mounted_i_T_mounted_j")
-
-    @property
-    def keys(self) -> tuple[int, ...]:
-        return (self.hand_eye_key,) if self.scale_key is None else (self.hand_eye_key, self.scale_key)
-
-    def _sensor(self, poses: list[np.ndarray]) -> np.ndarray:
-        if self.scale_key is None:
-            return self.mounted_i_T_mounted_j
-        return residuals.scale_translations(self.mounted_i_T_mounted_j, float(poses[1][0]))
-
-    def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
-        if self.scale_key is None:
-            return residuals.motion_residual(
-                poses[0], self.tcp_i_T_tcp_j, self.mounted_i_T_mounted_j, jacobians, self.metric
-            )
-        # The scaled sensor motion B as the pose of a sensor frame j in frame i: its Jacobian gives d r / d s.
-        B = self._sensor(poses)
-        identity = np.broadcast_to(np.eye(4), B.shape)
-        r, H = residuals.motion_residual_with_cameras(poses[0], self.tcp_i_T_tcp_j, identity, B, jacobians,
-                                                      self.metric)
-        if H is None:
-            return r, None
-        return r, [H[0], residuals.scale_jacobian(H[2], self.mounted_i_T_mounted_j)]
-
-    def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        return residuals.predict_tcp_motion(poses[0], self._sensor(poses)), self.tcp_i_T_tcp_j
-
-
-@dataclass(frozen=True, eq=False)
-class MotionCameraTerm(HandEyeTerm):
-    """One AX=XB motion whose two sensor poses ``fixed_T_mounted`` at i and j are variables.
-
-    Only the relative motion ``inv(fixed_T_mounted_i) @ fixed_T_mounted_j`` enters, so the fixed frame
-    may be any frame that does not move with the robot (e.g. a visual-odometry map).
-
-    Attributes:
-        hand_eye_key: key of ``tcp_T_mounted``.
-        camera_i_key: key of ``fixed_T_mounted`` at station i (eye-in-hand ``world_T_cam_i``).
-        camera_j_key: the same at station j.
-        tcp_i_T_tcp_j: the robot's motion (1, 4, 4) [m].
-        metric: "paper" or "rms".
-    """
-
-    hand_eye_key: int
-    camera_i_key: int
-    camera_j_key: int
-    tcp_i_T_tcp_j: np.ndarray
-    metric: str = "paper"
-    _BATCHED: ClassVar[tuple[str, ...]] = ("tcp_i_T_tcp_j",)
-    _MAY_BATCH: ClassVar[bool] = False
-
-    @property
-    def keys(self) -> tuple[int, ...]:
-        return (self.hand_eye_key, self.camera_i_key, self.camera_j_key)
-
-    def residual(self, poses: list[np.ndarray], jacobians: bool) -> tuple[np.ndarray, Jacobians]:
-        tcp_T_mounted, fixed_T_mounted_i, fixed_T_mounted_j = poses
-        return residuals.motion_residual_with_cameras(
-            tcp_T_mounted, self.tcp_i_T_tcp_j, fixed_T_mounted_i[None], fixed_T_mounted_j[None], jacobians,
-            self.metric,
-        )
-
-    def predict(self, poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        tcp_T_mounted, fixed_T_mounted_i, fixed_T_mounted_j = poses
-        mounted_i_T_mounted_j = (se3_inv(fixed_T_mounted_i) @ fixed_T_mounted_j)[None]
-        return residuals.predict_tcp_motion(tcp_T_mounted, mounted_i_T_mounted_j), self.tcp_i_T_tcp_j

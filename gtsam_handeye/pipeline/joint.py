@@ -27,8 +27,9 @@ import numpy as np
 from gtsam_handeye.factors.drift_batches import DriftChainTerm, DriftStationTerm, drift_terms
 from gtsam_handeye.factors.factories import mounted_motion, tcp_motion
 from gtsam_handeye.factors.keys import HAND_EYE_KEY, OFFSET_KEY, SCALE_KEY, robot_world_key
+from gtsam_handeye.factors.motion_terms import MotionTerm
 from gtsam_handeye.factors.sequence_terms import DriftTerm, StreamStationTerm
-from gtsam_handeye.factors.terms import HandEyeTerm, MotionTerm, StationTerm
+from gtsam_handeye.factors.terms import HandEyeTerm, StationTerm
 from gtsam_handeye.geometry.poses import se3_inv, to_pose3
 from gtsam_handeye.geometry.residuals import scale_translations
 from gtsam_handeye.results import CalibrationResult, WeightingRound

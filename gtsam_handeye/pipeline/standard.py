@@ -31,8 +31,9 @@ from gtsam_handeye.factors.factories import (
     robot_world_term,
     tcp_motion,
 )
+from gtsam_handeye.factors.motion_terms import MotionTerm
 from gtsam_handeye.factors.noise import Robust
-from gtsam_handeye.factors.terms import HandEyeTerm, MotionTerm, StationTerm, read_only
+from gtsam_handeye.factors.terms import HandEyeTerm, StationTerm, read_only
 from gtsam_handeye.geometry.poses import to_pose3
 from gtsam_handeye.pipeline.options import CalibrationOptions
 from gtsam_handeye.results import CalibrationResult

@@ -32,7 +32,8 @@ import gtsam
 import numpy as np
 
 from gtsam_handeye.conventions import OUTLIER_CHI2
-from gtsam_handeye.factors.terms import HandEyeTerm, MotionTerm, StationTerm
+from gtsam_handeye.factors.motion_terms import MotionTerm
+from gtsam_handeye.factors.terms import HandEyeTerm, StationTerm
 from gtsam_handeye.geometry.poses import to_pose3
 from gtsam_handeye.start import consensus
 from gtsam_handeye.weighting import variance

@@ -48,11 +48,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from gtsam_handeye.factors.drift_batches import DriftChainTerm, DriftStationTerm
+from gtsam_handeye.factors.motion_terms import MotionCameraTerm, MotionTerm
 from gtsam_handeye.factors.sequence_terms import DriftTerm, StreamStationTerm
 from gtsam_handeye.factors.terms import (
     HandEyeTerm,
-    MotionCameraTerm,
-    MotionTerm,
     RobotWorldTerm,
     StationCameraTerm,
     StationTerm,
