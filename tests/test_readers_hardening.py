@@ -19,6 +19,7 @@ from gtsam_handeye.files import (
     PoseTable,
     pair_by_stamp,
     read_poses,
+    reading,
     table,
     write_poses,
     write_visp,
@@ -100,7 +101,7 @@ def test_named_pipe_is_refused_by_the_low_level_readers(tmp_path):
     # read_text opens the file itself: without blocking, and refuses it after fstat
     p = tmp_path / "cov.csv"
     os.mkfifo(p)
-    out = _without_hanging(table.read_text, p)
+    out = _without_hanging(reading.read_text, p)
     assert type(out.get("error")) is InputError and "named pipe (FIFO)" in str(out["error"]), out
     out = _without_hanging(read_covariances, p)  # refused one way or another, without blocking
     assert type(out.get("error")) is InputError, out
@@ -126,14 +127,14 @@ def test_device_is_refused(tmp_path):
 def test_file_over_the_size_limit_is_refused(tmp_path, monkeypatch):
     p = tmp_path / "robot.csv"
     with open(p, "wb") as f:
-        f.truncate(table.MAX_FILE_BYTES + 1)  # sparse: nothing is written, nothing may be read
+        f.truncate(reading.MAX_FILE_BYTES + 1)  # sparse: nothing is written, nothing may be read
     _refused(p, None, "the file is 512.0 MiB (536870913 bytes), more than the 512 MiB a pose file may have: "
              "check that this is the right file")
-    monkeypatch.setattr(table, "MAX_FILE_BYTES", 100)
+    monkeypatch.setattr(reading, "MAX_FILE_BYTES", 100)
     write_poses(tmp_path / "small.json", POSES[:3])
     _refused(tmp_path / "small.json", None, "more than the 100 bytes a pose file may have")
     with pytest.raises(InputError, match="more than the 100 bytes"):
-        table.read_text(tmp_path / "small.json")  # the reader's own check, after fstat
+        reading.read_text(tmp_path / "small.json")  # the reader's own check, after fstat
 
 
 def test_path_with_nul_character_is_refused():

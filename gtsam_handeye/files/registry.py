@@ -18,7 +18,7 @@ Each module's docstring describes its layout. Reading chooses the reader by exte
 file type: the CSV reader tells the CSV variant from the header, the YAML reader also reads a single
 ViSP file), except for ``.txt``, ``.dat`` and files without extension, whose first line tells TUM
 from 4x4-matrix text (:func:`~.matrices_txt.sniff`); a folder or a glob pattern is a ViSP series. Only
-regular files (and folders for ViSP) of at most :data:`~gtsam_handeye.files.table.MAX_FILE_BYTES` are
+regular files (and folders for ViSP) of at most :data:`~gtsam_handeye.files.reading.MAX_FILE_BYTES` are
 read: a named pipe or a device is refused before it is opened. Readers raise only
 :class:`~gtsam_handeye.files.errors.InputError`, whose text is ``"{path}:{row}: {what is wrong}: {what to
 do}"``; what they repaired (rotations printed with few digits) is in
@@ -48,12 +48,8 @@ from gtsam_handeye.files.formats import (
     tum,
     visp,
 )
-from gtsam_handeye.files.table import (
-    PathLike,
-    PoseTable,
-    check_file,
-    read_text,
-)
+from gtsam_handeye.files.reading import check_file, read_text
+from gtsam_handeye.files.table import PathLike, PoseTable
 from gtsam_handeye.validation import as_pose_stack
 
 __all__ = ["EXTENSIONS", "FORMATS", "PoseFormat", "read_poses", "write_poses"]
@@ -168,7 +164,7 @@ def read_poses(path: PathLike, units: str = "m") -> PoseTable:
 
     Raises:
         InputError: missing or unreadable file, a named pipe, device or socket, a file larger than
-            :data:`~gtsam_handeye.files.table.MAX_FILE_BYTES`, unknown format, or bad content (the message
+            :data:`~gtsam_handeye.files.reading.MAX_FILE_BYTES`, unknown format, or bad content (the message
             names the row).
     """
     if units not in ("m", "mm"):

@@ -39,19 +39,8 @@ import numpy as np
 
 from gtsam_handeye.files.errors import InputError
 from gtsam_handeye.files.formats.matrices import load_npy, npy_matrices, yaml_matrices
-from gtsam_handeye.files.table import (
-    cell,
-    clip,
-    content_lines,
-    csv_cells,
-    csv_header,
-    float_list,
-    float_text,
-    number,
-    parse_json,
-    read_text,
-    read_yaml_document,
-)
+from gtsam_handeye.files.reading import content_lines, csv_cells, csv_header, parse_json, read_text, read_yaml_document
+from gtsam_handeye.files.table import cell, clip, float_list, float_text, number
 
 __all__ = [
     "CONDITION_TOL",

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from gtsam_handeye.files.errors import InputError
+from gtsam_handeye.files.reading import content_lines, csv_cells, csv_header, read_text
 from gtsam_handeye.files.table import (
     QUAT_NORM_TOL,
     ROUNDING_TOL,
@@ -29,13 +30,9 @@ from gtsam_handeye.files.table import (
     Repairs,
     cell,
     clip,
-    content_lines,
-    csv_cells,
-    csv_header,
     float_text,
     make_table,
     quat_matrix,
-    read_text,
     rotation_vector,
 )
 from gtsam_handeye.geometry.poses import matrix_to_quat_xyzw, se3, so3_log

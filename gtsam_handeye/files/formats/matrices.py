@@ -28,19 +28,8 @@ import numpy as np
 
 from gtsam_handeye.files.errors import InputError
 from gtsam_handeye.files.formats.visp import is_visp, visp_table
-from gtsam_handeye.files.table import (
-    PoseTable,
-    Repairs,
-    check_matrix,
-    clip,
-    float_list,
-    make_table,
-    number,
-    parse_json,
-    read_bytes,
-    read_text,
-    read_yaml_document,
-)
+from gtsam_handeye.files.reading import parse_json, read_bytes, read_text, read_yaml_document
+from gtsam_handeye.files.table import PoseTable, Repairs, check_matrix, clip, float_list, make_table, number
 
 __all__ = ["encode_json", "encode_npy", "encode_yaml", "load_npy", "npy_matrices", "read_json", "read_npy", "read_yaml",
            "yaml_matrices"]

@@ -31,17 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from gtsam_handeye.files.errors import InputError
-from gtsam_handeye.files.table import (
-    PoseTable,
-    Repairs,
-    check_matrix,
-    clip,
-    content_lines,
-    float_text,
-    make_table,
-    number,
-    read_text,
-)
+from gtsam_handeye.files.reading import content_lines, read_text
+from gtsam_handeye.files.table import PoseTable, Repairs, check_matrix, clip, float_text, make_table, number
 
 __all__ = ["encode_matrices_txt", "parse_matrices_txt", "read_matrices_txt", "sniff"]
 

@@ -13,16 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from gtsam_handeye.files.errors import InputError
-from gtsam_handeye.files.table import (
-    PoseTable,
-    Repairs,
-    cell,
-    content_lines,
-    float_text,
-    make_table,
-    quat_matrix,
-    read_text,
-)
+from gtsam_handeye.files.reading import content_lines, read_text
+from gtsam_handeye.files.table import PoseTable, Repairs, cell, float_text, make_table, quat_matrix
 from gtsam_handeye.geometry.poses import matrix_to_quat_xyzw, se3
 
 __all__ = ["encode_tum", "parse_tum", "read_tum"]

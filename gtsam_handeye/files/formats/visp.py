@@ -32,16 +32,8 @@ import numpy as np
 
 from gtsam_handeye.files.atomic import atomic_write_text, check_target
 from gtsam_handeye.files.errors import InputError, OutputError
-from gtsam_handeye.files.table import (
-    PathLike,
-    PoseTable,
-    check_translation,
-    clip,
-    float_text,
-    number,
-    read_yaml_document,
-    rotation_vector,
-)
+from gtsam_handeye.files.reading import read_yaml_document
+from gtsam_handeye.files.table import PathLike, PoseTable, check_translation, clip, float_text, number, rotation_vector
 from gtsam_handeye.geometry.poses import se3, so3_log
 from gtsam_handeye.validation import as_pose_stack
 
