@@ -399,8 +399,8 @@ def test_argument_type_error_is_both_kinds() -> None:
 def test_small_motions_about_spread_axes_determine_axxb() -> None:
     """A 30 Hz stream's neighbouring motions rotate by about a degree each: spread axes are accepted (their
     off-axis RMS, ~0.5 deg, is below the absolute bound but half their size); one axis with noise is not."""
+    from gtsam_handeye.degeneracy import ONE_AXIS_ERROR_RAD, _off_axis, check_motions_determine
     from gtsam_handeye.geometry.poses import se3, so3_exp, so3_log
-    from gtsam_handeye.validation import ONE_AXIS_ERROR_RAD, _off_axis, check_motions_determine
 
     rng = np.random.default_rng(4)
     spread = np.array([se3(so3_exp(rng.normal(size=3) * np.deg2rad(0.35)), rng.normal(size=3) * 1e-3)

@@ -26,6 +26,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from threadpoolctl import ThreadpoolController  # type: ignore[import-untyped]
 
+from gtsam_handeye.degeneracy import (
+    check_camera_rotations_determine,
+    check_motions_determine,
+    check_rotations_determine,
+    rotation_spread,
+)
 from gtsam_handeye.factors.factories import motion_pairs, mounted_motion, tcp_motion
 from gtsam_handeye.factors.keys import HAND_EYE_KEY, ROBOT_WORLD_KEY
 from gtsam_handeye.factors.terms import checked_inputs
@@ -41,15 +47,7 @@ from gtsam_handeye.pipeline.options import (
     build,
 )
 from gtsam_handeye.results import CalibrationResult, WeightingRound
-from gtsam_handeye.validation import (
-    as_pose_stack,
-    check_camera_rotations_determine,
-    check_motions_determine,
-    check_rotations_determine,
-    check_station_pair,
-    key_name,
-    rotation_spread,
-)
+from gtsam_handeye.validation import as_pose_stack, check_station_pair, key_name
 
 if sys.version_info >= (3, 11):
     from typing import Unpack

@@ -36,6 +36,7 @@ import gtsam
 import numpy as np
 
 from gtsam_handeye.covariance import uncertainty
+from gtsam_handeye.degeneracy import check_motions_determine
 from gtsam_handeye.factors.factories import fixed_T_mounted as fixed_T_mounted_of
 from gtsam_handeye.factors.factories import motion_pairs, mounted_motion, tcp_motion
 from gtsam_handeye.factors.keys import HAND_EYE_KEY, OFFSET_KEY, SCALE_KEY
@@ -56,7 +57,6 @@ from gtsam_handeye.pipeline.joint import (
 from gtsam_handeye.pipeline.options import DEFAULT_PAIRS, CalibrationOptions
 from gtsam_handeye.results import CalibrationResult
 from gtsam_handeye.start import initialization, initialization_scale
-from gtsam_handeye.validation import check_motions_determine
 from gtsam_handeye.weighting import fitting, variance
 from gtsam_handeye.weighting.components import VarianceComponents
 

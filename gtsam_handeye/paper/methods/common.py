@@ -26,9 +26,10 @@ from typing import Protocol
 
 import numpy as np
 
+from gtsam_handeye.degeneracy import check_rotations_determine
 from gtsam_handeye.factors.factories import fixed_T_mounted, mounted_motion, tcp_motion
 from gtsam_handeye.start import initialization
-from gtsam_handeye.validation import as_pose_stack, check_rotations_determine, check_station_pair
+from gtsam_handeye.validation import as_pose_stack, check_station_pair
 
 #: The two problem forms: "AX=ZB" (the stations; the robot-world Z is estimated jointly) and "AX=XB"
 #: (the motions between consecutive stations; Z is eliminated).
