@@ -22,7 +22,7 @@ import gtsam_handeye as ghe
 from gtsam_handeye.geometry.poses import pose_difference, random_rotation, se3, se3_inv, so3_exp, so3_log
 from gtsam_handeye.geometry.residuals import metric_errors, predict_base_T_tcp, predict_tcp_motion
 from gtsam_handeye.paper import simulation as sim
-from gtsam_handeye.start import consensus, initialization
+from gtsam_handeye.start import consensus, initialization, initialization_batch
 from gtsam_handeye.start.consensus import Consensus, consensus_axxb, consensus_axzb
 from helpers import Data, make_data
 
@@ -236,7 +236,7 @@ def test_shah_batch_is_shah_on_every_set(k: int, monkeypatch: pytest.MonkeyPatch
     with monkeypatch.context() as patch:
         shah = initialization.shah
         patch.setattr(initialization, "shah", lambda a, b: calls.append(1) or shah(a, b))
-        X, Z, ok = initialization.shah_batch(A, B)
+        X, Z, ok = initialization_batch.shah_batch(A, B)
     assert len(calls) == 31  # only the rotations off orthonormal and the refused sets are left to shah itself
     for i in range(len(A)):
         try:

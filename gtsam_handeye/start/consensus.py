@@ -91,7 +91,7 @@ from gtsam_handeye.factors.factories import motion_pairs
 from gtsam_handeye.factors.terms import inputs_checked
 from gtsam_handeye.geometry.poses import se3_inv, so3_log
 from gtsam_handeye.geometry.residuals import Stations, station_errors
-from gtsam_handeye.start import initialization
+from gtsam_handeye.start import initialization, initialization_batch
 from gtsam_handeye.validation import as_pose_stack
 
 #: A seed (int), a ``numpy.random.Generator``, or None for fresh OS entropy.
@@ -210,7 +210,7 @@ def consensus_axzb(
 
     problem = _Problem(A, B, 3, 12, _clean_stations(len(A)) / len(A), _lever_arm(A, B), fit,
                        lambda sets: np.swapaxes(R_A[sets[:, :1]], 2, 3) @ R_A[sets[:, 1:]],  # R_A0^T R_Ak
-                       lambda sets: initialization.shah_batch(A[sets], B[sets]))
+                       lambda sets: initialization_batch.shah_batch(A[sets], B[sets]))
     hyp, inliers, scale, trials = _consensus(problem, rng, max_trials, min_trials, confidence)
     return Consensus(hyp[0], hyp[1], inliers, inliers.copy(), scale, trials)
 
@@ -406,7 +406,7 @@ def _park_martin_sets(A: np.ndarray, B: np.ndarray, alpha: np.ndarray, beta: np.
     X, ok = np.tile(np.eye(4), (len(A), 1, 1)), np.ones(len(A), dtype=bool)
     X[:, :3, :3], C = U @ Vt, (A[..., :3, :3] - _I3).reshape(len(A), 3 * A.shape[1], 3)
     d = (B[..., :3, 3] @ X[:, :3, :3].transpose(0, 2, 1) - A[..., :3, 3]).reshape(len(A), 3 * A.shape[1])
-    X[:, :3, 3], well = initialization._lstsq_stack(C, d)
+    X[:, :3, 3], well = initialization_batch.lstsq_stack(C, d)
     for i in np.flatnonzero(~well | (np.sum(cof**2, axis=(1, 2)) <= 3e-9 * np.sum(M_t**2, axis=(1, 2)) ** 2)):
         try:
             X[i] = initialization.park_martin(A[i], B[i])
