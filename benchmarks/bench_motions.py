@@ -8,9 +8,9 @@ Each size: one untimed warm-up call on 18 stations first, then ``--repeats`` cal
 median wall and median process (CPU) time are reported (CPU is less sensitive to other processes on a
 shared machine). One BLAS thread by default (``threadpoolctl``). No targets: reported only.
 
-Measured at load 2-3 (2 cores), median CPU: 100 stations 0.07 s, 1,000 stations 1.1 s, 10,000 stations
-6.8 s; before the covariance was formed by blocks, 1,000 stations took 24 s of CPU (55 s wall) and
-10,000 did not fit in memory (a dense (6M, 6N) map of 29 GB).
+Measured at load 2-3 (2 cores), median CPU of 3 calls: 100 stations 0.06 s, 1,000 stations 1.1 s,
+10,000 stations 6.5 s; before the covariance was formed by blocks, 1,000 stations took 24 s of CPU
+(55 s wall) and 10,000 did not fit in memory (a dense (6M, 6N) map of 29 GB).
 
 Run from the repository root::
 
