@@ -160,7 +160,7 @@ def first_calibration(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options:
     first_options = options.replaced(formulation=formulation, scale="metric", pairs=pairs, time_offset=None)
     stages = None
     if formulation == "AX=XB" and options.formulation != "AX=XB":
-        # Only the start of a joint solve: the overlapping motions' covariance (O(n^3)) waits for _honest().
+        # Only the start of a joint solve: the overlapping motions' covariance waits for _honest().
         p = standard.problem(base_T_tcp, metric_cam, first_options)
         begin = standard.closed_form_start(p, first_options)
         solved = standard.fit(p, begin.values, first_options)
