@@ -166,7 +166,7 @@ def camera_rvec_residual(X: gtsam.Pose3, B: gtsam.Pose3, Z: gtsam.Pose3, measure
 
 
 def robot_rvec_residual(B: gtsam.Pose3, measured: np.ndarray, inverse: bool) -> tuple[np.ndarray, np.ndarray]:
-    """The rvec-space residual of a robot reading of ``B`` (``inverse``: of ``tcp_T_base = inv(B)``), ``d r / d xi_B``."""
+    """The rvec-space residual of a reading of ``B`` (``inverse``: of ``tcp_T_base = inv(B)``) and ``d r / d xi_B``."""
     if not inverse:
         return rvec_residual(measured, B)
     H_inv = np.zeros((6, 6))
