@@ -389,6 +389,7 @@ class OracleEstimate:
             with the nuisance poses eliminated, tangents of the estimate [rad^2, m^2].
         cost: ``|whitened residual|^2`` at the estimate.
         iterations: LM iterations.
+        dof: degrees of freedom, residual rows minus unknowns (the expected cost of a correct model).
     """
 
     tcp_T_mounted: np.ndarray
@@ -396,6 +397,7 @@ class OracleEstimate:
     covariance: np.ndarray
     cost: float
     iterations: int
+    dof: int
 
 
 def joint_covariance(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> np.ndarray:
@@ -415,8 +417,10 @@ def solve(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, max_iteratio
     params.setlambdaUpperBound(1e20)
     optimizer = gtsam.LevenbergMarquardtOptimizer(graph, initial, params)
     result = optimizer.optimize()
+    rows = sum(graph.at(k).dim() for k in range(graph.size()))
     return OracleEstimate(result.atPose3(HAND_EYE_KEY).matrix(), result.atPose3(ROBOT_WORLD_KEY).matrix(),
-                          joint_covariance(graph, result), 2.0 * graph.error(result), optimizer.iterations())
+                          joint_covariance(graph, result), 2.0 * graph.error(result), optimizer.iterations(),
+                          rows - 6 * result.size())
 
 
 def closed_form_start(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, setup: str) -> tuple[np.ndarray, np.ndarray]:
