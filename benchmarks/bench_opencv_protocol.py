@@ -58,14 +58,18 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import gtsam
 import numpy as np
 
 import gtsam_handeye as ghe
 from _common import format_table, run_jobs, verdict, write_json
-from gtsam_handeye.geometry.poses import pose_difference, se3_inv
+from gtsam_handeye.geometry.poses import adjoint, pose_difference, se3_inv
+from gtsam_handeye.paper import crb
 from gtsam_handeye.paper import oracles as orc
 from gtsam_handeye.paper import protocols as pr
 from gtsam_handeye.paper.crb import nees
+from gtsam_handeye.paper.geometries import Truth
+from gtsam_handeye.paper.noise_cases import CASES as CASES_NOISE
 from gtsam_handeye.paper.opencv import OPENCV_METHODS, check_conventions
 
 TARGET_RATIO = 1.05
@@ -74,6 +78,7 @@ TARGET_NEES_TOLERANCE = 0.15
 NOISE_MODELS: tuple[str, ...] = ("paper", "isotropic", "anisotropic", "camera", "auto")
 DEFAULT = "calibrate"
 ORACLE = "oracle"
+LOOP_ORACLE = "oracle(loop residuals)"
 
 #: The cases: name -> (part, set-up, robot noise).
 CASES: dict[str, tuple[str, str, bool]] = {
@@ -134,6 +139,44 @@ def _oracle_and_bound(case: str, d: pr.Dataset) -> tuple[orc.OracleEstimate, orc
     return estimate, crlb
 
 
+def _camera_covariances(case: str, d: pr.Dataset) -> np.ndarray:
+    """(N, 6, 6) first-order covariances of the camera readings' errors ``e_C`` (``Exp(e_C) cam_T_target``)."""
+    if CASES[case][0] == "protocol":
+        return np.array([orc.rvec_tangent_covariance(C, pr.CAMERA_RVEC_NOISE) for C in d.cam_T_target_true])
+    out = []
+    for C in d.cam_T_target_true:  # PnP: the pixel Fisher information of one pose, in its right tangent
+        P = gtsam.Pose3(C)
+        _, J = orc.pixel_residual_of_pose(P, orc.project(pr.PNP_K, C, pr.PNP_CAMERA.corners), pr.PNP_CAMERA.corners,
+                                          pr.PNP_K)
+        right = pr.PNP_PIXEL_STD**2 * np.linalg.inv(J.T @ J)
+        A = adjoint(C)
+        out.append(A @ right @ A.T)
+    return np.array(out)
+
+
+def _loop_oracle(case: str, d: pr.Dataset) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ML on the loop residuals with their true first-order covariances per station (:func:`crb.oracle_ml`).
+
+    What a station-level estimator reaches when it knows each camera reading's error covariance where it
+    arises (and the robot's): ``Cov_i = D_B C_B D_B^T + D_T C_T,i D_T^T + D_C C_C,i D_C^T``.
+    """
+    part, setup, robot_noise = CASES[case]
+    truth = Truth("protocol", setup, d.tcp_T_mounted, d.base_T_fixed, d.base_T_tcp_true, d.cam_T_target_true)
+    D_B, D_T, D_C = crb.residual_noise_jacobians(truth)
+    cov = np.einsum("nij,njk,nlk->nil", D_C, _camera_covariances(case, d), D_C)
+    if robot_noise and part == "protocol":
+        cov_T = np.array([orc.rvec_tangent_covariance(B, pr.ROBOT_RVEC_NOISE, "right", inverse=True)
+                          for B in d.base_T_tcp_true])
+        cov = cov + np.einsum("nij,njk,nlk->nil", D_T, cov_T, D_T)
+    elif robot_noise:
+        case_noise = CASES_NOISE["robot_isotropic"]
+        cov = cov + np.einsum("nij,jk,nlk->nil", D_B, case_noise.cov_base, D_B)
+        cov = cov + np.einsum("nij,jk,nlk->nil", D_T, case_noise.cov_tcp, D_T)
+    start = orc.closed_form_start(d.base_T_tcp, d.cam_T_target, setup)
+    est = crb.oracle_ml(d.base_T_tcp, d.cam_T_target, 0.5 * (cov + np.swapaxes(cov, 1, 2)), setup, start)
+    return est.tcp_T_mounted, est.base_T_fixed, est.covariance
+
+
 def _methods(setup: str) -> dict[str, Callable[[np.ndarray, np.ndarray], tuple[Any, Any, Any, Any]]]:
     """name -> f(base_T_tcp, cam_T_target) -> (X, Z, cov X or None, cov Z or None)."""
 
@@ -184,6 +227,8 @@ def run_test(case: str, seed: int, k: int) -> dict[str, Any]:
     estimate, crlb = _oracle_and_bound(case, d)
     out["methods"][ORACLE] = _record(d, estimate.tcp_T_mounted, estimate.base_T_fixed,
                                      estimate.covariance[:6, :6], estimate.covariance[6:, 6:])
+    X, Z, cov = _loop_oracle(case, d)
+    out["methods"][LOOP_ORACLE] = _record(d, X, Z, cov[:6, :6], cov[6:, 6:])
     out["oracle_cost_per_dof"] = estimate.cost / estimate.dof
     (out["crlb_rot_x"], out["crlb_tra_x"]), (out["crlb_rot_z"], out["crlb_tra_z"]) = crlb.rms(0), crlb.rms(1)
     out["distance_m"] = float(np.mean(np.linalg.norm(d.cam_T_target_true[:, :3, 3], axis=1)))
@@ -355,7 +400,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for case in cases:
         tests = sorted((t for o in outputs if o["case"] == case for t in o["tests"]), key=lambda t: t["k"])
         part, setup, _ = CASES[case]
-        names = [DEFAULT, *[f"noise={m}" for m in NOISE_MODELS], *OPENCV_METHODS, ORACLE]
+        names = [DEFAULT, *[f"noise={m}" for m in NOISE_MODELS], *OPENCV_METHODS, LOOP_ORACLE, ORACLE]
         stats = {pose: {n: method_stats(tests, setup, n, pose) for n in names} for pose in ("x", "z")}
         crlb = [math.degrees(math.sqrt(np.mean([t["crlb_rot_x"] ** 2 for t in tests]))),
                 1e3 * math.sqrt(np.mean([t["crlb_tra_x"] ** 2 for t in tests]))]
