@@ -180,3 +180,20 @@ def test_pnp_dataset_sees_the_board_and_solvepnp_is_close() -> None:
     for C, C_true in zip(d.cam_T_target, d.cam_T_target_true):
         rot, tra = np.abs(tangent_error(C, C_true)[:3]).max(), np.linalg.norm(C[:3, 3] - C_true[:3, 3])
         assert rot < 0.01 and tra < 0.005
+
+
+def test_rvec_noise_in_the_camera_frame_is_a_rotation_about_the_target_origin() -> None:
+    """Camera axes: ``[[A, A [t]x^T], [[t]x A, s_t^2 I + [t]x A [t]x^T]]``, ``A = s_r^2 Jl Jl^T``; target: uncoupled."""
+    d = pr.opencv_dataset(np.random.default_rng(10), "eye_in_hand", n=2)
+    C = d.cam_T_target_true[0]
+    noise = pr.CAMERA_RVEC_NOISE
+    Jl = gtsam.Rot3.ExpmapDerivative(orc.rvec_t(C)[:3]).T
+    A = noise.rot_std_rad**2 * Jl @ Jl.T
+    t = C[:3, 3]
+    K = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+    expected = np.block([[A, A @ K.T], [K @ A, noise.tra_std_m**2 * np.eye(3) + K @ A @ K.T]])
+    left = orc.rvec_tangent_covariance(C, noise)
+    np.testing.assert_allclose(left, expected, rtol=1e-6, atol=1e-6 * np.abs(expected).max())
+    right = orc.rvec_tangent_covariance(C, noise, side="right")
+    np.testing.assert_allclose(right[:3, 3:], 0.0, atol=1e-6 * np.abs(right).max())
+    np.testing.assert_allclose(right[3:, 3:], noise.tra_std_m**2 * np.eye(3), rtol=1e-6, atol=1e-12)
