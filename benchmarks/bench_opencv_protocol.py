@@ -231,7 +231,7 @@ def run_test(case: str, seed: int, k: int) -> dict[str, Any]:
     out["methods"][LOOP_ORACLE] = _record(d, X, Z, cov[:6, :6], cov[6:, 6:])
     out["oracle_cost_per_dof"] = estimate.cost / estimate.dof
     (out["crlb_rot_x"], out["crlb_tra_x"]), (out["crlb_rot_z"], out["crlb_tra_z"]) = crlb.rms(0), crlb.rms(1)
-    out["distance_m"] = float(np.mean(np.linalg.norm(d.cam_T_target_true[:, :3, 3], axis=1)))
+    out["coupling"] = _coupling(case, d)
     return out
 
 
@@ -308,16 +308,31 @@ def table(stats: dict[str, dict[str, Any]], opencv_thresholds: bool) -> str:
 
 
 def camera_frame_coupling(tests: Sequence[dict[str, Any]]) -> str:
-    """What the rvec noise is in the camera frame: the share of the lateral translation variance it causes."""
-    d = np.array([t["distance_m"] for t in tests])
-    s_r, s_t = pr.CAMERA_RVEC_NOISE.rot_std_rad, pr.CAMERA_RVEC_NOISE.tra_std_m
-    coupled = d * s_r
-    share = coupled**2 / (coupled**2 + s_t**2)
-    return (f"camera-target distance |t| {np.median(d):.2f} m median ({d.min():.2f}-{d.max():.2f}); in the camera "
-            f"frame a rotation error of the target's pose is a rotation about the target origin: a lateral translation "
-            f"|t| x {1e3 * s_r:.0f} mrad = {1e3 * np.median(coupled):.1f} mm (median) per axis, fully correlated "
-            f"with the rotation, beside the {1e3 * s_t:.0f} mm independent one: {100 * np.median(share):.0f} % of "
-            f"the lateral variance (median); in the target frame the two are independent")
+    """Where the camera's errors arise: medians over the stations of :func:`_coupling`'s numbers."""
+    c = {key: float(np.median([t["coupling"][key] for t in tests])) for key in tests[0]["coupling"]}
+    return (f"camera errors (first order, medians over stations): distance {c['distance_m']:.2f} m; lateral "
+            f"translation std {c['lateral_cam_mm']:.3f} mm in the camera frame (Exp(e) cam_T_target) but "
+            f"{c['lateral_target_mm']:.3f} mm for the target's origin (cam_T_target Exp(e)); largest |corr(rotation, "
+            f"translation)| {c['corr_cam']:.2f} in the camera frame, {c['corr_target']:.2f} about the target's origin")
+
+
+def _coupling(case: str, d: pr.Dataset) -> dict[str, float]:
+    """Per test: the camera error's lateral translation std in the camera frame and for the target's origin [mm],
+    and the largest rotation-translation correlation in each (medians over the stations)."""
+    out: dict[str, list[float]] = {k: [] for k in ("lateral_cam_mm", "lateral_target_mm", "corr_cam", "corr_target")}
+    for C, left in zip(d.cam_T_target_true, _camera_covariances(case, d)):
+        A = adjoint(se3_inv(C))
+        right = A @ left @ A.T  # cam_T_target Exp(e'): the error about the target's origin
+        R = C[:3, :3]
+        position = R @ right[3:, 3:] @ R.T  # the target origin's position error, camera axes
+        out["lateral_cam_mm"].append(1e3 * float(np.sqrt(np.mean(np.diag(left)[3:5]))))
+        out["lateral_target_mm"].append(1e3 * float(np.sqrt(np.mean(np.diag(position)[:2]))))
+        for key, S in (("corr_cam", left), ("corr_target", right)):
+            sd = np.sqrt(np.diag(S))
+            out[key].append(float(np.abs(S[:3, 3:] / np.outer(sd[:3], sd[3:])).max()))
+    result = {k: float(np.median(v)) for k, v in out.items()}
+    result["distance_m"] = float(np.median(np.linalg.norm(d.cam_T_target_true[:, :3, 3], axis=1)))
+    return result
 
 
 # ------------------------------------------------------------------------------------------------
@@ -407,8 +422,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"\n== {case}: {len(tests)} tests; CRLB of the hand-eye RMS {crlb[0]:.4f} deg, {crlb[1]:.2f} mm ==")
         cost = [t["oracle_cost_per_dof"] for t in tests]
         print(f"oracle: cost / degrees of freedom {np.mean(cost):.3f} mean (1 at the ML solution of a correct model)")
-        if part == "protocol":
-            print(camera_frame_coupling(tests))
+        print(camera_frame_coupling(tests))
         for pose, label in (("x", "hand-eye X (tcp_T_cam / tcp_T_target)"),
                             ("z", "robot-world Z (base_T_target / base_T_cam)")):
             print(f"\n{case}, {label}:")
