@@ -42,9 +42,11 @@ import numpy as np
 
 from gtsam_handeye.paper.geometries import SETUPS
 
-#: Keys of the unknowns and of the nuisance robot poses of station i (``ROBOT_KEYS + i``).
+#: Key of the hand-eye X (``tcp_T_mounted``).
 HAND_EYE_KEY: int = gtsam.symbol("x", 0)
+#: Key of the robot-world Z (``base_T_fixed``).
 ROBOT_WORLD_KEY: int = gtsam.symbol("z", 0)
+#: Key of the nuisance robot pose ``base_T_tcp`` of station 0; station i has ``ROBOT_KEYS + i``.
 ROBOT_KEYS: int = gtsam.symbol("b", 0)
 
 #: A residual and its Jacobians with respect to (X, B, Z): ``(r (m,), d_X (m, 6), d_B (m, 6), d_Z (m, 6))``.
