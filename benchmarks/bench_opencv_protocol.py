@@ -43,7 +43,11 @@ Exit status 1 if a target fails (0 if all pass). Run from the repository root (n
 extra)::
 
     python benchmarks/bench_opencv_protocol.py [--tests 100] [--pnp-tests N] [--seed 0] [--workers 2]
-                                               [--part all|protocol|pnp] [--json FILE]
+                                               [--part all|protocol|pnp] [--json FILE] [--compare FILE]
+
+To compare an estimator change: run with ``--json before.json`` on the old code, then with
+``--compare before.json`` on the new (the same seed and counts): each method's mean errors now / then.
+The full run (4 cases x 100 tests) takes about 100 s of worker time.
 
 Test k of a case draws from ``default_rng([seed, k, case index])``; every method sees the same data.
 """
@@ -335,6 +339,38 @@ def _coupling(case: str, d: pr.Dataset) -> dict[str, float]:
     return result
 
 
+def compare(payload: dict[str, Any], path: str) -> str:
+    """Per case and calibrate() variant, the mean errors of this run over an earlier one's (``--json`` output).
+
+    Paired: both runs must hold the same tests of a case (the same ``--seed`` and test count); a case or
+    method missing from either, or with other tests, is skipped.
+    """
+    import json
+    from pathlib import Path
+
+    then = json.loads(Path(path).read_text())
+    if then.get("seed") != payload["seed"]:
+        return f"\n--compare {path}: seed {then.get('seed')} differs from {payload['seed']}: not paired, skipped"
+    rows = []
+    for case, now_case in payload["cases"].items():
+        old_case = then.get("cases", {}).get(case)
+        if old_case is None or old_case["tests"] != now_case["tests"]:
+            continue
+        for pose in ("x", "z"):
+            for name, s in now_case["stats"][pose].items():
+                o = old_case["stats"][pose].get(name)
+                if name != DEFAULT and not name.startswith("noise="):
+                    continue  # OpenCV's methods and the oracles do not change with the estimator
+                if not s.get("tests") or not o or not o.get("tests") or o["tests"] != s["tests"]:
+                    continue
+                rows.append([case, pose.upper(), name, f"{_f(s['mean_rot_deg'] / o['mean_rot_deg'])} / "
+                                                       f"{_f(s['mean_tra_mm'] / o['mean_tra_mm'])}",
+                             f"{_f(s['oracle_mean_ratio_rot'])} / {_f(s['oracle_mean_ratio_tra'])}",
+                             f"{_f(o['oracle_mean_ratio_rot'])} / {_f(o['oracle_mean_ratio_tra'])}"])
+    return f"\ncompared with {path}:\n" + format_table(
+        ["case", "pose", "method", "now / then mean rot / tra", "x oracle now", "x oracle then"], rows)
+
+
 # ------------------------------------------------------------------------------------------------
 # Targets and main
 
@@ -398,6 +434,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 1 = in this process)")
     parser.add_argument("--part", choices=["all", "protocol", "pnp"], default="all", help="which cases to run")
     parser.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    parser.add_argument("--compare", metavar="FILE",
+                        help="a JSON file of an earlier run (--json, same --seed and tests): print each method's "
+                             "mean errors now / then, paired on the same tests")
     args = parser.parse_args(argv)
     start = time.perf_counter()
     import cv2
@@ -430,6 +469,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         case_verdicts(verdicts, case, stats)
         payload["cases"][case] = {"tests": len(tests), "crlb_rms_hand_eye": crlb, "stats": stats}
     verdicts.print()
+    if args.compare:
+        print(compare(payload, args.compare))
     payload["verdicts"] = [{"passed": p, "text": t, "target": g} for p, t, g in verdicts.lines]
     payload["worker_seconds"] = sum(o["seconds"] for o in outputs)
     payload["wall_time_s"] = time.perf_counter() - start
