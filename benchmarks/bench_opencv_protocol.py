@@ -35,7 +35,8 @@ Targets (issue 16), about the default ``calibrate()``, each PASS/FAIL:
 
 * OpenCV's protocol, eye-in-hand and eye-to-hand: mean rotation and translation errors <= 1.05 x the
   oracle's, of the hand-eye X, and eye-to-hand also of base_T_cam (the pose OpenCV's test measures);
-* every test within OpenCV's pass thresholds;
+* every test within OpenCV's pass thresholds, and in OpenCV's noise-free sub-test (a noise-free data set per
+  test, drawn apart) within its 1e-8;
 * mean NEES of the hand-eye covariance within 6 +- 15 %;
 * PnP, robot exact and noisy: mean errors of X <= 1.05 x the pixel-level oracle's.
 
@@ -79,6 +80,8 @@ from gtsam_handeye.paper.opencv import OPENCV_METHODS, check_conventions
 TARGET_RATIO = 1.05
 TARGET_NEES = 6.0
 TARGET_NEES_TOLERANCE = 0.15
+#: OpenCV's threshold without noise (its eps_rvec / eps_tvec): rvec difference [rad] and translation [m].
+NOISE_FREE_THRESHOLD = 1e-8
 NOISE_MODELS: tuple[str, ...] = ("paper", "isotropic", "anisotropic", "camera", "auto")
 DEFAULT = "calibrate"
 ORACLE = "oracle"
@@ -220,7 +223,7 @@ def _record(d: pr.Dataset, X: np.ndarray, Z: np.ndarray, cov_X: Any, cov_Z: Any)
 
 def run_test(case: str, seed: int, k: int) -> dict[str, Any]:
     """All methods on test k of a case: per method the errors (rad, m), OpenCV's metric, NEES; the CRLB."""
-    setup = CASES[case][1]
+    part, setup, _ = CASES[case]
     d = _dataset(case, np.random.default_rng([seed, k, list(CASES).index(case)]))
     out: dict[str, Any] = {"k": k, "methods": {}, "failures": {}}
     for name, method in _methods(setup).items():
@@ -236,6 +239,12 @@ def run_test(case: str, seed: int, k: int) -> dict[str, Any]:
     out["oracle_cost_per_dof"] = estimate.cost / estimate.dof
     (out["crlb_rot_x"], out["crlb_tra_x"]), (out["crlb_rot_z"], out["crlb_tra_z"]) = crlb.rms(0), crlb.rms(1)
     out["coupling"] = _coupling(case, d)
+    if part == "protocol":  # OpenCV's noise-free sub-test of the same test: the default only
+        clean = pr.opencv_dataset(np.random.default_rng([seed, k, list(CASES).index(case), 1]), setup, noise=False)
+        try:
+            out["noise_free"] = _record(clean, *_methods(setup)[DEFAULT](clean.base_T_tcp, clean.cam_T_target))
+        except (ValueError, RuntimeError) as exc:
+            out["failures"]["noise-free"] = f"{type(exc).__name__}: {exc}"
     return out
 
 
@@ -397,8 +406,9 @@ class Verdicts:
         print(f"\n{sum(targets)} of {len(targets)} targets met: {verdict(all(targets))}")
 
 
-def case_verdicts(v: Verdicts, case: str, stats: dict[str, dict[str, dict[str, Any]]]) -> None:
-    """The targets of one case (stats: pose -> method -> method_stats)."""
+def case_verdicts(v: Verdicts, case: str, stats: dict[str, dict[str, dict[str, Any]]],
+                  tests: Sequence[dict[str, Any]]) -> None:
+    """The targets of one case (stats: pose -> method -> method_stats; tests: the per-test records)."""
     part, setup, _ = CASES[case]
     poses = ["x", "z"] if part == "protocol" and setup == "eye_to_hand" else ["x"]
     names = {"x": "hand-eye", "z": "base_T_cam"}
@@ -419,6 +429,11 @@ def case_verdicts(v: Verdicts, case: str, stats: dict[str, dict[str, dict[str, A
         lo, hi = TARGET_NEES * (1 - TARGET_NEES_TOLERANCE), TARGET_NEES * (1 + TARGET_NEES_TOLERANCE)
         v.add(lo <= s["mean_nees"] <= hi, f"{case}: mean NEES of covariance_hand_eye {_f(s['mean_nees'], 2)} "
                                           f"in [{lo:.1f}, {hi:.1f}]")
+    if part == "protocol":
+        clean = [t.get("noise_free") for t in tests]
+        worst = max((max(c["cv_rvec"], c["cv_t"]) if c else math.inf) for c in clean)
+        v.add(worst <= NOISE_FREE_THRESHOLD, f"{case}: OpenCV's noise-free sub-test, every test within "
+                                             f"{NOISE_FREE_THRESHOLD:g} rad / m: largest {worst:.1e}")
     o = stats["x"][ORACLE]
     v.add(0.9 <= o["crlb_ratio_rot"] <= 1.1 and 0.9 <= o["crlb_ratio_tra"] <= 1.1,
           f"{case}: self-check, oracle RMS / CRLB in [0.9, 1.1]: rot {_f(o['crlb_ratio_rot'])}, "
@@ -466,7 +481,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                             ("z", "robot-world Z (base_T_target / base_T_cam)")):
             print(f"\n{case}, {label}:")
             print(table(stats[pose], part == "protocol"))
-        case_verdicts(verdicts, case, stats)
+        case_verdicts(verdicts, case, stats, tests)
         payload["cases"][case] = {"tests": len(tests), "crlb_rms_hand_eye": crlb, "stats": stats}
     verdicts.print()
     if args.compare:
