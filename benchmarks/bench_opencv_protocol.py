@@ -149,7 +149,7 @@ def _oracle_and_bound(case: str, d: pr.Dataset) -> tuple[orc.OracleEstimate, orc
 def _camera_covariances(case: str, d: pr.Dataset) -> np.ndarray:
     """(N, 6, 6) first-order covariances of the camera readings' errors ``e_C`` (``Exp(e_C) cam_T_target``)."""
     if CASES[case][0] == "protocol":
-        return np.array([orc.rvec_tangent_covariance(C, pr.CAMERA_RVEC_NOISE) for C in d.cam_T_target_true])
+        return np.array([pr.rvec_tangent_covariance(C, pr.CAMERA_RVEC_NOISE) for C in d.cam_T_target_true])
     out = []
     for C in d.cam_T_target_true:  # PnP: the pixel Fisher information of one pose, in its right tangent
         P = gtsam.Pose3(C)
@@ -172,7 +172,7 @@ def _loop_oracle(case: str, d: pr.Dataset) -> tuple[np.ndarray, np.ndarray, np.n
     D_B, D_T, D_C = crb.residual_noise_jacobians(truth)
     cov = np.einsum("nij,njk,nlk->nil", D_C, _camera_covariances(case, d), D_C)
     if robot_noise and part == "protocol":
-        cov_T = np.array([orc.rvec_tangent_covariance(B, pr.ROBOT_RVEC_NOISE, "right", inverse=True)
+        cov_T = np.array([pr.rvec_tangent_covariance(B, pr.ROBOT_RVEC_NOISE, "right", inverse=True)
                           for B in d.base_T_tcp_true])
         cov = cov + np.einsum("nij,njk,nlk->nil", D_T, cov_T, D_T)
     elif robot_noise:

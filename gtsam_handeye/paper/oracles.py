@@ -40,7 +40,8 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from gtsam_handeye.paper.geometries import SETUPS
+from gtsam_handeye.paper.geometries import SETUPS, fixed_T_mounted_of
+from gtsam_handeye.start import initialization
 
 #: Key of the hand-eye X (``tcp_T_mounted``).
 HAND_EYE_KEY: int = gtsam.symbol("x", 0)
@@ -165,43 +166,6 @@ def camera_rvec_residual(X: gtsam.Pose3, B: gtsam.Pose3, Z: gtsam.Pose3, measure
     P, dX, dB, dZ = camera_prediction(X, B, Z, setup)
     r, dP = rvec_residual(measured, P)
     return r, dP @ dX, dP @ dB, dP @ dZ
-
-
-def rvec_tangent_covariance(T: np.ndarray, noise: RvecNoise, side: str = "left", inverse: bool = False,
-                            step: float = 1e-7) -> np.ndarray:
-    """The first-order covariance (6, 6) of rvec-space noise on a pose, in a GTSAM tangent [rad^2, m^2].
-
-    The reading ``T'`` is ``T`` with ``n ~ N(0, diag(sigmas^2))`` added to ``[rvec; t]`` (``inverse``: added to
-    those of ``inv(T)``, the reading inverted back). ``side="left"``: the error ``e`` of ``T' = Exp(e) T``
-    (e.g. a camera reading's error in the camera axes); ``"right"``: of ``T' = T Exp(e)``. Central differences
-    of ``e(n)`` at n = 0 give ``J``; the covariance is ``J diag(sigmas^2) J^T``. For a camera reading
-    ``cam_T_target = (R, t)`` it is, to first order, ``[[A, A [t]x^T], [[t]x A, s_t^2 I + [t]x A [t]x^T]]``
-    with ``A = s_r^2 Jl Jl^T`` (Jl: SO(3)'s left Jacobian at ``rvec(R)``): a rotation about the target's origin.
-
-    Args:
-        T: (4, 4) the true pose [m].
-        noise: the rvec-space noise.
-        side: "left" or "right".
-        inverse: the noise is on ``inv(T)``.
-        step: difference step [rad, m].
-
-    Returns:
-        (6, 6) symmetric covariance, ``[omega; v]``.
-    """
-    if side not in ("left", "right"):
-        raise ValueError(f"side must be 'left' or 'right', got {side!r}")
-    P = _pose(T)
-    base = rvec_t(P.inverse() if inverse else P)
-
-    def error(n: np.ndarray) -> np.ndarray:
-        z = base + n
-        Q = gtsam.Pose3(gtsam.Rot3.Expmap(z[:3]), z[3:])
-        Q = Q.inverse() if inverse else Q
-        return gtsam.Pose3.Logmap(Q.compose(P.inverse()) if side == "left" else P.between(Q))
-
-    J = np.column_stack([(error(step * e) - error(-step * e)) / (2 * step) for e in np.eye(6)])
-    cov = J @ np.diag(noise.sigmas**2) @ J.T
-    return 0.5 * (cov + cov.T)
 
 
 def robot_rvec_residual(B: gtsam.Pose3, measured: np.ndarray, inverse: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -464,9 +428,6 @@ def solve(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, max_iteratio
 
 def closed_form_start(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, setup: str) -> tuple[np.ndarray, np.ndarray]:
     """Shah's closed form on the measured poses (truth-free): ``(tcp_T_mounted, base_T_fixed)`` (4, 4) each."""
-    from gtsam_handeye.paper.geometries import fixed_T_mounted_of
-    from gtsam_handeye.start import initialization
-
     return initialization.shah(np.asarray(base_T_tcp, dtype=float), fixed_T_mounted_of(cam_T_target, setup))
 
 
@@ -531,7 +492,6 @@ __all__ = [
     "rvec_graph",
     "rvec_residual",
     "rvec_t",
-    "rvec_tangent_covariance",
     "solve",
     "unwrap_rvec",
     "values_of",

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import gtsam
 import numpy as np
 
 from gtsam_handeye.geometry.poses import adjoint, se3, se3_inv, so3_exp
@@ -147,6 +148,43 @@ def opencv_dataset(rng: np.random.Generator, setup: str, n: int = OPENCV_STATION
             if setup == "eye_to_hand":
                 B_meas[i] = se3_inv(perturb_rvec(se3_inv(B[i]), ROBOT_RVEC_NOISE, rng))
     return Dataset(setup, X, Z, B, C, B_meas, C_meas)
+
+
+def rvec_tangent_covariance(T: np.ndarray, noise: RvecNoise, side: str = "left", inverse: bool = False,
+                            step: float = 1e-7) -> np.ndarray:
+    """The first-order covariance (6, 6) of rvec-space noise on a pose, in a GTSAM tangent [rad^2, m^2].
+
+    The reading ``T'`` is ``T`` with ``n ~ N(0, diag(sigmas^2))`` added to ``[rvec; t]`` (``inverse``: added to
+    those of ``inv(T)``, the reading inverted back). ``side="left"``: the error ``e`` of ``T' = Exp(e) T``
+    (e.g. a camera reading's error in the camera axes); ``"right"``: of ``T' = T Exp(e)``. Central differences
+    of ``e(n)`` at n = 0 give ``J``; the covariance is ``J diag(sigmas^2) J^T``. For a camera reading
+    ``cam_T_target = (R, t)`` it is, to first order, ``[[A, A [t]x^T], [[t]x A, s_t^2 I + [t]x A [t]x^T]]``
+    with ``A = s_r^2 Jl Jl^T`` (Jl: SO(3)'s left Jacobian at ``rvec(R)``): a rotation about the target's origin.
+
+    Args:
+        T: (4, 4) the true pose [m].
+        noise: the rvec-space noise.
+        side: "left" or "right".
+        inverse: the noise is on ``inv(T)``.
+        step: difference step [rad, m].
+
+    Returns:
+        (6, 6) symmetric covariance, ``[omega; v]``.
+    """
+    if side not in ("left", "right"):
+        raise ValueError(f"side must be 'left' or 'right', got {side!r}")
+    P = gtsam.Pose3(np.asarray(T, dtype=float))
+    base = rvec_t(P.inverse() if inverse else P)
+
+    def error(n: np.ndarray) -> np.ndarray:
+        z = base + n
+        Q = gtsam.Pose3(gtsam.Rot3.Expmap(z[:3]), z[3:])
+        Q = Q.inverse() if inverse else Q
+        return gtsam.Pose3.Logmap(Q.compose(P.inverse()) if side == "left" else P.between(Q))
+
+    J = np.column_stack([(error(step * e) - error(-step * e)) / (2 * step) for e in np.eye(6)])
+    cov = J @ np.diag(noise.sigmas**2) @ J.T
+    return 0.5 * (cov + cov.T)
 
 
 def rvec_difference(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
@@ -273,5 +311,6 @@ __all__ = [
     "pnp_dataset",
     "robot_noise_covariances",
     "rvec_difference",
+    "rvec_tangent_covariance",
     "solve_pnp",
 ]
