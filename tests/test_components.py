@@ -450,3 +450,75 @@ def test_dense_information_of_a_long_drift_model_is_refused_with_the_remedy() ->
         weighting.information(values)
     logdet, p = weighting.information_logdet(values)
     assert p == 2407 and np.isfinite(logdet)
+
+
+def _fixed_point(step, r: np.ndarray, J: np.ndarray, Q: np.ndarray, theta: np.ndarray, n_other: np.ndarray,
+                 iterations: int) -> tuple[np.ndarray, int]:
+    """Iterate ``step(theta, q, trace, S)`` on the exact dense sums until it stops moving."""
+    sums = variance.RemlSums(r, J, Q)
+    for k in range(iterations):
+        q, trace, S = sums(variance.covariances(Q, theta), n_other, True)
+        new = step(theta, q, trace, S)
+        if np.allclose(new, theta, rtol=1e-13, atol=0.0):
+            return new, k
+        theta = new
+    return theta, iterations
+
+
+def _model_problem(seed: int, n: int, K: int) -> tuple[np.ndarray, ...]:
+    """As ``_problem``, with the residuals drawn from the model: ``r_i ~ N(0, sum_k theta_k Q_k,i)`` at
+    components 1-10x the start's."""
+    r, J, Q, theta, n_other = _problem(seed, n, K)
+    truth = theta * np.exp(np.random.default_rng(seed + 100).uniform(0.0, np.log(10.0), K))
+    L = np.linalg.cholesky(variance.covariances(Q, truth))
+    r = (L @ np.random.default_rng(seed + 200).normal(size=(n, 6, 1)))[:, :, 0]
+    return r, J, Q, theta, n_other
+
+
+def test_bounded_newton_step_reaches_the_multiplicative_fixed_point_in_few_steps() -> None:
+    """Many stations' rounds (components._bounded_step): the fixed point q = trace of the multiplicative
+    step, in a few Newton steps instead of many, every step within 0.1-10 times each component."""
+    r, J, Q, theta, n_other = _model_problem(3, 300, 4)
+    multiplicative = lambda th, q, trace, S: variance.scoring_step(th, q, trace, None)
+    slow, slow_steps = _fixed_point(multiplicative, r, J, Q, theta, n_other, 20000)
+    fast, fast_steps = _fixed_point(components._bounded_step, r, J, Q, theta, n_other, 100)
+    np.testing.assert_allclose(fast, slow, rtol=1e-7)
+    assert fast_steps <= 20 and 5 * fast_steps < slow_steps
+    q, trace, S = variance.RemlSums(r, J, Q)(variance.covariances(Q, theta), n_other, True)
+    new = components._bounded_step(theta, q, trace, S)
+    assert np.all(new >= 0.1 * theta - 1e-30) and np.all(new <= 10.0 * theta + 1e-30)
+    far = components._bounded_step(theta, q * 1e6, trace, S)  # a step far outside: held at the bounds
+    assert np.all(far >= 0.1 * theta * (1 - 1e-12)) and np.all(far <= 10.0 * theta * (1 + 1e-12))
+    assert np.any(np.isclose(far, 10.0 * theta, rtol=1e-12))
+
+
+def test_bounded_newton_step_with_collinear_components_keeps_their_sum() -> None:
+    """Two components with the same matrices (the robot's translation noise and the camera's along all its
+    axes): S is singular, the minimum-norm step fits their sum, which is the one component's fixed point."""
+    r, J, Q, theta, n_other = _model_problem(8, 100, 2)
+    one, _ = _fixed_point(components._bounded_step, r, J, Q, theta, n_other, 100)
+    twice = np.concatenate((Q, Q[1:]))  # component 2 duplicated
+    split = np.array([theta[0], 0.3 * theta[1], 0.7 * theta[1]])
+    both, steps = _fixed_point(components._bounded_step, r, J, twice, split, n_other, 100)
+    assert steps < 100
+    np.testing.assert_allclose([both[0], both[1] + both[2]], one, rtol=1e-7)
+
+
+def test_many_stations_settle_in_few_rounds_at_the_fixed_point(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Above FISHER_SCORING_LIMIT components x stations the rounds take bounded Newton steps
+    (``_estimate_scored``): optimize() settles in a few rounds, at the fixed point that the estimate iterated
+    to convergence at its poses gives (within a tenth of the components' standard errors)."""
+    d = gaussian_stations(4, 60, ISO, 0.5 * ISO)
+    term = ghe.station_term(X(0), W(0), d["base_T_tcp"], d["cam_T_target"], metric="gaussian")
+    values = perturbed_values({X(0): d["tcp_T_cam"], W(0): d["base_T_target"]}, 1e-4, 5)
+    calls = []
+    monkeypatch.setattr(components, "FISHER_SCORING_LIMIT", 100)
+    scored = components.VarianceComponents._estimate_scored
+    monkeypatch.setattr(components.VarianceComponents, "_estimate_scored",
+                        lambda self, *a: calls.append(1) or scored(self, *a))
+    weighting = components.VarianceComponents([term], groups=variance.MODELS["camera"])
+    result = weighting.optimize(gtsam.NonlinearFactorGraph(), values, max_rounds=20)
+    assert calls and weighting.converged and len(weighting.history) <= 4
+    settled, se = weighting.variances.copy(), components._standard_errors(weighting._fisher)
+    reference = weighting._estimate(result, inner=5000, tol=1e-12)
+    assert np.all(np.abs(reference - settled) <= 0.1 * se)

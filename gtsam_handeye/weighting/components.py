@@ -64,11 +64,40 @@ INNER_RESOLVED = 30
 #: The iterations with the linearised re-solve stop when every component changed by at most this many of its
 #: standard errors (a component on its way to zero would otherwise take every iteration).
 INNER_SE = 0.05
+#: Singular values of the Fisher matrix below this share of its largest are dropped by the bounded Newton step
+#: (:func:`_bounded_step`): collinear components (whose sum alone the data determine) keep their split.
+PINV_RCOND = 1e-9
 
 
 def _standard_errors(S: np.ndarray) -> np.ndarray:
     """The components' standard errors ``sqrt(2 diag(S^-1))`` from the matrix S of the re-estimation."""
     return np.sqrt(np.maximum(2.0 * np.diag(np.linalg.pinv(S, hermitian=True)), 0.0))
+
+
+def _bounded_step(theta: np.ndarray, q: np.ndarray, trace: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """The Fisher-scoring step ``theta + d``, ``S d = q - trace`` (the minimum-norm d: S is singular where
+    components are collinear, e.g. the robot's translation noise and the camera's along all its axes), with
+    every component kept within 0.1-10 times its value: a component the step takes outside is held at the
+    bound and the others' step solved with it held (an active set; a component on its way to zero falls
+    tenfold per step without stalling the others)."""
+    g = q - trace
+    lower, upper = 0.1 * theta, 10.0 * theta
+    held = np.zeros(len(theta), dtype=bool)
+    d = np.zeros(len(theta))
+    for _ in range(len(theta)):
+        free = ~held
+        S_free = S[np.ix_(free, free)]
+        rhs = g[free] - S[np.ix_(free, held)] @ d[held]
+        d[free] = np.linalg.pinv(S_free, rcond=PINV_RCOND, hermitian=True) @ rhs
+        new = theta + d
+        out = free & ((new < lower) | (new > upper))
+        if not out.any():
+            break
+        held |= out
+        d[out] = np.clip(new[out], lower[out], upper[out]) - theta[out]
+    if not np.isfinite(d).all():
+        return scoring_step(theta, q, trace, None)
+    return np.maximum(np.clip(theta + d, lower, upper), VARIANCE_FLOOR)
 
 
 @dataclass
@@ -317,6 +346,8 @@ class VarianceComponents(FactorWeighting):
         of 1.6 s, and its rejection kept other stations (9,787 instead of 9,796 inliers)."""
         point = self._point(values)
         if not point.columns.sparse:
+            if len(self.labels) * len(point.r) > FISHER_SCORING_LIMIT:
+                return self._estimate_scored(values, point)
             return self._estimate(values, inner=INNER_PER_ROUND)
         current = np.maximum(self._current(), VARIANCE_FLOOR)
         estimate = self._estimate(values, inner=INNER_RESOLVED, resolve=True)
@@ -327,6 +358,29 @@ class VarianceComponents(FactorWeighting):
         if last is not None and float(change @ last) < -0.5 * float(np.linalg.norm(change) * np.linalg.norm(last)):
             self._damping = 0.5
         return current * np.exp(self._damping * change) if self._damping < 1.0 else estimate
+
+    def _estimate_scored(self, values: gtsam.Values, point: Point) -> np.ndarray:
+        """The rounds' re-estimation on many stations of few keys: Newton (Fisher scoring) steps at the poses
+        held, bounded (:func:`_bounded_step`), until every change is within :data:`INNER_SE` of its standard
+        error (at most :data:`INNER_PER_ROUND`). The multiplicative step alone creeps where components are
+        nearly collinear (the robot's and the camera's rotation noise) or on their way to zero: measured, 10 min
+        of a 30 Hz stream, 13-20 rounds per model, each stopped by ``rtol`` short of its fixed point."""
+        theta = (self._default_variances(np.mean(point.r**2, axis=0)) if self.variances is None
+                 else np.maximum(self.variances, VARIANCE_FLOOR))
+        n_other = self._other_information(values, point)
+        S = None
+        for _ in range(INNER_PER_ROUND):
+            q, trace, S = point.sums(covariances(point.Q, theta), n_other, True)
+            assert S is not None
+            new = _bounded_step(theta, q, trace, S)
+            if self.minimum is not None:
+                new = np.maximum(new, self.minimum)
+            step = np.abs(new - theta)
+            theta = new
+            if bool((step <= INNER_SE * _standard_errors(S)).all()):
+                break
+        self._fisher = S
+        return theta
 
     def _other_information(self, values: gtsam.Values, point: Point) -> np.ndarray | None:
         """The information about the point's coordinates from the graph's other factors: None without any,
