@@ -67,6 +67,10 @@ INNER_SE = 0.05
 #: Singular values of the Fisher matrix below this share of its largest are dropped by the bounded Newton step
 #: (:func:`_bounded_step`): collinear components (whose sum alone the data determine) keep their split.
 PINV_RCOND = 1e-9
+#: On many stations of few keys the first re-estimations of an optimize() (the start's and the first
+#: round's) take the multiplicative steps; the bounded Newton steps (:meth:`VarianceComponents._estimate_scored`,
+#: whose Fisher matrix costs about 50 ms on 10,000 stations) only when the first round did not settle.
+SCORED_AFTER = 2
 
 
 def _standard_errors(S: np.ndarray) -> np.ndarray:
@@ -142,6 +146,8 @@ class VarianceComponents(FactorWeighting):
     #: The last re-solved round's change of log theta, and the share of it the rounds take (:meth:`_estimate_round`).
     _last_change: np.ndarray | None = field(default=None, repr=False)
     _damping: float = field(default=1.0, repr=False)
+    #: Re-estimations of the current optimize() on many stations of few keys (:meth:`_estimate_round`).
+    _dense_rounds: int = field(default=0, repr=False)
 
     default_rtol: ClassVar[float] = 1e-2
     round_tol: ClassVar[float] = 1e-10
@@ -343,10 +349,13 @@ class VarianceComponents(FactorWeighting):
         """The re-estimation of a round of :meth:`optimize`: with the linearised re-solve for many keys (a
         drift model's track moves with the weights: iterated at poses held, the rounds would creep). Not for many
         stations of few keys: on 10,000 AX=ZB stations with noise model #1 the re-solve took 11 s of CPU instead
-        of 1.6 s, and its rejection kept other stations (9,787 instead of 9,796 inliers)."""
+        of 1.6 s, and its rejection kept other stations (9,787 instead of 9,796 inliers). Many stations (more
+        than ``FISHER_SCORING_LIMIT`` components x stations) whose first round did not settle: bounded Newton
+        steps (:meth:`_estimate_scored`)."""
         point = self._point(values)
         if not point.columns.sparse:
-            if len(self.labels) * len(point.r) > FISHER_SCORING_LIMIT:
+            self._dense_rounds += 1
+            if len(self.labels) * len(point.r) > FISHER_SCORING_LIMIT and self._dense_rounds > SCORED_AFTER:
                 return self._estimate_scored(values, point)
             return self._estimate(values, inner=INNER_PER_ROUND)
         current = np.maximum(self._current(), VARIANCE_FLOOR)
@@ -573,7 +582,7 @@ class VarianceComponents(FactorWeighting):
     @contextlib.contextmanager
     def _solving(self, graph: gtsam.NonlinearFactorGraph) -> Iterator[None]:
         self._graph = graph  # the other factors' information enters the re-estimation
-        self._last_change, self._damping = None, 1.0
+        self._last_change, self._damping, self._dense_rounds = None, 1.0, 0
         try:
             yield
         finally:
