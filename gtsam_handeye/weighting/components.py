@@ -65,10 +65,10 @@ INNER_RESOLVED = 30
 #: standard errors (a component on its way to zero would otherwise take every iteration).
 INNER_SE = 0.05
 #: Singular values of the Fisher matrix below this share of its largest are dropped by the bounded Newton step
-#: (:func:`_bounded_step`): collinear components (whose sum alone the data determine) keep their split.
+#: (``_bounded_step``): collinear components (whose sum alone the data determine) keep their split.
 PINV_RCOND = 1e-9
 #: On many stations of few keys the first re-estimations of an optimize() (the start's and the first
-#: round's) take the multiplicative steps; the bounded Newton steps (:meth:`VarianceComponents._estimate_scored`,
+#: round's) take the multiplicative steps; the bounded Newton steps (``VarianceComponents._estimate_scored``,
 #: whose Fisher matrix costs about 50 ms on 10,000 stations) only when the first round did not settle.
 SCORED_AFTER = 2
 
@@ -351,7 +351,7 @@ class VarianceComponents(FactorWeighting):
         stations of few keys: on 10,000 AX=ZB stations with noise model #1 the re-solve took 11 s of CPU instead
         of 1.6 s, and its rejection kept other stations (9,787 instead of 9,796 inliers). Many stations (more
         than ``FISHER_SCORING_LIMIT`` components x stations) whose first round did not settle: bounded Newton
-        steps (:meth:`_estimate_scored`)."""
+        steps (``_estimate_scored``)."""
         point = self._point(values)
         if not point.columns.sparse:
             self._dense_rounds += 1
@@ -370,7 +370,7 @@ class VarianceComponents(FactorWeighting):
 
     def _estimate_scored(self, values: gtsam.Values, point: Point) -> np.ndarray:
         """The rounds' re-estimation on many stations of few keys: Newton (Fisher scoring) steps at the poses
-        held, bounded (:func:`_bounded_step`), until every change is within :data:`INNER_SE` of its standard
+        held, bounded (``_bounded_step``), until every change is within :data:`INNER_SE` of its standard
         error (at most :data:`INNER_PER_ROUND`). The multiplicative step alone creeps where components are
         nearly collinear (the robot's and the camera's rotation noise) or on their way to zero: measured, 10 min
         of a 30 Hz stream, 13-20 rounds per model, each stopped by ``rtol`` short of its fixed point; with these
