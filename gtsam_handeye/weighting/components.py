@@ -64,11 +64,44 @@ INNER_RESOLVED = 30
 #: The iterations with the linearised re-solve stop when every component changed by at most this many of its
 #: standard errors (a component on its way to zero would otherwise take every iteration).
 INNER_SE = 0.05
+#: Singular values of the Fisher matrix below this share of its largest are dropped by the bounded Newton step
+#: (``_bounded_step``): collinear components (whose sum alone the data determine) keep their split.
+PINV_RCOND = 1e-9
+#: On many stations of few keys the first re-estimations of an optimize() (the start's and the first
+#: round's) take the multiplicative steps; the bounded Newton steps (``VarianceComponents._estimate_scored``,
+#: whose Fisher matrix costs about 50 ms on 10,000 stations) only when the first round did not settle.
+SCORED_AFTER = 2
 
 
 def _standard_errors(S: np.ndarray) -> np.ndarray:
     """The components' standard errors ``sqrt(2 diag(S^-1))`` from the matrix S of the re-estimation."""
     return np.sqrt(np.maximum(2.0 * np.diag(np.linalg.pinv(S, hermitian=True)), 0.0))
+
+
+def _bounded_step(theta: np.ndarray, q: np.ndarray, trace: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """The Fisher-scoring step ``theta + d``, ``S d = q - trace`` (the minimum-norm d: S is singular where
+    components are collinear, e.g. the robot's translation noise and the camera's along all its axes), with
+    every component kept within 0.1-10 times its value: a component the step takes outside is held at the
+    bound and the others' step solved with it held (an active set; a component on its way to zero falls
+    tenfold per step without stalling the others)."""
+    g = q - trace
+    lower, upper = 0.1 * theta, 10.0 * theta
+    held = np.zeros(len(theta), dtype=bool)
+    d = np.zeros(len(theta))
+    for _ in range(len(theta)):
+        free = ~held
+        S_free = S[np.ix_(free, free)]
+        rhs = g[free] - S[np.ix_(free, held)] @ d[held]
+        d[free] = np.linalg.pinv(S_free, rcond=PINV_RCOND, hermitian=True) @ rhs
+        new = theta + d
+        out = free & ((new < lower) | (new > upper))
+        if not out.any():
+            break
+        held |= out
+        d[out] = np.clip(new[out], lower[out], upper[out]) - theta[out]
+    if not np.isfinite(d).all():
+        return scoring_step(theta, q, trace, None)
+    return np.maximum(np.clip(theta + d, lower, upper), VARIANCE_FLOOR)
 
 
 @dataclass
@@ -113,6 +146,8 @@ class VarianceComponents(FactorWeighting):
     #: The last re-solved round's change of log theta, and the share of it the rounds take (:meth:`_estimate_round`).
     _last_change: np.ndarray | None = field(default=None, repr=False)
     _damping: float = field(default=1.0, repr=False)
+    #: Re-estimations of the current optimize() on many stations of few keys (:meth:`_estimate_round`).
+    _dense_rounds: int = field(default=0, repr=False)
 
     default_rtol: ClassVar[float] = 1e-2
     round_tol: ClassVar[float] = 1e-10
@@ -314,9 +349,14 @@ class VarianceComponents(FactorWeighting):
         """The re-estimation of a round of :meth:`optimize`: with the linearised re-solve for many keys (a
         drift model's track moves with the weights: iterated at poses held, the rounds would creep). Not for many
         stations of few keys: on 10,000 AX=ZB stations with noise model #1 the re-solve took 11 s of CPU instead
-        of 1.6 s, and its rejection kept other stations (9,787 instead of 9,796 inliers)."""
+        of 1.6 s, and its rejection kept other stations (9,787 instead of 9,796 inliers). Many stations (more
+        than ``FISHER_SCORING_LIMIT`` components x stations) whose first round did not settle: bounded Newton
+        steps (``_estimate_scored``)."""
         point = self._point(values)
         if not point.columns.sparse:
+            self._dense_rounds += 1
+            if len(self.labels) * len(point.r) > FISHER_SCORING_LIMIT and self._dense_rounds > SCORED_AFTER:
+                return self._estimate_scored(values, point)
             return self._estimate(values, inner=INNER_PER_ROUND)
         current = np.maximum(self._current(), VARIANCE_FLOOR)
         estimate = self._estimate(values, inner=INNER_RESOLVED, resolve=True)
@@ -327,6 +367,30 @@ class VarianceComponents(FactorWeighting):
         if last is not None and float(change @ last) < -0.5 * float(np.linalg.norm(change) * np.linalg.norm(last)):
             self._damping = 0.5
         return current * np.exp(self._damping * change) if self._damping < 1.0 else estimate
+
+    def _estimate_scored(self, values: gtsam.Values, point: Point) -> np.ndarray:
+        """The rounds' re-estimation on many stations of few keys: Newton (Fisher scoring) steps at the poses
+        held, bounded (``_bounded_step``), until every change is within :data:`INNER_SE` of its standard
+        error (at most :data:`INNER_PER_ROUND`). The multiplicative step alone creeps where components are
+        nearly collinear (the robot's and the camera's rotation noise) or on their way to zero: measured, 10 min
+        of a 30 Hz stream, 13-20 rounds per model, each stopped by ``rtol`` short of its fixed point; with these
+        steps 1-3 (the 11 fits' 123 rounds became 25, CPU 29 -> 11.5 s)."""
+        theta = (self._default_variances(np.mean(point.r**2, axis=0)) if self.variances is None
+                 else np.maximum(self.variances, VARIANCE_FLOOR))
+        n_other = self._other_information(values, point)
+        S = None
+        for _ in range(INNER_PER_ROUND):
+            q, trace, S = point.sums(covariances(point.Q, theta), n_other, True)
+            assert S is not None
+            new = _bounded_step(theta, q, trace, S)
+            if self.minimum is not None:
+                new = np.maximum(new, self.minimum)
+            step = np.abs(new - theta)
+            theta = new
+            if bool((step <= INNER_SE * _standard_errors(S)).all()):
+                break
+        self._fisher = S
+        return theta
 
     def _other_information(self, values: gtsam.Values, point: Point) -> np.ndarray | None:
         """The information about the point's coordinates from the graph's other factors: None without any,
@@ -519,7 +583,7 @@ class VarianceComponents(FactorWeighting):
     @contextlib.contextmanager
     def _solving(self, graph: gtsam.NonlinearFactorGraph) -> Iterator[None]:
         self._graph = graph  # the other factors' information enters the re-estimation
-        self._last_change, self._damping = None, 1.0
+        self._last_change, self._damping, self._dense_rounds = None, 1.0, 0
         try:
             yield
         finally:
