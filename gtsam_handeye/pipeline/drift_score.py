@@ -57,7 +57,8 @@ class DriftScore:
 
 
 def drift_score(term: HandEyeTerm, values: gtsam.Values, groups: Sequence[variance.NoiseGroup],
-                theta: np.ndarray, camera_frame: str, steps: np.ndarray) -> DriftScore:
+                theta: np.ndarray, camera_frame: str, steps: np.ndarray,
+                nuisance: np.ndarray | None = None) -> DriftScore:
     """The score test of a drifting world for the AX=ZB stations of ``term`` at ``values`` (module docstring).
 
     Args:
@@ -66,13 +67,16 @@ def drift_score(term: HandEyeTerm, values: gtsam.Values, groups: Sequence[varian
         groups: the stations' noise groups; ``theta`` (K,) their fitted components.
         camera_frame: "mounted" (eye-in-hand) or "fixed" (eye-to-hand).
         steps: (n - 1,) the walk's length between neighbouring stations (frames).
+        nuisance: (n, 6, m) the residuals' Jacobians in further unknowns that ``values`` holds at a start
+            (e.g. a scale at its closed-form value), or None: projected out with the term's own unknowns
+            (the restricted likelihood does not depend on where they are held, to first order).
     """
     poses = term.poses_at(values)
     r, H = term.residual(poses, True)
     assert H is not None
     Q = variance.component_matrices(term, dict(zip(term.keys, poses)), groups, camera_frame)  # (K, n, 6, 6)
     W = np.linalg.inv(variance.covariances(Q, theta))  # (n, 6, 6)
-    A = np.concatenate(H, axis=2)  # (n, 6, p): every unknown of AX=ZB (hand-eye, robot-world, scale, offset)
+    A = np.concatenate(H if nuisance is None else [*H, nuisance], axis=2)  # (n, 6, p): every unknown of AX=ZB
     G = H[term.keys.index(term.robot_world_key)]  # type: ignore[attr-defined]
     p = A.shape[2]
     s = np.asarray(steps, dtype=float)

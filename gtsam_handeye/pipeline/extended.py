@@ -29,6 +29,7 @@ motions would bias the scale low, as errors in the variables: measured 1.66 for 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,6 +40,7 @@ from gtsam_handeye.covariance import uncertainty
 from gtsam_handeye.factors.factories import fixed_T_mounted as fixed_T_mounted_of
 from gtsam_handeye.factors.factories import motion_pairs, mounted_motion, tcp_motion
 from gtsam_handeye.factors.keys import HAND_EYE_KEY, OFFSET_KEY, SCALE_KEY
+from gtsam_handeye.factors.terms import StationTerm
 from gtsam_handeye.geometry import timing
 from gtsam_handeye.geometry.poses import rotation_angles, se3_inv, to_pose3
 from gtsam_handeye.geometry.residuals import metric_errors, scale_translations
@@ -135,37 +137,32 @@ def solve(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibration
 
 
 def first_calibration(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOptions,
-                      stream: Stream | None, warnings: list[str]) -> Start:
+                      stream: Stream | None, warnings: list[str], screen: _Screen | None = None) -> Start:
     """The closed-form scale (Andreff et al.) and the standard calibration of the scaled sensor poses.
 
     AX=ZB for ``formulation="AX=ZB"``, else AX=XB on the start's motions (:func:`start_pairs`): motions
-    between neighbours do not see a slow drift.
+    between neighbours do not see a slow drift. ``screen``: ``formulation="auto"``'s first AX=ZB fit of
+    these stations (:func:`_screen`, the same options), continued instead of computed again.
     """
     n = len(base_T_tcp)
-    pairs = options.pairs
-    if options.formulation != "AX=XB" and isinstance(pairs, str) and pairs == DEFAULT_PAIRS:
-        pairs = start_pairs(base_T_tcp)  # a stream's neighbours barely rotate: longer motions for the start
-    ij = motion_pairs(n, pairs)
-    i, j = np.array(ij).T
-    scale0 = None
-    if options.scale == "estimate":
-        _, scale0 = initialization_scale.andreff_scaled(tcp_motion(base_T_tcp[i], base_T_tcp[j]),
-                                                        mounted_motion(cam_T_target[i], cam_T_target[j],
-                                                                       options.setup))
-    metric_cam = cam_T_target if scale0 is None else scale_translations(cam_T_target, scale0)
+    pairs, scale0, metric_cam = (screen.pairs, screen.scale0, screen.metric_cam) if screen is not None else \
+        _scaled_stations(base_T_tcp, cam_T_target, options)
     formulation = "AX=ZB" if options.formulation == "AX=ZB" else "AX=XB"
-    if formulation == "AX=XB" and options.formulation != "AX=XB":  # AX=XB's own pairs: checked by the front door
-        check_motions_determine(tcp_motion(base_T_tcp[i], base_T_tcp[j]),
-                                mounted_motion(metric_cam[i], metric_cam[j], options.setup))
     first_options = options.replaced(formulation=formulation, scale="metric", pairs=pairs, time_offset=None)
     stages = None
     if formulation == "AX=XB" and options.formulation != "AX=XB":
+        # AX=XB's own pairs are checked by the front door; these by the start's motions.
+        i, j = np.array(motion_pairs(n, pairs)).T
+        check_motions_determine(tcp_motion(base_T_tcp[i], base_T_tcp[j]),
+                                mounted_motion(metric_cam[i], metric_cam[j], options.setup))
         # Only the start of a joint solve: the overlapping motions' covariance (O(n^3)) waits for _honest().
         p = standard.problem(base_T_tcp, metric_cam, first_options)
         begin = standard.closed_form_start(p, first_options)
         solved = standard.fit(p, begin.values, first_options)
         first = standard.result(p, begin, solved, _start_covariances(p, solved, first_options), first_options, [])
         stages = (p, solved, first_options)
+    elif screen is not None:
+        first = _screened_axzb(screen, first_options, [])
     else:
         first = standard.solve(base_T_tcp, metric_cam, first_options, []).result
     if first.noise_model not in variance.MODELS:
@@ -173,6 +170,22 @@ def first_calibration(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options:
                          "pass `noise='auto'`")
     return Start(base_T_tcp, cam_T_target, fixed_T_mounted_of(cam_T_target, options.setup), options, stream,
                  warnings, first, _kept(first, n), scale0, stages)
+
+
+def _scaled_stations(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOptions,
+                     ) -> tuple[str | Sequence[tuple[int, int]], float | None, np.ndarray]:
+    """The start's motion pairs, the closed-form scale (None for a metric camera) and the camera poses scaled
+    by it (:func:`first_calibration`)."""
+    pairs = options.pairs
+    if options.formulation != "AX=XB" and isinstance(pairs, str) and pairs == DEFAULT_PAIRS:
+        pairs = start_pairs(base_T_tcp)  # a stream's neighbours barely rotate: longer motions for the start
+    if options.scale != "estimate":
+        return pairs, None, cam_T_target
+    i, j = np.array(motion_pairs(len(base_T_tcp), pairs)).T
+    _, scale0 = initialization_scale.andreff_scaled(tcp_motion(base_T_tcp[i], base_T_tcp[j]),
+                                                    mounted_motion(cam_T_target[i], cam_T_target[j],
+                                                                   options.setup))
+    return pairs, scale0, scale_translations(cam_T_target, scale0)
 
 
 def _start_covariances(p: standard.Problem, solved: standard.Solved,
@@ -243,6 +256,29 @@ class _Kept:
     test: DriftScore | None
 
 
+@dataclass
+class _Screen:
+    """``formulation="auto"``'s first AX=ZB fit: what :func:`first_calibration` starts the standard AX=ZB
+    calibration of the (scaled) stations with, and the score test of a drift there.
+
+    Attributes:
+        pairs: the start's motion pairs; scale0: the closed-form scale (None: metric); metric_cam: (n, 4, 4) the
+            camera poses scaled by it (:func:`_scaled_stations`).
+        problem: the standard AX=ZB problem of the scaled stations; start: its closed-form start.
+        fit: the first Gaussian fit of every station from the start: the isotropic model's when the noise model
+            is chosen (``noise="auto"``, whose richer models wait for :func:`_plain`), else the plain fit.
+        test: the score test at ``fit`` (with the scale projected out), or None where it does not apply.
+    """
+
+    pairs: str | Sequence[tuple[int, int]]
+    scale0: float | None
+    metric_cam: np.ndarray
+    problem: standard.Problem
+    start: standard.Start
+    fit: fitting.Fit
+    test: DriftScore | None
+
+
 def _auto(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOptions, stream: Stream | None,
           warnings: list[str]) -> CalibrationResult:
     """``formulation="auto"`` (module docstring): the score test at the AX=ZB solution keeps AX=ZB, or with the
@@ -269,8 +305,19 @@ def _auto(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibration
         return _axxb(start, reason)
     if chosen == "drift":
         return _result(start, candidates["drift"], "drift", reason)
-    result = kept.result or standard.solve(base_T_tcp, cam_T_target, zb, warnings).result
+    result = kept.result or _axzb_result(base_T_tcp, cam_T_target, zb, stream, warnings)
     return dataclasses.replace(result, formulation_reason=reason)  # the stations' own noise and outliers
+
+
+def _axzb_result(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: CalibrationOptions, stream: Stream | None,
+                 warnings: list[str]) -> CalibrationResult:
+    """What ``formulation="AX=ZB"`` gives (``zb``: its options): the standard calibration, or the joint AX=ZB
+    solve with a scale or a stream."""
+    if zb.scale == "metric" and stream is None:
+        return standard.solve(base_T_tcp, cam_T_target, zb, warnings).result
+    result = _joint_axzb(base_T_tcp, cam_T_target, zb, stream, warnings, screened=False).result
+    assert result is not None
+    return result
 
 
 def _penalty(n: int) -> float:
@@ -278,26 +325,88 @@ def _penalty(n: int) -> float:
     return 2.0 * float(np.log(6 * n))
 
 
+def _may_keep(test: DriftScore | None, n: int) -> bool:
+    """Whether the score test may keep AX=ZB: it applies and its gain is at most :data:`SCORE_SHARE` of the
+    drift model's BIC penalty."""
+    return test is not None and test.gain <= SCORE_SHARE * _penalty(n)
+
+
+def _screen(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: CalibrationOptions) -> _Screen:
+    """The first AX=ZB fit of every station (:class:`_Screen`; ``zb``: the AX=ZB options, with the scale
+    option) and the score test of a drift there.
+
+    A drift the isotropic model's test finds is not hidden by a richer model: the score test at the model
+    the noise choice keeps is computed (:func:`_plain`) only when this one may keep AX=ZB, so that on a
+    drifting world the richer models of the AX=ZB stations (measured: 0.2-0.4 s of 200 stations, 10-20
+    rounds each) are never fitted.
+    """
+    pairs, scale0, metric_cam = _scaled_stations(base_T_tcp, cam_T_target, zb)
+    options = zb.replaced(scale="metric", pairs=pairs, time_offset=None)
+    p = standard.problem(base_T_tcp, metric_cam, options)
+    start = standard.closed_form_start(p, options)
+    first = (fitting.fit(p.term, "isotropic", start.values, options) if options.noise == "auto"
+             else fitting.solve_plain(p.term, start.values, options))
+    nuisance = None if scale0 is None else _scale_jacobian(first.values, options, base_T_tcp, cam_T_target, scale0)
+    test = _score(first.weighting, first.values, len(base_T_tcp), None, nuisance)
+    return _Screen(pairs, scale0, metric_cam, p, start, first, test)
+
+
+def _scale_jacobian(values: gtsam.Values, options: CalibrationOptions, base_T_tcp: np.ndarray,
+                    cam_T_target: np.ndarray, scale: float) -> np.ndarray:
+    """(n, 6, 1) the AX=ZB station residuals' Jacobian in the camera's scale at ``values`` and ``scale``."""
+    k = options.keys
+    term = StationTerm(k.hand_eye, k.robot_world, base_T_tcp, fixed_T_mounted_of(cam_T_target, options.setup),
+                       "gaussian", SCALE_KEY)
+    poses = [values.atPose3(k.hand_eye).matrix(), values.atPose3(k.robot_world).matrix(), np.array([scale])]
+    H = term.residual(poses, True)[1]
+    assert H is not None
+    return H[2]
+
+
+def _plain(screen: _Screen, options: CalibrationOptions) -> fitting.Fit:
+    """The plain fit of every station with the noise model of ``options`` (the robust pipeline's first step),
+    continued from the screen's first fit."""
+    if options.noise != "auto":
+        return screen.fit
+    return fitting.fit_auto(screen.problem.term, screen.start.values, options, simple=screen.fit)
+
+
+def _screened_axzb(screen: _Screen, options: CalibrationOptions, warnings: list[str],
+                   plain: fitting.Fit | None = None) -> CalibrationResult:
+    """The standard AX=ZB calibration of the screen's stations (what ``standard.solve`` gives, to the bit),
+    from its first fit (``plain``: the plain fit if the caller has it)."""
+    p, start = screen.problem, screen.start
+    solved = standard.fit(p, start.values, options, plain or _plain(screen, options), start.candidates)
+    return standard.result(p, start, solved, standard.covariances(p, solved, options), options, warnings)
+
+
 def _metric_axzb(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: CalibrationOptions,
                  warnings: list[str]) -> _Kept:
     """The standard AX=ZB calibration (``zb``: its options) and the score test at its plain fit of every
-    station (the robust pipeline's first step); the calibration is finished only when the test may keep it."""
-    p = standard.problem(base_T_tcp, cam_T_target, zb)
-    start = standard.closed_form_start(p, zb)
-    plain = fitting.solve_plain(p.term, start.values, zb)
-    test = _score(plain.weighting, plain.values, len(base_T_tcp), None)
-    if test is None or test.gain > SCORE_SHARE * _penalty(len(base_T_tcp)):
+    station (the robust pipeline's first step); the calibration is finished only when the test may keep it
+    (:func:`_screen`: first the isotropic model's test)."""
+    n = len(base_T_tcp)
+    screen = _screen(base_T_tcp, cam_T_target, zb)
+    if not _may_keep(screen.test, n):
+        return _Kept(None, screen.test)
+    plain = _plain(screen, zb)
+    test = screen.test if plain is screen.fit else _score(plain.weighting, plain.values, n, None)
+    if not _may_keep(test, n):
         return _Kept(None, test)
-    solved = standard.fit(p, start.values, zb, plain, start.candidates)
-    result = standard.result(p, start, solved, standard.covariances(p, solved, zb), zb, warnings)
+    result = _screened_axzb(screen, zb, warnings, plain)
     return _Kept(result, test if result.inliers.all() else None)
 
 
 def _joint_axzb(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: CalibrationOptions, stream: Stream | None,
-                warnings: list[str]) -> _Kept:
+                warnings: list[str], screened: bool = True) -> _Kept:
     """What ``formulation="AX=ZB"`` gives with a scale or a stream (the joint AX=ZB solve), and the score test
-    at its solution (when every station is an inlier)."""
-    start = first_calibration(base_T_tcp, cam_T_target, zb, stream, warnings)
+    at its solution (when every station is an inlier). Without a stream (``screened``) the score test at the
+    first fit of the scaled stations (:func:`_screen`) comes first: when it may not keep AX=ZB, neither is
+    computed (the result None)."""
+    screen = _screen(base_T_tcp, cam_T_target, zb) if screened and stream is None else None
+    if screen is not None and not _may_keep(screen.test, len(base_T_tcp)):
+        return _Kept(None, screen.test)
+    start = first_calibration(base_T_tcp, cam_T_target, zb, stream, warnings, screen)
     joint = solve_joint(start.base_T_tcp[start.kept], start.fixed[start.kept], start.first.hand_eye.matrix(),
                         _common(start), drift=False)
     result = _result(start, joint, "AX=ZB", "")
@@ -305,13 +414,16 @@ def _joint_axzb(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: Calibratio
     return _Kept(result, test)
 
 
-def _score(weighting: VarianceComponents, values: gtsam.Values, n: int, stream: Stream | None) -> DriftScore | None:
+def _score(weighting: VarianceComponents, values: gtsam.Values, n: int, stream: Stream | None,
+           nuisance: np.ndarray | None = None) -> DriftScore | None:
     """The score test of a drifting world at an AX=ZB solution of all n stations, or None when it does not
-    apply (fewer than :data:`MIN_SCORE_STATIONS` stations, or not one batched station term)."""
+    apply (fewer than :data:`MIN_SCORE_STATIONS` stations, or not one batched station term). ``nuisance``:
+    as :func:`~gtsam_handeye.pipeline.drift_score.drift_score`."""
     terms, theta = weighting.terms, weighting.variances
     if len(terms) != 1 or terms[0].size != n or n < MIN_SCORE_STATIONS or theta is None:
         return None
-    return drift_score(terms[0], values, weighting.groups, theta, weighting.camera_frame, _frame_steps(n, stream))
+    return drift_score(terms[0], values, weighting.groups, theta, weighting.camera_frame, _frame_steps(n, stream),
+                       nuisance)
 
 
 def _frame_steps(n: int, stream: Stream | None) -> np.ndarray:

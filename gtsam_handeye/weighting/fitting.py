@@ -132,7 +132,7 @@ def bic(weighting: VarianceComponents, values: gtsam.Values) -> float:
 
 
 def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptions,
-             start: np.ndarray | None = None) -> Fit:
+             start: np.ndarray | None = None, simple: Fit | None = None) -> Fit:
     """The model of :data:`gtsam_handeye.weighting.variance.MODELS` with the lowest BIC, the isotropic one first.
 
     The rule: every richer model (but see :data:`SCREEN_AFTER`) is screened at the isotropic solution
@@ -141,9 +141,10 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
     can only lower it); of the fitted models the one with the lowest BIC ``-2 log L + k log(6 n)`` is
     kept. ``selection`` holds each model's BIC on all stations (the screen's upper bound for a model that
     was not fitted; absent when the screen used a subset). ``start``: optional start values of the
-    isotropic model's components.
+    isotropic model's components; ``simple``: the isotropic model's fit of ``term`` from ``initial`` (and
+    ``start``), when the caller has it already.
     """
-    simple = fit(term, "isotropic", initial, options, start=start)
+    simple = simple or fit(term, "isotropic", initial, options, start=start)
     if options.sigmas is not None:
         return simple
     bic_simple = bic(simple.weighting, simple.values)
