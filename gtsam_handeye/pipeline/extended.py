@@ -284,6 +284,11 @@ def _auto(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibration
     """``formulation="auto"`` (module docstring): the score test at the AX=ZB solution keeps AX=ZB, or with the
     drift's moment estimates AX=XB, without fitting the drift model; else the AX=ZB and the drift model of the
     same stations are fitted and the one of higher evidence kept."""
+    start = _evident_drift(base_T_tcp, cam_T_target, options, warnings) if options.scale == "metric" and \
+        stream is None else None
+    reason = "" if start is None else _axxb_reason(start, None, _penalty(len(base_T_tcp)))
+    if start is not None and reason:
+        return _axxb(start, reason)
     zb = options.replaced(formulation="AX=ZB")
     kept = (_metric_axzb(base_T_tcp, cam_T_target, zb, warnings) if options.scale == "metric" and stream is None
             else _joint_axzb(base_T_tcp, cam_T_target, zb, stream, warnings))
@@ -292,7 +297,7 @@ def _auto(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibration
     if reason:
         assert kept.result is not None
         return dataclasses.replace(kept.result, formulation_reason=reason)
-    start = first_calibration(base_T_tcp, cam_T_target, options, stream, warnings)
+    start = start or first_calibration(base_T_tcp, cam_T_target, options, stream, warnings)
     reason = "" if kept.test is None else _axxb_reason(start, kept.test, penalty)
     if reason:
         return _axxb(start, reason)
@@ -444,12 +449,32 @@ def _axzb_reason(test: DriftScore, penalty: float) -> str:
             "drift model was not fitted)")
 
 
-def _axxb_reason(start: Start, test: DriftScore, penalty: float) -> str:
+def _evident_drift(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOptions,
+                   warnings: list[str]) -> Start | None:
+    """The AX=XB start (:func:`first_calibration`) when the drift is evident before any AX=ZB fit, else None:
+    the drift's moment estimates per step at the AX=ZB closed form's hand-eye above :data:`WALK_MARGIN` times
+    the stations' noise in rotation and in translation (a drift that plain needs no score test: measured,
+    such drifts give score gains of hundreds to thousands of times the penalty). AX=XB is kept when the
+    estimates at the start's hand-eye confirm it (:func:`_axxb_reason`)."""
+    n = len(base_T_tcp)
+    if n < MIN_SCORE_STATIONS:
+        return None
+    zb = options.replaced(formulation="AX=ZB")
+    p = standard.problem(base_T_tcp, cam_T_target, zb)
+    tcp_T_mounted0 = standard.closed_form_start(p, zb).values.atPose3(zb.keys.hand_eye).matrix()
+    step, station = walk_moments(base_T_tcp, tcp_T_mounted0, p.fixed_T_mounted, np.ones(n - 1))
+    if not np.all(step > WALK_MARGIN * station):
+        return None
+    return first_calibration(base_T_tcp, cam_T_target, options, None, warnings)
+
+
+def _axxb_reason(start: Start, test: DriftScore | None, penalty: float) -> str:
     """Why AX=XB is kept without fitting the drift model ("" unless conclusive): the score test's gain above
-    the penalty, and the drift's moment estimates per step above :data:`WALK_MARGIN` times the stations'
-    noise in rotation and in translation (:func:`~gtsam_handeye.pipeline.drift_score.walk_moments`, at the
-    AX=XB hand-eye) with a metric camera."""
-    if test.gain <= penalty or start.scale0 is not None:
+    the penalty (``test`` None: not computed, the drift evident from the moments, :func:`_evident_drift`),
+    and the drift's moment estimates per step above :data:`WALK_MARGIN` times the stations' noise in rotation
+    and in translation (:func:`~gtsam_handeye.pipeline.drift_score.walk_moments`, at the AX=XB hand-eye) with
+    a metric camera."""
+    if (test is not None and test.gain <= penalty) or start.scale0 is not None:
         return ""
     step, station = walk_moments(start.base_T_tcp, start.first.hand_eye.matrix(), start.fixed,
                                  _frame_steps(len(start.base_T_tcp), start.stream))
@@ -457,9 +482,11 @@ def _axxb_reason(start: Start, test: DriftScore, penalty: float) -> str:
         return ""
     return (f"AX=XB: the world drifts by more per step than a station's noise (moment estimates at the AX=XB "
             f"hand-eye: drift {np.rad2deg(step[0]):.3g} deg, {step[1] * 1e3:.3g} mm per step and axis, over "
-            f"{WALK_MARGIN:g} x the stations' {np.rad2deg(station[0]):.3g} deg, {station[1] * 1e3:.3g} mm; the "
-            f"score test's 2 x log-evidence gain {test.gain:.1f} > BIC penalty {penalty:.1f}; the drift model was "
-            "not fitted): only neighbouring stations share a world, which AX=XB's motions use")
+            f"{WALK_MARGIN:g} x the stations' {np.rad2deg(station[0]):.3g} deg, {station[1] * 1e3:.3g} mm; "
+            + ("also at the AX=ZB closed form's hand-eye, the score test not needed" if test is None else
+               f"the score test's 2 x log-evidence gain {test.gain:.1f} > BIC penalty {penalty:.1f}")
+            + "; the drift model was not fitted): only neighbouring stations share a world, which AX=XB's motions "
+            "use")
 
 
 #: The start's motions (the closed form with scale, the first AX=XB solve) rotate by about this much [deg]:
