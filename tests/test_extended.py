@@ -238,10 +238,76 @@ def test_auto_keeps_ax_xb_without_fitting_the_drift_model(monkeypatch) -> None:
     assert result.formulation == "AX=XB" and "the drift model was not fitted" in result.formulation_reason
 
 
-def test_the_score_test_is_the_restricted_likelihoods_derivative() -> None:
+@pytest.mark.parametrize("scale", [1.0, TRUE_SCALE])
+def test_auto_skips_the_richer_ax_zb_fits_of_a_drifting_world(scale: float, monkeypatch) -> None:
+    """A drift of 2 mm per frame (0.02 deg: not evident from the moment estimates): the score test at the
+    isotropic AX=ZB fit already shows it, so no richer noise model of the AX=ZB stations is fitted (and,
+    with a scale, neither the AX=ZB calibration nor its joint solve); the drift model is kept, as when
+    every model is fitted."""
+    from gtsam_handeye.pipeline import extended
+    from gtsam_handeye.weighting import fitting
+
+    rec = simulate_recording(0, duration=2.0, scale=scale, drift_tra=2e-3, drift_rot=np.deg2rad(0.02), **NOISE)
+    B, C = rec.stations()
+    options = {"scale": "estimate"} if scale != 1.0 else {}
+    real_auto, real_joint = fitting.fit_auto, extended.solve_joint
+
+    def no_station_models(term, *args, **kwargs):
+        assert not isinstance(term, StationTerm), "the richer models of the AX=ZB stations were fitted"
+        return real_auto(term, *args, **kwargs)
+
+    joints: list[bool] = []
+
+    def joint(*args, **kwargs):
+        joints.append(bool(kwargs.get("drift")))
+        return real_joint(*args, **kwargs)
+
+    monkeypatch.setattr(fitting, "fit_auto", no_station_models)
+    monkeypatch.setattr(extended, "solve_joint", joint)
+    result = ghe.calibrate(B, C, formulation="auto", **options)
+    assert result.formulation == "drift"
+    assert sorted(joints) == [False, True]  # the two candidates of the AX=XB start only
+
+
+def test_auto_keeps_an_evident_drift_without_the_score_test(monkeypatch) -> None:
+    """5 mm and 0.1 deg per frame: the moment estimates at the AX=ZB closed form's hand-eye already exceed
+    the margin; AX=XB is kept without an AX=ZB fit or the score test, as the test would have kept it."""
+    from gtsam_handeye.pipeline import extended
+
+    rec = simulate_recording(1, duration=4.0, drift_tra=5e-3, drift_rot=np.deg2rad(0.1),
+                             vo_sigma_rot=np.deg2rad(0.05), vo_sigma_tra=0.2e-3, robot_sigma_rot=np.deg2rad(0.02),
+                             robot_sigma_tra=0.05e-3)
+    B, C = rec.stations()
+    real = extended._screen
+    monkeypatch.setattr(extended, "_screen", lambda *a, **k: pytest.fail("the AX=ZB stations were fitted"))
+    result = ghe.calibrate(B, C, formulation="auto")
+    assert result.formulation == "AX=XB" and "the score test not needed" in result.formulation_reason
+    monkeypatch.setattr(extended, "WALK_MARGIN", 1e9)  # no shortcut: both models fitted, the evidence decides
+    monkeypatch.setattr(extended, "_screen", real)
+    assert ghe.calibrate(B, C, formulation="auto").formulation == "AX=XB"
+
+
+def test_auto_ax_zb_result_is_formulation_ax_zb_to_the_bit() -> None:
+    """The AX=ZB result "auto" computes when the evidence keeps AX=ZB after the screen skipped it (with a
+    scale: the joint AX=ZB solve) is what ``formulation="AX=ZB"`` returns."""
+    from gtsam_handeye.pipeline import extended
+    from gtsam_handeye.pipeline.options import CalibrationOptions
+
+    rec = simulate_recording(1, duration=1.5, scale=TRUE_SCALE, **NOISE)
+    B, C = rec.stations()
+    plain = ghe.calibrate(B, C, scale="estimate")
+    found = extended._axzb_result(B, C, CalibrationOptions(scale="estimate"), None, list(plain.warnings))
+    np.testing.assert_array_equal(found.hand_eye.matrix(), plain.hand_eye.matrix())
+    np.testing.assert_array_equal(found.covariance_hand_eye, plain.covariance_hand_eye)
+    assert found.scale == plain.scale and found.formulation == "AX=ZB"
+
+
+@pytest.mark.parametrize("with_nuisance", [False, True])
+def test_the_score_test_is_the_restricted_likelihoods_derivative(with_nuisance: bool) -> None:
     """The score and the efficient information of the walk's two variances, computed by the O(n) sums, against
     the dense restricted log-likelihood of the linearised drift model (numerical derivative, traces of the
-    6n x 6n matrices) on 25 stations with uneven steps."""
+    6n x 6n matrices) on 25 stations with uneven steps; with a further unknown's Jacobian (``nuisance``, as a
+    scale's) projected out with the term's own."""
     from gtsam_handeye.pipeline import standard
     from gtsam_handeye.pipeline.drift_score import _pinv, drift_score
     from gtsam_handeye.pipeline.options import CalibrationOptions
@@ -254,12 +320,13 @@ def test_the_score_test_is_the_restricted_likelihoods_derivative() -> None:
     w, values = fitted.weighting, fitted.values
     term, n = w.terms[0], w.terms[0].size
     steps = np.random.default_rng(1).uniform(0.5, 2.0, n - 1)
-    test = drift_score(term, values, w.groups, w.variances, options.camera_frame, steps)
+    nuisance = np.random.default_rng(2).normal(size=(n, 6, 1)) if with_nuisance else None
+    test = drift_score(term, values, w.groups, w.variances, options.camera_frame, steps, nuisance)
 
     poses = term.poses_at(values)
     r, H = term.residual(poses, True)
     Q = variance.component_matrices(term, dict(zip(term.keys, poses)), w.groups, options.camera_frame)
-    A = np.concatenate(H, axis=2).reshape(6 * n, -1)
+    A = np.concatenate(H if nuisance is None else [*H, nuisance], axis=2).reshape(6 * n, -1)
     t = np.concatenate(([0.0], np.cumsum(steps)))
     G = np.zeros((6 * n, 6 * n))
     for i in range(n):
