@@ -12,11 +12,19 @@ AX=ZB, or AX=XB when the world may drift: motions between neighbours do not see 
 the noise model, the outliers and the start (:func:`first_calibration`); then the joint solve of every
 unknown on the inliers.
 
-``formulation="auto"`` (docs/streams.md) keeps the AX=ZB model, the drift model or AX=XB by the evidence. It
-calibrates AX=ZB first (what ``formulation="AX=ZB"`` gives) and computes the score test of a drifting world
-at that solution (:mod:`gtsam_handeye.pipeline.drift_score`): a gain of at most :data:`SCORE_SHARE` of the
-drift model's BIC penalty keeps AX=ZB, the drift model never fitted; a gain above the penalty with the
-drift's moment estimates per step above :data:`WALK_MARGIN` times the stations' noise keeps AX=XB, likewise.
+``formulation="auto"`` (docs/streams.md) keeps the AX=ZB model, the drift model or AX=XB by the evidence,
+cheaply when one model already explains the data. With a metric camera it first computes the drift's
+moment estimates at the AX=ZB closed form's hand-eye (:func:`~gtsam_handeye.pipeline.drift_score.walk_moments`,
+O(n)): per step above :data:`WALK_MARGIN` times the stations' noise in rotation and translation, the drift
+is evident and AX=XB is kept when the estimates at the AX=XB start's hand-eye confirm it, nothing else
+fitted. Otherwise it fits AX=ZB (what ``formulation="AX=ZB"`` gives) and computes the score test of a
+drifting world (:mod:`gtsam_handeye.pipeline.drift_score`), first at the isotropic model's fit of every
+station (with a scale: held at the closed form's, its Jacobian projected out), then, if that may keep
+AX=ZB, at the model the noise choice keeps (with a scale: at the joint AX=ZB solution): a gain of at most
+:data:`SCORE_SHARE` of the drift model's BIC penalty keeps AX=ZB, the drift model never fitted; a drift
+the first test finds skips the rest of the AX=ZB calibration (the richer noise models of a drifting
+world take 10-20 rounds each). A gain above the penalty with the drift's moment estimates per step above
+:data:`WALK_MARGIN` times the stations' noise keeps AX=XB, likewise.
 Otherwise both models are fitted on the same stations and the one with the higher evidence is kept (the
 Laplace approximation of the marginal likelihood of the stations, ``log L - log det(N)/2 + p log(2 pi)/2``
 with N the information of all the unknowns, penalised by ``log(6 n)`` per variance component, as BIC);
@@ -142,7 +150,7 @@ def first_calibration(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options:
 
     AX=ZB for ``formulation="AX=ZB"``, else AX=XB on the start's motions (:func:`start_pairs`): motions
     between neighbours do not see a slow drift. ``screen``: ``formulation="auto"``'s first AX=ZB fit of
-    these stations (:func:`_screen`, the same options), continued instead of computed again.
+    these stations (``_screen``, the same options), continued instead of computed again.
     """
     n = len(base_T_tcp)
     pairs, scale0, metric_cam = (screen.pairs, screen.scale0, screen.metric_cam) if screen is not None else \
@@ -263,10 +271,10 @@ class _Screen:
 
     Attributes:
         pairs: the start's motion pairs; scale0: the closed-form scale (None: metric); metric_cam: (n, 4, 4) the
-            camera poses scaled by it (:func:`_scaled_stations`).
+            camera poses scaled by it (``_scaled_stations``).
         problem: the standard AX=ZB problem of the scaled stations; start: its closed-form start.
         fit: the first Gaussian fit of every station from the start: the isotropic model's when the noise model
-            is chosen (``noise="auto"``, whose richer models wait for :func:`_plain`), else the plain fit.
+            is chosen (``noise="auto"``, whose richer models wait for ``_plain``), else the plain fit.
         test: the score test at ``fit`` (with the scale projected out), or None where it does not apply.
     """
 
@@ -337,11 +345,11 @@ def _may_keep(test: DriftScore | None, n: int) -> bool:
 
 
 def _screen(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: CalibrationOptions) -> _Screen:
-    """The first AX=ZB fit of every station (:class:`_Screen`; ``zb``: the AX=ZB options, with the scale
+    """The first AX=ZB fit of every station (``_Screen``; ``zb``: the AX=ZB options, with the scale
     option) and the score test of a drift there.
 
     A drift the isotropic model's test finds is not hidden by a richer model: the score test at the model
-    the noise choice keeps is computed (:func:`_plain`) only when this one may keep AX=ZB, so that on a
+    the noise choice keeps is computed (``_plain``) only when this one may keep AX=ZB, so that on a
     drifting world the richer models of the AX=ZB stations (measured: 0.2-0.4 s of 200 stations, 10-20
     rounds each) are never fitted.
     """
@@ -389,7 +397,7 @@ def _metric_axzb(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: Calibrati
                  warnings: list[str]) -> _Kept:
     """The standard AX=ZB calibration (``zb``: its options) and the score test at its plain fit of every
     station (the robust pipeline's first step); the calibration is finished only when the test may keep it
-    (:func:`_screen`: first the isotropic model's test)."""
+    (``_screen``: first the isotropic model's test)."""
     n = len(base_T_tcp)
     screen = _screen(base_T_tcp, cam_T_target, zb)
     if not _may_keep(screen.test, n):
@@ -406,7 +414,7 @@ def _joint_axzb(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: Calibratio
                 warnings: list[str], screened: bool = True) -> _Kept:
     """What ``formulation="AX=ZB"`` gives with a scale or a stream (the joint AX=ZB solve), and the score test
     at its solution (when every station is an inlier). Without a stream (``screened``) the score test at the
-    first fit of the scaled stations (:func:`_screen`) comes first: when it may not keep AX=ZB, neither is
+    first fit of the scaled stations (``_screen``) comes first: when it may not keep AX=ZB, neither is
     computed (the result None)."""
     screen = _screen(base_T_tcp, cam_T_target, zb) if screened and stream is None else None
     if screen is not None and not _may_keep(screen.test, len(base_T_tcp)):
@@ -455,7 +463,7 @@ def _evident_drift(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Ca
     the drift's moment estimates per step at the AX=ZB closed form's hand-eye above :data:`WALK_MARGIN` times
     the stations' noise in rotation and in translation (a drift that plain needs no score test: measured,
     such drifts give score gains of hundreds to thousands of times the penalty). AX=XB is kept when the
-    estimates at the start's hand-eye confirm it (:func:`_axxb_reason`)."""
+    estimates at the start's hand-eye confirm it (``_axxb_reason``)."""
     n = len(base_T_tcp)
     if n < MIN_SCORE_STATIONS:
         return None
@@ -470,7 +478,7 @@ def _evident_drift(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Ca
 
 def _axxb_reason(start: Start, test: DriftScore | None, penalty: float) -> str:
     """Why AX=XB is kept without fitting the drift model ("" unless conclusive): the score test's gain above
-    the penalty (``test`` None: not computed, the drift evident from the moments, :func:`_evident_drift`),
+    the penalty (``test`` None: not computed, the drift evident from the moments, ``_evident_drift``),
     and the drift's moment estimates per step above :data:`WALK_MARGIN` times the stations' noise in rotation
     and in translation (:func:`~gtsam_handeye.pipeline.drift_score.walk_moments`, at the AX=XB hand-eye) with
     a metric camera."""
