@@ -145,7 +145,7 @@ def solve(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: Calibration
 
 
 def first_calibration(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOptions,
-                      stream: Stream | None, warnings: list[str], screen: _Screen | None = None) -> Start:
+                      stream: Stream | None, warnings: list[str], screen: Screen | None = None) -> Start:
     """The closed-form scale (Andreff et al.) and the standard calibration of the scaled sensor poses.
 
     AX=ZB for ``formulation="AX=ZB"``, else AX=XB on the start's motions (:func:`start_pairs`): motions
@@ -265,7 +265,7 @@ class _Kept:
 
 
 @dataclass
-class _Screen:
+class Screen:
     """``formulation="auto"``'s first AX=ZB fit: what :func:`first_calibration` starts the standard AX=ZB
     calibration of the (scaled) stations with, and the score test of a drift there.
 
@@ -344,8 +344,8 @@ def _may_keep(test: DriftScore | None, n: int) -> bool:
     return test is not None and test.gain <= SCORE_SHARE * _penalty(n)
 
 
-def _screen(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: CalibrationOptions) -> _Screen:
-    """The first AX=ZB fit of every station (``_Screen``; ``zb``: the AX=ZB options, with the scale
+def _screen(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: CalibrationOptions) -> Screen:
+    """The first AX=ZB fit of every station (``Screen``; ``zb``: the AX=ZB options, with the scale
     option) and the score test of a drift there.
 
     A drift the isotropic model's test finds is not hidden by a richer model: the score test at the model
@@ -361,7 +361,7 @@ def _screen(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, zb: CalibrationOpt
              else fitting.solve_plain(p.term, start.values, options))
     nuisance = None if scale0 is None else _scale_jacobian(first.values, options, base_T_tcp, cam_T_target, scale0)
     test = _score(first.weighting, first.values, len(base_T_tcp), None, nuisance)
-    return _Screen(pairs, scale0, metric_cam, p, start, first, test)
+    return Screen(pairs, scale0, metric_cam, p, start, first, test)
 
 
 def _scale_jacobian(values: gtsam.Values, options: CalibrationOptions, base_T_tcp: np.ndarray,
@@ -376,7 +376,7 @@ def _scale_jacobian(values: gtsam.Values, options: CalibrationOptions, base_T_tc
     return H[2]
 
 
-def _plain(screen: _Screen, options: CalibrationOptions) -> fitting.Fit:
+def _plain(screen: Screen, options: CalibrationOptions) -> fitting.Fit:
     """The plain fit of every station with the noise model of ``options`` (the robust pipeline's first step),
     continued from the screen's first fit."""
     if options.noise != "auto":
@@ -384,7 +384,7 @@ def _plain(screen: _Screen, options: CalibrationOptions) -> fitting.Fit:
     return fitting.fit_auto(screen.problem.term, screen.start.values, options, simple=screen.fit)
 
 
-def _screened_axzb(screen: _Screen, options: CalibrationOptions, warnings: list[str],
+def _screened_axzb(screen: Screen, options: CalibrationOptions, warnings: list[str],
                    plain: fitting.Fit | None = None) -> CalibrationResult:
     """The standard AX=ZB calibration of the screen's stations (what ``standard.solve`` gives, to the bit),
     from its first fit (``plain``: the plain fit if the caller has it)."""
