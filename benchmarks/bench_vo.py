@@ -51,13 +51,18 @@ the CPU time (``time.process_time``, one BLAS thread per worker) of ``calibrate(
 over that of ``calibrate(..., formulation=<the formulation auto kept>)`` with the same scale option, per
 recording; the table gives the formulations kept and the median and largest ratio per case (target: the
 median <= 1.5 in every case). Each worker calibrates a small data set first (imports, thread pools).
-Measured (``--mode auto --trials 2``, 2 workers on a shared 2-core machine, about 10 min): 14 of 15 met;
-no drift 0.99-1.11x, the drift model kept 1.04-1.26x (largest 1.35x), AX=XB kept 1.18-1.33x and 2.15x at
-200 frames (one recording 2.9x: both models fitted there); docs/streams.md has the table.
+Measured (``--mode auto``, 3 trials, 1 worker on a shared 2-core machine, about 6 min): 15 of 15 met;
+no drift 1.11-1.18x, the drift model kept 1.06-1.15x (largest 1.34x), AX=XB kept 1.00-1.03x (largest
+1.38x: a recording whose moment estimates exceed the margin at the closed form's hand-eye but not at the
+AX=XB start's, so the score test and both models follow); the model kept is the same on every recording
+as before these shortcuts, when 10 of 15 were met (the drift model kept 1.26-1.95x: the richer noise
+models of the AX=ZB stations were fitted on a drifting world); docs/streams.md has the table.
 
-A drift-model call (``drift``, and ``auto``, which fits the drift model too) takes 7-15 s. The default run
-(10 trials, 2 drifts) took 250 s wall with 2 workers (480 s of worker time) on an otherwise idle 2-core
-machine, ``--quick`` (3 trials) 80 s; progress is printed per recording.
+A drift-model call (``drift``, and ``auto``, which fits the drift model too) takes 0.4-0.9 s of CPU on
+these recordings (median 0.63 s, ``auto`` 0.70 s: ``time.process_time``, one BLAS thread, seeds 0-2 and
+both drifts); the tables' "s / call" is wall time (``time.perf_counter``) and grows with the machine's
+load. The default run (10 trials, 2 drifts) took 536 s wall with 1 worker on a 2-core machine shared
+with other jobs (load 8), ``--quick`` (3 trials) about a third of that; progress is printed per recording.
 
 Measured (default run): drift 1 mm: the drift model's scale RMS error 1.14 % (scale NEES 1.3), hand-eye
 10.8 mm vs ``andreff_scaled`` 21.0 mm (paired ratio 0.62); drift 2 mm: 2.5 % (NEES 1.7), 21.6 vs 57.8 mm
