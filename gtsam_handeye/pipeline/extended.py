@@ -45,6 +45,7 @@ import gtsam
 import numpy as np
 
 from gtsam_handeye.covariance import uncertainty
+from gtsam_handeye.degeneracy import check_motions_determine
 from gtsam_handeye.factors.factories import fixed_T_mounted as fixed_T_mounted_of
 from gtsam_handeye.factors.factories import motion_pairs, mounted_motion, tcp_motion
 from gtsam_handeye.factors.keys import HAND_EYE_KEY, OFFSET_KEY, SCALE_KEY
@@ -66,7 +67,6 @@ from gtsam_handeye.pipeline.joint import (
 from gtsam_handeye.pipeline.options import DEFAULT_PAIRS, CalibrationOptions
 from gtsam_handeye.results import CalibrationResult
 from gtsam_handeye.start import initialization, initialization_scale
-from gtsam_handeye.validation import check_motions_determine
 from gtsam_handeye.weighting import fitting, variance
 from gtsam_handeye.weighting.components import VarianceComponents
 
@@ -163,7 +163,7 @@ def first_calibration(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options:
         i, j = np.array(motion_pairs(n, pairs)).T
         check_motions_determine(tcp_motion(base_T_tcp[i], base_T_tcp[j]),
                                 mounted_motion(metric_cam[i], metric_cam[j], options.setup))
-        # Only the start of a joint solve: the overlapping motions' covariance (O(n^3)) waits for _honest().
+        # Only the start of a joint solve: the overlapping motions' covariance waits for _honest().
         p = standard.problem(base_T_tcp, metric_cam, first_options)
         begin = standard.closed_form_start(p, first_options)
         solved = standard.fit(p, begin.values, first_options)
