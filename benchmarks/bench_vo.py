@@ -51,12 +51,13 @@ the CPU time (``time.process_time``, one BLAS thread per worker) of ``calibrate(
 over that of ``calibrate(..., formulation=<the formulation auto kept>)`` with the same scale option, per
 recording; the table gives the formulations kept and the median and largest ratio per case (target: the
 median <= 1.5 in every case). Each worker calibrates a small data set first (imports, thread pools).
-Measured (``--mode auto``, 3 trials, 1 worker on a shared 2-core machine, about 6 min): 15 of 15 met;
-no drift 1.11-1.18x, the drift model kept 1.06-1.15x (largest 1.34x), AX=XB kept 1.00-1.03x (largest
-1.38x: a recording whose moment estimates exceed the margin at the closed form's hand-eye but not at the
-AX=XB start's, so the score test and both models follow); the model kept is the same on every recording
-as before these shortcuts, when 10 of 15 were met (the drift model kept 1.26-1.95x: the richer noise
-models of the AX=ZB stations were fitted on a drifting world); docs/streams.md has the table.
+Measured (``--mode auto``, 3 trials, 1 worker on a shared 2-core machine, about 5 min): 15 of 15 met;
+no drift 1.11-1.28x, the drift model kept 1.07-1.16x (largest 1.36x), AX=XB kept 1.01-1.12x (largest 5.0x:
+a recording of 200 frames whose moment estimates exceed the margin at the closed form's hand-eye but fall
+short of it, by 0.1 %, at the AX=XB start's, so the score test and both models follow, and the drift
+model costs 4x the AX=XB calibration); the model kept is the same on every recording as before these
+shortcuts, when 10 of 15 were met (the drift model kept 1.26-1.95x: the richer noise models of the AX=ZB
+stations were fitted on a drifting world); docs/streams.md has the table.
 
 A drift-model call (``drift``, and ``auto``, which fits the drift model too) takes 0.4-0.9 s of CPU on
 these recordings (median 0.63 s, ``auto`` 0.70 s: ``time.process_time``, one BLAS thread, seeds 0-2 and
@@ -64,14 +65,16 @@ both drifts); the tables' "s / call" is wall time (``time.perf_counter``) and gr
 load. The default run (10 trials, 2 drifts) took 536 s wall with 1 worker on a 2-core machine shared
 with other jobs (load 8), ``--quick`` (3 trials) about a third of that; progress is printed per recording.
 
-Measured (default run): drift 1 mm: the drift model's scale RMS error 1.14 % (scale NEES 1.3), hand-eye
-10.8 mm vs ``andreff_scaled`` 21.0 mm (paired ratio 0.62); drift 2 mm: 2.5 % (NEES 1.7), 21.6 vs 57.8 mm
-(paired 0.46); ``auto`` chose the drift model every time. The scale target is out of reach of these data:
-the estimator's own ``scale_std`` is 1-3 % and its NEES is close to 1. Seed 8 is refused by ``drift``,
-``auto`` and AX=XB ("the motions' robot rotations are all about one axis": the consecutive motions at 30
-Hz rotate by 0.8 deg each, so their off-axis RMS is 0.48 deg, under the check's absolute 0.5 deg), which
-also misses the targets. Without drift and scale: ``scale="estimate"`` 0.99 / 1.01 x, ``auto`` 1.00 /
-0.99 x (met as ratios; ``auto`` missed because it failed on seed 8).
+Measured (default run): drift 1 mm: the drift model's scale RMS error 1.09 % (scale NEES 1.3), hand-eye
+11.4 mm vs ``andreff_scaled`` 21.0 mm (paired ratio 0.54); drift 2 mm: 2.10 % (NEES 1.3), 22.8 vs 57.8 mm
+(paired 0.39); ``auto`` chose the drift model every time and returned its result. The scale target is out
+of reach of these data: the estimator's own ``scale_std`` is 1-3 % and its NEES is close to 1. No
+recording is refused (seed 8, whose consecutive motions rotate about one axis to within 0.5 deg, once
+was). Without drift and scale: ``scale="estimate"`` 0.99 / 1.01 x, ``auto`` 1.00 / 1.00 x (AX=ZB every
+time). Against the code before the sparse re-estimation (the same seeds, paired): within 0.3 % or better, but
+the 2 mm drift's hand-eye translation, 22.4 -> 22.8 mm (per recording -1.3 to +1.3 mm, mean +0.4, within
+the Monte-Carlo noise of the fixed point), and 1 of 10 drift-model calls per drift no longer reported as
+not converged.
 """
 
 from __future__ import annotations
