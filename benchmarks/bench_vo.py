@@ -55,7 +55,7 @@ Measured (``--mode auto``, 3 trials, 1 worker on a shared 2-core machine, about 
 no drift 1.11-1.28x, the drift model kept 1.07-1.16x (largest 1.36x), AX=XB kept 1.01-1.12x (largest 5.0x:
 a recording of 200 frames whose moment estimates exceed the margin at the closed form's hand-eye but fall
 short of it, by 0.1 %, at the AX=XB start's, so the score test and both models follow, and the drift
-model costs 4x the AX=XB calibration); the model kept is the same on every recording as before these
+model costs 3x the AX=XB calibration); the model kept is the same on every recording as before these
 shortcuts, when 10 of 15 were met (the drift model kept 1.26-1.95x: the richer noise models of the AX=ZB
 stations were fitted on a drifting world); docs/streams.md has the table.
 
