@@ -67,7 +67,14 @@ INNER_SE = 0.05
 
 
 def _standard_errors(S: np.ndarray) -> np.ndarray:
-    """The components' standard errors ``sqrt(2 diag(S^-1))`` from the matrix S of the re-estimation."""
+    """The components' standard errors ``sqrt(2 diag(S^-1))`` from the matrix S of the re-estimation (the
+    pseudo-inverse's when S is singular or not positive definite)."""
+    try:
+        diag = np.diag(np.linalg.inv(S))
+        if np.isfinite(diag).all() and (diag > 0).all() and (diag * np.diag(S) < 1e12).all():  # well conditioned
+            return np.sqrt(2.0 * diag)
+    except np.linalg.LinAlgError:
+        pass
     return np.sqrt(np.maximum(2.0 * np.diag(np.linalg.pinv(S, hermitian=True)), 0.0))
 
 

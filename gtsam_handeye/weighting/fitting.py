@@ -49,6 +49,11 @@ SCREEN_INNER = 6
 #: "axial" is "tool" and "camera" together, and "anisotropic" contains both; an error along one axis alone
 #: shows in the axial model of its sensor, half of it in the component of the two axes).
 SCREEN_AFTER: dict[str, tuple[str, ...]] = {"axial": ("tool", "camera"), "anisotropic": ("tool", "camera")}
+#: A richer model is screened only when one Fisher scoring step from its start predicts a BIC below the
+#: isotropic model's plus this margin (:func:`prescreen`). Measured on the four Gaussian cases of
+#: ``bench_noise`` (paper and cap geometries, 15 trials each): no model that passed its screen had a
+#: prediction above 5.5.
+PRESCREEN_MARGIN = 8.0
 #: The chance of a clean station to exceed :data:`~gtsam_handeye.conventions.OUTLIER_CHI2`.
 OUTLIER_RATE = 0.001
 #: Rounds of the inlier / fit fixed point of the robust pipeline.
@@ -176,6 +181,11 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
         screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.kernel,
                                     camera_covariances=covs,
                                     variances=variance.refine(known, groups))
+        bound, predicted = prescreen(screen, simple.values)
+        if predicted >= bic_base + PRESCREEN_MARGIN:  # far from winning: not even screened
+            if sub is None:
+                selection[model] = bound
+            continue
         screen.reestimate(simple.values, inner=SCREEN_INNER, whiten=False)  # only its likelihood is used
         screened = bic(screen, simple.values)
         known = {**known, **screen.sigmas_by_component}  # warm starts for the richer models that follow
@@ -190,6 +200,27 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
             best, best_bic = rich, selection[model]
     best.selection = selection
     return best
+
+
+def prescreen(screen: VarianceComponents, values: gtsam.Values) -> tuple[float, float]:
+    """A richer model's BIC at its start components, and the BIC one Fisher scoring step predicts.
+
+    The step's quadratic model of the restricted log-likelihood ``l`` (gradient ``(q - trace) / 2``,
+    information ``S / 2``: :class:`~gtsam_handeye.weighting.variance.RemlSums`) predicts a gain
+    ``2 dl = (q - trace)^T S^-1 (q - trace) / 2`` at the poses ``values`` held. The first value is an upper
+    bound of the model's BIC (a point of the model); the second is only a prediction (infinitely optimistic,
+    ``-inf``, when S is singular).
+    """
+    point = screen._point(values)
+    theta = np.asarray(screen.variances, dtype=float)
+    q, trace, S = point.sums(variance.covariances(point.Q, theta), None, True)
+    bound = bic(screen, values)
+    g = q - trace
+    try:
+        gain = 0.5 * float(g @ np.linalg.solve(S, g))
+    except np.linalg.LinAlgError:
+        return bound, -np.inf
+    return bound, bound - gain if np.isfinite(gain) and gain >= 0.0 else -np.inf
 
 
 def mahalanobis(term: HandEyeTerm, fitted: Fit, options: CalibrationOptions) -> np.ndarray:
