@@ -49,10 +49,10 @@ SCREEN_INNER = 6
 #: "axial" is "tool" and "camera" together, and "anisotropic" contains both; an error along one axis alone
 #: shows in the axial model of its sensor, half of it in the component of the two axes).
 SCREEN_AFTER: dict[str, tuple[str, ...]] = {"axial": ("tool", "camera"), "anisotropic": ("tool", "camera")}
-#: A richer model is screened only when one Fisher scoring step from its start predicts a BIC below the
-#: isotropic model's plus this margin (:func:`prescreen`). Measured on the four Gaussian cases of
-#: ``bench_noise`` (paper and cap geometries, 15 trials each): no model that passed its screen had a
-#: prediction above 5.5.
+#: A richer model is screened to the end only when its first iteration's quadratic prediction of the BIC
+#: is below the isotropic model's plus this margin (:func:`screen_model`). Measured on the four Gaussian
+#: cases of ``bench_noise`` (paper and cap geometries, 70 trials each, every model screened to the end): no
+#: model that passed its screen had a prediction above the isotropic BIC + 3.2.
 PRESCREEN_MARGIN = 8.0
 #: The chance of a clean station to exceed :data:`~gtsam_handeye.conventions.OUTLIER_CHI2`.
 OUTLIER_RATE = 0.001
@@ -181,17 +181,11 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
         screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.kernel,
                                     camera_covariances=covs,
                                     variances=variance.refine(known, groups))
-        bound, predicted = prescreen(screen, simple.values)
-        if predicted >= bic_base + PRESCREEN_MARGIN:  # far from winning: not even screened
-            if sub is None:
-                selection[model] = bound
-            continue
-        screen.reestimate(simple.values, inner=SCREEN_INNER, whiten=False)  # only its likelihood is used
-        screened = bic(screen, simple.values)
-        known = {**known, **screen.sigmas_by_component}  # warm starts for the richer models that follow
+        screened, complete = screen_model(screen, simple.values, bic_base)
         if sub is None:
             selection[model] = screened  # an upper bound: the poses held
-        if screened >= bic_base:
+        known = {**known, **screen.sigmas_by_component}  # warm starts for the richer models that follow
+        if not complete or screened >= bic_base:  # (not complete: far from winning after its first step)
             continue
         passed.add(model)
         rich = fit(term, model, simple.values, options, start=screen.variances)
@@ -202,25 +196,36 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
     return best
 
 
-def prescreen(screen: VarianceComponents, values: gtsam.Values) -> tuple[float, float]:
-    """A richer model's BIC at its start components, and the BIC one Fisher scoring step predicts.
+def screen_model(screen: VarianceComponents, values: gtsam.Values, bic_base: float) -> tuple[float, bool]:
+    """A richer model's screened BIC at the poses ``values`` held, and whether its screen ran to the end.
 
-    The step's quadratic model of the restricted log-likelihood ``l`` (gradient ``(q - trace) / 2``,
-    information ``S / 2``: :class:`~gtsam_handeye.weighting.variance.RemlSums`) predicts a gain
-    ``2 dl = (q - trace)^T S^-1 (q - trace) / 2`` at the poses ``values`` held. The first value is an upper
-    bound of the model's BIC (a point of the model); the second is only a prediction (infinitely optimistic,
-    ``-inf``, when S is singular).
+    The screen is :data:`SCREEN_INNER` fixed-point iterations of its components from their start, then the
+    BIC. After the first iteration, the quadratic model of the restricted log-likelihood ``l`` of the
+    second (gradient ``(q - trace) / 2``, information ``S / 2``:
+    :class:`~gtsam_handeye.weighting.variance.RemlSums`) predicts the gain of the rest,
+    ``2 dl = (q - trace)^T S^-1 (q - trace) / 2``; a model whose predicted BIC stays above ``bic_base`` by
+    :data:`PRESCREEN_MARGIN` is not screened further, and its BIC after the first iteration (an upper bound
+    of its BIC: a point of the model) is returned with False. The iterations are those of one uninterrupted
+    screen (:meth:`~gtsam_handeye.weighting.components.VarianceComponents.reestimate`), so a model screened
+    to the end has the same components as without the prediction.
     """
-    point = screen._point(values)
+    start = np.asarray(screen.variances, dtype=float)
+    screen.reestimate(values, inner=1, whiten=False)
     theta = np.asarray(screen.variances, dtype=float)
+    first = bic(screen, values)
+    if (np.abs(theta - start) <= 1e-4 * np.maximum(theta, 1e-300)).all():  # the screen's own stop (_estimate's tol)
+        return first, True
+    point = screen._point(values)
     q, trace, S = point.sums(variance.covariances(point.Q, theta), None, True)
-    bound = bic(screen, values)
     g = q - trace
     try:
-        gain = 0.5 * float(g @ np.linalg.solve(S, g))
+        gain = 0.5 * float(g @ np.linalg.solve(S, g)) if S is not None else np.inf
     except np.linalg.LinAlgError:
-        return bound, -np.inf
-    return bound, bound - gain if np.isfinite(gain) and gain >= 0.0 else -np.inf
+        gain = np.inf
+    if np.isfinite(gain) and gain >= 0.0 and first - gain >= bic_base + PRESCREEN_MARGIN:
+        return first, False
+    screen.reestimate(values, inner=SCREEN_INNER - 1, whiten=False)
+    return bic(screen, values), True
 
 
 def mahalanobis(term: HandEyeTerm, fitted: Fit, options: CalibrationOptions) -> np.ndarray:

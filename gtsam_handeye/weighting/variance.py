@@ -430,6 +430,9 @@ class RemlSums:
         #: log det of the information at the last call's covariances.
         self.logdet = float("nan")
         self._buffers: dict[str, np.ndarray] = {}
+        #: The last call's key and sums on few stations without other information (a screen's prediction and
+        #: its next iteration ask for the same sums).
+        self._last: tuple[tuple[bytes, bool], tuple[np.ndarray, np.ndarray, np.ndarray | None]] | None = None
 
     def _scatter(self, blocks: np.ndarray) -> np.ndarray:
         """The (p + 1, p + 1) sum of the stations' (n, m, m) blocks at their columns (:attr:`support`)."""
@@ -518,6 +521,18 @@ class RemlSums:
                 changed weights ask for; zero at a solution with these weights): each step is then the
                 restricted-likelihood step of the linearised model, not one at poses held fixed.
         """
+        cached = n_other is None and shift_from is None and self.n < VECTORISED_INVERSE
+        key = (cov.tobytes(), scoring) if cached else None
+        if key is not None and self._last is not None and self._last[0] == key:
+            return self._last[1]
+        out = self._sums(cov, n_other, scoring, shift_from)
+        if key is not None:
+            self._last = (key, out)
+        return out
+
+    def _sums(self, cov: np.ndarray, n_other: np.ndarray | None, scoring: bool,
+              shift_from: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """:meth:`__call__` computed."""
         K, n, Q = self.K, self.n, self.Q
         w = self.width
         W = inverse_covariances(cov)
