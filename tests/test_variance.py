@@ -160,6 +160,73 @@ def test_auto_climbs_the_model_ladder_only_as_far_as_the_data_need() -> None:
     assert r.noise_model == "camera" and r.model_selection["camera"] < r.model_selection["isotropic"]
 
 
+def _ladder_data() -> list[tuple[np.ndarray, np.ndarray]]:
+    """The four Gaussian cases on the paper's geometry (3 seeds each) and the paper's noise model #1 (4 seeds)."""
+    out = []
+    for case in nc.GAUSSIAN_CASES:
+        for k in range(3):
+            d = nc.simulate_measurements(geo.paper_geometry(np.random.default_rng([5, k])), nc.CASES[case],
+                                         np.random.default_rng([5, k, 1]))
+            out.append((d.base_T_tcp, d.cam_T_target))
+    return out + [(s.base_T_tcp, s.cam_T_target) for s in (sim.simulate(seed, 1) for seed in range(4))]
+
+
+def test_screened_ladder_picks_the_models_of_the_full_ladder(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Stopping a screen after its first iteration (fitting.screen_model) changes no model choice on fixed
+    seeds of every Gaussian case: the same model as with every screen run to the end, and the same estimate
+    (a richer model's fit starts from slightly other components only when an earlier screen stopped: 1e-6)."""
+    from gtsam_handeye.weighting import fitting
+
+    data = _ladder_data()
+    screened = [ghe.calibrate(B, C) for B, C in data]
+    monkeypatch.setattr(fitting, "PRESCREEN_MARGIN", np.inf)  # never stop a screen early
+    full = [ghe.calibrate(B, C) for B, C in data]
+    assert [r.noise_model for r in screened] == [r.noise_model for r in full]
+    assert len({r.noise_model for r in full}) >= 3  # the seeds climb the ladder
+    for a, b in zip(screened, full):
+        rot, tra = pose_difference(a.hand_eye, b.hand_eye)
+        assert rot < 1e-7 and tra < 1e-6, (rot, tra)
+
+
+def test_screen_model_stops_only_far_from_winning(monkeypatch: pytest.MonkeyPatch) -> None:
+    """screen_model: a screen run to the end has the components of one uninterrupted screen of SCREEN_INNER
+    iterations; a model that wins (the camera model on camera-dominated data) is screened to the end and
+    passes; one that does not (the camera model on isotropic robot noise) stops after its first iteration."""
+    from gtsam_handeye.weighting import fitting
+
+    captured: list[tuple] = []
+    fit_auto = fitting.fit_auto
+
+    def spy(term, initial, options, start=None):  # type: ignore[no-untyped-def]
+        fitted = fit_auto(term, initial, options, start)
+        captured.append((term, options, fitting.fit(term, "isotropic", initial, options, start=start)))
+        return fitted
+
+    monkeypatch.setattr(fitting, "fit_auto", spy)
+    cases = {"camera_dominant": (True, True), "robot_isotropic": (False, False)}
+    for case, (complete_expected, passes) in cases.items():
+        d = nc.simulate_measurements(geo.cap_geometry(np.random.default_rng(3), 40), nc.CASES[case],
+                                     np.random.default_rng(4))
+        ghe.calibrate(d.base_T_tcp, d.cam_T_target)
+        term, options, simple = captured[-1]
+        groups = fitting.groups_of("camera", options)
+        start = variance.refine(simple.weighting.sigmas_by_component, groups)
+
+        def screen(start: np.ndarray = start, groups: tuple = groups, term: object = term,
+                   frame: str = options.camera_frame) -> components.VarianceComponents:
+            return components.VarianceComponents([term], groups=groups, camera_frame=frame, variances=start)
+
+        base = fitting.bic(simple.weighting, simple.values)
+        split = screen()
+        bic, complete = fitting.screen_model(split, simple.values, base)
+        assert complete == complete_expected and (bic < base) == passes, (case, bic - base)
+        if complete:
+            whole = screen()
+            whole.reestimate(simple.values, inner=fitting.SCREEN_INNER, whiten=False)
+            np.testing.assert_array_equal(split.variances, whole.variances)
+            assert bic == fitting.bic(whole, simple.values)
+
+
 def test_other_factors_enter_the_redundancy_correction() -> None:
     """A prior on the robot-world in the user's graph: the owner's estimate uses the graph's information."""
     d = gaussian_stations(9, 6, ISO, 0 * ISO)
