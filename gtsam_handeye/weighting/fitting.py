@@ -143,10 +143,11 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
     The rule: every richer model (but see :data:`SCREEN_AFTER`) is screened at the isotropic solution
     (its components estimated with the poses held, from the isotropic fit; on :data:`SCREEN_SUBSET`
     stations at most) and fitted only when its screened BIC is below the isotropic model's (the re-solve
-    can only lower it); of the fitted models the one with the lowest BIC ``-2 log L + k log(6 n)`` is
-    kept. ``selection`` holds each model's BIC on all stations (the screen's upper bound for a model that
-    was not fitted; absent when the screen used a subset). ``start``: optional start values of the
-    isotropic model's components.
+    can only lower it); a screen whose first iteration predicts a BIC far above the isotropic one stops
+    there (:func:`screen_model`). Of the fitted models the one with the lowest BIC
+    ``-2 log L + k log(6 n)`` is kept. ``selection`` holds each model's BIC on all stations (the screen's
+    upper bound for a model that was not fitted; absent when the screen used a subset). ``start``:
+    optional start values of the isotropic model's components.
     """
     simple = fit(term, "isotropic", initial, options, start=start)
     if options.sigmas is not None:
