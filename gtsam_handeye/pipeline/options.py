@@ -43,6 +43,8 @@ SCALES = ("metric", "estimate")
 NOISE_MODELS = ("auto", "paper", *variance.MODELS)
 #: The Gaussian models that take fixed ``sigmas`` (the paper's two sigmas spread over the tcp frame's axes).
 FIXED_SIGMA_MODELS = ("paper", "isotropic")
+#: The models whose camera errors are written about the target (stations only: not with AX=XB motions).
+STATION_MODELS = ("target", "sight")
 #: The default ``pairs``: for AX=XB the motions between neighbouring stations.
 DEFAULT_PAIRS = "consecutive"
 #: The widest clock offset searched by ``time_offset="estimate"`` by default [s].
@@ -362,6 +364,11 @@ RULES: tuple[Rule, ...] = (
          lambda o: _given(o.camera_covariances) and o.formulation == "AX=XB",
          "camera covariances (in the Gaussian noise models) are used by the AX=ZB formulation only: pass "
          "`formulation='AX=ZB'`, or leave out `camera_covariances=...`"),
+    Rule(("noise", "formulation"),
+         "noise='target' or 'sight' with formulation='AX=XB'",
+         lambda o: o.noise in STATION_MODELS and o.formulation == "AX=XB",
+         "`noise='{noise}'` models the camera's errors about the target with each station's pose of the target, "
+         "which the AX=XB motions do not have: pass `formulation='AX=ZB'`, or `noise='auto'` / `noise='camera'`"),
     Rule(("camera_covariances", "noise"),
          "camera_covariances with noise='paper'",
          lambda o: _given(o.camera_covariances) and o.noise == "paper",

@@ -37,6 +37,7 @@ from gtsam_handeye.factors.terms import HandEyeTerm, StationTerm
 from gtsam_handeye.geometry.poses import to_pose3
 from gtsam_handeye.start import consensus
 from gtsam_handeye.weighting import variance
+from gtsam_handeye.weighting.camera_maps import STATION_ONLY_GROUPS, TARGET_GROUPS
 from gtsam_handeye.weighting.components import VarianceComponents
 
 if TYPE_CHECKING:  # the pipeline's options: read here, built and checked by the pipeline's front doors
@@ -49,12 +50,17 @@ SCREEN_INNER = 6
 #: A model that contains others is screened only when one of them passed its screen (forward selection:
 #: "axial" is "tool" and "camera" together, and "anisotropic" contains both; an error along one axis alone
 #: shows in the axial model of its sensor, half of it in the component of the two axes).
-SCREEN_AFTER: dict[str, tuple[str, ...]] = {"axial": ("tool", "camera"), "anisotropic": ("tool", "camera")}
+#: "sight" (the camera's errors about the line of sight to the target) refines "target" (about the target's
+#: origin, isotropic) and is screened only when that passed.
+SCREEN_AFTER: dict[str, tuple[str, ...]] = {"sight": ("target",), "axial": ("tool", "camera"),
+                                           "anisotropic": ("tool", "camera")}
 #: A richer model is screened to the end only when its first iteration's quadratic prediction of the BIC
 #: is below the isotropic model's plus this margin (:func:`screen_model`). Measured on the four Gaussian
 #: cases of ``bench_noise`` (paper and cap geometries, 70 trials each, every model screened to the end): no
 #: model that passed its screen had a prediction above the isotropic BIC + 3.2.
 PRESCREEN_MARGIN = 8.0
+#: Every camera group (the caller's per-station camera covariances replace them all).
+CAMERA_GROUPS = ("camera", *TARGET_GROUPS)
 #: The chance of a clean station to exceed :data:`~gtsam_handeye.conventions.OUTLIER_CHI2`.
 OUTLIER_RATE = 0.001
 #: Rounds of the inlier / fit fixed point of the robust pipeline.
@@ -92,9 +98,16 @@ class Fit:
 def groups_of(model: str, options: CalibrationOptions) -> tuple[variance.NoiseGroup, ...]:
     """The noise groups of ``model``, with a given-covariance camera group when the caller has them."""
     groups = variance.MODELS[model]
-    if options.camera_covariances is not None:
-        groups = tuple(g for g in groups if g.name != "camera") + (variance.NoiseGroup("camera", "given"),)
+    if options.camera_covariances is not None:  # the caller's covariances stand for every camera group
+        groups = tuple(g for g in groups if g.name not in CAMERA_GROUPS) + (variance.NoiseGroup("camera", "given"),)
     return groups
+
+
+def applicable(model: str, term: HandEyeTerm) -> bool:
+    """Whether ``term`` has the maps of every group of ``model`` (the target-frame camera groups need each
+    station's pose of the target: station terms only, not motions)."""
+    needs_stations = any(g.name in STATION_ONLY_GROUPS for g in variance.MODELS[model])
+    return not needs_stations or not isinstance(term, MotionTerm)
 
 
 def _split(term: HandEyeTerm, options: CalibrationOptions) -> tuple[list[HandEyeTerm], list[np.ndarray | None]]:
@@ -118,6 +131,10 @@ def fit(term: HandEyeTerm, model: str, initial: gtsam.Values, options: Calibrati
         options: the calibration's shared options.
         start: optional start values of the variance components.
     """
+    if not applicable(model, term):
+        raise ValueError(f"noise={model!r} models the camera's errors about the target with each station's pose of "
+                         f"the target, which {type(term).__name__} does not have: use the stations (AX=ZB) or "
+                         "noise='camera'")
     groups, fixed = groups_of(model, options), None
     if options.sigmas is not None:  # theta's and O_tra's sigmas spread over the three axes, tcp frame
         groups = (variance.NoiseGroup("robot_tcp"),)
@@ -178,7 +195,7 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
         groups = groups_of(model, options)
         if groups in tried:  # e.g. "camera" with the caller's camera covariances is the isotropic model
             continue
-        if model in SCREEN_AFTER and not passed.intersection(SCREEN_AFTER[model]):
+        if (model in SCREEN_AFTER and not passed.intersection(SCREEN_AFTER[model])) or not applicable(model, term):
             continue
         tried.append(groups)
         screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.kernel,

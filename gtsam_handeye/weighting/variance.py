@@ -9,6 +9,9 @@ each group has a few variance components that are re-estimated the same way, bet
     robot_base   robot reading, left perturbation (base frame)            Ad(inv(M_i))
     camera       camera reading in the camera frame                       Ad(X) (eye-in-hand), Ad(X) Ad(inv(B_i))
                                                                           (eye-to-hand), Ad(X) for motions
+    camera_target  camera reading about the target's origin, its axes     G^cam_i Ad(cam_T_target[i]) (stations)
+    camera_sight   ... about the target's origin, z along the line of     G^cam_i Ad(cam_T_sight[i]) (stations)
+                   sight (:mod:`gtsam_handeye.weighting.camera_maps`)
     drift        the camera world's random walk per step (a DriftTerm     sqrt(steps) I on the drift links, 0 on
                  between the robot-world poses of two stations)           the stations (the others: 0 on the links)
     clock        the camera stamps' jitter [s] (a StreamStationTerm:      d r_i / d t_i, the residual's rate of
@@ -57,9 +60,11 @@ from gtsam_handeye.factors.terms import (
     StationTerm,
 )
 from gtsam_handeye.geometry.poses import adjoint, se3_inv
+from gtsam_handeye.geometry.residuals import scale_translations
+from gtsam_handeye.weighting.camera_maps import TARGET_GROUPS, target_group_map
 from gtsam_handeye.weighting.selected import ChainLayout
 
-GROUPS = ("robot_tcp", "robot_base", "camera", "drift", "clock")
+GROUPS = ("robot_tcp", "robot_base", "camera", "camera_target", "camera_sight", "drift", "clock")
 STRUCTURES = ("isotropic", "rotation", "axial", "diagonal", "given", "scalar")
 #: Smallest variance kept per axis [rad^2 or m^2]: noise-free data must not make a covariance singular.
 VARIANCE_FLOOR = 1e-24
@@ -83,7 +88,8 @@ class NoiseGroup:
     """One sensor's error and how its covariance is parameterised.
 
     Attributes:
-        name: "robot_tcp", "robot_base", "camera" or "drift" (see the module docstring).
+        name: "robot_tcp", "robot_base", "camera", "camera_target", "camera_sight", "drift" or "clock" (see
+            the module docstring).
         structure: "isotropic" (per-axis variance of rotation and of translation: 2 components),
             "rotation" (the rotation block only, isotropic: 1), "axial" (symmetric about the frame's z axis,
             e.g. a camera's optical axis: rotation about x/y and about z, translation along x/y and along z:
@@ -144,11 +150,16 @@ def _components(name: str, structure: str) -> tuple[tuple[str, np.ndarray | None
 #: adds only its rotation, whose lever arm moves the tcp); "tool": the tcp frame's errors symmetric about
 #: the tool (flange) z axis, which the last joint turns about; "camera": the isotropic robot and camera
 #: errors symmetric about the optical axis (a PnP pose is typically several times worse along it);
-#: "axial": both; "anisotropic": per-axis errors of every sensor in its frame.
+#: "target": the isotropic robot and the camera's isotropic errors about the target's origin (a rotation error
+#: of the measured target pose turns the target about its own origin); "sight": the same about the line of
+#: sight to the target's origin (rotation across / about it, translation lateral / along it: PnP);
+#: "axial": "tool" and "camera"; "anisotropic": per-axis errors of every sensor in its frame.
 MODELS: dict[str, tuple[NoiseGroup, ...]] = {
     "isotropic": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation")),
     "tool": (NoiseGroup("robot_tcp", "axial"), NoiseGroup("robot_base", "rotation")),
     "camera": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation"), NoiseGroup("camera", "axial")),
+    "target": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation"), NoiseGroup("camera_target")),
+    "sight": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation"), NoiseGroup("camera_sight", "axial")),
     "axial": (NoiseGroup("robot_tcp", "axial"), NoiseGroup("robot_base", "rotation"), NoiseGroup("camera", "axial")),
     "anisotropic": (NoiseGroup("robot_tcp", "diagonal"), NoiseGroup("robot_base", "diagonal"),
                     NoiseGroup("camera", "diagonal")),
@@ -166,34 +177,32 @@ CLOCK_START_S = 1e-3
 CLOCK = NoiseGroup("clock", "scalar")
 
 
-def group_maps(term: HandEyeTerm, poses: dict[int, np.ndarray], camera_frame: str) -> dict[str, np.ndarray | None]:
+def group_maps(term: HandEyeTerm, poses: dict[int, np.ndarray], camera_frame: str,
+               names: Sequence[str] = GROUPS) -> dict[str, np.ndarray | None]:
     """The maps G_i (n, 6, 6) of each noise group onto the residuals of ``term`` (None: not applicable).
 
     Args:
         term: the hand-eye term.
-        poses: the current (4, 4) pose of each of the term's keys.
+        poses: the current (4, 4) pose of each of the term's keys (a scale key: its (1,) value).
         camera_frame: "mounted" (eye-in-hand: the camera is the mounted frame) or "fixed" (eye-to-hand).
+        names: the groups whose maps are needed (the target-frame camera groups' are formed only when asked).
     """
     n = term.size
+    maps: dict[str, np.ndarray | None] = dict.fromkeys(GROUPS)
     if isinstance(term, (DriftTerm, DriftChainTerm)):
-        walk = np.sqrt(np.atleast_1d(term.steps))[:, None, None] * np.eye(6)
-        return {"robot_tcp": None, "robot_base": None, "camera": None, "drift": walk, "clock": None}
+        maps["drift"] = np.sqrt(np.atleast_1d(term.steps))[:, None, None] * np.eye(6)
+        return maps
     if isinstance(term, DriftStationTerm):  # the stations' maps, each on its own robot-world pose
         base = term.base_poses([poses[k] for k in term.keys])
-        return group_maps(term.stations, dict(zip(term.stations.keys, base)), camera_frame)
+        return group_maps(term.stations, dict(zip(term.stations.keys, base)), camera_frame, names)
     if isinstance(term, (StationTerm, StationCameraTerm, RobotWorldTerm, StreamStationTerm)):
         measured = term.base_T_tcp
     elif isinstance(term, (MotionTerm, MotionCameraTerm)):
         measured = term.tcp_i_T_tcp_j
     else:
         raise TypeError(f"no noise groups for {type(term).__name__}")
-    maps: dict[str, np.ndarray | None] = {
-        "robot_tcp": np.broadcast_to(np.eye(6), (n, 6, 6)),
-        "robot_base": adjoint(se3_inv(measured)),
-        "camera": None,
-        "drift": None,
-        "clock": None,
-    }
+    maps["robot_tcp"] = np.broadcast_to(np.eye(6), (n, 6, 6))
+    maps["robot_base"] = adjoint(se3_inv(measured))
     if isinstance(term, StreamStationTerm):  # a stamp off by dt moves the residual by its rate times dt
         rate = term.time_jacobian([poses[k] for k in term.keys])
         maps["clock"] = np.concatenate((rate, np.zeros((n, 6, 5))), axis=2)
@@ -204,11 +213,26 @@ def group_maps(term: HandEyeTerm, poses: dict[int, np.ndarray], camera_frame: st
     else:
         return maps  # the camera pose is a variable: its noise lives in the caller's own factors
     ad_x = adjoint(tcp_T_mounted)
-    if isinstance(term, MotionTerm) or camera_frame == "mounted":
+    if isinstance(term, MotionTerm):  # the camera's motions: no pose of the target per station
         maps["camera"] = np.broadcast_to(ad_x, (n, 6, 6))
-    else:
-        maps["camera"] = ad_x @ adjoint(se3_inv(term.fixed_T_mounted))
+        return maps
+    sensor = sensor_poses(term, poses)
+    camera = np.broadcast_to(ad_x, (n, 6, 6)) if camera_frame == "mounted" else ad_x @ adjoint(se3_inv(sensor))
+    maps["camera"] = camera
+    for name in TARGET_GROUPS:
+        if name in names:
+            maps[name] = target_group_map(name, camera, sensor, camera_frame)
     return maps
+
+
+def sensor_poses(term: HandEyeTerm, poses: dict[int, np.ndarray]) -> np.ndarray:
+    """The stations' sensor poses ``fixed_T_mounted`` (n, 4, 4) of ``term`` in metres: with a scale key, the
+    translations times the scale's current value [m per sensor unit] (the camera's lever arms are metric)."""
+    sensor = np.asarray(term.fixed_T_mounted, dtype=float)  # type: ignore[attr-defined]
+    scale_key = getattr(term, "scale_key", None)
+    if scale_key is None:
+        return sensor
+    return scale_translations(sensor, float(np.ravel(poses[scale_key])[0]))
 
 
 def component_matrices(
@@ -224,7 +248,7 @@ def component_matrices(
         camera_covariance: (n, 6, 6) per-station camera covariances in the camera frame ([rad, m],
             rotation first) for a "given" camera group.
     """
-    maps = group_maps(term, poses, camera_frame)
+    maps = group_maps(term, poses, camera_frame, [group.name for group in groups])
     out = []
     for group in groups:
         G = maps[group.name]
