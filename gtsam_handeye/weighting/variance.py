@@ -228,7 +228,7 @@ def group_maps(term: HandEyeTerm, poses: dict[int, np.ndarray], camera_frame: st
 def sensor_poses(term: HandEyeTerm, poses: dict[int, np.ndarray]) -> np.ndarray:
     """The stations' sensor poses ``fixed_T_mounted`` (n, 4, 4) of ``term`` in metres: with a scale key, the
     translations times the scale's current value [m per sensor unit] (the camera's lever arms are metric)."""
-    sensor = np.asarray(term.fixed_T_mounted, dtype=float)  # type: ignore[attr-defined]
+    sensor: np.ndarray = getattr(term, "fixed_T_mounted")  # noqa: B009 (station terms only)
     scale_key = getattr(term, "scale_key", None)
     if scale_key is None:
         return sensor
