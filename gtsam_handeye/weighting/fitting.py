@@ -59,6 +59,12 @@ SCREEN_AFTER: dict[str, tuple[str, ...]] = {"sight": ("target",), "axial": ("too
 #: cases of ``bench_noise`` (paper and cap geometries, 70 trials each, every model screened to the end): no
 #: model that passed its screen had a prediction above the isotropic BIC + 3.2.
 PRESCREEN_MARGIN = 8.0
+#: The margin of models with one component more than the isotropic model ("target": the camera's rotation
+#: about the target's origin), whose quadratic prediction is close to the screen's end (measured on the paper's
+#: noise #1, OpenCV's protocol and PnP with robot noise, 15 data sets each: every model that passed had a
+#: prediction below the isotropic BIC - 2.4 and ended within 0.6 of it; a prediction above + 1 ended above it).
+#: With 8 it would never stop: its BIC penalty is log(6 n) ~ 4.7.
+PRESCREEN_MARGINS: dict[str, float] = {"target": 1.0}
 #: Every camera group (the caller's per-station camera covariances replace them all).
 CAMERA_GROUPS = ("camera", *TARGET_GROUPS)
 #: The chance of a clean station to exceed :data:`~gtsam_handeye.conventions.OUTLIER_CHI2`.
@@ -201,7 +207,8 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
         screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.kernel,
                                     camera_covariances=covs,
                                     variances=variance.refine(known, groups))
-        screened, complete = screen_model(screen, simple.values, bic_base)
+        screened, complete = screen_model(screen, simple.values, bic_base,
+                                          PRESCREEN_MARGINS.get(model, PRESCREEN_MARGIN))
         if sub is None:
             selection[model] = screened  # an upper bound: the poses held
         known = {**known, **screen.sigmas_by_component}  # warm starts for the richer models that follow
@@ -216,7 +223,8 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
     return best
 
 
-def screen_model(screen: VarianceComponents, values: gtsam.Values, bic_base: float) -> tuple[float, bool]:
+def screen_model(screen: VarianceComponents, values: gtsam.Values, bic_base: float,
+                 margin: float = PRESCREEN_MARGIN) -> tuple[float, bool]:
     """A richer model's screened BIC at the poses ``values`` held, and whether its screen ran to the end.
 
     The screen is :data:`SCREEN_INNER` fixed-point iterations of its components from their start, then the
@@ -224,7 +232,7 @@ def screen_model(screen: VarianceComponents, values: gtsam.Values, bic_base: flo
     second (gradient ``(q - trace) / 2``, information ``S / 2``:
     :class:`~gtsam_handeye.weighting.variance.RemlSums`) predicts the gain of the rest,
     ``2 dl = (q - trace)^T S^-1 (q - trace) / 2``; a model whose predicted BIC stays above ``bic_base`` by
-    :data:`PRESCREEN_MARGIN` is not screened further, and its BIC after the first iteration (an upper bound
+    ``margin`` (:data:`PRESCREEN_MARGIN`, :data:`PRESCREEN_MARGINS`) is not screened further, and its BIC after the first iteration (an upper bound
     of its BIC: a point of the model) is returned with False. The iterations are those of one uninterrupted
     screen (:meth:`~gtsam_handeye.weighting.components.VarianceComponents.reestimate`), so a model screened
     to the end has the same components as without the prediction.
@@ -242,7 +250,7 @@ def screen_model(screen: VarianceComponents, values: gtsam.Values, bic_base: flo
         gain = 0.5 * float(g @ np.linalg.solve(S, g)) if S is not None else np.inf
     except np.linalg.LinAlgError:
         gain = np.inf
-    if np.isfinite(gain) and gain >= 0.0 and first - gain >= bic_base + PRESCREEN_MARGIN:
+    if np.isfinite(gain) and gain >= 0.0 and first - gain >= bic_base + margin:
         return first, False
     screen.reestimate(values, inner=SCREEN_INNER - 1, whiten=False)
     return bic(screen, values), True

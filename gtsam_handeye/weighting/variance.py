@@ -158,7 +158,7 @@ MODELS: dict[str, tuple[NoiseGroup, ...]] = {
     "isotropic": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation")),
     "tool": (NoiseGroup("robot_tcp", "axial"), NoiseGroup("robot_base", "rotation")),
     "camera": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation"), NoiseGroup("camera", "axial")),
-    "target": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation"), NoiseGroup("camera_target")),
+    "target": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation"), NoiseGroup("camera_target", "rotation")),
     "sight": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation"), NoiseGroup("camera_sight", "axial")),
     "axial": (NoiseGroup("robot_tcp", "axial"), NoiseGroup("robot_base", "rotation"), NoiseGroup("camera", "axial")),
     "anisotropic": (NoiseGroup("robot_tcp", "diagonal"), NoiseGroup("robot_base", "diagonal"),
