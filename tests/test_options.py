@@ -52,6 +52,8 @@ EXAMPLES = {
         ("sigmas", "noise", {"noise": "anisotropic", "sigmas": SIGMAS}, False),
     "camera_covariances with scale='estimate', formulation 'drift' or 'auto', or stamped streams":
         ("camera_covariances", "scale", {"scale": "estimate", "camera_covariances": "cov"}, False),
+    "noise='target' or 'sight' with formulation='AX=XB'":
+        ("noise", "formulation", {"formulation": "AX=XB", "noise": "target"}, False),
     "camera_covariances with formulation='AX=XB'":
         ("camera_covariances", "formulation", {"formulation": "AX=XB", "camera_covariances": "cov"}, False),
     "camera_covariances with noise='paper'": ("camera_covariances", "noise", {"noise": "paper",

@@ -180,6 +180,7 @@ def test_screened_ladder_picks_the_models_of_the_full_ladder(monkeypatch: pytest
     data = _ladder_data()
     screened = [ghe.calibrate(B, C) for B, C in data]
     monkeypatch.setattr(fitting, "PRESCREEN_MARGIN", np.inf)  # never stop a screen early
+    monkeypatch.setattr(fitting, "PRESCREEN_MARGINS", {})
     full = [ghe.calibrate(B, C) for B, C in data]
     assert [r.noise_model for r in screened] == [r.noise_model for r in full]
     assert len({r.noise_model for r in full}) >= 3  # the seeds climb the ladder
