@@ -122,9 +122,9 @@ def test_auto_keeps_the_target_model_where_the_camera_errs_about_the_target() ->
     kept = []
     for k in range(12):
         d = pr.opencv_dataset(np.random.default_rng([0, k]), "eye_in_hand")
-        for noise in errors:
+        for noise, found in errors.items():
             r = ghe.calibrate(d.base_T_tcp, d.cam_T_target, noise=noise)
-            errors[noise].append(pose_difference(r.hand_eye.matrix(), d.tcp_T_mounted))
+            found.append(pose_difference(r.hand_eye.matrix(), d.tcp_T_mounted))
             if noise == "auto":
                 kept.append(r.noise_model)
     assert sum(m in ("target", "sight") for m in kept) >= 9, kept

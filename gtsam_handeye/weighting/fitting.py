@@ -2,7 +2,8 @@
 
 Frames: see docs/frames.md. :func:`fit` solves one calibration graph with a
 :class:`~gtsam_handeye.weighting.components.VarianceComponents` weighting; :func:`fit_auto` also tries the richer
-models (per-axis camera errors, then per-axis errors of every sensor) and keeps the one with the lowest
+models (the tool's axis, the camera's errors about its optical axis or about the target's origin, then per-axis
+errors of every sensor) and keeps the one with the lowest
 Bayesian information criterion; :func:`fit_robust` is
 ``robust="auto"``:
 
@@ -232,10 +233,11 @@ def screen_model(screen: VarianceComponents, values: gtsam.Values, bic_base: flo
     second (gradient ``(q - trace) / 2``, information ``S / 2``:
     :class:`~gtsam_handeye.weighting.variance.RemlSums`) predicts the gain of the rest,
     ``2 dl = (q - trace)^T S^-1 (q - trace) / 2``; a model whose predicted BIC stays above ``bic_base`` by
-    ``margin`` (:data:`PRESCREEN_MARGIN`, :data:`PRESCREEN_MARGINS`) is not screened further, and its BIC after the first iteration (an upper bound
-    of its BIC: a point of the model) is returned with False. The iterations are those of one uninterrupted
-    screen (:meth:`~gtsam_handeye.weighting.components.VarianceComponents.reestimate`), so a model screened
-    to the end has the same components as without the prediction.
+    ``margin`` (:data:`PRESCREEN_MARGIN`, :data:`PRESCREEN_MARGINS`) is not screened further, and its BIC
+    after the first iteration (an upper bound of its BIC: a point of the model) is returned with False. The
+    iterations are those of one uninterrupted screen
+    (:meth:`~gtsam_handeye.weighting.components.VarianceComponents.reestimate`), so a model screened to the end
+    has the same components as without the prediction.
     """
     start = np.asarray(screen.variances, dtype=float)
     screen.reestimate(values, inner=1, whiten=False)
