@@ -1,5 +1,6 @@
 """calibrate() beyond a metric camera in a fixed world: an estimated scale, a drifting world, formulation
-"auto", and calibrate_streams() with a clock offset (gtsam_handeye.pipeline.extended, gtsam_handeye.pipeline.streams).
+"auto", and calibrate_streams() with a clock offset (gtsam_handeye.pipeline.extended, gtsam_handeye.pipeline.choice,
+gtsam_handeye.pipeline.streams).
 
 The drift model takes seconds per call: its recordings are 2-3 s long and each is calibrated once (module
 fixtures); the whole file runs in about half a minute.
@@ -204,19 +205,19 @@ def test_auto_chooses_by_the_evidence(drift: float, allowed: set[str]) -> None:
 @pytest.mark.parametrize("scale", [1.0, TRUE_SCALE])
 def test_auto_keeps_ax_zb_without_fitting_the_drift_model(scale: float, monkeypatch) -> None:
     """No drift: the score test at the AX=ZB solution decides; the result is formulation="AX=ZB"'s, to the bit."""
-    from gtsam_handeye.pipeline import extended
+    from gtsam_handeye.pipeline import choice
 
     rec = simulate_recording(1, duration=2.0, scale=scale, **NOISE)
     B, C = rec.stations()
     options = {"scale": "estimate"} if scale != 1.0 else {}
     plain = ghe.calibrate(B, C, **options)
-    real = extended.solve_joint
+    real = choice.solve_joint
 
     def no_drift(*args, **kwargs):
         assert not kwargs.get("drift"), "the drift model was fitted"
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(extended, "solve_joint", no_drift)
+    monkeypatch.setattr(choice, "solve_joint", no_drift)
     auto = ghe.calibrate(B, C, formulation="auto", **options)
     assert auto.formulation == "AX=ZB" and "the drift model was not fitted" in auto.formulation_reason
     np.testing.assert_array_equal(auto.hand_eye.matrix(), plain.hand_eye.matrix())
@@ -228,9 +229,9 @@ def test_auto_keeps_ax_xb_without_fitting_the_drift_model(monkeypatch) -> None:
     """A drift of 5 mm and 0.1 deg per frame, far above the stations' noise: the score test shows it, its moment
     estimates (measured 0.095 deg, 4.3 mm against the stations' 0.05 deg, 1.2 mm) keep AX=XB unfitted, as the
     evidence of both models fitted does (checked on seeds 0-2 with 3-5 mm, 0.05-0.1 deg)."""
-    from gtsam_handeye.pipeline import extended
+    from gtsam_handeye.pipeline import choice
 
-    monkeypatch.setattr(extended, "solve_joint", lambda *a, **k: pytest.fail("a joint model was fitted"))
+    monkeypatch.setattr(choice, "solve_joint", lambda *a, **k: pytest.fail("a joint model was fitted"))
     rec = simulate_recording(1, duration=4.0, drift_tra=5e-3, drift_rot=np.deg2rad(0.1),
                              vo_sigma_rot=np.deg2rad(0.05), vo_sigma_tra=0.2e-3, robot_sigma_rot=np.deg2rad(0.02),
                              robot_sigma_tra=0.05e-3)
@@ -244,13 +245,13 @@ def test_auto_skips_the_richer_ax_zb_fits_of_a_drifting_world(scale: float, monk
     isotropic AX=ZB fit already shows it, so no richer noise model of the AX=ZB stations is fitted (and,
     with a scale, neither the AX=ZB calibration nor its joint solve); the drift model is kept, as when
     every model is fitted."""
-    from gtsam_handeye.pipeline import extended
+    from gtsam_handeye.pipeline import choice
     from gtsam_handeye.weighting import fitting
 
     rec = simulate_recording(0, duration=2.0, scale=scale, drift_tra=2e-3, drift_rot=np.deg2rad(0.02), **NOISE)
     B, C = rec.stations()
     options = {"scale": "estimate"} if scale != 1.0 else {}
-    real_auto, real_joint = fitting.fit_auto, extended.solve_joint
+    real_auto, real_joint = fitting.fit_auto, choice.solve_joint
 
     def no_station_models(term, *args, **kwargs):
         assert not isinstance(term, StationTerm), "the richer models of the AX=ZB stations were fitted"
@@ -263,7 +264,7 @@ def test_auto_skips_the_richer_ax_zb_fits_of_a_drifting_world(scale: float, monk
         return real_joint(*args, **kwargs)
 
     monkeypatch.setattr(fitting, "fit_auto", no_station_models)
-    monkeypatch.setattr(extended, "solve_joint", joint)
+    monkeypatch.setattr(choice, "solve_joint", joint)
     result = ghe.calibrate(B, C, formulation="auto", **options)
     assert result.formulation == "drift"
     assert sorted(joints) == [False, True]  # the two candidates of the AX=XB start only
@@ -272,31 +273,31 @@ def test_auto_skips_the_richer_ax_zb_fits_of_a_drifting_world(scale: float, monk
 def test_auto_keeps_an_evident_drift_without_the_score_test(monkeypatch) -> None:
     """5 mm and 0.1 deg per frame: the moment estimates at the AX=ZB closed form's hand-eye already exceed
     the margin; AX=XB is kept without an AX=ZB fit or the score test, as the test would have kept it."""
-    from gtsam_handeye.pipeline import extended
+    from gtsam_handeye.pipeline import choice
 
     rec = simulate_recording(1, duration=4.0, drift_tra=5e-3, drift_rot=np.deg2rad(0.1),
                              vo_sigma_rot=np.deg2rad(0.05), vo_sigma_tra=0.2e-3, robot_sigma_rot=np.deg2rad(0.02),
                              robot_sigma_tra=0.05e-3)
     B, C = rec.stations()
-    real = extended._screen
-    monkeypatch.setattr(extended, "_screen", lambda *a, **k: pytest.fail("the AX=ZB stations were fitted"))
+    real = choice._screen
+    monkeypatch.setattr(choice, "_screen", lambda *a, **k: pytest.fail("the AX=ZB stations were fitted"))
     result = ghe.calibrate(B, C, formulation="auto")
     assert result.formulation == "AX=XB" and "the score test not needed" in result.formulation_reason
-    monkeypatch.setattr(extended, "WALK_MARGIN", 1e9)  # no shortcut: both models fitted, the evidence decides
-    monkeypatch.setattr(extended, "_screen", real)
+    monkeypatch.setattr(choice, "WALK_MARGIN", 1e9)  # no shortcut: both models fitted, the evidence decides
+    monkeypatch.setattr(choice, "_screen", real)
     assert ghe.calibrate(B, C, formulation="auto").formulation == "AX=XB"
 
 
 def test_auto_ax_zb_result_is_formulation_ax_zb_to_the_bit() -> None:
     """The AX=ZB result "auto" computes when the evidence keeps AX=ZB after the screen skipped it (with a
     scale: the joint AX=ZB solve) is what ``formulation="AX=ZB"`` returns."""
-    from gtsam_handeye.pipeline import extended
+    from gtsam_handeye.pipeline import choice
     from gtsam_handeye.pipeline.options import CalibrationOptions
 
     rec = simulate_recording(1, duration=1.5, scale=TRUE_SCALE, **NOISE)
     B, C = rec.stations()
     plain = ghe.calibrate(B, C, scale="estimate")
-    found = extended._axzb_result(B, C, CalibrationOptions(scale="estimate"), None, list(plain.warnings))
+    found = choice._axzb_result(B, C, CalibrationOptions(scale="estimate"), None, list(plain.warnings))
     np.testing.assert_array_equal(found.hand_eye.matrix(), plain.hand_eye.matrix())
     np.testing.assert_array_equal(found.covariance_hand_eye, plain.covariance_hand_eye)
     assert found.scale == plain.scale and found.formulation == "AX=ZB"

@@ -11,7 +11,8 @@ the target ``cam_T_target[i]`` (what PnP / ``cv2.solvePnP`` return):
 :class:`~gtsam_handeye.pipeline.options.CalibrationOptions`, checks the stations and calls :func:`run`, the
 one pipeline behind every front door (also :func:`gtsam_handeye.calibrate_streams` and the file session):
 the data's diagnosis (rotations about one axis), then the standard pipeline
-(:mod:`gtsam_handeye.pipeline.standard`) or the joint one (:mod:`gtsam_handeye.pipeline.extended`).
+(:mod:`gtsam_handeye.pipeline.standard`) or the joint one (:mod:`gtsam_handeye.pipeline.extended`;
+``formulation="auto"``: :mod:`gtsam_handeye.pipeline.choice`).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from gtsam_handeye.factors.factories import motion_pairs, mounted_motion, tcp_mo
 from gtsam_handeye.factors.keys import HAND_EYE_KEY, ROBOT_WORLD_KEY
 from gtsam_handeye.factors.terms import checked_inputs
 from gtsam_handeye.geometry.poses import PoseSequence
-from gtsam_handeye.pipeline import extended, standard
+from gtsam_handeye.pipeline import choice, extended, standard
 from gtsam_handeye.pipeline.joint import Stream
 from gtsam_handeye.pipeline.options import (
     FORMULATIONS,
@@ -85,7 +86,7 @@ def calibrate(
             accumulate over motions), "drift" (a camera world that drifts against the base, e.g. visual
             odometry: one robot-world pose per station linked by a random walk whose sigmas are
             re-estimated with the others; :mod:`gtsam_handeye.pipeline.extended`) or "auto" (AX=ZB, AX=XB or drift
-            chosen from the data; the rule: :mod:`gtsam_handeye.pipeline.extended`; ``result.formulation_reason``
+            chosen from the data; the rule: :mod:`gtsam_handeye.pipeline.choice`; ``result.formulation_reason``
             says why). "drift" and "auto" need a Gaussian noise model and station order in time.
         setup: "eye_in_hand" (default: camera on the tcp) or "eye_to_hand" (camera fixed, target on the tcp).
         options: a :class:`~gtsam_handeye.pipeline.options.CalibrationOptions` holding the options below
@@ -233,7 +234,8 @@ def run(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOp
     with blas_threads(len(base_T_tcp)), checked_inputs():
         try:
             if options.pipeline == "joint":
-                return extended.solve(base_T_tcp, cam_T_target, options, stream, found)
+                joint = choice.solve if options.formulation == "auto" else extended.solve
+                return joint(base_T_tcp, cam_T_target, options, stream, found)
             result = standard.solve(base_T_tcp, cam_T_target, options, found).result
             return result if stream is None else extended.amend(result, "", None, (stream.offset, 0.0))
         except RuntimeError as exc:

@@ -15,7 +15,7 @@ At ``q = 0`` (AX=ZB) this module computes the REML score ``U = dl/dq`` and the e
 fit): the efficient information ``I = I_qq - I_qtheta I_thetatheta^-1 I_thetaq``. The local quadratic
 ``2 l(q) - 2 l(0) ~ 2 U^T q - q^T I q`` has its maximum over ``q >= 0`` at the one-step (Fisher scoring)
 estimate; that maximum, :attr:`DriftScore.gain`, is the score statistic (measured, it over-estimates
-the gain of the fitted models' evidence several times over: :data:`gtsam_handeye.pipeline.extended.SCORE_SHARE`).
+the gain of the fitted models' evidence several times over: :data:`gtsam_handeye.pipeline.choice.SCORE_SHARE`).
 
 Every sum over pairs of stations is one over the walk's steps (``t_min(i, j) = sum_{k <= min(i, j)} s_k``):
 suffix and prefix sums, O(n) for n stations.

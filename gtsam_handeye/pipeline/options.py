@@ -168,8 +168,8 @@ class CalibrationOptions:
     @property
     def pipeline(self) -> str:
         """Which pipeline calibrates: "joint" (:mod:`gtsam_handeye.pipeline.extended`: a scale, a drifting
-        world, a clock offset, "auto"; also stamped streams with a given offset, AX=ZB and a Gaussian model
-        without a kernel, whose stamps' jitter is a variance component) or "standard"
+        world, a clock offset; "auto": :mod:`gtsam_handeye.pipeline.choice`; also stamped streams with a given
+        offset, AX=ZB and a Gaussian model without a kernel, whose stamps' jitter is a variance component) or "standard"
         (:mod:`gtsam_handeye.pipeline.standard`)."""
         if self.joint_cause:
             return "joint"
