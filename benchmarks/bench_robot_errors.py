@@ -25,6 +25,14 @@ Target (PASS/FAIL, the ``dh+encoders`` case): the RMS rotation and translation e
 ``auto`` each <= 1.02 x the smaller of those of ``AX=ZB`` and ``auto`` (the model auto keeps: its result).
 The exit code is 1 when a target fails.
 
+Measured (100 trials, seed 0, 2 workers on a shared 2-core machine, 81 s wall): ``dh+encoders``, RMS
+0.0722 deg / 0.673 mm for the default (= ``AX=ZB``), ``auto`` 0.0718 / 0.673 (AX=ZB kept 90 times, the drift
+model 10), ``drift`` 0.0709 / 0.673, ``AX=XB`` 0.0762 / 0.749, ``noise="paper"`` 0.0704 / 0.693, OpenCV's best
+0.0734 deg (Andreff) and 0.695 mm (Park, Horaud): the default at 1.006 / 1.000 x and ``auto`` at 1.000 / 1.000 x
+the better of AX=ZB and auto (PASS). ``encoders``: every calibrate variant but ``AX=XB`` (1.50 / 1.59 x) and
+``drift`` (1.06 / 1.05 x) at 0.0237 deg / 0.210 mm, ``auto`` keeps AX=ZB on all 100. With ``--stations 60``
+(40 trials) the drift model, kept 18 of 40 times, wins: the default 1.013 / 1.066 x (FAIL), ``auto`` 1.000 x.
+
 Run from the repository root::
 
     python benchmarks/bench_robot_errors.py [--trials 100] [--stations 20] [--seed 0] [--workers 2] [--quick]

@@ -30,9 +30,9 @@ def test_auto_on_dh_errors_is_as_accurate_as_the_better_model() -> None:
     errors: dict[str, list[tuple[float, float]]] = {"AX=ZB": [], "drift": [], "auto": []}
     for k in range(8):
         d = kinematics.simulate_robot_errors(np.random.default_rng([0, k]), 20)
-        for formulation in errors:
+        for formulation, found in errors.items():
             result = ghe.calibrate(d.base_T_tcp, d.cam_T_target, formulation=formulation)
-            errors[formulation].append(pose_difference(result.hand_eye, d.tcp_T_cam))
+            found.append(pose_difference(result.hand_eye, d.tcp_T_cam))
     rms = {name: _rms_errors(e) for name, e in errors.items()}
     assert np.all(rms["auto"] <= 1.02 * np.minimum(rms["AX=ZB"], rms["drift"]))
 
