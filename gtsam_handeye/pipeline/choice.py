@@ -269,11 +269,11 @@ def _axzb_reason(test: DriftScore, penalty: float) -> str:
 
 def _evident_drift(base_T_tcp: np.ndarray, cam_T_target: np.ndarray, options: CalibrationOptions,
                    warnings: list[str]) -> extended.Start | None:
-    """The AX=XB start (:func:`first_calibration`) when the drift is evident before any AX=ZB fit, else None:
-    the drift's moment estimates per step at the AX=ZB closed form's hand-eye above :data:`WALK_MARGIN` times
-    the stations' noise in rotation and in translation (a drift that plain needs no score test: measured,
-    such drifts give score gains of hundreds to thousands of times the penalty). AX=XB is kept when the
-    estimates at the start's hand-eye confirm it (``_axxb_reason``)."""
+    """The AX=XB start (:func:`~gtsam_handeye.pipeline.extended.first_calibration`) when the drift is evident
+    before any AX=ZB fit, else None: the drift's moment estimates per step at the AX=ZB closed form's hand-eye
+    above :data:`WALK_MARGIN` times the stations' noise in rotation and in translation (a drift that plain
+    needs no score test: measured, such drifts give score gains of hundreds to thousands of times the
+    penalty). AX=XB is kept when the estimates at the start's hand-eye confirm it (``_axxb_reason``)."""
     n = len(base_T_tcp)
     if n < MIN_SCORE_STATIONS:
         return None
