@@ -50,6 +50,11 @@ SCREEN_INNER = 6
 #: "axial" is "tool" and "camera" together, and "anisotropic" contains both; an error along one axis alone
 #: shows in the axial model of its sensor, half of it in the component of the two axes).
 SCREEN_AFTER: dict[str, tuple[str, ...]] = {"axial": ("tool", "camera"), "anisotropic": ("tool", "camera")}
+#: A richer model is screened to the end only when its first iteration's quadratic prediction of the BIC
+#: is below the isotropic model's plus this margin (:func:`screen_model`). Measured on the four Gaussian
+#: cases of ``bench_noise`` (paper and cap geometries, 70 trials each, every model screened to the end): no
+#: model that passed its screen had a prediction above the isotropic BIC + 3.2.
+PRESCREEN_MARGIN = 8.0
 #: The chance of a clean station to exceed :data:`~gtsam_handeye.conventions.OUTLIER_CHI2`.
 OUTLIER_RATE = 0.001
 #: Rounds of the inlier / fit fixed point of the robust pipeline.
@@ -139,11 +144,12 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
     The rule: every richer model (but see :data:`SCREEN_AFTER`) is screened at the isotropic solution
     (its components estimated with the poses held, from the isotropic fit; on :data:`SCREEN_SUBSET`
     stations at most) and fitted only when its screened BIC is below the isotropic model's (the re-solve
-    can only lower it); of the fitted models the one with the lowest BIC ``-2 log L + k log(6 n)`` is
-    kept. ``selection`` holds each model's BIC on all stations (the screen's upper bound for a model that
-    was not fitted; absent when the screen used a subset). ``start``: optional start values of the
-    isotropic model's components; ``simple``: the isotropic model's fit of ``term`` from ``initial`` (and
-    ``start``), when the caller has it already.
+    can only lower it); a screen whose first iteration predicts a BIC far above the isotropic one stops
+    there (:func:`screen_model`). Of the fitted models the one with the lowest BIC
+    ``-2 log L + k log(6 n)`` is kept. ``selection`` holds each model's BIC on all stations (the screen's
+    upper bound for a model that was not fitted; absent when the screen used a subset). ``start``:
+    optional start values of the isotropic model's components; ``simple``: the isotropic model's fit of
+    ``term`` from ``initial`` (and ``start``), when the caller has it already.
     """
     simple = simple or fit(term, "isotropic", initial, options, start=start)
     if options.sigmas is not None:
@@ -178,12 +184,11 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
         screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.kernel,
                                     camera_covariances=covs,
                                     variances=variance.refine(known, groups))
-        screen.reestimate(simple.values, inner=SCREEN_INNER, whiten=False)  # only its likelihood is used
-        screened = bic(screen, simple.values)
-        known = {**known, **screen.sigmas_by_component}  # warm starts for the richer models that follow
+        screened, complete = screen_model(screen, simple.values, bic_base)
         if sub is None:
             selection[model] = screened  # an upper bound: the poses held
-        if screened >= bic_base:
+        known = {**known, **screen.sigmas_by_component}  # warm starts for the richer models that follow
+        if not complete or screened >= bic_base:  # (not complete: far from winning after its first step)
             continue
         passed.add(model)
         rich = fit(term, model, simple.values, options, start=screen.variances)
@@ -192,6 +197,38 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
             best, best_bic = rich, selection[model]
     best.selection = selection
     return best
+
+
+def screen_model(screen: VarianceComponents, values: gtsam.Values, bic_base: float) -> tuple[float, bool]:
+    """A richer model's screened BIC at the poses ``values`` held, and whether its screen ran to the end.
+
+    The screen is :data:`SCREEN_INNER` fixed-point iterations of its components from their start, then the
+    BIC. After the first iteration, the quadratic model of the restricted log-likelihood ``l`` of the
+    second (gradient ``(q - trace) / 2``, information ``S / 2``:
+    :class:`~gtsam_handeye.weighting.variance.RemlSums`) predicts the gain of the rest,
+    ``2 dl = (q - trace)^T S^-1 (q - trace) / 2``; a model whose predicted BIC stays above ``bic_base`` by
+    :data:`PRESCREEN_MARGIN` is not screened further, and its BIC after the first iteration (an upper bound
+    of its BIC: a point of the model) is returned with False. The iterations are those of one uninterrupted
+    screen (:meth:`~gtsam_handeye.weighting.components.VarianceComponents.reestimate`), so a model screened
+    to the end has the same components as without the prediction.
+    """
+    start = np.asarray(screen.variances, dtype=float)
+    screen.reestimate(values, inner=1, whiten=False)
+    theta = np.asarray(screen.variances, dtype=float)
+    first = bic(screen, values)
+    if (np.abs(theta - start) <= 1e-4 * np.maximum(theta, 1e-300)).all():  # the screen's own stop (_estimate's tol)
+        return first, True
+    point = screen._point(values)
+    q, trace, S = point.sums(variance.covariances(point.Q, theta), None, True)
+    g = q - trace
+    try:
+        gain = 0.5 * float(g @ np.linalg.solve(S, g)) if S is not None else np.inf
+    except np.linalg.LinAlgError:
+        gain = np.inf
+    if np.isfinite(gain) and gain >= 0.0 and first - gain >= bic_base + PRESCREEN_MARGIN:
+        return first, False
+    screen.reestimate(values, inner=SCREEN_INNER - 1, whiten=False)
+    return bic(screen, values), True
 
 
 def mahalanobis(term: HandEyeTerm, fitted: Fit, options: CalibrationOptions) -> np.ndarray:
