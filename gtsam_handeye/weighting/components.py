@@ -451,6 +451,12 @@ class VarianceComponents(FactorWeighting):
 
     # ---- records, cost, uncertainty ----------------------------------------------------------------
 
+    def station_moments(self, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per station (motion) at ``values``: the residual r (n, 6) [rad, m], its noise covariance
+        ``Cov_i`` (n, 6, 6) at the current components and its Jacobian J (n, 6, p) on :meth:`columns`."""
+        point = self._point(values)
+        return point.r, covariances(point.Q, self._current()), point.J
+
     def mahalanobis(self, values: gtsam.Values) -> np.ndarray:
         """Squared whitened residual ``d_i^2 = r_i^T inv(Cov_i) r_i`` per station or motion, (n,)."""
         point = self._point(values)

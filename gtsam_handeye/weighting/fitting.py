@@ -12,8 +12,10 @@ Bayesian information criterion; :func:`fit_robust` is
 1. a sample consensus over minimal station (motion) sets (:mod:`gtsam_handeye.start.consensus`) gives a start
    that survives up to half the data being gross outliers, and a first inlier set;
 2. the Gaussian model is fitted on the inliers, every station's squared Mahalanobis distance
-   ``d_i^2 = r_i^T inv(Cov_i) r_i`` is evaluated with the fitted covariances, and the inliers become the
-   stations with ``d_i^2 <= chi2_6(0.999)`` (:data:`~gtsam_handeye.conventions.OUTLIER_CHI2`): an
+   ``d_i^2 = r_i^T inv(S_i) r_i`` is evaluated with its predictive covariance ``S_i`` (the fitted noise
+   and the fitted variables' uncertainty), and the inliers become the stations within the F bound of the
+   fit's degrees of freedom (:mod:`gtsam_handeye.weighting.rejection`; chi2_6(0.999),
+   :data:`~gtsam_handeye.conventions.OUTLIER_CHI2`, on many stations): an
    M-estimator with a hard-redescending weight whose scale (the variance components) is re-estimated
    from the inliers, repeated until the inlier set repeats;
 3. the final fit is the maximum-likelihood solve on the inliers (with the model choice of ``noise``).
@@ -36,7 +38,7 @@ from gtsam_handeye.factors.motion_terms import MotionTerm
 from gtsam_handeye.factors.terms import HandEyeTerm, StationTerm
 from gtsam_handeye.geometry.poses import to_pose3
 from gtsam_handeye.start import consensus
-from gtsam_handeye.weighting import variance
+from gtsam_handeye.weighting import rejection, variance
 from gtsam_handeye.weighting.components import VarianceComponents
 
 if TYPE_CHECKING:  # the pipeline's options: read here, built and checked by the pipeline's front doors
@@ -240,6 +242,24 @@ def mahalanobis(term: HandEyeTerm, fitted: Fit, options: CalibrationOptions) -> 
     return check.mahalanobis(fitted.values)
 
 
+def kept(term: HandEyeTerm, fitted: Fit, options: CalibrationOptions, inliers: np.ndarray) -> np.ndarray:
+    """(n,) bool: the stations of ``term`` within the outlier bound of a fit on ``inliers`` (n,) bool.
+
+    Each station's predictive distance against the F bound of the fit's degrees of freedom
+    (:mod:`gtsam_handeye.weighting.rejection`): a station left out is predicted with the fitted variables'
+    uncertainty, and variances estimated from few stations widen the bound.
+    """
+    check = VarianceComponents([term], groups=fitted.weighting.groups, camera_frame=options.camera_frame,
+                               variances=fitted.weighting.variances, fixed=True,
+                               camera_covariances=[options.camera_covariances])
+    check.set_point(fitted.values)
+    r, cov, J = check.station_moments(fitted.values)
+    C = np.linalg.pinv(fitted.weighting.information(fitted.values), hermitian=True)
+    d2 = rejection.predictive_distances(r, cov, J, C, inliers)
+    bound = rejection.outlier_bound(int(inliers.sum()), J.shape[2], len(fitted.weighting.labels))
+    return d2 <= bound
+
+
 def fit_robust(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptions, fixed_T_mounted: np.ndarray,
                base_T_tcp: np.ndarray, pairs: list[tuple[int, int]], plain: Fit | None = None,
                shah: tuple[np.ndarray, np.ndarray] | None = None) -> Fit:
@@ -304,7 +324,7 @@ def _reject(term: HandEyeTerm, values: gtsam.Values, options: CalibrationOptions
         model = "isotropic" if options.noise == "auto" else options.noise
         fitted = fit(term.select(inliers), model, values, quick, start=start)
         values, start = fitted.values, fitted.weighting.variances
-        new = mahalanobis(term, fitted, options) <= OUTLIER_CHI2
+        new = kept(term, fitted, options, inliers)
         # Settled when at most the clean stations' share of exceedances changed side (0 on few stations).
         settled = np.count_nonzero(new != inliers) <= int(OUTLIER_RATE * len(new))
         if new.sum() < 3:
