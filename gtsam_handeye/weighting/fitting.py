@@ -254,10 +254,12 @@ def kept(term: HandEyeTerm, fitted: Fit, options: CalibrationOptions, inliers: n
                                camera_covariances=[options.camera_covariances])
     check.set_point(fitted.values)
     r, cov, J = check.station_moments(fitted.values)
+    n, p = int(inliers.sum()), J.shape[2]
+    bound = rejection.outlier_bound(n, p, len(fitted.weighting.labels))
+    if 6 * n > rejection.PLAIN_SHARE * p:  # the fitted variables' share of a station's spread is negligible
+        return check.mahalanobis(fitted.values) <= bound
     C = np.linalg.pinv(fitted.weighting.information(fitted.values), hermitian=True)
-    d2 = rejection.predictive_distances(r, cov, J, C, inliers)
-    bound = rejection.outlier_bound(int(inliers.sum()), J.shape[2], len(fitted.weighting.labels))
-    return d2 <= bound
+    return rejection.predictive_distances(r, cov, J, C, inliers) <= bound
 
 
 def fit_robust(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptions, fixed_T_mounted: np.ndarray,

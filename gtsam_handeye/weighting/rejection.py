@@ -28,6 +28,9 @@ from gtsam_handeye.conventions import OUTLIER_CHI2
 ALPHA = 0.001
 #: Above this many degrees of freedom the bound is chi-square's (F(6, nu) differs from it by < 1 %).
 CHI2_DOF = 20_000.0
+#: From this many residual rows per fitted coordinate (6 n / p) on, the plain ``Cov_i`` is used: the
+#: fitted variables' share ``J_i C J_i^T`` of a station's spread is about p / (6 n), below 0.1 %.
+PLAIN_SHARE = 1000
 #: Eigenvalues of a station's residual covariance kept at least this fraction of its largest (a station
 #: of high leverage has a nearly singular ``Cov_i - J_i C J_i^T``).
 LEVERAGE_FLOOR = 1e-3
