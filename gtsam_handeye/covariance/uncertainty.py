@@ -384,13 +384,29 @@ __all__ = [
 #: Above this many stations ``calibrate()`` does not apply :func:`kenward_roger`: the correction is of order
 #: (components / stations), below 0.2 % there.
 KR_MAX_STATIONS = 2000
-#: Directions of the variance components (in log theta) whose relative standard deviation is above this
-#: are left out of :func:`kenward_roger`: the second-order expansion does not hold for them.
-KR_MAX_RELATIVE_SD = 1.0
+#: Directions of the variance components that the data determine to less than this fraction of the best
+#: determined one (eigenvalues of the Jacobi-scaled restricted-likelihood information) are left out of
+#: :func:`kenward_roger`: numerically undetermined (e.g. two exactly collinear groups).
+KR_RELATIVE_INFORMATION = 1e-10
+
+
+def _components_covariance(S: np.ndarray) -> np.ndarray:
+    """``Cov(theta) = 2 S^-1`` (K, K) over the directions the restricted likelihood determines.
+
+    ``S`` is Jacobi-scaled first (``s_k = S_kk^-1/2``), so a component estimated at its floor keeps its own
+    (finite) information; directions below :data:`KR_RELATIVE_INFORMATION` of the largest are left out.
+    """
+    d = np.diag(S)
+    if not (d > 0.0).any():
+        return np.zeros_like(S)
+    s = np.where(d > 0.0, 1.0 / np.sqrt(np.where(d > 0.0, d, 1.0)), 0.0)
+    ev, E = np.linalg.eigh(symmetric(s[:, None] * S * s[None, :]))
+    keep = ev > KR_RELATIVE_INFORMATION * ev.max()
+    return 2.0 * (s[:, None] * ((E[:, keep] / ev[keep]) @ E[:, keep].T) * s[None, :])
 
 
 def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.ndarray,
-                  covariance: np.ndarray) -> np.ndarray:
+                  covariance: np.ndarray, blocks: Sequence[slice] = ()) -> np.ndarray:
     """The covariance of the estimated variables with the uncertainty of estimated variance components.
 
     ``gtsam.Marginals`` of a graph whitened with *estimated* variance components is ``Phi = (J^T W J)^-1``
@@ -403,8 +419,20 @@ def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.n
 
     with ``Cov(theta) = 2 S^-1`` (``S_kl = tr(P Q_k P Q_l)``, the restricted-likelihood information,
     ``P = W - W J Phi J^T W``: :func:`gtsam_handeye.weighting.variance.fisher_matrix`, as the
-    re-estimation forms it). Directions of the components that the data hardly determine (relative
-    standard deviation above :data:`KR_MAX_RELATIVE_SD`, e.g. two nearly collinear groups) are left out.
+    re-estimation forms it), in every direction of the components the data determine
+    (:data:`KR_RELATIVE_INFORMATION`): also those of components estimated near zero, whose uncertainty
+    relative to their value is large but whose effect on ``Phi`` is not (leaving out the directions with a
+    relative standard deviation above 1, as before, kept 4-6 % of the hand-eye's variance out when the
+    robot's components were small beside the camera's).
+
+    ``Phi_A`` is the estimator's covariance to second order, but it is itself estimated: the Wald statistic
+    ``e^T Phi_A^-1 e`` of a block of ``l`` coordinates averages ``l + A_2`` (Kenward & Roger's ``E*``,
+    ``A_2 = sum_kl Cov(theta)_kl tr(Phi_bb^-1 D_k,bb Phi_bb^-1 D_l,bb)``, ``D_k = Phi P_k Phi = dPhi /
+    dtheta_k``), like a t statistic's square averages ``nu / (nu - 2)``. For each of ``blocks`` (e.g. the
+    hand-eye's 6 columns) the rows and columns of that block are scaled by ``sqrt(1 + A_2 / l)``, so that
+    Gaussian confidence regions of the block have their stated coverage and its NEES averages ``l``
+    (measured on 18 stations with 7 components: 1.04-1.07; a joint covariance scaled block by block stays
+    positive definite).
 
     Args:
         jacobians: (n, 6, p) residual Jacobians of the stations (motions), unwhitened.
@@ -413,6 +441,7 @@ def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.n
         variances: (K,) the estimated components theta.
         covariance: (p, p) ``Phi``, the covariance at the estimated components (it may include the
             information of other factors of the graph).
+        blocks: column slices of the blocks whose small-sample Wald scale is applied (none: ``Phi_A``).
 
     Returns:
         (p, p) the corrected covariance.
@@ -425,16 +454,22 @@ def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.n
     B = Q @ U[None]  # (K, n, 6, p): Q_k,i U_i
     V = U @ Phi @ np.swapaxes(U, -1, -2)  # (n, 6, 6)
     A = U.reshape(n * 6, p).T @ B.reshape(K, n * 6, p)  # P_k = sum_i U_i^T Q_k,i U_i (K, p, p)
-    S = variance.fisher_matrix(W, V, Q, U, Phi)  # the re-estimation's S = tr(P Q_k P Q_l), P at Phi
-    D = np.diag(theta)
-    ev, E = np.linalg.eigh(symmetric(D @ S @ D))  # information of log theta
-    keep = ev > 2.0 / KR_MAX_RELATIVE_SD**2
-    if not keep.any():
+    # the re-estimation's S = tr(P Q_k P Q_l), P at Phi
+    cov_theta = _components_covariance(variance.fisher_matrix(W, V, Q, U, Phi))
+    if not cov_theta.any():
         return Phi.copy()
-    cov_theta = D @ (E[:, keep] / ev[keep]) @ E[:, keep].T @ D * 2.0
     G = np.tensordot(cov_theta, B, axes=(1, 0))  # sum_l Cov_kl Q_l,i U_i (K, n, 6, p)
     # sum_kl Cov_kl Q_kl = sum_k,i B_k,i^T W_i G_k,i and sum_kl Cov_kl P_k Phi P_l = sum_k P_k Phi (sum_l Cov_kl P_l),
     # as matrix products (the sums over stations and components in one product each).
     T = np.tensordot(cov_theta, A, axes=(1, 0))  # sum_l Cov_kl P_l (K, p, p)
     M = B.reshape(K * n * 6, p).T @ (W[None] @ G).reshape(K * n * 6, p) - (A @ (Phi[None] @ T)).sum(axis=0)
-    return symmetric(Phi + 2.0 * Phi @ M @ Phi)
+    corrected = symmetric(Phi + 2.0 * Phi @ M @ Phi)
+    if not blocks:
+        return corrected
+    scale = np.ones(p)
+    D = Phi[None] @ A @ Phi[None]  # dPhi / dtheta_k (K, p, p)
+    for b in blocks:
+        F = np.linalg.solve(Phi[b, b][None], D[:, b, b])  # Phi_bb^-1 D_k,bb (K, l, l)
+        a2 = float(np.einsum("kl,kij,lji->", cov_theta, F, F))
+        scale[b] = np.sqrt(1.0 + max(a2, 0.0) / F.shape[1])
+    return corrected * scale[:, None] * scale[None, :]

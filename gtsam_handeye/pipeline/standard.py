@@ -250,8 +250,8 @@ def fit(p: Problem, initial: gtsam.Values, options: CalibrationOptions, plain: f
 def covariances(p: Problem, solved: Solved, options: CalibrationOptions) -> Covariances:
     """The hand-eye and robot-world poses and covariances of the solution.
 
-    AX=ZB: ``gtsam.Marginals``, with the estimated components' uncertainty (Kenward-Roger) for an
-    estimated Gaussian model of at most :data:`~gtsam_handeye.covariance.uncertainty.KR_MAX_STATIONS`
+    AX=ZB: ``gtsam.Marginals``, with the estimated components' uncertainty (Kenward-Roger, each pose's block
+    with its small-sample Wald scale) for an estimated Gaussian model of at most :data:`~gtsam_handeye.covariance.uncertainty.KR_MAX_STATIONS`
     stations. AX=XB: the robot-world pose after the hand-eye, from every station; with a Gaussian model
     the covariance of the overlapping motions (:func:`gtsam_handeye.covariance.overlap.axxb_uncertainty`).
     """
@@ -264,7 +264,7 @@ def covariances(p: Problem, solved: Solved, options: CalibrationOptions) -> Cova
         cov_robot_world = np.array(marginals.marginalCovariance(k.robot_world))
         if (isinstance(weighting, VarianceComponents) and options.sigmas is None and options.kernel is None
                 and sum(t.size for t in weighting.terms) <= uncertainty.KR_MAX_STATIONS):
-            _, cov = weighting.corrected_covariance(values)
+            _, cov = weighting.corrected_covariance(values, blocks=(k.hand_eye, k.robot_world))
             x, z = weighting.columns()[k.hand_eye], weighting.columns()[k.robot_world]
             cov_hand_eye, cov_robot_world = cov[x, x], cov[z, z]
     elif not isinstance(weighting, VarianceComponents):  # the paper's weighting

@@ -491,7 +491,7 @@ class VarianceComponents(FactorWeighting):
             return self.cost(values)
         return 2.0 * float(sum(self._graph.at(i).error(values) for i in self.indices))
 
-    def corrected_covariance(self, values: gtsam.Values) -> tuple[list[int], np.ndarray]:
+    def corrected_covariance(self, values: gtsam.Values, blocks: Sequence[int] = ()) -> tuple[list[int], np.ndarray]:
         """The joint covariance of the terms' keys including the estimated components' uncertainty.
 
         ``gtsam.Marginals`` at the estimated components, grown by
@@ -501,6 +501,9 @@ class VarianceComponents(FactorWeighting):
 
         Args:
             values: the solution (the poses of every key of the terms).
+            blocks: keys whose blocks get the small-sample Wald scale of
+                :func:`~gtsam_handeye.covariance.uncertainty.kenward_roger` (a NEES that averages the block's
+                dimension).
 
         Returns:
             ``(keys, covariance)``: the keys, sorted, and their joint covariance [rad, m; a float key in its
@@ -513,7 +516,9 @@ class VarianceComponents(FactorWeighting):
 
         point = self._point(values)
         N = self.information(values)
-        return list(point.keys), kenward_roger(point.J, point.Q, self._current(), inverse_information(N))
+        columns = self.columns()
+        return list(point.keys), kenward_roger(point.J, point.Q, self._current(), inverse_information(N),
+                                               [columns[k] for k in blocks])
 
     def information(self, values: gtsam.Values) -> np.ndarray:
         """The information ``sum_i J_i^T inv(Cov_i) J_i`` (p, p) about the terms' keys at ``values`` (columns:
