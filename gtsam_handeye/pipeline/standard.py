@@ -251,9 +251,10 @@ def covariances(p: Problem, solved: Solved, options: CalibrationOptions) -> Cova
     """The hand-eye and robot-world poses and covariances of the solution.
 
     AX=ZB: ``gtsam.Marginals``, with the estimated components' uncertainty (Kenward-Roger, each pose's block
-    with its small-sample Wald scale) for an estimated Gaussian model of at most :data:`~gtsam_handeye.covariance.uncertainty.KR_MAX_STATIONS`
-    stations. AX=XB: the robot-world pose after the hand-eye, from every station; with a Gaussian model
-    the covariance of the overlapping motions (:func:`gtsam_handeye.covariance.overlap.axxb_uncertainty`).
+    with its small-sample Wald scale) for an estimated Gaussian model of at most
+    :data:`~gtsam_handeye.covariance.uncertainty.KR_MAX_STATIONS` stations. AX=XB: the robot-world pose
+    after the hand-eye, from every station; with a Gaussian model the covariance of the overlapping motions
+    (:func:`gtsam_handeye.covariance.overlap.axxb_uncertainty`).
     """
     k, weighting, values = options.keys, solved.weighting, solved.values
     marginals = weighting.marginals(solved.graph, values)
