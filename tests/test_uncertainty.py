@@ -414,3 +414,61 @@ def test_kenward_roger_leaves_one_scale_component_alone_and_inflates_weights_est
     growth = np.linalg.eigvalsh(np.linalg.solve(np.linalg.cholesky(phi2), np.linalg.solve(
         np.linalg.cholesky(phi2), corrected).T))
     assert growth.min() > 1.0 - 1e-9 and growth.max() > 1.01
+
+
+def test_kenward_roger_block_scale_is_the_t_factor_of_one_scale_component() -> None:
+    """One component scaling every covariance: Phi_A = Phi, and a block's Wald scale is exactly
+    ``1 + 2 / (6 n - p)`` (``A_2 = 2 l / (6 n - p)``), the first order of a t statistic's ``nu / (nu - 2)``
+    with ``nu = 6 n - p``; the other block is scaled alike and the scaled joint covariance stays symmetric."""
+    rng = np.random.default_rng(1)
+    n, p = 8, 12
+    J = rng.normal(size=(n, 6, p))
+    one = np.broadcast_to(np.eye(6), (1, n, 6, 6)).copy()
+    theta = np.array([2.5e-6])
+    W1 = np.linalg.inv(variance.covariances(one, theta))
+    phi = np.linalg.inv(np.einsum("nai,nab,nbj->ij", J, W1, J))
+    scaled = unc.kenward_roger(J, one, theta, phi, [slice(0, 6), slice(6, 12)])
+    assert np.allclose(scaled, phi * (1.0 + 2.0 / (6 * n - p)), rtol=1e-9, atol=0)
+    only_x = unc.kenward_roger(J, one, theta, phi, [slice(0, 6)])
+    f = np.sqrt(1.0 + 2.0 / (6 * n - p))
+    assert np.allclose(only_x[:6, :6], phi[:6, :6] * f**2, rtol=1e-9, atol=0)
+    assert np.allclose(only_x[:6, 6:], phi[:6, 6:] * f, rtol=1e-9, atol=0)
+    assert np.allclose(only_x[6:, 6:], phi[6:, 6:], rtol=1e-9, atol=0)
+
+
+def test_kenward_roger_is_continuous_as_a_component_shrinks_towards_zero() -> None:
+    """A second group shrinking from the first's size to 1e-3 of it (61 steps, a factor 1.12 each): the
+    correction's largest growth changes smoothly (largest step 0.026, measured; asserted < 0.05), from 1.147
+    to 1.0000 (a component at the boundary adds nothing). Leaving the directions with a relative standard
+    deviation above 1 out, as before, made it jump by 0.142 at that point."""
+    rng = np.random.default_rng(0)
+    n, p = 8, 12
+    J = rng.normal(size=(n, 6, p))
+    two = np.zeros((2, n, 6, 6))
+    two[0, :, :3, :3] = two[1, :, 3:, 3:] = two[0, :, 3:, 3:] = np.eye(3)  # isotropic, and translation on top
+    growth = []
+    for small in np.geomspace(1e-3, 1.0, 61):
+        theta = np.array([4e-6, 4e-6 * small])
+        W = np.linalg.inv(variance.covariances(two, theta))
+        phi = np.linalg.inv(np.einsum("nai,nab,nbj->ij", J, W, J))
+        growth.append(_generalised_eigenvalues(phi, unc.kenward_roger(J, two, theta, phi)).max())
+    assert np.abs(np.diff(growth)).max() < 0.05, np.abs(np.diff(growth)).max()
+    assert growth[-1] > 1.1 and abs(growth[0] - 1.0) < 1e-4, (growth[0], growth[-1])
+
+
+def test_covariance_is_honest_when_the_camera_dominates_on_few_stations() -> None:
+    """bench_noise's camera-dominant case on the paper's geometry (18 stations, the `camera` model of 7
+    components mostly kept): mean NEES of the hand-eye over 100 trials (the benchmark's seeds) in
+    6 +- 15 % ([5.1, 6.9]). Measured 6.42 (before the capped Kenward-Roger and the Wald scale: 6.96; the
+    standard error of the mean is about 0.35)."""
+    from gtsam_handeye.paper import crb, geometries, noise_cases
+
+    case = noise_cases.CASES["camera_dominant"]
+    nees = []
+    for k in range(100):
+        truth = geometries.GEOMETRIES["paper"](np.random.default_rng([0, k]))
+        d = noise_cases.simulate_measurements(
+            truth, case, np.random.default_rng([0, k, 1 + noise_cases.GAUSSIAN_CASES.index("camera_dominant")]))
+        r = ghe.calibrate(d.base_T_tcp, d.cam_T_target)
+        nees.append(crb.nees(r.hand_eye.matrix(), truth.tcp_T_mounted, r.covariance_hand_eye))
+    assert 5.1 <= np.mean(nees) <= 6.9, np.mean(nees)

@@ -384,25 +384,26 @@ __all__ = [
 #: Above this many stations ``calibrate()`` does not apply :func:`kenward_roger`: the correction is of order
 #: (components / stations), below 0.2 % there.
 KR_MAX_STATIONS = 2000
-#: Directions of the variance components that the data determine to less than this fraction of the best
-#: determined one (eigenvalues of the Jacobi-scaled restricted-likelihood information) are left out of
-#: :func:`kenward_roger`: numerically undetermined (e.g. two exactly collinear groups).
-KR_RELATIVE_INFORMATION = 1e-10
+#: The relative standard deviation of a variance component in :func:`kenward_roger` is taken at most this:
+#: directions of the components (in log theta) that the data determine worse count with this one. A component
+#: estimated near zero (its uncertainty many times its value: the robot's components when the camera dominates,
+#: or a component that the others make redundant) is at the boundary, where the symmetric second-order expansion
+#: overstates its spread; leaving such directions out instead (as before) made the correction jump with the
+#: estimate and left 4-6 % of the hand-eye's variance out on 18 stations (benchmarks/bench_noise.py).
+KR_MAX_RELATIVE_SD = 2.0
 
 
-def _components_covariance(S: np.ndarray) -> np.ndarray:
-    """``Cov(theta) = 2 S^-1`` (K, K) over the directions the restricted likelihood determines.
+def _components_covariance(S: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """``Cov(theta) = 2 S^-1`` (K, K), each direction of ``log theta`` at most :data:`KR_MAX_RELATIVE_SD`.
 
-    ``S`` is Jacobi-scaled first (``s_k = S_kk^-1/2``), so a component estimated at its floor keeps its own
-    (finite) information; directions below :data:`KR_RELATIVE_INFORMATION` of the largest are left out.
+    Args:
+        S: (K, K) the restricted-likelihood information of the components (times 2).
+        theta: (K,) the components.
     """
-    d = np.diag(S)
-    if not (d > 0.0).any():
-        return np.zeros_like(S)
-    s = np.where(d > 0.0, 1.0 / np.sqrt(np.where(d > 0.0, d, 1.0)), 0.0)
-    ev, E = np.linalg.eigh(symmetric(s[:, None] * S * s[None, :]))
-    keep = ev > KR_RELATIVE_INFORMATION * ev.max()
-    return 2.0 * (s[:, None] * ((E[:, keep] / ev[keep]) @ E[:, keep].T) * s[None, :])
+    D = np.diag(theta)
+    ev, E = np.linalg.eigh(symmetric(D @ S @ D))  # information of log theta (times 2)
+    ev = np.maximum(ev, 2.0 / KR_MAX_RELATIVE_SD**2)
+    return 2.0 * D @ (E / ev) @ E.T @ D
 
 
 def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.ndarray,
@@ -419,11 +420,8 @@ def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.n
 
     with ``Cov(theta) = 2 S^-1`` (``S_kl = tr(P Q_k P Q_l)``, the restricted-likelihood information,
     ``P = W - W J Phi J^T W``: :func:`gtsam_handeye.weighting.variance.fisher_matrix`, as the
-    re-estimation forms it), in every direction of the components the data determine
-    (:data:`KR_RELATIVE_INFORMATION`): also those of components estimated near zero, whose uncertainty
-    relative to their value is large but whose effect on ``Phi`` is not (leaving out the directions with a
-    relative standard deviation above 1, as before, kept 4-6 % of the hand-eye's variance out when the
-    robot's components were small beside the camera's).
+    re-estimation forms it), with the relative standard deviation of every direction of the components at
+    most :data:`KR_MAX_RELATIVE_SD` (components estimated near zero are at the boundary).
 
     ``Phi_A`` is the estimator's covariance to second order, but it is itself estimated: the Wald statistic
     ``e^T Phi_A^-1 e`` of a block of ``l`` coordinates averages ``l + A_2`` (Kenward & Roger's ``E*``,
@@ -455,9 +453,7 @@ def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.n
     V = U @ Phi @ np.swapaxes(U, -1, -2)  # (n, 6, 6)
     A = U.reshape(n * 6, p).T @ B.reshape(K, n * 6, p)  # P_k = sum_i U_i^T Q_k,i U_i (K, p, p)
     # the re-estimation's S = tr(P Q_k P Q_l), P at Phi
-    cov_theta = _components_covariance(variance.fisher_matrix(W, V, Q, U, Phi))
-    if not cov_theta.any():
-        return Phi.copy()
+    cov_theta = _components_covariance(variance.fisher_matrix(W, V, Q, U, Phi), theta)
     G = np.tensordot(cov_theta, B, axes=(1, 0))  # sum_l Cov_kl Q_l,i U_i (K, n, 6, p)
     # sum_kl Cov_kl Q_kl = sum_k,i B_k,i^T W_i G_k,i and sum_kl Cov_kl P_k Phi P_l = sum_k P_k Phi (sum_l Cov_kl P_l),
     # as matrix products (the sums over stations and components in one product each).
