@@ -465,7 +465,7 @@ def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.n
     scale = np.ones(p)
     D = Phi[None] @ A @ Phi[None]  # dPhi / dtheta_k (K, p, p)
     for b in blocks:
-        F = np.linalg.solve(Phi[b, b][None], D[:, b, b])  # Phi_bb^-1 D_k,bb (K, l, l)
-        a2 = float(np.einsum("kl,kij,lji->", cov_theta, F, F))
+        F = np.linalg.inv(Phi[b, b]) @ D[:, b, b]  # Phi_bb^-1 D_k,bb (K, l, l)
+        a2 = float(np.sum(cov_theta * (F.reshape(K, -1) @ np.swapaxes(F, 1, 2).reshape(K, -1).T)))
         scale[b] = np.sqrt(1.0 + max(a2, 0.0) / F.shape[1])
     return corrected * scale[:, None] * scale[None, :]
