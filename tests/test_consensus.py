@@ -399,3 +399,56 @@ def test_refuses_too_little_or_degenerate_data() -> None:
         consensus_axzb(one_axis, fixed)
     with pytest.raises(ValueError, match="about one axis"):
         consensus_axxb(one_axis, fixed)
+
+
+# --------------------------------------------------------------------------------------------------
+# The screen (screen=True): the search skipped on clean data, run as before otherwise.
+
+
+def test_screen_skips_the_search_on_clean_data_with_the_searchs_result(setup_name: str) -> None:
+    """Clean data: the screen passes (on most data sets: it may refuse, never wrongly) with the search's result."""
+    skipped = 0
+    for seed in range(10):
+        data = make_data(setup_name, seed, 1)
+        B = ghe.fixed_T_mounted(data.cam_T_target, setup_name)
+        full, screened = consensus_axzb(data.base_T_tcp, B), consensus_axzb(data.base_T_tcp, B, screen=True)
+        assert full.trials > 0 and screened.trials in (0, full.trials), seed
+        skipped += screened.trials == 0
+        np.testing.assert_array_equal(screened.inliers, full.inliers)
+        np.testing.assert_array_equal(screened.station_inliers, full.station_inliers)
+        np.testing.assert_array_equal(screened.tcp_T_mounted, full.tcp_T_mounted)
+        np.testing.assert_array_equal(screened.base_T_fixed, full.base_T_fixed)
+        assert screened.scale == full.scale
+    assert skipped >= 8
+
+
+@pytest.mark.parametrize(("kind", "fraction"), [("gross", 1 / 18), ("flip", 0.4), ("gross", 0.4), ("flip", 0.5)])
+def test_screen_runs_the_search_when_stations_are_corrupted(kind: str, fraction: float) -> None:
+    """One gross outlier, or many flips / gross errors (which pull the closed form on all stations far enough that
+    its own errors do not show them): the search runs, as without the screen, and finds them."""
+    for seed in SEEDS:
+        data = make_data("eye_in_hand", seed, 1)
+        base_T_tcp, cam_T_target, bad = corrupt(data, fraction, 300 + seed, kind)
+        B = ghe.fixed_T_mounted(cam_T_target, "eye_in_hand")
+        full, screened = consensus_axzb(base_T_tcp, B), consensus_axzb(base_T_tcp, B, screen=True)
+        assert screened.trials == full.trials > 0, seed
+        np.testing.assert_array_equal(screened.inliers, full.inliers)
+        np.testing.assert_array_equal(screened.tcp_T_mounted, full.tcp_T_mounted)
+        if fraction < 0.5:
+            assert not screened.inliers[bad].any(), seed
+
+
+def test_screen_stations_motion_invariants_ignore_the_calibration_and_flag_an_outlier() -> None:
+    """The invariants of conjugate motions agree for any (X, Z): noise-free stations all agree (scales at the
+    floor), and a station with a wrong camera pose is the one that does not."""
+    rng = np.random.default_rng(5)
+    A = np.array([random_pose(rng, 0.5) for _ in range(12)])
+    X, Z = random_pose(rng, 0.3), random_pose(rng, 0.6)
+    B = se3_inv(Z) @ A @ X
+    agree, sigma = consensus.screen_stations(A, B)
+    assert agree.all() and np.all(sigma < 1e-8)
+    noisy = B @ np.array([se3(so3_exp(rng.normal(0.0, 1e-3, 3)), rng.normal(0.0, 1e-3, 3)) for _ in range(12)])
+    noisy[4] = noisy[4] @ se3(so3_exp(np.array([0.0, 0.3, 0.0])), np.array([0.05, 0.0, 0.0]))
+    agree, sigma = consensus.screen_stations(A, noisy)
+    np.testing.assert_array_equal(agree, np.arange(12) != 4)
+    assert np.all((sigma > 1e-4) & (sigma < 1e-2))

@@ -117,6 +117,17 @@ _MAX_REFITS = 5
 _UNBOUNDED = 2**62
 #: Draws per requested trial before giving up on finding non-degenerate minimal sets.
 _DRAWS_PER_TRIAL = 10
+#: The lower quartile of a half-normal error (|N(0, sigma)|) in sigmas, the normal's 62.5 % point.
+HALF_NORMAL_QUARTILE = 0.31863936396437515
+#: Partners of each station in the screen's motion invariants at most (:func:`screen_stations`).
+#: The screen (:func:`consensus_axzb`, ``screen=True``) passes only while the closed form's robust scale on all
+#: stations is at most this many times the motion invariants' (:func:`screen_stations`). For isotropic noise of
+#: sigma per axis the ratio is about 1.6 (rotation: ``1.4826 median(theta) = 2.28 sigma`` over the ``sqrt(2) sigma``
+#: of an angle's mismatch). Measured on bench_noise's data (default seed, 100-200 trials each): clean, 0.9-3.7
+#: over both geometries and the four Gaussian cases; with 10-50 % flips or gross errors at least 6.4 (rotation),
+#: 9.4 (translation).
+SCREEN_SCALE_RATIO = 5.0
+SCREEN_PARTNERS = 32
 #: Minimal sets fitted and scored together at most (bounds a block's memory: ~0.1 MB per set and 500 scored items).
 _BLOCK = 256
 
@@ -175,6 +186,7 @@ def consensus_axzb(
     min_trials: int | None = None,
     confidence: float = 0.999,
     closed_form: tuple[np.ndarray, np.ndarray] | None = None,
+    screen: bool = False,
 ) -> Consensus:
     """Hand-eye and robot-world from stations (AX=ZB) by sample consensus over minimal sets of 3 stations.
 
@@ -189,6 +201,9 @@ def consensus_axzb(
         confidence: stop once an all-inlier minimal set has been drawn with this probability, in (0, 1).
         closed_form: ``shah(base_T_tcp, fixed_T_mounted, fast=True)`` (every station) if the caller has it: the refit on
             all stations (module rule 6) takes it instead of computing it again.
+        screen: first test whether every station is consistent (:func:`screen_stations`); if so the search is
+            skipped and the result is the closed form on all stations, as the search ends on clean data (with
+            ``trials`` 0); otherwise the search runs as without the screen.
 
     Returns:
         The :class:`Consensus`; ``inliers`` and ``station_inliers`` are per station.
@@ -211,6 +226,9 @@ def consensus_axzb(
     problem = _Problem(A, B, 3, 12, _clean_stations(len(A)) / len(A), _lever_arm(A, B), fit,
                        lambda sets: np.swapaxes(R_A[sets[:, :1]], 2, 3) @ R_A[sets[:, 1:]],  # R_A0^T R_Ak
                        lambda sets: initialization_batch.shah_batch(A[sets], B[sets]))
+    clean = _screened(problem) if screen else None
+    if clean is not None:
+        return Consensus(clean[0][0], clean[0][1], clean[1], clean[1].copy(), clean[2], 0)
     hyp, inliers, scale, trials = _consensus(problem, rng, max_trials, min_trials, confidence)
     return Consensus(hyp[0], hyp[1], inliers, inliers.copy(), scale, trials)
 
@@ -347,6 +365,82 @@ def _search(
     if pending is not None:
         best_scale = rule_3(*pending)[1]
     return kept, best_scale, trials
+
+
+def _screened(problem: _Problem) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray, tuple[float, float]] | None:
+    """The screen of :func:`consensus_axzb` (``screen=True``): the closed form on every station, its inliers (all)
+    and their scale (module rule 5, as the refit of rule 6 ends on them) when every station is consistent, else
+    None (the search must run).
+
+    Three tests, all needed: (1) the closed form on all stations has every station within the inlier bounds of
+    its own errors' robust scale (rule 5 from all stations: the refit's fixed point); (2) every station agrees
+    with the others by the invariants of their motions, which no fit enters (:func:`screen_stations`); (3) that
+    robust scale is at most :data:`SCREEN_SCALE_RATIO` times the invariants' (outliers that pull the closed form
+    far enough to hide in its residuals, e.g. many planar flips, inflate its scale; the invariants' scale
+    comes from the motions between clean stations).
+    """
+    n = len(problem.A)
+    try:
+        hyp = problem.fit(np.arange(n))
+    except ValueError:
+        return None
+    e = station_errors(hyp[0], hyp[1], Stations.of(problem.A, problem.B))
+    everything, no_fit = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
+    inliers, scale = _inliers(e, everything, problem.n_params, problem.lever_arm, problem.m, no_fit)
+    if not inliers.all():
+        return None
+    agree, sigma = screen_stations(problem.A, problem.B, problem.lever_arm)
+    if not agree.all() or not (np.array(scale) <= SCREEN_SCALE_RATIO * sigma).all():
+        return None
+    return hyp, inliers, scale
+
+
+def screen_stations(base_T_tcp: np.ndarray, fixed_T_mounted: np.ndarray,
+                    lever_arm: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Whether each AX=ZB station agrees with the others by the invariants of their motions, (N,) bool, and the
+    invariants' robust scales (2,) ``[rad, m]``.
+
+    No hand-eye or robot-world pose enters: the robot's motion ``A_i^-1 A_j`` and the sensor's ``B_i^-1 B_j`` are
+    conjugate (``A_i X = Z B_i``), so they have the same rotation angle and the same ``sin(angle) (axis . t)``
+    (the translation along the screw axis) [m]. Per station and invariant, the lower quartile and the (lower)
+    median (order statistics) of the mismatch over its partners (every other station, or
+    :data:`SCREEN_PARTNERS` evenly spread); the invariant's scale is ``sigma = q / HALF_NORMAL_QUARTILE``, q the
+    lower median over the stations of the lower quartiles (an RMS-equivalent sigma, as module rule 5's); a
+    station agrees when both medians are within ``OUTLIER_SIGMAS sigma``. A clean station's lower quartile is
+    that of its motions with other clean stations while they are more than a quarter of its partners, so the
+    scale holds with up to half of the stations corrupted (the search's breakdown); a station's median is
+    broken as soon as half of its partners are outliers (or it is one).
+
+    Args:
+        base_T_tcp: (N, 4, 4) robot readings ``A_i`` [m], N >= 3.
+        fixed_T_mounted: (N, 4, 4) sensor poses ``B_i`` [m].
+        lever_arm: the stations' lever arm [m] (module rule 2) if the caller has it, for the floor of the scale.
+    """
+    n = len(base_T_tcp)
+    L = _lever_arm(base_T_tcp, fixed_T_mounted) if lever_arm is None else lever_arm
+    offsets = np.unique(np.linspace(1, n - 1, min(n - 1, SCREEN_PARTNERS)).astype(int))
+    partners = (np.arange(n)[:, None] + offsets) % n  # (n, P)
+    mismatch = [a - b for a, b in zip(_invariants(base_T_tcp, partners), _invariants(fixed_T_mounted, partners))]
+    ok, sigmas = np.ones(n, dtype=bool), np.zeros(2)
+    for k, (m, floor) in enumerate(zip(mismatch, (_SCALE_FLOOR, _SCALE_FLOOR * L))):
+        ranked = np.sort(np.abs(m), axis=1)  # per station, over its partners: the quartile and the median
+        low, score = ranked[:, (ranked.shape[1] - 1) // 4], ranked[:, (ranked.shape[1] - 1) // 2]
+        sigmas[k] = max(float(np.sort(low)[(n - 1) // 2]) / HALF_NORMAL_QUARTILE, floor)  # the lower median
+        ok &= score <= OUTLIER_SIGMAS * sigmas[k]
+    return ok, sigmas
+
+
+def _invariants(T: np.ndarray, partners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation angle [rad] and ``sin(angle) (axis . t)`` [m] of the motions ``T_i^-1 T_j``, (n, P) each, for the
+    partners j (n, P) of each i."""
+    R_t = np.swapaxes(T[:, :3, :3], 1, 2)[:, None]  # (n, 1, 3, 3)
+    M = R_t @ T[partners, :3, :3]  # the motions' rotations R_i^T R_j, (n, P, 3, 3)
+    t = (R_t @ (T[partners, :3, 3] - T[:, None, :3, 3])[..., None])[..., 0]  # R_i^T (t_j - t_i)
+    angle = np.arccos(np.clip(0.5 * (M[..., 0, 0] + M[..., 1, 1] + M[..., 2, 2] - 1.0), -1.0, 1.0))
+    # vee(M - M^T) = 2 sin(angle) axis
+    pitch = 0.5 * ((M[..., 2, 1] - M[..., 1, 2]) * t[..., 0] + (M[..., 0, 2] - M[..., 2, 0]) * t[..., 1]
+                   + (M[..., 1, 0] - M[..., 0, 1]) * t[..., 2])
+    return angle, pitch
 
 
 def _refit(problem: _Problem, hyp: tuple[np.ndarray, np.ndarray],

@@ -281,7 +281,7 @@ def _consensus(term: HandEyeTerm, options: CalibrationOptions, stations: tuple[n
     """
     fixed_T_mounted, base_T_tcp = stations
     if isinstance(term, StationTerm):
-        found = consensus.consensus_axzb(base_T_tcp, fixed_T_mounted, closed_form=shah)
+        found = consensus.consensus_axzb(base_T_tcp, fixed_T_mounted, closed_form=shah, screen=True)
     elif isinstance(term, MotionTerm):
         found = consensus.consensus_axxb(base_T_tcp, fixed_T_mounted, pairs)
     else:
