@@ -432,15 +432,31 @@ def screen_stations(base_T_tcp: np.ndarray, fixed_T_mounted: np.ndarray,
 
 def _invariants(T: np.ndarray, partners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rotation angle [rad] and ``sin(angle) (axis . t)`` [m] of the motions ``T_i^-1 T_j``, (n, P) each, for the
-    partners j (n, P) of each i."""
-    R_t = np.swapaxes(T[:, :3, :3], 1, 2)[:, None]  # (n, 1, 3, 3)
-    M = R_t @ T[partners, :3, :3]  # the motions' rotations R_i^T R_j, (n, P, 3, 3)
-    t = (R_t @ (T[partners, :3, 3] - T[:, None, :3, 3])[..., None])[..., 0]  # R_i^T (t_j - t_i)
-    angle = np.arccos(np.clip(0.5 * (M[..., 0, 0] + M[..., 1, 1] + M[..., 2, 2] - 1.0), -1.0, 1.0))
+    partners j (n, P) of each i: of every pair at once for few stations (``_pair_products``), else per partner."""
+    n = len(T)
+    if n - 1 <= SCREEN_PARTNERS:
+        M, t = _pair_products(T)  # [a, b, i, j] and [a, i, j]
+    else:
+        R_t = np.swapaxes(T[:, :3, :3], 1, 2)[:, None]  # (n, 1, 3, 3)
+        M = np.moveaxis(R_t @ T[partners, :3, :3], (2, 3), (0, 1))  # the motions' rotations R_i^T R_j
+        t = np.moveaxis((R_t @ (T[partners, :3, 3] - T[:, None, :3, 3])[..., None])[..., 0], 2, 0)  # R_i^T (t_j - t_i)
+    angle = np.arccos(np.clip(0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0), -1.0, 1.0))
     # vee(M - M^T) = 2 sin(angle) axis
-    pitch = 0.5 * ((M[..., 2, 1] - M[..., 1, 2]) * t[..., 0] + (M[..., 0, 2] - M[..., 2, 0]) * t[..., 1]
-                   + (M[..., 1, 0] - M[..., 0, 1]) * t[..., 2])
+    pitch = 0.5 * ((M[2, 1] - M[1, 2]) * t[0] + (M[0, 2] - M[2, 0]) * t[1] + (M[1, 0] - M[0, 1]) * t[2])
+    if n - 1 <= SCREEN_PARTNERS:
+        rows = np.arange(n)[:, None]
+        return angle[rows, partners], pitch[rows, partners]
     return angle, pitch
+
+
+def _pair_products(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``R_i^T R_j`` (3, 3, n, n) and ``R_i^T (t_j - t_i)`` (3, n, n) of every pair of poses T (n, 4, 4), the pair's
+    indices last: two matrix products of the stacked rotations."""
+    n = len(T)
+    R_t = np.ascontiguousarray(np.moveaxis(T[:, :3, :3], 0, 2)).reshape(3, 3 * n)  # [k, (a, i)] = R_i[k, a]
+    M = (R_t.T @ R_t).reshape(3, n, 3, n).transpose(0, 2, 1, 3)  # [a, b, i, j] = (R_i^T R_j)[a, b]
+    u = (R_t.T @ np.ascontiguousarray(T[:, :3, 3].T)).reshape(3, n, n)  # [a, i, j] = (R_i^T t_j)[a]
+    return M, u - np.einsum("aii->ai", u)[:, :, None]
 
 
 def _refit(problem: _Problem, hyp: tuple[np.ndarray, np.ndarray],
