@@ -161,3 +161,23 @@ def test_term_batches_must_have_equal_lengths(data) -> None:
         ghe.station_term(X(1), W(2), data.base_T_tcp, data.cam_T_target[:17])
     with pytest.raises(ValueError, match="holds one station"):
         ghe.station_camera_term(X(1), W(2), X(3), data.base_T_tcp[:2])
+
+
+def test_gaussian_station_errors_are_remembered_at_the_last_point_only(data) -> None:
+    """A "gaussian" StationTerm keeps its errors at the last values: equal to a fresh evaluation, a copy each
+    time (the caller may modify it), recomputed at other values, and left out of its pickles."""
+    import pickle
+
+    from gtsam_handeye.factors.terms import StationTerm
+
+    term = StationTerm(X(1), W(2), data.base_T_tcp, factors.fixed_T_mounted(data.cam_T_target, "eye_in_hand"),
+                       "gaussian")
+    v, w = _values(data, 0.01), _values(data, 0.02)
+    first = term.errors(v)
+    first[:] = 0.0
+    again = term.errors(v)
+    fresh = residuals.metric_errors(*term.predicted_and_measured(v))
+    np.testing.assert_allclose(again, fresh, rtol=1e-12, atol=1e-15)
+    assert not np.array_equal(term.errors(w), again)
+    np.testing.assert_array_equal(term.errors(v), again)
+    assert "_errors" not in pickle.loads(pickle.dumps(term)).__dict__

@@ -51,8 +51,8 @@ _REMEMBERED_POINTS = 3
 
 
 #: What a term computes from its data and keeps (:meth:`HandEyeTerm.evaluate`, :meth:`HandEyeTerm.remember`, the
-#: stations' layout of :class:`StationTerm`): left out of its pickles.
-_NOT_PICKLED = ("_evaluated", "_remembered", "_stations")
+#: stations' layout and the errors at the last point of :class:`StationTerm`): left out of its pickles.
+_NOT_PICKLED = ("_evaluated", "_remembered", "_stations", "_errors")
 
 
 #: True while library code builds terms from pose stacks it has checked already (:func:`checked_inputs`).
@@ -380,9 +380,15 @@ class StationTerm(HandEyeTerm):
         if self.metric != "gaussian":  # the paper's estimator: its own metric_errors, to the bit
             return super().errors(values)
         poses = self.poses_at(values)
+        point = point_key(poses)
+        last = self.__dict__.get("_errors")
+        if last is not None and last[0] == point:  # e.g. a weighting's last round and the result, at one solution
+            return last[1].copy()
         stations = self._stations if self.scale_key is None else residuals.Stations.of(self.base_T_tcp,
                                                                                         self._sensor(poses))
-        return residuals.station_errors(poses[0], poses[1], stations)
+        errors = residuals.station_errors(poses[0], poses[1], stations)
+        self.__dict__["_errors"] = (point, errors.copy())
+        return errors
 
 
 @dataclass(frozen=True, eq=False)
