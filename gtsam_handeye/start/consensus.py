@@ -69,6 +69,10 @@ The algorithm (n items: stations or motions; m: the minimal set size):
    repeated until the inlier set repeats (at most ``_MAX_REFITS`` times), so the returned pose is the closed form
    on the returned inliers. With no outliers that is the closed form on all data.
 
+Screen (AX=ZB, ``screen=True``): before the search, the closed form on all stations is taken when the data show no
+outlier by tests that the outliers cannot mask (:func:`screen_stations`, :data:`SCREEN_SCALE_RATIO`); the result is
+then the one rule 6 ends on for clean data, with ``trials`` 0. Otherwise the search runs as without the screen.
+
 Breakdown: up to half of the stations for AX=ZB. For AX=XB with consecutive pairs the clean fraction of motions
 depends on where the bad stations fall (7 of 18 bad stations leave 3 to 10 of 17 motions clean); fewer than ``k``
 clean motions is beyond the breakdown. ``pairs="all"`` makes it ``c (c - 1) / (N (N - 1))`` exactly, so AX=XB then
@@ -119,7 +123,6 @@ _UNBOUNDED = 2**62
 _DRAWS_PER_TRIAL = 10
 #: The lower quartile of a half-normal error (|N(0, sigma)|) in sigmas, the normal's 62.5 % point.
 HALF_NORMAL_QUARTILE = 0.31863936396437515
-#: Partners of each station in the screen's motion invariants at most (:func:`screen_stations`).
 #: The screen (:func:`consensus_axzb`, ``screen=True``) passes only while the closed form's robust scale on all
 #: stations is at most this many times the motion invariants' (:func:`screen_stations`). For isotropic noise of
 #: sigma per axis the ratio is about 1.6 (rotation: ``1.4826 median(theta) = 2.28 sigma`` over the ``sqrt(2) sigma``
@@ -127,6 +130,7 @@ HALF_NORMAL_QUARTILE = 0.31863936396437515
 #: over both geometries and the four Gaussian cases; with 10-50 % flips or gross errors at least 6.4 (rotation),
 #: 9.4 (translation).
 SCREEN_SCALE_RATIO = 5.0
+#: Partners of each station in the screen's motion invariants at most (:func:`screen_stations`).
 SCREEN_PARTNERS = 32
 #: Minimal sets fitted and scored together at most (bounds a block's memory: ~0.1 MB per set and 500 scored items).
 _BLOCK = 256

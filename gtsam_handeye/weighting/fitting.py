@@ -264,6 +264,7 @@ def fit_robust(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOpt
     sane = not masked and exceed.sum() <= OUTLIER_RATE * len(d2) + 3.0 * np.sqrt(OUTLIER_RATE * len(d2))
     # The consensus runs in every case: outliers can pull the plain fit and inflate its variances so that
     # no statistic of its own residuals shows them (measured: 2 of 40 data sets with 20 % gross errors).
+    # (AX=ZB: its search is skipped when its own screen, which that fit does not enter, shows no outlier.)
     values, inliers = _consensus(term, options, (fixed_T_mounted, base_T_tcp), pairs, shah)
     same = plain.model == ("isotropic" if options.noise == "auto" else options.noise)
     start = plain.weighting.variances if same else None
