@@ -452,3 +452,11 @@ def test_screen_stations_motion_invariants_ignore_the_calibration_and_flag_an_ou
     agree, sigma = consensus.screen_stations(A, noisy)
     np.testing.assert_array_equal(agree, np.arange(12) != 4)
     assert np.all((sigma > 1e-4) & (sigma < 1e-2))
+
+
+def test_screen_is_not_run_on_many_stations(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Above SCREEN_MAX_STATIONS the search runs (it scores a subset: cheaper than the screen there)."""
+    data = make_data("eye_in_hand", 0, 1)
+    B = ghe.fixed_T_mounted(data.cam_T_target, "eye_in_hand")
+    monkeypatch.setattr(consensus, "SCREEN_MAX_STATIONS", len(B) - 1)
+    assert consensus_axzb(data.base_T_tcp, B, screen=True).trials == consensus_axzb(data.base_T_tcp, B).trials > 0

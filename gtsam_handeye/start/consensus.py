@@ -132,6 +132,9 @@ HALF_NORMAL_QUARTILE = 0.31863936396437515
 SCREEN_SCALE_RATIO = 5.0
 #: Partners of each station in the screen's motion invariants at most (:func:`screen_stations`).
 SCREEN_PARTNERS = 32
+#: The screen runs on at most this many stations: its cost grows with the stations, the search's hardly beyond
+#: :data:`SCORE_SUBSET` (measured, Gaussian cap stations: 18: 0.5 vs 3 ms; 300: 5 vs 9 ms; 1,000: 19 vs 13 ms).
+SCREEN_MAX_STATIONS = SCORE_SUBSET
 #: Minimal sets fitted and scored together at most (bounds a block's memory: ~0.1 MB per set and 500 scored items).
 _BLOCK = 256
 
@@ -207,7 +210,8 @@ def consensus_axzb(
             all stations (module rule 6) takes it instead of computing it again.
         screen: first test whether every station is consistent (:func:`screen_stations`); if so the search is
             skipped and the result is the closed form on all stations, as the search ends on clean data (with
-            ``trials`` 0); otherwise the search runs as without the screen.
+            ``trials`` 0); otherwise the search runs as without the screen. Only up to
+            :data:`SCREEN_MAX_STATIONS` stations (beyond, the screen costs more than the search).
 
     Returns:
         The :class:`Consensus`; ``inliers`` and ``station_inliers`` are per station.
@@ -230,7 +234,7 @@ def consensus_axzb(
     problem = _Problem(A, B, 3, 12, _clean_stations(len(A)) / len(A), _lever_arm(A, B), fit,
                        lambda sets: np.swapaxes(R_A[sets[:, :1]], 2, 3) @ R_A[sets[:, 1:]],  # R_A0^T R_Ak
                        lambda sets: initialization_batch.shah_batch(A[sets], B[sets]))
-    clean = _screened(problem) if screen else None
+    clean = _screened(problem) if screen and len(A) <= SCREEN_MAX_STATIONS else None
     if clean is not None:
         return Consensus(clean[0][0], clean[0][1], clean[1], clean[1].copy(), clean[2], 0)
     hyp, inliers, scale, trials = _consensus(problem, rng, max_trials, min_trials, confidence)
