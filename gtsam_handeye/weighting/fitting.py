@@ -70,6 +70,11 @@ PRESCREEN_MARGIN = 8.0
 PRESCREEN_MARGINS: dict[str, float] = {"target": 1.0}
 #: Every camera group (the caller's per-station camera covariances replace them all).
 CAMERA_GROUPS = ("camera", *TARGET_GROUPS)
+#: A richer model is tried only when its components have at least this many residual degrees of freedom
+#: each (:func:`supported`). On 6 stations (24 of them) the 7 components of "sight" were kept in 5 of 7
+#: leave-one-out subsets of a real 7-station set, each with a 1-sigma 3-4x smaller than the subsets'
+#: spread; with 4 per component the model needs 7 stations, "anisotropic" (18 components) 14.
+MIN_ROWS_PER_COMPONENT = 4
 #: The chance of a clean station to exceed :data:`~gtsam_handeye.conventions.OUTLIER_CHI2`.
 OUTLIER_RATE = 0.001
 #: Rounds of the inlier / fit fixed point of the robust pipeline.
@@ -117,6 +122,14 @@ def applicable(model: str, term: HandEyeTerm) -> bool:
     station's pose of the target: station terms only, not motions)."""
     needs_stations = any(g.name in STATION_ONLY_GROUPS for g in variance.MODELS[model])
     return not needs_stations or not isinstance(term, MotionTerm)
+
+
+def supported(groups: tuple[variance.NoiseGroup, ...], term: HandEyeTerm) -> bool:
+    """Whether ``term``'s stations leave every component of ``groups`` :data:`MIN_ROWS_PER_COMPONENT`
+    residual degrees of freedom: ``6 n - p >= MIN_ROWS_PER_COMPONENT * K`` (n stations or motions, p fitted
+    coordinates, K components)."""
+    rows = 6 * term.size - sum(term.key_dims)
+    return rows >= MIN_ROWS_PER_COMPONENT * len(variance.component_labels(groups))
 
 
 def _split(term: HandEyeTerm, options: CalibrationOptions) -> tuple[list[HandEyeTerm], list[np.ndarray | None]]:
@@ -204,7 +217,9 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
         groups = groups_of(model, options)
         if groups in tried:  # e.g. "camera" with the caller's camera covariances is the isotropic model
             continue
-        if (model in SCREEN_AFTER and not passed.intersection(SCREEN_AFTER[model])) or not applicable(model, term):
+        if model in SCREEN_AFTER and not passed.intersection(SCREEN_AFTER[model]):
+            continue
+        if not applicable(model, term) or not supported(groups, term):
             continue
         tried.append(groups)
         screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.kernel,
