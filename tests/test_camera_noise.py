@@ -14,6 +14,7 @@ import pytest
 
 import gtsam_handeye as ghe
 from gtsam_handeye.factors.factories import motion_term, station_term
+from gtsam_handeye.factors.terms import StationTerm
 from gtsam_handeye.geometry.poses import pose_difference, se3, se3_inv, so3_exp
 from gtsam_handeye.paper import protocols as pr
 from gtsam_handeye.weighting import camera_maps, fitting, variance
@@ -130,3 +131,30 @@ def test_auto_keeps_the_target_model_where_the_camera_errs_about_the_target() ->
     assert sum(m in ("target", "sight") for m in kept) >= 9, kept
     auto, iso = np.mean(errors["auto"], axis=0), np.mean(errors["isotropic"], axis=0)
     assert (auto < 0.8 * iso).all(), (auto, iso)
+
+
+def test_richer_models_need_residual_degrees_of_freedom_for_their_components() -> None:
+    """6 stations (36 rows, 12 coordinates): 24 degrees of freedom hold "target" (4 components) and not
+    "sight" (7) or "anisotropic" (18) at :data:`fitting.MIN_ROWS_PER_COMPONENT` = 4 each; 7 stations hold
+    "sight"; and ``calibrate()`` on 6 stations never keeps a model that is not supported."""
+    d = pr.opencv_dataset(np.random.default_rng(0), "eye_in_hand")
+    assert fitting.MIN_ROWS_PER_COMPONENT == 4
+
+    B, C = np.concatenate([d.base_T_tcp] * 2), np.concatenate([d.cam_T_target] * 2)  # 20: only the count counts
+
+    def term(n: int) -> StationTerm:  # n stations' term
+        return station_term(0, 1, B[:n], C[:n], metric="gaussian")
+
+    def groups(model: str) -> tuple[variance.NoiseGroup, ...]:
+        return variance.MODELS[model]
+
+    assert fitting.supported(groups("target"), term(6))
+    assert not fitting.supported(groups("sight"), term(6))
+    assert not fitting.supported(groups("anisotropic"), term(13))
+    assert fitting.supported(groups("sight"), term(7))
+    assert fitting.supported(groups("anisotropic"), term(14))
+    for k in range(4):
+        d = pr.opencv_dataset(np.random.default_rng([1, k]), "eye_in_hand")
+        r = ghe.calibrate(d.base_T_tcp[:6], d.cam_T_target[:6])
+        assert r.noise_model in ("isotropic", "tool", "target"), r.noise_model
+        assert set(r.model_selection) <= {"isotropic", "tool", "target"}, r.model_selection
