@@ -11,7 +11,8 @@ optionally with OpenCV's distortion (``distortion``: ``(k1, k2, p1, p2[, k3])``,
     x' = x d + 2 p1 x y + p2 (r^2 + 2 x^2),   y' = y d + p1 (r^2 + 2 y^2) + 2 p2 x y
     u = fx x' + s y' + cx,   v = fy y' + cy
 
-(``cv2.projectPoints``'s model; tests/test_camera_pnp.py checks it against OpenCV.) The Jacobian is
+(``cv2.projectPoints``'s model, which ignores the skew ``s = K[0, 1]``, as ``cv2.solvePnP`` does: give
+OpenCV's K, whose skew is 0; tests/test_camera_pnp.py checks the projection against OpenCV.) The Jacobian is
 analytic, with respect to GTSAM's right tangent of the pose, ``cam_T_target Exp(xi)``, ``xi = [omega; v]``
 (rotation first, [rad, m]): ``d p / d xi = [-R [X]x, R]``.
 
