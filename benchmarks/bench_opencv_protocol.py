@@ -14,14 +14,17 @@ Data (:mod:`gtsam_handeye.paper.protocols`, which gives every range and the sour
    frame). ``--pnp-tests`` trials (default ``--tests``).
 
 Methods: ``ghe.calibrate()`` (the default), ``calibrate(noise=...)`` for each model of the ladder (paper,
-isotropic, anisotropic, camera, auto), every OpenCV method (eye-to-hand fed ``inv(base_T_tcp)``, as
-OpenCV's test does), and the ORACLE (:mod:`gtsam_handeye.paper.oracles`): the maximum-likelihood estimate
-that knows the exact noise model, solved by GTSAM from Shah's closed form on the measured poses (truth-free):
-in OpenCV's protocol its residuals are the camera reading's rvec and translation errors with their true
-sigmas (eye-to-hand also the robot readings', the true robot poses being nuisance variables); in the PnP
-case the corners themselves (bundle adjustment of the hand-eye and robot-world poses through the robot
-poses; with robot noise those are nuisance variables with their true covariance). The CRLB is the inverse
-Fisher information of the same residuals at the truth, per test.
+isotropic, anisotropic, camera, auto), in the PnP cases ``default + pnp_covariance`` (the default given
+``camera_covariances`` from :func:`gtsam_handeye.camera.pnp_covariances` of the detected corners at the
+solvePnP poses, sigma estimated from their residuals: what a user with corners can do), every OpenCV method
+(eye-to-hand fed ``inv(base_T_tcp)``, as OpenCV's test does), and the ORACLE
+(:mod:`gtsam_handeye.paper.oracles`): the maximum-likelihood estimate that knows the exact noise model,
+solved by GTSAM from Shah's closed form on the measured poses (truth-free): in OpenCV's protocol its
+residuals are the camera reading's rvec and translation errors with their true sigmas (eye-to-hand also the
+robot readings', the true robot poses being nuisance variables); in the PnP case the corners themselves
+(bundle adjustment of the hand-eye and robot-world poses through the robot poses; with robot noise those are
+nuisance variables with their true covariance). The CRLB is the inverse Fisher information of the same
+residuals at the truth, per test.
 
 Errors: rotation angle [deg] and translation distance [mm] (``pose_difference``) of the hand-eye X
 (``tcp_T_cam``; eye-to-hand ``tcp_T_target``) and the robot-world Z (``base_T_target``; eye-to-hand
@@ -68,6 +71,7 @@ import numpy as np
 
 import gtsam_handeye as ghe
 from _common import format_table, run_jobs, verdict, write_json
+from gtsam_handeye.camera import pnp_covariances
 from gtsam_handeye.geometry.poses import adjoint, pose_difference, se3_inv
 from gtsam_handeye.paper import crb
 from gtsam_handeye.paper import oracles as orc
@@ -86,6 +90,7 @@ NOISE_MODELS: tuple[str, ...] = ("paper", "isotropic", "anisotropic", "camera", 
 DEFAULT = "calibrate"
 ORACLE = "oracle"
 LOOP_ORACLE = "oracle(loop residuals)"
+PNP_COVARIANCE = "default + pnp_covariance"
 
 #: The cases: name -> (part, set-up, robot noise).
 CASES: dict[str, tuple[str, str, bool]] = {
@@ -184,12 +189,12 @@ def _loop_oracle(case: str, d: pr.Dataset) -> tuple[np.ndarray, np.ndarray, np.n
     return est.tcp_T_mounted, est.base_T_fixed, est.covariance
 
 
-def _methods(setup: str) -> dict[str, Callable[[np.ndarray, np.ndarray], tuple[Any, Any, Any, Any]]]:
+def _methods(setup: str) -> dict[str, Callable[..., tuple[Any, Any, Any, Any]]]:
     """name -> f(base_T_tcp, cam_T_target) -> (X, Z, cov X or None, cov Z or None)."""
 
-    def calibrate(**kwargs: Any) -> Callable[[np.ndarray, np.ndarray], tuple[Any, Any, Any, Any]]:
-        def run(B: np.ndarray, C: np.ndarray) -> tuple[Any, Any, Any, Any]:
-            r = ghe.calibrate(B, C, setup=setup, **kwargs)
+    def calibrate(**kwargs: Any) -> Callable[..., tuple[Any, Any, Any, Any]]:
+        def run(B: np.ndarray, C: np.ndarray, **more: Any) -> tuple[Any, Any, Any, Any]:
+            r = ghe.calibrate(B, C, setup=setup, **kwargs, **more)
             return r.hand_eye.matrix(), r.robot_world.matrix(), r.covariance_hand_eye, r.covariance_robot_world
         return run
 
@@ -226,7 +231,11 @@ def run_test(case: str, seed: int, k: int) -> dict[str, Any]:
     part, setup, _ = CASES[case]
     d = _dataset(case, np.random.default_rng([seed, k, list(CASES).index(case)]))
     out: dict[str, Any] = {"k": k, "methods": {}, "failures": {}}
-    for name, method in _methods(setup).items():
+    methods = _methods(setup)
+    if part == "pnp":  # the covariances from the detected corners alone (no truth), sigma estimated
+        methods[PNP_COVARIANCE] = lambda B, C: methods[DEFAULT](
+            B, C, camera_covariances=pnp_covariances(pr.PNP_CAMERA.corners, d.corners_px, pr.PNP_K, C))
+    for name, method in methods.items():
         try:
             out["methods"][name] = _record(d, *method(d.base_T_tcp, d.cam_T_target))
         except (ValueError, RuntimeError) as exc:
@@ -368,7 +377,7 @@ def compare(payload: dict[str, Any], path: str) -> str:
         for pose in ("x", "z"):
             for name, s in now_case["stats"][pose].items():
                 o = old_case["stats"][pose].get(name)
-                if name != DEFAULT and not name.startswith("noise="):
+                if name not in (DEFAULT, PNP_COVARIANCE) and not name.startswith("noise="):
                     continue  # OpenCV's methods and the oracles do not change with the estimator
                 if not s.get("tests") or not o or not o.get("tests") or o["tests"] != s["tests"]:
                     continue
@@ -434,6 +443,12 @@ def case_verdicts(v: Verdicts, case: str, stats: dict[str, dict[str, dict[str, A
         worst = max((max(c["cv_rvec"], c["cv_t"]) if c else math.inf) for c in clean)
         v.add(worst <= NOISE_FREE_THRESHOLD, f"{case}: OpenCV's noise-free sub-test, every test within "
                                              f"{NOISE_FREE_THRESHOLD:g} rad / m: largest {worst:.1e}")
+    p = stats["x"].get(PNP_COVARIANCE, {})
+    if p.get("tests"):
+        rr, rt = p["oracle_mean_ratio_rot"], p["oracle_mean_ratio_tra"]
+        v.add(not p["failures"] and rr <= TARGET_RATIO and rt <= TARGET_RATIO,
+              f"{case}: {PNP_COVARIANCE} mean errors <= {TARGET_RATIO} x oracle: rot {_f(rr)} x, tra {_f(rt)} x "
+              f"(NEES {_f(p['mean_nees'], 2)})", False)
     o = stats["x"][ORACLE]
     v.add(0.9 <= o["crlb_ratio_rot"] <= 1.1 and 0.9 <= o["crlb_ratio_tra"] <= 1.1,
           f"{case}: self-check, oracle RMS / CRLB in [0.9, 1.1]: rot {_f(o['crlb_ratio_rot'])}, "
@@ -469,7 +484,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for case in cases:
         tests = sorted((t for o in outputs if o["case"] == case for t in o["tests"]), key=lambda t: t["k"])
         part, setup, _ = CASES[case]
-        names = [DEFAULT, *[f"noise={m}" for m in NOISE_MODELS], *OPENCV_METHODS, LOOP_ORACLE, ORACLE]
+        names = [DEFAULT, *([PNP_COVARIANCE] if part == "pnp" else []), *[f"noise={m}" for m in NOISE_MODELS],
+                 *OPENCV_METHODS, LOOP_ORACLE, ORACLE]
         stats = {pose: {n: method_stats(tests, setup, n, pose) for n in names} for pose in ("x", "z")}
         crlb = [math.degrees(math.sqrt(np.mean([t["crlb_rot_x"] ** 2 for t in tests]))),
                 1e3 * math.sqrt(np.mean([t["crlb_tra_x"] ** 2 for t in tests]))]
