@@ -139,6 +139,8 @@ def test_batched_equals_one_by_one_and_pools_sigma() -> None:
     squares = sum(float(np.sum((u - project_points(BOARD, K_SKEW, T)[0]) ** 2)) for u, T in zip(corners, poses))
     pooled = np.sqrt(squares / (4 * (2 * len(BOARD) - 6)))
     assert np.allclose(pnp_covariances(BOARD, corners, K_SKEW, poses), given * (pooled / 0.2) ** 2)
+    opencv_layout = pnp_covariances(BOARD[:, None].tolist(), [u[:, None] for u in corners], K_SKEW, poses, sigma_px=0.2)
+    assert np.allclose(opencv_layout, given)  # OpenCV's (M, 1, k) point vectors, and nested lists
     subsets = [BOARD[: 20 + k] for k in range(4)]  # different corners per station
     partial = pnp_covariances(subsets, [u[: 20 + k] for k, u in enumerate(corners)], K_SKEW, poses, sigma_px=0.2)
     assert np.allclose(partial[2], pnp_covariance(subsets[2], corners[2][:22], K_SKEW, poses[2], sigma_px=0.2))

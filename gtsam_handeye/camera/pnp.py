@@ -97,15 +97,18 @@ def _distortion(distortion: Sequence[float] | np.ndarray | None) -> np.ndarray:
     return out
 
 
+def _opencv_layout(a: np.ndarray) -> np.ndarray:
+    """(M, 1, k) or (1, M, k) (OpenCV's point vectors) as (M, k); other shapes unchanged."""
+    return a.reshape(-1, a.shape[2]) if a.ndim == 3 and 1 in a.shape[:2] else a
+
+
 def _points(object_points: np.ndarray, image_points: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    X = np.asarray(object_points, dtype=float)
+    X = _opencv_layout(np.asarray(object_points, dtype=float))
     if X.ndim != 2 or X.shape[1] != 3 or not np.isfinite(X).all():
         raise ValueError(f"object_points must be finite (M, 3) corners in the target frame [m], got shape {X.shape}")
     if image_points is None:
         return X, np.zeros((len(X), 2))
-    u = np.asarray(image_points, dtype=float)
-    if u.ndim == 3 and u.shape[1:] == (1, 2):  # OpenCV's (M, 1, 2)
-        u = u[:, 0]
+    u = _opencv_layout(np.asarray(image_points, dtype=float))
     if u.shape != (len(X), 2) or not np.isfinite(u).all():
         raise ValueError(f"image_points must be finite (M, 2) detections [px], one per object point: expected "
                          f"({len(X)}, 2), got shape {u.shape}")
@@ -241,8 +244,13 @@ def pnp_covariance(object_points: np.ndarray, image_points: np.ndarray, K: np.nd
 
 
 def _station_points(object_points: np.ndarray | Sequence[np.ndarray], n: int) -> list[np.ndarray]:
-    if isinstance(object_points, np.ndarray) and object_points.ndim == 2:
-        return [object_points] * n
+    """One (M_i, 3) array per station: the same for all if ``object_points`` is one array of points."""
+    try:
+        shared = _opencv_layout(np.asarray(object_points, dtype=float))
+    except ValueError:  # ragged: one array per station
+        shared = None
+    if shared is not None and shared.ndim == 2:
+        return [shared] * n
     points = list(object_points)
     if len(points) != n:
         raise ValueError(f"object_points: one (M, 3) array for all stations or one per station ({n}), got "
