@@ -162,10 +162,16 @@ def test_bad_input_is_named(kwargs: dict, message: str) -> None:
         pnp_covariance(**{**args, **kwargs})
 
 
-def test_batched_error_names_the_station() -> None:
+def test_batched_errors_name_the_station_or_the_count() -> None:
     poses = np.array([_pose(), se3_inv(_pose())])
     with pytest.raises(ValueError, match="station 1: .*behind the camera"):
         pnp_covariances(BOARD, np.zeros((2, len(BOARD), 2)), K_SKEW, poses, sigma_px=0.3)
+    with pytest.raises(ValueError, match="image_points: one"):
+        pnp_covariances(BOARD, np.zeros((3, len(BOARD), 2)), K_SKEW, poses)
+    with pytest.raises(ValueError, match="object_points: one"):
+        pnp_covariances([BOARD] * 3, np.zeros((2, len(BOARD), 2)), K_SKEW, poses)
+    with pytest.raises(ValueError, match="no poses"):
+        pnp_covariances(BOARD, [], K_SKEW, [])
 
 
 def _whitened_distance(X: np.ndarray, oracle: orc.OracleEstimate) -> float:

@@ -281,6 +281,8 @@ def pnp_covariances(object_points: np.ndarray | Sequence[np.ndarray], image_poin
         ValueError: as :func:`pnp_covariance`, naming the station; counts that differ.
     """
     poses = [as_pose(T, f"cam_T_target[{i}]") for i, T in enumerate(cam_T_target)]
+    if not poses:
+        raise ValueError("cam_T_target: no poses given: pass one (4, 4) pose per station, (N, 4, 4)")
     images = list(image_points)
     if len(images) != len(poses):
         raise ValueError(f"image_points: one (M_i, 2) array per pose of cam_T_target ({len(poses)}), got {len(images)}")
