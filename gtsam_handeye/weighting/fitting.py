@@ -313,6 +313,7 @@ def fit_robust(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOpt
     sane = not masked and exceed.sum() <= OUTLIER_RATE * len(d2) + 3.0 * np.sqrt(OUTLIER_RATE * len(d2))
     # The consensus runs in every case: outliers can pull the plain fit and inflate its variances so that
     # no statistic of its own residuals shows them (measured: 2 of 40 data sets with 20 % gross errors).
+    # (AX=ZB: its search is skipped when its own screen, which that fit does not enter, shows no outlier.)
     values, inliers = _consensus(term, options, (fixed_T_mounted, base_T_tcp), pairs, shah)
     same = plain.model == ("isotropic" if options.noise == "auto" else options.noise)
     start = plain.weighting.variances if same else None
@@ -330,7 +331,7 @@ def _consensus(term: HandEyeTerm, options: CalibrationOptions, stations: tuple[n
     """
     fixed_T_mounted, base_T_tcp = stations
     if isinstance(term, StationTerm):
-        found = consensus.consensus_axzb(base_T_tcp, fixed_T_mounted, closed_form=shah)
+        found = consensus.consensus_axzb(base_T_tcp, fixed_T_mounted, closed_form=shah, screen=True)
     elif isinstance(term, MotionTerm):
         found = consensus.consensus_axxb(base_T_tcp, fixed_T_mounted, pairs)
     else:
