@@ -43,6 +43,8 @@ Targets (issue 16), about the default ``calibrate()``, each PASS/FAIL:
 * mean NEES of the hand-eye covariance within 6 +- 15 %;
 * PnP, robot exact and noisy: mean errors of X <= 1.05 x the pixel-level oracle's.
 
+For information, the same ratio of ``default + pnp_covariance`` (the way to the bound for PnP poses).
+
 Exit status 1 if a target fails (0 if all pass). Run from the repository root (needs OpenCV, the ``bench``
 extra)::
 
