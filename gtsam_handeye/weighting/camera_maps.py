@@ -7,12 +7,14 @@ lateral translation ``|t| x`` the rotation, fully correlated, with a lever ``t =
 from station to station: no covariance shared by all stations describes it there. These groups write the
 error in a frame at the target's origin instead, where its rotation and translation are independent:
 
-    group            the error e_i                                        frame of e_i
-    camera_target    ``cam_T_target[i] Exp(e_i)`` (right perturbation)    the target's axes, at its origin
-    camera_sight     ``cam_T_sight[i] Exp(e_i) sight_T_cam[i] cam_T_target[i]``, ``cam_T_sight[i] =
-                     (R_u, cam_t_target[i])``: at the target's origin, z along the line of sight ``u`` from the
-                     camera to it (PnP: the rotation about axes across the line of sight is coupled with the
-                     lateral translation in the camera frame, and the origin's lateral position is known best)
+``camera_target``
+    the error ``e_i`` of ``cam_T_target[i] Exp(e_i)`` (a right perturbation), in the target's axes at its
+    origin.
+``camera_sight``
+    the error ``e_i`` of ``cam_T_sight[i] Exp(e_i) sight_T_cam[i] cam_T_target[i]`` with
+    ``cam_T_sight[i] = (R_u, cam_t_target[i])``: at the target's origin, z along the line of sight ``u``
+    from the camera to it (PnP: the rotation about axes across the line of sight is coupled with the lateral
+    translation in the camera frame, and the origin's lateral position is known best).
 
 The camera-frame error is ``c_i = Ad(cam_T_frame[i]) e_i``, so the group's map onto the residual is
 ``G_i = G^cam_i Ad(cam_T_frame[i])``, with ``G^cam_i`` the ``camera`` group's map
