@@ -16,6 +16,7 @@ reproduction (:mod:`gtsam_handeye.paper`) are subpackages loaded on demand.
 
 from importlib import metadata as _metadata
 
+from gtsam_handeye.camera.pnp import pnp_covariance, pnp_covariances
 from gtsam_handeye.factors.factories import (
     drift_term,
     fixed_T_mounted,
@@ -83,6 +84,8 @@ __all__ = [
     "motion_pairs",
     "motion_term",
     "mounted_motion",
+    "pnp_covariance",
+    "pnp_covariances",
     "robot_world_term",
     "station_camera_factor",
     "station_camera_term",
