@@ -134,27 +134,21 @@ def test_auto_keeps_the_target_model_where_the_camera_errs_about_the_target() ->
 
 
 def test_richer_models_need_residual_degrees_of_freedom_for_their_components() -> None:
-    """6 stations (36 rows, 12 coordinates): 24 degrees of freedom hold "target" (4 components) and not
-    "sight" (7) or "anisotropic" (18) at :data:`fitting.MIN_ROWS_PER_COMPONENT` = 4 each; 7 stations hold
-    "sight"; and ``calibrate()`` on 6 stations never keeps a model that is not supported."""
+    """At :data:`fitting.MIN_ROWS_PER_COMPONENT` = 8 residual degrees of freedom per component (6 n - 12 on n
+    stations): "target" (4 components) needs 8 stations, "sight" (7) 12, "anisotropic" (18) 26; and
+    ``calibrate()`` on 7 stations never keeps (or screens) a model that is not supported."""
     d = pr.opencv_dataset(np.random.default_rng(0), "eye_in_hand")
-    assert fitting.MIN_ROWS_PER_COMPONENT == 4
-
-    B, C = np.concatenate([d.base_T_tcp] * 2), np.concatenate([d.cam_T_target] * 2)  # 20: only the count counts
+    assert fitting.MIN_ROWS_PER_COMPONENT == 8
+    B, C = np.concatenate([d.base_T_tcp] * 3), np.concatenate([d.cam_T_target] * 3)  # 30: only the count counts
 
     def term(n: int) -> StationTerm:  # n stations' term
         return station_term(0, 1, B[:n], C[:n], metric="gaussian")
 
-    def groups(model: str) -> tuple[variance.NoiseGroup, ...]:
-        return variance.MODELS[model]
-
-    assert fitting.supported(groups("target"), term(6))
-    assert not fitting.supported(groups("sight"), term(6))
-    assert not fitting.supported(groups("anisotropic"), term(13))
-    assert fitting.supported(groups("sight"), term(7))
-    assert fitting.supported(groups("anisotropic"), term(14))
+    for model, first in (("target", 8), ("tool", 9), ("sight", 12), ("anisotropic", 26)):
+        assert not fitting.supported(variance.MODELS[model], term(first - 1)), model
+        assert fitting.supported(variance.MODELS[model], term(first)), model
     for k in range(4):
         d = pr.opencv_dataset(np.random.default_rng([1, k]), "eye_in_hand")
-        r = ghe.calibrate(d.base_T_tcp[:6], d.cam_T_target[:6])
-        assert r.noise_model in ("isotropic", "tool", "target"), r.noise_model
-        assert set(r.model_selection) <= {"isotropic", "tool", "target"}, r.model_selection
+        r = ghe.calibrate(d.base_T_tcp[:7], d.cam_T_target[:7])
+        assert r.noise_model == "isotropic", r.noise_model
+        assert set(r.model_selection) == {"isotropic"}, r.model_selection

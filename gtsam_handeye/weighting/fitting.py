@@ -71,10 +71,11 @@ PRESCREEN_MARGINS: dict[str, float] = {"target": 1.0}
 #: Every camera group (the caller's per-station camera covariances replace them all).
 CAMERA_GROUPS = ("camera", *TARGET_GROUPS)
 #: A richer model is tried only when its components have at least this many residual degrees of freedom
-#: each (:func:`supported`). On 6 stations (24 of them) the 7 components of "sight" were kept in 5 of 7
-#: leave-one-out subsets of a real 7-station set, each with a 1-sigma 3-4x smaller than the subsets'
-#: spread; with 4 per component the model needs 7 stations, "anisotropic" (18 components) 14.
-MIN_ROWS_PER_COMPONENT = 4
+#: each (:func:`supported`). On a real set of 7 stations (30 of them) "target" (4 components) was kept with
+#: a 1-sigma 2.5x smaller than its leave-one-out spread, and "sight" (7) in 5 of its 6-station subsets,
+#: each 3-4x too confident; with 8 per component "target" needs 8 stations, "tool" 9, "camera" and "sight"
+#: 12, "anisotropic" 26 (bench_noise's Gaussian cases on 18 and 30 stations: no trial changed).
+MIN_ROWS_PER_COMPONENT = 8
 #: The chance of a clean station to exceed :data:`~gtsam_handeye.conventions.OUTLIER_CHI2`.
 OUTLIER_RATE = 0.001
 #: Rounds of the inlier / fit fixed point of the robust pipeline.
