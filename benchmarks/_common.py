@@ -10,6 +10,7 @@ import json
 import math
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -133,3 +134,34 @@ def mark(ok: bool) -> str:
     """``"met"`` or ``"missed"`` (a target reported, not enforced)."""
     return "met   " if ok else "missed"
 
+
+
+@dataclass
+class Verdicts:
+    """A benchmark's PASS/FAIL lines: its targets and informational ones."""
+
+    lines: list[tuple[bool, str, bool]] = field(default_factory=list)  # (passed, text, is_target)
+
+    def add(self, passed: bool, text: str, target: bool = True) -> None:
+        """Record one verdict (``target=False``: for information only)."""
+        self.lines.append((passed, text, target))
+
+    @property
+    def passed(self) -> bool:
+        """Whether every target passed."""
+        return all(p for p, _, target in self.lines if target)
+
+    def print(self) -> None:
+        """Print the targets, then the informational verdicts, then the count."""
+        for want, title in ((True, "targets (calibrate() default)"), (False, "for information")):
+            chosen = [(p, t) for p, t, target in self.lines if target == want]
+            if chosen:
+                print(f"\n{title}:")
+                for passed, text in chosen:
+                    print(f"  {verdict(passed)}  {text}")
+        targets = [p for p, _, target in self.lines if target]
+        print(f"\n{sum(targets)} of {len(targets)} targets met: {verdict(self.passed)}")
+
+    def json(self) -> list[dict[str, Any]]:
+        """The lines as JSON records."""
+        return [{"passed": p, "text": t, "target": target} for p, t, target in self.lines]

@@ -77,7 +77,7 @@ from typing import Any
 import numpy as np
 
 import gtsam_handeye as ghe
-from _common import format_table, parallel_map, verdict, write_json
+from _common import Verdicts, format_table, parallel_map, write_json
 from gtsam_handeye.geometry.poses import pose_difference, se3_inv
 from gtsam_handeye.paper import crb as cramer_rao
 from gtsam_handeye.paper import geometries as geo
@@ -475,28 +475,6 @@ def outlier_table(sweep: dict[float, dict[str, Stats]]) -> str:
 # Targets
 
 
-@dataclass
-class Verdicts:
-    """The PASS/FAIL lines, targets and informational ones."""
-
-    lines: list[tuple[bool, str, bool]] = field(default_factory=list)  # (passed, text, is_target)
-
-    def add(self, passed: bool, text: str, target: bool = True) -> None:
-        """Record one verdict (``target=False``: for information only)."""
-        self.lines.append((passed, text, target))
-
-    def print(self) -> None:
-        """Print the targets, then the informational verdicts."""
-        for want, title in ((True, "targets (calibrate() default)"), (False, "for information")):
-            chosen = [(p, t) for p, t, target in self.lines if target == want]
-            if chosen:
-                print(f"\n{title}:")
-                for passed, text in chosen:
-                    print(f"  {verdict(passed)}  {text}")
-        targets = [p for p, _, target in self.lines if target]
-        print(f"\n{sum(targets)} of {len(targets)} targets met")
-
-
 def crb_verdicts(v: Verdicts, label: str, stats: dict[str, Stats], opencv: bool) -> None:
     """Part 1 targets of one geometry and case (and the same checks of the other variants for information)."""
     cv = {n: s.rms() for n, s in stats.items() if n in OPENCV_METHODS and s.rot}
@@ -682,7 +660,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 for part in ("gaussian", "outliers", "heavy")}
     print("worker time: " + ", ".join(f"{part} {s:.0f} s" for part, s in worker_s.items()))
     payload["worker_seconds"] = worker_s
-    payload["verdicts"] = [{"passed": p, "text": t, "target": target} for p, t, target in verdicts.lines]
+    payload["verdicts"] = verdicts.json()
     elapsed = time.perf_counter() - start
     print(f"wall time {elapsed:.0f} s")
     payload["wall_time_s"] = elapsed

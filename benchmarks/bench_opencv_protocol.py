@@ -72,7 +72,7 @@ import gtsam
 import numpy as np
 
 import gtsam_handeye as ghe
-from _common import format_table, run_jobs, verdict, write_json
+from _common import Verdicts, format_table, run_jobs, write_json
 from gtsam_handeye.camera import pnp_covariances
 from gtsam_handeye.geometry.poses import adjoint, pose_difference, se3_inv
 from gtsam_handeye.paper import crb
@@ -395,28 +395,6 @@ def compare(payload: dict[str, Any], path: str) -> str:
 # Targets and main
 
 
-@dataclass
-class Verdicts:
-    """The PASS/FAIL lines (passed, text, is_target)."""
-
-    lines: list[tuple[bool, str, bool]]
-
-    def add(self, passed: bool, text: str, target: bool = True) -> None:
-        """Record one verdict."""
-        self.lines.append((passed, text, target))
-
-    def print(self) -> None:
-        """Print the targets, then the informational lines, then the count."""
-        for want, title in ((True, "targets (calibrate() default)"), (False, "for information")):
-            chosen = [(p, t) for p, t, target in self.lines if target == want]
-            if chosen:
-                print(f"\n{title}:")
-                for passed, text in chosen:
-                    print(f"  {verdict(passed)}  {text}")
-        targets = [p for p, _, target in self.lines if target]
-        print(f"\n{sum(targets)} of {len(targets)} targets met: {verdict(all(targets))}")
-
-
 def case_verdicts(v: Verdicts, case: str, stats: dict[str, dict[str, dict[str, Any]]],
                   tests: Sequence[dict[str, Any]]) -> None:
     """The targets of one case (stats: pose -> method -> method_stats; tests: the per-test records)."""
@@ -481,7 +459,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         n = args.tests if CASES[case][0] == "protocol" else (args.pnp_tests or args.tests)
         jobs += [Job(case, args.seed, tuple(range(lo, min(lo + 5, n)))) for lo in range(0, n, 5)]
     outputs = run_jobs(run_job, jobs, args.workers, lambda c, n, _: f"  {c}/{n} jobs" if c % 10 == 0 else None)
-    verdicts = Verdicts([])
+    verdicts = Verdicts()
     payload: dict[str, Any] = {"benchmark": "opencv_protocol", "seed": args.seed, "cases": {}}
     for case in cases:
         tests = sorted((t for o in outputs if o["case"] == case for t in o["tests"]), key=lambda t: t["k"])
@@ -504,13 +482,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     verdicts.print()
     if args.compare:
         print(compare(payload, args.compare))
-    payload["verdicts"] = [{"passed": p, "text": t, "target": g} for p, t, g in verdicts.lines]
+    payload["verdicts"] = verdicts.json()
     payload["worker_seconds"] = sum(o["seconds"] for o in outputs)
     payload["wall_time_s"] = time.perf_counter() - start
     print(f"worker time {payload['worker_seconds']:.0f} s, wall time {payload['wall_time_s']:.0f} s")
     if args.json:
         write_json(args.json, payload)
-    return 0 if all(p for p, _, g in verdicts.lines if g) else 1
+    return 0 if verdicts.passed else 1
 
 
 if __name__ == "__main__":
