@@ -22,7 +22,7 @@ import gtsam_handeye as ghe
 from gtsam_handeye.geometry.poses import pose_difference, random_rotation, se3, se3_inv, so3_exp, so3_log
 from gtsam_handeye.geometry.residuals import metric_errors, predict_base_T_tcp, predict_tcp_motion
 from gtsam_handeye.paper import simulation as sim
-from gtsam_handeye.start import consensus, initialization, initialization_batch
+from gtsam_handeye.start import consensus, initialization, initialization_batch, motion_invariants
 from gtsam_handeye.start.consensus import Consensus, consensus_axxb, consensus_axzb
 from helpers import Data, make_data
 
@@ -445,11 +445,11 @@ def test_screen_stations_motion_invariants_ignore_the_calibration_and_flag_an_ou
     A = np.array([random_pose(rng, 0.5) for _ in range(12)])
     X, Z = random_pose(rng, 0.3), random_pose(rng, 0.6)
     B = se3_inv(Z) @ A @ X
-    agree, sigma = consensus.screen_stations(A, B)
+    agree, sigma = motion_invariants.screen_stations(A, B)
     assert agree.all() and np.all(sigma < 1e-8)
     noisy = B @ np.array([se3(so3_exp(rng.normal(0.0, 1e-3, 3)), rng.normal(0.0, 1e-3, 3)) for _ in range(12)])
     noisy[4] = noisy[4] @ se3(so3_exp(np.array([0.0, 0.3, 0.0])), np.array([0.05, 0.0, 0.0]))
-    agree, sigma = consensus.screen_stations(A, noisy)
+    agree, sigma = motion_invariants.screen_stations(A, noisy)
     np.testing.assert_array_equal(agree, np.arange(12) != 4)
     assert np.all((sigma > 1e-4) & (sigma < 1e-2))
 

@@ -96,6 +96,7 @@ from gtsam_handeye.factors.terms import inputs_checked
 from gtsam_handeye.geometry.poses import se3_inv, so3_log
 from gtsam_handeye.geometry.residuals import Stations, station_errors
 from gtsam_handeye.start import initialization, initialization_batch
+from gtsam_handeye.start.motion_invariants import SCALE_FLOOR, median_lever_arm, screen_stations
 from gtsam_handeye.validation import as_pose_stack
 
 #: A seed (int), a ``numpy.random.Generator``, or None for fresh OS entropy.
@@ -111,8 +112,6 @@ MIN_AXIS_SPREAD_RAD = float(np.deg2rad(10.0))
 RMS_PER_MEDIAN = 1.4826
 #: Problems with at most this many minimal sets draw them without repetition.
 EXHAUSTIVE_LIMIT = 5000
-#: Numerical floor of the robust scales, in rad and in units of the lever arm (noise-free data).
-_SCALE_FLOOR = 1e-9
 #: Iterations of the scale / inlier fixed point.
 _MAX_SCALE_ITERATIONS = 20
 #: Refits on the inliers at most, until the inlier set repeats.
@@ -121,17 +120,13 @@ _MAX_REFITS = 5
 _UNBOUNDED = 2**62
 #: Draws per requested trial before giving up on finding non-degenerate minimal sets.
 _DRAWS_PER_TRIAL = 10
-#: The lower quartile of a half-normal error (|N(0, sigma)|) in sigmas, the normal's 62.5 % point.
-HALF_NORMAL_QUARTILE = 0.31863936396437515
 #: The screen (:func:`consensus_axzb`, ``screen=True``) passes only while the closed form's robust scale on all
-#: stations is at most this many times the motion invariants' (:func:`screen_stations`). For isotropic noise of
+#: stations is at most this many times the motion invariants' (:func:`.screen_stations`). For isotropic noise of
 #: sigma per axis the ratio is about 1.6 (rotation: ``1.4826 median(theta) = 2.28 sigma`` over the ``sqrt(2) sigma``
 #: of an angle's mismatch). Measured on bench_noise's data (default seed, 100-200 trials each): clean, 0.9-3.7
 #: over both geometries and the four Gaussian cases; with 10-50 % flips or gross errors at least 6.4 (rotation),
 #: 9.4 (translation).
 SCREEN_SCALE_RATIO = 5.0
-#: Partners of each station in the screen's motion invariants at most (:func:`screen_stations`).
-SCREEN_PARTNERS = 32
 #: The screen runs on at most this many stations: its cost grows with the stations, the search's hardly beyond
 #: :data:`SCORE_SUBSET` (measured, Gaussian cap stations: 18: 0.5 vs 3 ms; 300: 5 vs 9 ms; 1,000: 19 vs 13 ms).
 SCREEN_MAX_STATIONS = SCORE_SUBSET
@@ -208,7 +203,7 @@ def consensus_axzb(
         confidence: stop once an all-inlier minimal set has been drawn with this probability, in (0, 1).
         closed_form: ``shah(base_T_tcp, fixed_T_mounted, fast=True)`` (every station) if the caller has it: the refit on
             all stations (module rule 6) takes it instead of computing it again.
-        screen: first test whether every station is consistent (:func:`screen_stations`); if so the search is
+        screen: first test whether every station is consistent (:func:`.screen_stations`); if so the search is
             skipped and the result is the closed form on all stations, as the search ends on clean data (with
             ``trials`` 0); otherwise the search runs as without the screen. Only up to
             :data:`SCREEN_MAX_STATIONS` stations (beyond, the screen costs more than the search).
@@ -231,7 +226,7 @@ def consensus_axzb(
             return closed_form
         return initialization.shah(A[idx], B[idx], fast=True)
 
-    problem = _Problem(A, B, 3, 12, _clean_stations(len(A)) / len(A), _lever_arm(A, B), fit,
+    problem = _Problem(A, B, 3, 12, _clean_stations(len(A)) / len(A), median_lever_arm(A, B), fit,
                        lambda sets: np.swapaxes(R_A[sets[:, :1]], 2, 3) @ R_A[sets[:, 1:]],  # R_A0^T R_Ak
                        lambda sets: initialization_batch.shah_batch(A[sets], B[sets]))
     clean = _screened(problem) if screen and len(A) <= SCREEN_MAX_STATIONS else None
@@ -291,7 +286,7 @@ def consensus_axxb(
         X, ok = _park_martin_sets(A[sets], B[sets], rotvecs[0][sets], rotvecs[1][sets])
         return X, X, ok
 
-    problem = _Problem(A, B, 2, 6, _clean_motion_fraction(len(A_st)), _lever_arm(A, B),
+    problem = _Problem(A, B, 2, 6, _clean_motion_fraction(len(A_st)), median_lever_arm(A, B),
                        lambda idx: (initialization.park_martin(A[idx], B[idx]),) * 2, lambda sets: A[sets][..., :3, :3],
                        solve)
     hyp, inliers, scale, trials = _consensus(problem, rng, max_trials, min_trials, confidence)
@@ -382,7 +377,7 @@ def _screened(problem: _Problem) -> tuple[tuple[np.ndarray, np.ndarray], np.ndar
 
     Three tests, all needed: (1) the closed form on all stations has every station within the inlier bounds of
     its own errors' robust scale (rule 5 from all stations: the refit's fixed point); (2) every station agrees
-    with the others by the invariants of their motions, which no fit enters (:func:`screen_stations`); (3) that
+    with the others by the invariants of their motions, which no fit enters (:func:`.screen_stations`); (3) that
     robust scale is at most :data:`SCREEN_SCALE_RATIO` times the invariants' (outliers that pull the closed form
     far enough to hide in its residuals, e.g. many planar flips, inflate its scale; the invariants' scale
     comes from the motions between clean stations).
@@ -401,70 +396,6 @@ def _screened(problem: _Problem) -> tuple[tuple[np.ndarray, np.ndarray], np.ndar
     if not agree.all() or not (np.array(scale) <= SCREEN_SCALE_RATIO * sigma).all():
         return None
     return hyp, inliers, scale
-
-
-def screen_stations(base_T_tcp: np.ndarray, fixed_T_mounted: np.ndarray,
-                    lever_arm: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Whether each AX=ZB station agrees with the others by the invariants of their motions, (N,) bool, and the
-    invariants' robust scales (2,) ``[rad, m]``.
-
-    No hand-eye or robot-world pose enters: the robot's motion ``A_i^-1 A_j`` and the sensor's ``B_i^-1 B_j`` are
-    conjugate (``A_i X = Z B_i``), so they have the same rotation angle and the same ``sin(angle) (axis . t)``
-    (the translation along the screw axis) [m]. Per station and invariant, the lower quartile and the (lower)
-    median (order statistics) of the mismatch over its partners (every other station, or
-    :data:`SCREEN_PARTNERS` evenly spread); the invariant's scale is ``sigma = q / HALF_NORMAL_QUARTILE``, q the
-    lower median over the stations of the lower quartiles (an RMS-equivalent sigma, as module rule 5's); a
-    station agrees when both medians are within ``OUTLIER_SIGMAS sigma``. A clean station's lower quartile is
-    that of its motions with other clean stations while they are more than a quarter of its partners, so the
-    scale holds with up to half of the stations corrupted (the search's breakdown); a station's median is
-    broken as soon as half of its partners are outliers (or it is one).
-
-    Args:
-        base_T_tcp: (N, 4, 4) robot readings ``A_i`` [m], N >= 3.
-        fixed_T_mounted: (N, 4, 4) sensor poses ``B_i`` [m].
-        lever_arm: the stations' lever arm [m] (module rule 2) if the caller has it, for the floor of the scale.
-    """
-    n = len(base_T_tcp)
-    L = _lever_arm(base_T_tcp, fixed_T_mounted) if lever_arm is None else lever_arm
-    offsets = np.unique(np.linspace(1, n - 1, min(n - 1, SCREEN_PARTNERS)).astype(int))
-    partners = (np.arange(n)[:, None] + offsets) % n  # (n, P)
-    mismatch = [a - b for a, b in zip(_invariants(base_T_tcp, partners), _invariants(fixed_T_mounted, partners))]
-    ok, sigmas = np.ones(n, dtype=bool), np.zeros(2)
-    for k, (m, floor) in enumerate(zip(mismatch, (_SCALE_FLOOR, _SCALE_FLOOR * L))):
-        ranked = np.sort(np.abs(m), axis=1)  # per station, over its partners: the quartile and the median
-        low, score = ranked[:, (ranked.shape[1] - 1) // 4], ranked[:, (ranked.shape[1] - 1) // 2]
-        sigmas[k] = max(float(np.sort(low)[(n - 1) // 2]) / HALF_NORMAL_QUARTILE, floor)  # the lower median
-        ok &= score <= OUTLIER_SIGMAS * sigmas[k]
-    return ok, sigmas
-
-
-def _invariants(T: np.ndarray, partners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rotation angle [rad] and ``sin(angle) (axis . t)`` [m] of the motions ``T_i^-1 T_j``, (n, P) each, for the
-    partners j (n, P) of each i: of every pair at once for few stations (``_pair_products``), else per partner."""
-    n = len(T)
-    if n - 1 <= SCREEN_PARTNERS:
-        M, t = _pair_products(T)  # [a, b, i, j] and [a, i, j]
-    else:
-        R_t = np.swapaxes(T[:, :3, :3], 1, 2)[:, None]  # (n, 1, 3, 3)
-        M = np.moveaxis(R_t @ T[partners, :3, :3], (2, 3), (0, 1))  # the motions' rotations R_i^T R_j
-        t = np.moveaxis((R_t @ (T[partners, :3, 3] - T[:, None, :3, 3])[..., None])[..., 0], 2, 0)  # R_i^T (t_j - t_i)
-    angle = np.arccos(np.clip(0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0), -1.0, 1.0))
-    # vee(M - M^T) = 2 sin(angle) axis
-    pitch = 0.5 * ((M[2, 1] - M[1, 2]) * t[0] + (M[0, 2] - M[2, 0]) * t[1] + (M[1, 0] - M[0, 1]) * t[2])
-    if n - 1 <= SCREEN_PARTNERS:
-        rows = np.arange(n)[:, None]
-        return angle[rows, partners], pitch[rows, partners]
-    return angle, pitch
-
-
-def _pair_products(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``R_i^T R_j`` (3, 3, n, n) and ``R_i^T (t_j - t_i)`` (3, n, n) of every pair of poses T (n, 4, 4), the pair's
-    indices last: two matrix products of the stacked rotations."""
-    n = len(T)
-    R_t = np.ascontiguousarray(np.moveaxis(T[:, :3, :3], 0, 2)).reshape(3, 3 * n)  # [k, (a, i)] = R_i[k, a]
-    M = (R_t.T @ R_t).reshape(3, n, 3, n).transpose(0, 2, 1, 3)  # [a, b, i, j] = (R_i^T R_j)[a, b]
-    u = (R_t.T @ np.ascontiguousarray(T[:, :3, 3].T)).reshape(3, n, n)  # [a, i, j] = (R_i^T t_j)[a]
-    return M, u - np.einsum("aii->ai", u)[:, :, None]
 
 
 def _refit(problem: _Problem, hyp: tuple[np.ndarray, np.ndarray],
@@ -601,7 +532,7 @@ def _inliers(e: np.ndarray, start: np.ndarray, n_params: int, lever_arm: float, 
         dof = 6 * len(free)
         median = np.sort(free, axis=0)[[(len(free) - 1) // 2, len(free) // 2]].mean(axis=0)  # as np.median, faster
         s = RMS_PER_MEDIAN * median * (math.sqrt(dof / max(dof - n_params, 1)) if n_params else 1.0)
-        return np.maximum(s, _SCALE_FLOOR * np.array([1.0, lever_arm]))
+        return np.maximum(s, SCALE_FLOOR * np.array([1.0, lever_arm]))
 
     mask, s = start, scale(start)
     for _ in range(_MAX_SCALE_ITERATIONS):
@@ -629,12 +560,6 @@ def _nearly_one_axis(R: np.ndarray) -> np.ndarray:
     phi = np.arccos(np.clip(0.5 * det / np.where(p > 0, p, 1.0) ** 3, -1.0, 1.0)) / 3.0
     lam_max, lam_min = q + 2.0 * p * np.cos(phi), q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
     return lam_min < math.sin(MIN_AXIS_SPREAD_RAD / 2.0) ** 2 * lam_max
-
-
-def _lever_arm(A: np.ndarray, B: np.ndarray) -> float:
-    """Conversion length L [m]: the median of ``(|t_A| + |t_B|) / 2`` over the items (1 m if all are 0)."""
-    L = float(np.median(0.5 * (np.linalg.norm(A[:, :3, 3], axis=1) + np.linalg.norm(B[:, :3, 3], axis=1))))
-    return L if L > 0.0 else 1.0
 
 
 def _station_stacks(base_T_tcp: np.ndarray, fixed_T_mounted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
