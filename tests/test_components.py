@@ -19,7 +19,7 @@ from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDer
 import gtsam_handeye as ghe
 from gtsam_handeye.geometry import residuals
 from gtsam_handeye.geometry.poses import se3_inv
-from gtsam_handeye.weighting import components, variance
+from gtsam_handeye.weighting import components, reml, variance
 from gtsam_handeye.weighting.selected import ChainLayout
 from helpers import gaussian_stations, perturbed_values
 
@@ -57,7 +57,7 @@ def _dense(r: np.ndarray, J: np.ndarray, Q: np.ndarray, cov: np.ndarray, n_other
 def test_reml_sums_equal_their_dense_definitions(K: int) -> None:
     r, J, Q, theta, n_other = _problem(K, 9, K)
     cov = variance.covariances(Q, theta)
-    sums = variance.RemlSums(r, J, Q)
+    sums = reml.RemlSums(r, J, Q)
     for got, want in zip(sums(cov, n_other, True), _dense(r, J, Q, cov, n_other)):
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * np.abs(want).max())
     q, trace, S = sums(cov, n_other, False)
@@ -68,7 +68,7 @@ def test_reml_sums_on_each_stations_own_columns_equal_their_dense_definitions() 
     """Many coordinates (a drift model's pose per station): the sums gathered per station's columns."""
     n, K, chain = 40, 3, 10
     p = 6 * chain + 7  # every station sees one of the chain's blocks and 7 shared columns
-    assert p > variance.SPARSE_COLUMNS
+    assert p > reml.SPARSE_COLUMNS
     r, J, Q, theta, _ = _problem(11, n, K, p)
     own = np.zeros((n, 6, p), dtype=bool)
     for i in range(n):
@@ -77,7 +77,7 @@ def test_reml_sums_on_each_stations_own_columns_equal_their_dense_definitions() 
     J = np.where(own, J, 0.0)
     cov = variance.covariances(Q, theta)
     n_other = np.zeros((p, p))
-    sums = variance.RemlSums(r, J, Q)
+    sums = reml.RemlSums(r, J, Q)
     assert sums.support is not None and sums.width == 13 and not sums.exact_fisher
     got, want = sums(cov, n_other, True), _dense(r, J, Q, cov, n_other)
     for g, w in zip(got[:2], want[:2]):  # q and trace exactly
@@ -90,7 +90,7 @@ def test_reml_sums_on_each_stations_own_columns_equal_their_dense_definitions() 
         for _ in range(3000):
             c = variance.covariances(Q, th)
             q, trace, S = sums(c, n_other, True) if name == "sparse" else _dense(r, J, Q, c, n_other)
-            new = variance.scoring_step(th, q, trace, S if name == "sparse" else None, quasi=True)
+            new = reml.scoring_step(th, q, trace, S if name == "sparse" else None, quasi=True)
             if np.allclose(new, th, rtol=1e-12, atol=0.0):
                 break
             th = new
@@ -131,7 +131,7 @@ def _reference_estimate(weighting: components.VarianceComponents, values: gtsam.
             CA = CA + C @ np.einsum("nap,knab,nbq->kpq", U, Q, U)
             S += np.einsum("knab,lnba->kl", WQ, WQ) - 2 * np.einsum("knab,lnba->kl", VQ, WQ)
         S += np.einsum("kab,lba->kl", CA, CA)
-        new = variance.scoring_step(theta, q, trace, S)
+        new = reml.scoring_step(theta, q, trace, S)
         done = np.all(np.abs(new - theta) <= tol * new)
         theta = new
         if done:
@@ -298,7 +298,7 @@ def test_reml_sums_on_the_chain_layout_equal_their_dense_definitions() -> None:
     r, Jc, support, dims, p, Q, theta = _chain(7, 40, 3)
     layout = ChainLayout.detect(support, dims, p)
     assert layout is not None
-    sums = variance.RemlSums(r, Jc, Q, support=support, p=p, layout=layout)
+    sums = reml.RemlSums(r, Jc, Q, support=support, p=p, layout=layout)
     J = _dense_J(Jc, support, p)
     cov = variance.covariances(Q, theta)
     q, trace, S = sums(cov, None, True)
@@ -309,7 +309,7 @@ def test_reml_sums_on_the_chain_layout_equal_their_dense_definitions() -> None:
     N = np.einsum("nai,nab,nbj->ij", J, W, J)
     assert sums.logdet == pytest.approx(np.linalg.slogdet(N)[1], rel=1e-10)
     assert sums.information_logdet(cov, None) == pytest.approx(np.linalg.slogdet(N)[1], rel=1e-10)
-    on_columns = variance.RemlSums(r, Jc, Q, support=support, p=p, layout=None)  # the dense inverse's blocks
+    on_columns = reml.RemlSums(r, Jc, Q, support=support, p=p, layout=None)  # the dense inverse's blocks
     np.testing.assert_allclose(S, on_columns(cov, None, True)[2], rtol=1e-8)
     # The re-solve: W (r - J C g) with g = J^T W r is P r, so q becomes the restricted likelihood's r^T P Q_k P r.
     n = len(r)
@@ -387,11 +387,11 @@ def test_fisher_matrix_is_the_sums_and_kenward_rogers_s() -> None:
     Kenward-Roger correction takes it at its covariance)."""
     r, J, Q, theta, n_other = _problem(5, 9, 3)
     cov = variance.covariances(Q, theta)
-    S = variance.RemlSums(r, J, Q)(cov, n_other, True)[2]
+    S = reml.RemlSums(r, J, Q)(cov, n_other, True)[2]
     W = np.linalg.inv(cov)
     U = W @ J
     C = np.linalg.inv(np.einsum("nai,naj->ij", J, U) + n_other)
-    np.testing.assert_allclose(variance.fisher_matrix(W, U @ C @ np.swapaxes(U, -1, -2), Q, U, C), S, rtol=1e-10)
+    np.testing.assert_allclose(reml.fisher_matrix(W, U @ C @ np.swapaxes(U, -1, -2), Q, U, C), S, rtol=1e-10)
     np.testing.assert_allclose(S, _dense(r, J, Q, cov, n_other)[2], rtol=1e-9)
 
 
@@ -455,7 +455,7 @@ def test_dense_information_of_a_long_drift_model_is_refused_with_the_remedy() ->
 def _fixed_point(step, r: np.ndarray, J: np.ndarray, Q: np.ndarray, theta: np.ndarray, n_other: np.ndarray,
                  iterations: int) -> tuple[np.ndarray, int]:
     """Iterate ``step(theta, q, trace, S)`` on the exact dense sums until it stops moving."""
-    sums = variance.RemlSums(r, J, Q)
+    sums = reml.RemlSums(r, J, Q)
     for k in range(iterations):
         q, trace, S = sums(variance.covariances(Q, theta), n_other, True)
         new = step(theta, q, trace, S)
@@ -479,12 +479,12 @@ def test_bounded_newton_step_reaches_the_multiplicative_fixed_point_in_few_steps
     """Many stations' rounds (components._bounded_step): the fixed point q = trace of the multiplicative
     step, in a few Newton steps instead of many, every step within 0.1-10 times each component."""
     r, J, Q, theta, n_other = _model_problem(3, 300, 4)
-    multiplicative = lambda th, q, trace, S: variance.scoring_step(th, q, trace, None)
+    multiplicative = lambda th, q, trace, S: reml.scoring_step(th, q, trace, None)
     slow, slow_steps = _fixed_point(multiplicative, r, J, Q, theta, n_other, 20000)
     fast, fast_steps = _fixed_point(components._bounded_step, r, J, Q, theta, n_other, 100)
     np.testing.assert_allclose(fast, slow, rtol=1e-7)
     assert fast_steps <= 20 and 5 * fast_steps < slow_steps
-    q, trace, S = variance.RemlSums(r, J, Q)(variance.covariances(Q, theta), n_other, True)
+    q, trace, S = reml.RemlSums(r, J, Q)(variance.covariances(Q, theta), n_other, True)
     new = components._bounded_step(theta, q, trace, S)
     assert np.all(new >= 0.1 * theta - 1e-30) and np.all(new <= 10.0 * theta + 1e-30)
     far = components._bounded_step(theta, q * 1e6, trace, S)  # a step far outside: held at the bounds

@@ -54,8 +54,8 @@ from gtsam_handeye.factors.factories import station_term
 from gtsam_handeye.factors.keys import HAND_EYE_KEY, ROBOT_WORLD_KEY
 from gtsam_handeye.factors.terms import HandEyeTerm
 from gtsam_handeye.geometry.poses import PoseLike, to_matrix, to_pose3
-from gtsam_handeye.weighting import variance
-from gtsam_handeye.weighting.variance import inverse_information
+from gtsam_handeye.weighting import reml, variance
+from gtsam_handeye.weighting.reml import inverse_information
 
 #: Small-sample corrections of :func:`sandwich_covariance`.
 SMALL_SAMPLE = ("CR2", "CR1", "none")
@@ -419,7 +419,7 @@ def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.n
         P_k  = sum_i U_i^T Q_k,i U_i,   Q_kl = sum_i U_i^T Q_k,i W_i Q_l,i U_i,   U_i = W_i J_i,
 
     with ``Cov(theta) = 2 S^-1`` (``S_kl = tr(P Q_k P Q_l)``, the restricted-likelihood information,
-    ``P = W - W J Phi J^T W``: :func:`gtsam_handeye.weighting.variance.fisher_matrix`, as the
+    ``P = W - W J Phi J^T W``: :func:`gtsam_handeye.weighting.reml.fisher_matrix`, as the
     re-estimation forms it), with the relative standard deviation of every direction of the components at
     most :data:`KR_MAX_RELATIVE_SD` (components estimated near zero are at the boundary).
 
@@ -453,7 +453,7 @@ def kenward_roger(jacobians: np.ndarray, components: np.ndarray, variances: np.n
     V = U @ Phi @ np.swapaxes(U, -1, -2)  # (n, 6, 6)
     A = U.reshape(n * 6, p).T @ B.reshape(K, n * 6, p)  # P_k = sum_i U_i^T Q_k,i U_i (K, p, p)
     # the re-estimation's S = tr(P Q_k P Q_l), P at Phi
-    cov_theta = _components_covariance(variance.fisher_matrix(W, V, Q, U, Phi), theta)
+    cov_theta = _components_covariance(reml.fisher_matrix(W, V, Q, U, Phi), theta)
     G = np.tensordot(cov_theta, B, axes=(1, 0))  # sum_l Cov_kl Q_l,i U_i (K, n, 6, p)
     # sum_kl Cov_kl Q_kl = sum_k,i B_k,i^T W_i G_k,i and sum_kl Cov_kl P_k Phi P_l = sum_k P_k Phi (sum_l Cov_kl P_l),
     # as matrix products (the sums over stations and components in one product each).

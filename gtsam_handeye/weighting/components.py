@@ -7,7 +7,7 @@ Speed: every linearisation point is evaluated once. The terms remember the resid
 their last points (:meth:`~gtsam_handeye.factors.terms.HandEyeTerm.evaluate`: LM's ``error()`` at an accepted step,
 its ``linearize()``, the re-estimation and the cost of a round share one evaluation); a weighting
 remembers, per point, the stations of all its terms stacked (residuals, Jacobians, component matrices and
-the re-estimation's :class:`~gtsam_handeye.weighting.variance.RemlSums`), so that the fixed point's iterations are a
+the re-estimation's :class:`~gtsam_handeye.weighting.reml.RemlSums`), so that the fixed point's iterations are a
 few batched numpy products over all stations; the component matrices of the robot's groups, which do not
 depend on the poses, are computed once per term.
 """
@@ -29,17 +29,15 @@ from gtsam_handeye.results import WeightingRound
 from gtsam_handeye.weighting.base import FactorWeighting, Solver, default_lm_params
 from gtsam_handeye.weighting.lm import LevenbergMarquardt
 from gtsam_handeye.weighting.point import Columns, Point
+from gtsam_handeye.weighting.reml import FISHER_SCORING_LIMIT, inverse_information, scoring_step
 from gtsam_handeye.weighting.variance import (
     CLOCK_START_S,
-    FISHER_SCORING_LIMIT,
     MODELS,
     VARIANCE_FLOOR,
     NoiseGroup,
     component_labels,
     covariances,
     inverse_covariances,
-    inverse_information,
-    scoring_step,
     sqrt_information,
     squared_distances_logdets,
 )
@@ -318,7 +316,7 @@ class VarianceComponents(FactorWeighting):
         """Variance components re-estimated at ``values`` (the fixed point above, iterated at this point).
 
         ``resolve``: each iteration takes the residuals of the linearised re-solve with its weights
-        (:class:`~gtsam_handeye.weighting.variance.RemlSums` ``shift_from``), as the rounds of
+        (:class:`~gtsam_handeye.weighting.reml.RemlSums` ``shift_from``), as the rounds of
         :meth:`optimize` do for many keys (a drift model, whose track moves with the weights); else the
         residuals at ``values`` as they are.
         """

@@ -249,7 +249,7 @@ def screen_model(screen: VarianceComponents, values: gtsam.Values, bic_base: flo
     The screen is :data:`SCREEN_INNER` fixed-point iterations of its components from their start, then the
     BIC. After the first iteration, the quadratic model of the restricted log-likelihood ``l`` of the
     second (gradient ``(q - trace) / 2``, information ``S / 2``:
-    :class:`~gtsam_handeye.weighting.variance.RemlSums`) predicts the gain of the rest,
+    :class:`~gtsam_handeye.weighting.reml.RemlSums`) predicts the gain of the rest,
     ``2 dl = (q - trace)^T S^-1 (q - trace) / 2``; a model whose predicted BIC stays above ``bic_base`` by
     ``margin`` (:data:`PRESCREEN_MARGIN`, :data:`PRESCREEN_MARGINS`) is not screened further, and its BIC
     after the first iteration (an upper bound of its BIC: a point of the model) is returned with False. The

@@ -4,8 +4,8 @@ Frames: see docs/frames.md; the model: :mod:`gtsam_handeye.weighting.variance`. 
 (:class:`~gtsam_handeye.weighting.components.VarianceComponents`) holds the columns of its keys once
 (:class:`Columns`: which coordinates each station sees) and, per linearisation point, a :class:`Point`:
 the stations' residuals, their Jacobians on their own columns, the component matrices and the
-re-estimation's :class:`~gtsam_handeye.weighting.variance.RemlSums`. Up to
-:data:`~gtsam_handeye.weighting.variance.SPARSE_COLUMNS` coordinates the sums work on the dense Jacobians
+re-estimation's :class:`~gtsam_handeye.weighting.reml.RemlSums`. Up to
+:data:`~gtsam_handeye.weighting.reml.SPARSE_COLUMNS` coordinates the sums work on the dense Jacobians
 (the exact Fisher matrix; AX=ZB has 12); above (a drift model's pose per station), on each station's own
 columns, with the covariance blocks from the selected inverse of the chain
 (:class:`~gtsam_handeye.weighting.selected.ChainLayout`).
@@ -22,12 +22,11 @@ import numpy as np
 from gtsam_handeye.factors.callback import key_columns
 from gtsam_handeye.factors.drift_batches import SparseKeysTerm
 from gtsam_handeye.factors.terms import HandEyeTerm
+from gtsam_handeye.weighting.reml import SPARSE_COLUMNS, RemlSums
 from gtsam_handeye.weighting.selected import ChainLayout
 from gtsam_handeye.weighting.variance import (
     POSE_FREE_GROUPS,
-    SPARSE_COLUMNS,
     NoiseGroup,
-    RemlSums,
     component_matrices,
 )
 
@@ -171,7 +170,7 @@ class Point:
 
     @property
     def sums(self) -> RemlSums:
-        """The re-estimation's sums at this point (:class:`~gtsam_handeye.weighting.variance.RemlSums`)."""
+        """The re-estimation's sums at this point (:class:`~gtsam_handeye.weighting.reml.RemlSums`)."""
         if self._sums is None:
             cols = self.columns
             if cols.sparse:

@@ -1,6 +1,6 @@
 """The covariance blocks the re-estimation needs, from a sparse factorisation (a selected inverse).
 
-The variance components' re-estimation (:class:`~gtsam_handeye.weighting.variance.RemlSums`) needs, per
+The variance components' re-estimation (:class:`~gtsam_handeye.weighting.reml.RemlSums`) needs, per
 station (row block), the covariance ``C = N^-1`` of the coordinates that station sees, never all of C. A
 drift model has many coordinates (a robot-world pose per station) but a simple pattern:
 
