@@ -196,7 +196,8 @@ class RemlSums:
         """``(q, trace, S)``: (K,), (K,) and (K, K) (None unless ``scoring``) at the covariances ``cov``.
 
         Args:
-            cov: (N, 6, 6) the covariances at the current components (:func:`~gtsam_handeye.weighting.variance.covariances`).
+            cov: (N, 6, 6) the covariances at the current components
+                (:func:`~gtsam_handeye.weighting.variance.covariances`).
             n_other: information about the same coordinates from other factors: None, (p, p), or packed in
                 the :attr:`layout` (:meth:`~gtsam_handeye.weighting.selected.ChainLayout.pack`).
             scoring: also form S.
