@@ -476,18 +476,18 @@ def _model_problem(seed: int, n: int, K: int) -> tuple[np.ndarray, ...]:
 
 
 def test_bounded_newton_step_reaches_the_multiplicative_fixed_point_in_few_steps() -> None:
-    """Many stations' rounds (components._bounded_step): the fixed point q = trace of the multiplicative
+    """Many stations' rounds (reml.bounded_step): the fixed point q = trace of the multiplicative
     step, in a few Newton steps instead of many, every step within 0.1-10 times each component."""
     r, J, Q, theta, n_other = _model_problem(3, 300, 4)
     multiplicative = lambda th, q, trace, S: reml.scoring_step(th, q, trace, None)
     slow, slow_steps = _fixed_point(multiplicative, r, J, Q, theta, n_other, 20000)
-    fast, fast_steps = _fixed_point(components._bounded_step, r, J, Q, theta, n_other, 100)
+    fast, fast_steps = _fixed_point(reml.bounded_step, r, J, Q, theta, n_other, 100)
     np.testing.assert_allclose(fast, slow, rtol=1e-7)
     assert fast_steps <= 20 and 5 * fast_steps < slow_steps
     q, trace, S = reml.RemlSums(r, J, Q)(variance.covariances(Q, theta), n_other, True)
-    new = components._bounded_step(theta, q, trace, S)
+    new = reml.bounded_step(theta, q, trace, S)
     assert np.all(new >= 0.1 * theta - 1e-30) and np.all(new <= 10.0 * theta + 1e-30)
-    far = components._bounded_step(theta, q * 1e6, trace, S)  # a step far outside: held at the bounds
+    far = reml.bounded_step(theta, q * 1e6, trace, S)  # a step far outside: held at the bounds
     assert np.all(far >= 0.1 * theta * (1 - 1e-12)) and np.all(far <= 10.0 * theta * (1 + 1e-12))
     assert np.any(np.isclose(far, 10.0 * theta, rtol=1e-12))
 
@@ -496,10 +496,10 @@ def test_bounded_newton_step_with_collinear_components_keeps_their_sum() -> None
     """Two components with the same matrices (the robot's translation noise and the camera's along all its
     axes): S is singular, the minimum-norm step fits their sum, which is the one component's fixed point."""
     r, J, Q, theta, n_other = _model_problem(8, 100, 2)
-    one, _ = _fixed_point(components._bounded_step, r, J, Q, theta, n_other, 100)
+    one, _ = _fixed_point(reml.bounded_step, r, J, Q, theta, n_other, 100)
     twice = np.concatenate((Q, Q[1:]))  # component 2 duplicated
     split = np.array([theta[0], 0.3 * theta[1], 0.7 * theta[1]])
-    both, steps = _fixed_point(components._bounded_step, r, J, twice, split, n_other, 100)
+    both, steps = _fixed_point(reml.bounded_step, r, J, twice, split, n_other, 100)
     assert steps < 100
     np.testing.assert_allclose([both[0], both[1] + both[2]], one, rtol=1e-7)
 
@@ -519,6 +519,6 @@ def test_many_stations_settle_in_few_rounds_at_the_fixed_point(monkeypatch: pyte
     weighting = components.VarianceComponents([term], groups=variance.MODELS["camera"])
     result = weighting.optimize(gtsam.NonlinearFactorGraph(), values, max_rounds=20)
     assert calls and weighting.converged and len(weighting.history) <= 4
-    settled, se = weighting.variances.copy(), components._standard_errors(weighting._fisher)
+    settled, se = weighting.variances.copy(), reml.standard_errors(weighting._fisher)
     reference = weighting._estimate(result, inner=5000, tol=1e-12)
     assert np.all(np.abs(reference - settled) <= 0.1 * se)

@@ -29,7 +29,13 @@ from gtsam_handeye.results import WeightingRound
 from gtsam_handeye.weighting.base import FactorWeighting, Solver, default_lm_params
 from gtsam_handeye.weighting.lm import LevenbergMarquardt
 from gtsam_handeye.weighting.point import Columns, Point
-from gtsam_handeye.weighting.reml import FISHER_SCORING_LIMIT, inverse_information, scoring_step
+from gtsam_handeye.weighting.reml import (
+    FISHER_SCORING_LIMIT,
+    bounded_step,
+    inverse_information,
+    scoring_step,
+    standard_errors,
+)
 from gtsam_handeye.weighting.variance import (
     CLOCK_START_S,
     MODELS,
@@ -62,51 +68,10 @@ INNER_RESOLVED = 30
 #: The iterations with the linearised re-solve stop when every component changed by at most this many of its
 #: standard errors (a component on its way to zero would otherwise take every iteration).
 INNER_SE = 0.05
-#: Singular values of the Fisher matrix below this share of its largest are dropped by the bounded Newton step
-#: (``_bounded_step``): collinear components (whose sum alone the data determine) keep their split.
-PINV_RCOND = 1e-9
 #: On many stations of few keys the first re-estimations of an optimize() (the start's and the first
 #: round's) take the multiplicative steps; the bounded Newton steps (``VarianceComponents._estimate_scored``,
 #: whose Fisher matrix costs about 50 ms on 10,000 stations) only when the first round did not settle.
 SCORED_AFTER = 2
-
-
-def _standard_errors(S: np.ndarray) -> np.ndarray:
-    """The components' standard errors ``sqrt(2 diag(S^-1))`` from the matrix S of the re-estimation (the
-    pseudo-inverse's when S is singular or not positive definite)."""
-    try:
-        diag = np.diag(np.linalg.inv(S))
-        if np.isfinite(diag).all() and (diag > 0).all() and (diag * np.diag(S) < 1e12).all():  # well conditioned
-            return np.sqrt(2.0 * diag)
-    except np.linalg.LinAlgError:
-        pass
-    return np.sqrt(np.maximum(2.0 * np.diag(np.linalg.pinv(S, hermitian=True)), 0.0))
-
-
-def _bounded_step(theta: np.ndarray, q: np.ndarray, trace: np.ndarray, S: np.ndarray) -> np.ndarray:
-    """The Fisher-scoring step ``theta + d``, ``S d = q - trace`` (the minimum-norm d: S is singular where
-    components are collinear, e.g. the robot's translation noise and the camera's along all its axes), with
-    every component kept within 0.1-10 times its value: a component the step takes outside is held at the
-    bound and the others' step solved with it held (an active set; a component on its way to zero falls
-    tenfold per step without stalling the others)."""
-    g = q - trace
-    lower, upper = 0.1 * theta, 10.0 * theta
-    held = np.zeros(len(theta), dtype=bool)
-    d = np.zeros(len(theta))
-    for _ in range(len(theta)):
-        free = ~held
-        S_free = S[np.ix_(free, free)]
-        rhs = g[free] - S[np.ix_(free, held)] @ d[held]
-        d[free] = np.linalg.pinv(S_free, rcond=PINV_RCOND, hermitian=True) @ rhs
-        new = theta + d
-        out = free & ((new < lower) | (new > upper))
-        if not out.any():
-            break
-        held |= out
-        d[out] = np.clip(new[out], lower[out], upper[out]) - theta[out]
-    if not np.isfinite(d).all():
-        return scoring_step(theta, q, trace, None)
-    return np.maximum(np.clip(theta + d, lower, upper), VARIANCE_FLOOR)
 
 
 @dataclass
@@ -309,7 +274,7 @@ class VarianceComponents(FactorWeighting):
         live = new_s > 1e-3 * max(float(new_s.max()), 1e-300)  # components that matter
         within = np.abs(new_s / np.maximum(old_s, 1e-300) - 1.0) <= rtol
         if self._fisher is not None:  # or a change well inside the component's own uncertainty
-            within |= np.abs(np.asarray(new) - np.asarray(old)) <= SETTLED_SE * _standard_errors(self._fisher)
+            within |= np.abs(np.asarray(new) - np.asarray(old)) <= SETTLED_SE * standard_errors(self._fisher)
         return bool(np.all(within[live]))
 
     def _estimate(self, values: gtsam.Values, inner: int = 8, tol: float = 1e-4, resolve: bool = False) -> Any:
@@ -343,7 +308,7 @@ class VarianceComponents(FactorWeighting):
             step = np.abs(new - theta)
             done = bool((step <= tol * np.maximum(new, 1e-300)).all())
             if resolve and S is not None:  # or every change far inside the component's uncertainty
-                done |= bool((step <= INNER_SE * _standard_errors(S)).all())
+                done |= bool((step <= INNER_SE * standard_errors(S)).all())
             theta = new
             if done:
                 break
@@ -375,11 +340,11 @@ class VarianceComponents(FactorWeighting):
 
     def _estimate_scored(self, values: gtsam.Values, point: Point) -> np.ndarray:
         """The rounds' re-estimation on many stations of few keys: Newton (Fisher scoring) steps at the poses
-        held, bounded (``_bounded_step``), until every change is within :data:`INNER_SE` of its standard
-        error (at most :data:`INNER_PER_ROUND`). The multiplicative step alone creeps where components are
-        nearly collinear (the robot's and the camera's rotation noise) or on their way to zero: measured, 10 min
-        of a 30 Hz stream, 13-20 rounds per model, each stopped by ``rtol`` short of its fixed point; with these
-        steps 1-3 (the 11 fits' 123 rounds became 25, CPU 29 -> 11.5 s)."""
+        held, bounded (:func:`~gtsam_handeye.weighting.reml.bounded_step`), until every change is within
+        :data:`INNER_SE` of its standard error (at most :data:`INNER_PER_ROUND`). The multiplicative step alone
+        creeps where components are nearly collinear (the robot's and the camera's rotation noise) or on their
+        way to zero: measured, 10 min of a 30 Hz stream, 13-20 rounds per model, each stopped by ``rtol`` short
+        of its fixed point; with these steps 1-3 (the 11 fits' 123 rounds became 25, CPU 29 -> 11.5 s)."""
         theta = (self._default_variances(np.mean(point.r**2, axis=0)) if self.variances is None
                  else np.maximum(self.variances, VARIANCE_FLOOR))
         n_other = self._other_information(values, point)
@@ -387,12 +352,12 @@ class VarianceComponents(FactorWeighting):
         for _ in range(INNER_PER_ROUND):
             q, trace, S = point.sums(covariances(point.Q, theta), n_other, True)
             assert S is not None
-            new = _bounded_step(theta, q, trace, S)
+            new = bounded_step(theta, q, trace, S)
             if self.minimum is not None:
                 new = np.maximum(new, self.minimum)
             step = np.abs(new - theta)
             theta = new
-            if bool((step <= INNER_SE * _standard_errors(S)).all()):
+            if bool((step <= INNER_SE * standard_errors(S)).all()):
                 break
         self._fisher = S
         return theta

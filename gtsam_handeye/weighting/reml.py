@@ -22,6 +22,9 @@ FISHER_SCORING_LIMIT = 20_000
 #: each station's own columns (its keys) only: the information is summed from each station's blocks and
 #: the covariance C gathered per station (C itself is one p x p inverse).
 SPARSE_COLUMNS = 60
+#: Singular values of the Fisher matrix below this share of its largest are dropped by the bounded Newton step
+#: (:func:`bounded_step`): collinear components (whose sum alone the data determine) keep their split.
+PINV_RCOND = 1e-9
 
 
 def scoring_step(theta: np.ndarray, q: np.ndarray, trace: np.ndarray, S: np.ndarray | None,
@@ -277,3 +280,41 @@ def fisher_matrix(W: np.ndarray, V: np.ndarray, Q: np.ndarray, U: np.ndarray, C:
     QU = Q @ U[None]  # (K, n, 6, p)
     CA = C @ (U.reshape(n * 6, p).T @ QU.reshape(K, n * 6, p))  # (K, p, p): C A_k
     return S + CA.reshape(K, -1) @ np.swapaxes(CA, -1, -2).reshape(K, -1).T
+
+
+def standard_errors(S: np.ndarray) -> np.ndarray:
+    """The components' standard errors ``sqrt(2 diag(S^-1))`` from the matrix S of the re-estimation (the
+    pseudo-inverse's when S is singular or not positive definite)."""
+    try:
+        diag = np.diag(np.linalg.inv(S))
+        if np.isfinite(diag).all() and (diag > 0).all() and (diag * np.diag(S) < 1e12).all():  # well conditioned
+            return np.sqrt(2.0 * diag)
+    except np.linalg.LinAlgError:
+        pass
+    return np.sqrt(np.maximum(2.0 * np.diag(np.linalg.pinv(S, hermitian=True)), 0.0))
+
+
+def bounded_step(theta: np.ndarray, q: np.ndarray, trace: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """The Fisher-scoring step ``theta + d``, ``S d = q - trace`` (the minimum-norm d: S is singular where
+    components are collinear, e.g. the robot's translation noise and the camera's along all its axes), with
+    every component kept within 0.1-10 times its value: a component the step takes outside is held at the
+    bound and the others' step solved with it held (an active set; a component on its way to zero falls
+    tenfold per step without stalling the others)."""
+    g = q - trace
+    lower, upper = 0.1 * theta, 10.0 * theta
+    held = np.zeros(len(theta), dtype=bool)
+    d = np.zeros(len(theta))
+    for _ in range(len(theta)):
+        free = ~held
+        S_free = S[np.ix_(free, free)]
+        rhs = g[free] - S[np.ix_(free, held)] @ d[held]
+        d[free] = np.linalg.pinv(S_free, rcond=PINV_RCOND, hermitian=True) @ rhs
+        new = theta + d
+        out = free & ((new < lower) | (new > upper))
+        if not out.any():
+            break
+        held |= out
+        d[out] = np.clip(new[out], lower[out], upper[out]) - theta[out]
+    if not np.isfinite(d).all():
+        return scoring_step(theta, q, trace, None)
+    return np.maximum(np.clip(theta + d, lower, upper), VARIANCE_FLOOR)
