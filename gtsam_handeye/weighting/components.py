@@ -277,13 +277,16 @@ class VarianceComponents(FactorWeighting):
             within |= np.abs(np.asarray(new) - np.asarray(old)) <= SETTLED_SE * standard_errors(self._fisher)
         return bool(np.all(within[live]))
 
-    def _estimate(self, values: gtsam.Values, inner: int = 8, tol: float = 1e-4, resolve: bool = False) -> Any:
+    def _estimate(self, values: gtsam.Values, inner: int = 8, tol: float = 1e-4, resolve: bool = False,
+                  settle: float | None = None) -> Any:
         """Variance components re-estimated at ``values`` (the fixed point above, iterated at this point).
 
         ``resolve``: each iteration takes the residuals of the linearised re-solve with its weights
         (:class:`~gtsam_handeye.weighting.reml.RemlSums` ``shift_from``), as the rounds of
         :meth:`optimize` do for many keys (a drift model, whose track moves with the weights); else the
-        residuals at ``values`` as they are.
+        residuals at ``values`` as they are. ``settle``: the iterations also stop when every change is within
+        this many of its standard error, and S is formed once (the first iteration's; the steps are then the
+        quasi-Newton ones of :func:`~gtsam_handeye.weighting.reml.scoring_step`, whose fixed point is unchanged).
         """
         point = self._point(values)
         r, Q = point.r, point.Q
@@ -296,19 +299,20 @@ class VarianceComponents(FactorWeighting):
         scoring = resolve or len(theta) * len(r) <= FISHER_SCORING_LIMIT
         sums = point.sums
         shift_from = sums.gradient(covariances(Q, self._current())) if resolve else None
+        once = resolve or settle is not None  # S formed once per call (an approximation anyway when resolved)
+        settle = INNER_SE if resolve else settle
         S = None
         for _ in range(inner):
-            # The per-station S of the re-solved iterations is an approximation anyway: formed once per call.
-            fresh = scoring and (S is None or not resolve)
+            fresh = scoring and (S is None or not once)
             q, trace, S_new = sums(covariances(Q, theta), n_other, fresh, shift_from)
+            new = scoring_step(theta, q, trace, S_new if fresh else S, quasi=not (sums.exact_fisher and fresh))
             S = S_new if fresh else S
-            new = scoring_step(theta, q, trace, S, quasi=not sums.exact_fisher)
             if self.minimum is not None:
                 new = np.maximum(new, self.minimum)
             step = np.abs(new - theta)
             done = bool((step <= tol * np.maximum(new, 1e-300)).all())
-            if resolve and S is not None:  # or every change far inside the component's uncertainty
-                done |= bool((step <= INNER_SE * standard_errors(S)).all())
+            if settle is not None and S is not None:  # or every change far inside the component's uncertainty
+                done |= bool((step <= settle * standard_errors(S)).all())
             theta = new
             if done:
                 break
@@ -327,7 +331,7 @@ class VarianceComponents(FactorWeighting):
             self._dense_rounds += 1
             if len(self.labels) * len(point.r) > FISHER_SCORING_LIMIT and self._dense_rounds > SCORED_AFTER:
                 return self._estimate_scored(values, point)
-            return self._estimate(values, inner=INNER_PER_ROUND)
+            return self._estimate(values, inner=INNER_PER_ROUND, settle=INNER_SE)
         current = np.maximum(self._current(), VARIANCE_FLOOR)
         estimate = self._estimate(values, inner=INNER_RESOLVED, resolve=True)
         # The linearised re-solve can overshoot (a nonlinear model: rounds alternating between two states).
