@@ -112,6 +112,8 @@ class VarianceComponents(FactorWeighting):
     _dims: dict[int, int] = field(default_factory=dict, repr=False)
     #: The last re-estimation's S (the components' information is S / 2), or None.
     _fisher: np.ndarray | None = field(default=None, repr=False)
+    #: The standard errors of :attr:`_fisher` when the last re-estimation formed them, else None.
+    _fisher_se: np.ndarray | None = field(default=None, repr=False)
     _offsets: list[int] = field(default_factory=list, repr=False)
     #: The last re-solved round's change of log theta, and the share of it the rounds take (:meth:`_estimate_round`).
     _last_change: np.ndarray | None = field(default=None, repr=False)
@@ -180,7 +182,9 @@ class VarianceComponents(FactorWeighting):
     def _point(self, values: gtsam.Values | None) -> Point:
         """The residuals and component matrices at ``values`` (identity poses for None), remembered."""
         poses = self._poses(values)
-        key = (point_key(list(poses.values())), self.groups, self.camera_frame, id(self.camera_covariances))
+        # The groups and camera covariances by identity (a point holds both: no other object takes their ids
+        # while it is remembered), not by hashing every group on each lookup.
+        key = (point_key(list(poses.values())), id(self.groups), self.camera_frame, id(self.camera_covariances))
         point = self._points.pop(key, None)  # re-inserted below: the most recently used point comes last
         if point is None:
             assert self.camera_covariances is not None
@@ -274,7 +278,8 @@ class VarianceComponents(FactorWeighting):
         live = new_s > 1e-3 * max(float(new_s.max()), 1e-300)  # components that matter
         within = np.abs(new_s / np.maximum(old_s, 1e-300) - 1.0) <= rtol
         if self._fisher is not None:  # or a change well inside the component's own uncertainty
-            within |= np.abs(np.asarray(new) - np.asarray(old)) <= SETTLED_SE * standard_errors(self._fisher)
+            se = standard_errors(self._fisher) if self._fisher_se is None else self._fisher_se
+            within |= np.abs(np.asarray(new) - np.asarray(old)) <= SETTLED_SE * se
         return bool(np.all(within[live]))
 
     def _estimate(self, values: gtsam.Values, inner: int = 8, tol: float = 1e-4, resolve: bool = False,
@@ -301,22 +306,24 @@ class VarianceComponents(FactorWeighting):
         shift_from = sums.gradient(covariances(Q, self._current())) if resolve else None
         once = resolve or settle is not None  # S formed once per call (an approximation anyway when resolved)
         settle = INNER_SE if resolve else settle
-        S = None
+        S = se = None
         for _ in range(inner):
             fresh = scoring and (S is None or not once)
             q, trace, S_new = sums(covariances(Q, theta), n_other, fresh, shift_from)
             new = scoring_step(theta, q, trace, S_new if fresh else S, quasi=not (sums.exact_fisher and fresh))
-            S = S_new if fresh else S
+            if fresh:
+                S, se = S_new, None
             if self.minimum is not None:
                 new = np.maximum(new, self.minimum)
             step = np.abs(new - theta)
             done = bool((step <= tol * np.maximum(new, 1e-300)).all())
             if settle is not None and S is not None:  # or every change far inside the component's uncertainty
-                done |= bool((step <= settle * standard_errors(S)).all())
+                se = standard_errors(S) if se is None else se
+                done |= bool((step <= settle * se).all())
             theta = new
             if done:
                 break
-        self._fisher = S
+        self._fisher, self._fisher_se = S, se
         return theta
 
     def _estimate_round(self, values: gtsam.Values) -> Any:
@@ -363,7 +370,7 @@ class VarianceComponents(FactorWeighting):
             theta = new
             if bool((step <= INNER_SE * standard_errors(S)).all()):
                 break
-        self._fisher = S
+        self._fisher, self._fisher_se = S, None
         return theta
 
     def _other_information(self, values: gtsam.Values, point: Point) -> np.ndarray | None:
