@@ -522,3 +522,28 @@ def test_many_stations_settle_in_few_rounds_at_the_fixed_point(monkeypatch: pyte
     settled, se = weighting.variances.copy(), reml.standard_errors(weighting._fisher)
     reference = weighting._estimate(result, inner=5000, tol=1e-12)
     assert np.all(np.abs(reference - settled) <= 0.1 * se)
+
+
+@pytest.mark.parametrize("split", [False, True])
+def test_dense_solve_is_gtsams_lm(split: bool) -> None:
+    """A weighting's own solve (weighting.lm.dense_optimize on its whitened system, no callbacks) ends where
+    gtsam.LevenbergMarquardtOptimizer ends on the same graph, after as many iterations; a graph with another
+    factor takes GTSAM's LM."""
+    d = gaussian_stations(25, 12, ISO, ISO)
+    term = ghe.station_term(X(0), W(0), d["base_T_tcp"], d["cam_T_target"], metric="gaussian")
+    start = perturbed_values({X(0): d["tcp_T_cam"], W(0): d["base_T_target"]}, 2e-2, 5)
+    weighting = components.VarianceComponents(term.split() if split else [term], groups=variance.MODELS["isotropic"],
+                                              variances=np.array([1e-6, 1e-7, 1e-6]), fixed=True)
+    graph = gtsam.NonlinearFactorGraph()
+    weighting.add_to(graph)
+    solve, _ = weighting._solvers(None, None)
+    assert weighting._dense_solvable(graph, start)
+    ours, iterations = solve(graph, start)
+    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, start, solve.params)
+    theirs = optimizer.optimize()
+    assert iterations == optimizer.iterations() > 2
+    assert graph.error(ours) == pytest.approx(graph.error(theirs), rel=1e-12)
+    for key in (X(0), W(0)):
+        np.testing.assert_allclose(ours.atPose3(key).matrix(), theirs.atPose3(key).matrix(), rtol=0, atol=1e-12)
+    graph.add(gtsam.PriorFactorPose3(X(0), start.atPose3(X(0)), gtsam.noiseModel.Isotropic.Sigma(6, 1.0)))
+    assert not weighting._dense_solvable(graph, start)

@@ -27,7 +27,7 @@ from gtsam_handeye.factors.callback import key_columns, point_key, read_variable
 from gtsam_handeye.factors.noise import robust_estimator
 from gtsam_handeye.results import WeightingRound
 from gtsam_handeye.weighting.base import FactorWeighting, Solver, default_lm_params
-from gtsam_handeye.weighting.lm import LevenbergMarquardt
+from gtsam_handeye.weighting.lm import PYTHON_LM_KEYS, DenseSystem, LevenbergMarquardt, dense_optimize
 from gtsam_handeye.weighting.point import Columns, Point
 from gtsam_handeye.weighting.reml import (
     FISHER_SCORING_LIMIT,
@@ -120,6 +120,8 @@ class VarianceComponents(FactorWeighting):
     _damping: float = field(default=1.0, repr=False)
     #: Re-estimations of the current optimize() on many stations of few keys (:meth:`_estimate_round`).
     _dense_rounds: int = field(default=0, repr=False)
+    #: The whitening of the factors last built (:meth:`_factors`): the graph's, while it is :attr:`_sqrt_information`.
+    _placed: np.ndarray | None = field(default=None, repr=False)
 
     default_rtol: ClassVar[float] = 1e-2
     round_tol: ClassVar[float] = 1e-10
@@ -218,6 +220,7 @@ class VarianceComponents(FactorWeighting):
     def _factors(self) -> list[gtsam.CustomFactor]:
         if self._sqrt_information is None:
             self._sqrt_information = sqrt_information(covariances(self._point(None).Q, self._current()))
+        self._placed = self._sqrt_information
         out = []
         for term, S in zip(self.terms, self._split(self._sqrt_information)):
             unit = gtsam.noiseModel.Unit.Create(term.rows)
@@ -566,7 +569,31 @@ class VarianceComponents(FactorWeighting):
         tight.setRelativeErrorTol(self.final_tol)
         rounds = default_lm_params()
         rounds.setRelativeErrorTol(self.round_tol)
-        return LevenbergMarquardt(rounds), LevenbergMarquardt(tight)
+        return (_DenseSolve(self, rounds, LevenbergMarquardt(rounds)),
+                _DenseSolve(self, tight, LevenbergMarquardt(tight)))
+
+    def _dense_solvable(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> bool:
+        """Whether ``graph`` holds only these factors, unit-noise and as built with the current whitening, on a
+        few Pose3 keys (their Jacobians dense), and ``values`` only those keys (:class:`_DenseSolve`)."""
+        if (self.robust is not None or self._placed is None or self._placed is not self._sqrt_information
+                or len(self.indices) != len(self.terms) or graph.size() != len(self.terms)
+                or len(self._keys) >= PYTHON_LM_KEYS or any(d != 6 for d in self._dims.values())
+                or values.size() != len(self._keys) or not all(values.exists(k) for k in self._keys)):
+            return False
+        if self._columns is None:
+            self._columns = Columns(self.terms)
+        return not self._columns.sparse
+
+    def _whitened_system(self, values: gtsam.Values) -> DenseSystem:
+        """The factors' whitened residuals (6N,) at ``values`` and their Jacobian (6N, p) on :meth:`columns`
+        (on demand), as the factors' callbacks give them to GTSAM."""
+        point = self._point(values)
+        S = self._sqrt_information
+        assert S is not None
+        r = np.einsum("nij,nj->ni", S, point.r).ravel()
+        if not np.all(np.isfinite(r)):
+            raise ValueError(f"hand-eye factor on keys {list(self._keys)}: non-finite residual")
+        return r, lambda: (S @ point.J).reshape(len(r), point.columns.p)
 
 
     def _final_state(self, values: gtsam.Values) -> Any:
@@ -580,3 +607,20 @@ class VarianceComponents(FactorWeighting):
             yield
         finally:
             self._graph = None
+
+
+@dataclass(frozen=True)
+class _DenseSolve:
+    """A solve of :meth:`VarianceComponents.optimize`: GTSAM's LM on the weighting's own dense whitened system
+    (:func:`~gtsam_handeye.weighting.lm.dense_optimize`: no factor callbacks) when the graph holds only its
+    factors (:meth:`VarianceComponents._dense_solvable`), else ``fallback``."""
+
+    owner: VarianceComponents
+    params: gtsam.LevenbergMarquardtParams
+    fallback: Solver
+
+    def __call__(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> tuple[gtsam.Values, int]:
+        owner = self.owner
+        if not owner._dense_solvable(graph, values):
+            return self.fallback(graph, values)
+        return dense_optimize(values, owner._keys, owner._whitened_system, self.params)

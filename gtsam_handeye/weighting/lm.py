@@ -10,10 +10,13 @@ stopping rules, the ordering COLAMD of the graph) step by step from Python, so t
 and error evaluation sees a Python-held ``Values``: the cost is linear in the factors again.
 :class:`LevenbergMarquardt` is a solver of :meth:`~gtsam_handeye.weighting.base.FactorWeighting.optimize`
 that uses GTSAM's optimizer for few keys (as before, to the bit) and :func:`optimize` for many.
+:func:`dense_optimize` is the same algorithm on a dense whitened system that the caller evaluates itself
+(a weighting whose graph holds only its own factors on a few poses: no callbacks, no factor graphs).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import gtsam
@@ -119,6 +122,88 @@ def optimize(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
                 return state.values, state.iterations
     finally:
         release(state.values)  # the caller's now: it may modify it
+
+
+#: A dense whitened system at a point: ``(r, jacobian)``, the whitened residuals (m,) and a function giving their
+#: Jacobian (m, p) on the tangents of the poses (6 columns each, GTSAM's right tangent, rotation first).
+DenseSystem = tuple[np.ndarray, Callable[[], np.ndarray]]
+
+
+def dense_optimize(initial: gtsam.Values, keys: Sequence[int], system: Callable[[gtsam.Values], DenseSystem],
+                   params: gtsam.LevenbergMarquardtParams) -> tuple[gtsam.Values, int]:
+    """GTSAM's Levenberg-Marquardt (as :func:`optimize`) on the cost ``|r|^2 / 2`` of a dense system.
+
+    For a graph of unit-noise factors on the Pose3 ``keys`` alone, whose whitened residuals and Jacobians the
+    caller evaluates (``system(values)``): the steps ``(J^T J + lambda I) d = -J^T r``, retracted on each pose
+    as GTSAM's ``Values.retract``; the lambda policy, model-fidelity test and stopping rules of
+    ``LevenbergMarquardtOptimizer``. Its iterates equal GTSAM's up to rounding.
+
+    Args:
+        initial: the start: a Pose3 at each of ``keys`` (and nothing else; not modified).
+        keys: the poses, in the order of the Jacobian's columns.
+        system: the whitened system at a point.
+        params: the settings read, as :func:`optimize`.
+
+    Returns:
+        ``(values, iterations)``: the solution and the number of accepted steps.
+    """
+    state = _DenseState(initial, *system(initial), params.getlambdaInitial())
+    if state.error <= params.getErrorTol() or params.getMaxIterations() <= 0:
+        return gtsam.Values(initial), 0
+    while True:
+        current = state.error
+        _dense_iterate(state, keys, system, params)
+        if (state.iterations >= params.getMaxIterations() or _converged(params, current, state.error)
+                or not np.isfinite(current)):
+            return gtsam.Values(state.values) if state.values is initial else state.values, state.iterations
+
+
+class _DenseState:
+    """The current point of :func:`dense_optimize`."""
+
+    def __init__(self, values: gtsam.Values, r: np.ndarray, jacobian: Callable[[], np.ndarray], lam: float) -> None:
+        self.values, self.r, self.jacobian, self.lam = values, r, jacobian, lam
+        self.error = 0.5 * float(r @ r)
+        self.iterations = 0
+
+
+def _dense_iterate(state: _DenseState, keys: Sequence[int], system: Callable[[gtsam.Values], DenseSystem],
+                   params: gtsam.LevenbergMarquardtParams) -> None:
+    """One LM iteration of :func:`dense_optimize` (:func:`_iterate` on the dense system)."""
+    J, r = state.jacobian(), state.r
+    H, g = J.T @ J, J.T @ r
+    eye = np.eye(len(g))
+    old_linear = 0.5 * float(r @ r)
+    while True:
+        try:
+            delta = -np.linalg.solve(H + state.lam * eye, g)
+        except np.linalg.LinAlgError:  # an indeterminant system: more damping
+            delta = None
+        stop, accepted, new = False, False, None
+        if delta is not None and np.isfinite(delta).all():
+            e = J @ delta + r
+            linear_change = old_linear - 0.5 * float(e @ e)
+            if linear_change >= 0:
+                values = gtsam.Values()
+                for i, key in enumerate(keys):
+                    values.insert(key, state.values.atPose3(key).retract(delta[6 * i : 6 * i + 6]))
+                new = (values, *system(values))
+                new_error = 0.5 * float(new[1] @ new[1])
+                change = state.error - new_error
+                if linear_change > np.finfo(float).eps * old_linear:
+                    accepted = change / linear_change > MIN_MODEL_FIDELITY
+                stop = abs(change) < params.getRelativeErrorTol() * state.error
+        if accepted and new is not None:
+            state.values, state.r, state.jacobian = new
+            state.error = new_error
+            state.lam = max(params.getlambdaLowerBound(), state.lam / params.getlambdaFactor())
+            state.iterations += 1
+            return
+        if stop:
+            return
+        state.lam *= params.getlambdaFactor()
+        if state.lam >= params.getlambdaUpperBound():
+            return
 
 
 @dataclass(frozen=True)
