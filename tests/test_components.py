@@ -207,7 +207,9 @@ def test_weighting_follows_the_poses_and_remembers_only_pose_free_blocks() -> No
         np.testing.assert_array_equal(weighting.covariances(v)[0], expected)
         assert weighting.mahalanobis(v).shape == (5,)
     used = {g.name for g in groups}
-    assert {key[1].name for key in term.__dict__["_remembered"]} == set(variance.POSE_FREE_GROUPS) & used
+    remembered = [key for key in term.__dict__["_remembered"] if key[0] == "component_matrices"]
+    assert {g.name for key in remembered for g in key[1]} == set(variance.POSE_FREE_GROUPS) & used
+    assert len(term.__dict__["_remembered_at"]) <= 3  # the camera group's blocks: of the last points only
 
 
 def test_so3_log_is_the_same_in_mixed_and_regular_batches() -> None:

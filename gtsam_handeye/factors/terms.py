@@ -52,7 +52,7 @@ _REMEMBERED_POINTS = 3
 
 #: What a term computes from its data and keeps (:meth:`HandEyeTerm.evaluate`, :meth:`HandEyeTerm.remember`, the
 #: stations' layout and the errors at the last point of :class:`StationTerm`): left out of its pickles.
-_NOT_PICKLED = ("_evaluated", "_remembered", "_stations", "_errors")
+_NOT_PICKLED = ("_evaluated", "_remembered", "_remembered_at", "_stations", "_errors")
 
 
 #: True while library code builds terms from pose stacks it has checked already (:func:`checked_inputs`).
@@ -214,6 +214,21 @@ class HandEyeTerm(ABC):
         """``compute()``, computed once per term and ``key``: for what depends on the measurements alone
         (e.g. the noise model's pose-free component matrices). Not pickled."""
         memo = self.__dict__.setdefault("_remembered", {})
+        if key not in memo:
+            memo[key] = compute()
+        return memo[key]
+
+    def remember_at(self, point: bytes, key: Hashable, compute: Callable[[], Any]) -> Any:
+        """``compute()`` at one point of the keys (``point``: its :func:`~.callback.point_key`), computed once per
+        term, point and ``key`` and remembered for the last points (e.g. the component matrices that the
+        noise models' screens at one solution share). Not pickled."""
+        cache = self.__dict__.setdefault("_remembered_at", {})
+        memo = cache.pop(point, None)  # re-inserted below: the most recently used point comes last
+        if memo is None:
+            memo = {}
+            while len(cache) >= _REMEMBERED_POINTS:
+                cache.pop(next(iter(cache)))
+        cache[point] = memo
         if key not in memo:
             memo[key] = compute()
         return memo[key]

@@ -190,13 +190,19 @@ class VarianceComponents(FactorWeighting):
         point = self._points.pop(key, None)  # re-inserted below: the most recently used point comes last
         if point is None:
             assert self.camera_covariances is not None
-            if self._columns is None:
-                self._columns = Columns(self.terms)
-            point = Point(self.terms, poses, self.groups, self.camera_frame, self.camera_covariances, self._columns)
+            point = Point(self.terms, poses, self.groups, self.camera_frame, self.camera_covariances, self._columns_of())
             while len(self._points) >= _REMEMBERED_POINTS:
                 self._points.pop(next(iter(self._points)))
         self._points[key] = point
         return point
+
+    def _columns_of(self) -> Columns:
+        """The terms' :class:`~gtsam_handeye.weighting.point.Columns` (one term's: shared by its weightings)."""
+        if self._columns is None:
+            terms = self.terms
+            self._columns = (terms[0].remember(("columns",), lambda: Columns(terms)) if len(terms) == 1
+                             else Columns(terms))
+        return self._columns
 
     def _split(self, stacked: np.ndarray) -> list[np.ndarray]:
         """Per-term views of an array over all stations (axis 0), in the order of :attr:`terms`."""
@@ -580,9 +586,7 @@ class VarianceComponents(FactorWeighting):
                 or len(self._keys) >= PYTHON_LM_KEYS or any(d != 6 for d in self._dims.values())
                 or values.size() != len(self._keys) or not all(values.exists(k) for k in self._keys)):
             return False
-        if self._columns is None:
-            self._columns = Columns(self.terms)
-        return not self._columns.sparse
+        return not self._columns_of().sparse
 
     def _whitened_system(self, values: gtsam.Values) -> DenseSystem:
         """The factors' whitened residuals (6N,) at ``values`` and their Jacobian (6N, p) on :meth:`columns`
@@ -590,7 +594,7 @@ class VarianceComponents(FactorWeighting):
         point = self._point(values)
         S = self._sqrt_information
         assert S is not None
-        r = np.einsum("nij,nj->ni", S, point.r).ravel()
+        r = (S @ point.r[:, :, None]).ravel()
         if not np.all(np.isfinite(r)):
             raise ValueError(f"hand-eye factor on keys {list(self._keys)}: non-finite residual")
         return r, lambda: (S @ point.J).reshape(len(r), point.columns.p)

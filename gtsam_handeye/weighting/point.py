@@ -19,7 +19,7 @@ from functools import cached_property
 
 import numpy as np
 
-from gtsam_handeye.factors.callback import key_columns
+from gtsam_handeye.factors.callback import key_columns, point_key
 from gtsam_handeye.factors.drift_batches import SparseKeysTerm
 from gtsam_handeye.factors.terms import HandEyeTerm
 from gtsam_handeye.weighting.reml import SPARSE_COLUMNS, RemlSums
@@ -157,15 +157,23 @@ class Point:
         return self._Q
 
     def _blocks(self, term: HandEyeTerm, camera_covariance: np.ndarray | None) -> np.ndarray:
-        """:func:`~gtsam_handeye.weighting.variance.component_matrices` of one term, the pose-free groups' once per
-        term."""
+        """:func:`~gtsam_handeye.weighting.variance.component_matrices` of one term: the pose-free groups' once per
+        term, the others' once per term and point (the model screens at one solution share them; not the
+        caller's given camera covariances)."""
+        groups, frame = tuple(self._groups), self._camera_frame
+        if all(group.name in POSE_FREE_GROUPS for group in groups):
+            return term.remember(("component_matrices", groups, frame), _PoseFreeBlocks(term, groups, frame))
+        point = point_key([self._poses[k] for k in term.keys])
         blocks = []
-        for group in self._groups:
+        for group in groups:
             if group.name in POSE_FREE_GROUPS:
-                key = ("component_matrices", group, self._camera_frame)
-                blocks.append(term.remember(key, _PoseFreeBlocks(term, group, self._camera_frame)))
+                blocks.append(term.remember(("component_matrices", (group,), frame),
+                                            _PoseFreeBlocks(term, (group,), frame)))
+            elif group.structure == "given":
+                blocks.append(component_matrices(term, self._poses, [group], frame, camera_covariance))
             else:
-                blocks.append(component_matrices(term, self._poses, [group], self._camera_frame, camera_covariance))
+                blocks.append(term.remember_at(point, ("component_matrices", group, frame),
+                                               _PoseBlocks(term, self._poses, group, frame)))
         return blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
 
     @property
@@ -198,14 +206,29 @@ class Point:
 
 @dataclass(frozen=True)
 class _PoseFreeBlocks:
-    """``component_matrices`` (read-only) of a group whose maps do not depend on the poses."""
+    """``component_matrices`` (read-only) of groups whose maps do not depend on the poses."""
 
     term: HandEyeTerm
-    group: NoiseGroup
+    groups: tuple[NoiseGroup, ...]
     camera_frame: str
 
     def __call__(self) -> np.ndarray:
         poses = {k: np.eye(4) for k in self.term.keys}  # unused by these groups' maps
-        Q = component_matrices(self.term, poses, [self.group], self.camera_frame)
+        Q = component_matrices(self.term, poses, self.groups, self.camera_frame)
+        Q.setflags(write=False)
+        return Q
+
+
+@dataclass(frozen=True)
+class _PoseBlocks:
+    """``component_matrices`` (read-only) of one group at the poses of the term's keys."""
+
+    term: HandEyeTerm
+    poses: dict[int, np.ndarray]
+    group: NoiseGroup
+    camera_frame: str
+
+    def __call__(self) -> np.ndarray:
+        Q = component_matrices(self.term, self.poses, [self.group], self.camera_frame)
         Q.setflags(write=False)
         return Q

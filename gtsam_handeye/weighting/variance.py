@@ -177,7 +177,7 @@ def group_maps(term: HandEyeTerm, poses: dict[int, np.ndarray], camera_frame: st
         term: the hand-eye term.
         poses: the current (4, 4) pose of each of the term's keys (a scale key: its (1,) value).
         camera_frame: "mounted" (eye-in-hand: the camera is the mounted frame) or "fixed" (eye-to-hand).
-        names: the groups whose maps are needed (the target-frame camera groups' are formed only when asked).
+        names: the groups whose maps are needed (the others are None: formed only when asked).
     """
     n = term.size
     maps: dict[str, np.ndarray | None] = dict.fromkeys(GROUPS)
@@ -194,10 +194,13 @@ def group_maps(term: HandEyeTerm, poses: dict[int, np.ndarray], camera_frame: st
     else:
         raise TypeError(f"no noise groups for {type(term).__name__}")
     maps["robot_tcp"] = np.broadcast_to(np.eye(6), (n, 6, 6))
-    maps["robot_base"] = adjoint(se3_inv(measured))
-    if isinstance(term, StreamStationTerm):  # a stamp off by dt moves the residual by its rate times dt
+    if "robot_base" in names:
+        maps["robot_base"] = adjoint(se3_inv(measured))
+    if isinstance(term, StreamStationTerm) and "clock" in names:  # a stamp off by dt moves the residual by dt's rate
         rate = term.time_jacobian([poses[k] for k in term.keys])
         maps["clock"] = np.concatenate((rate, np.zeros((n, 6, 5))), axis=2)
+    if not any(name in names for name in ("camera", *TARGET_GROUPS)):
+        return maps
     if isinstance(term, RobotWorldTerm):
         tcp_T_mounted = term.tcp_T_mounted[0]
     elif isinstance(term, (StationTerm, MotionTerm, StreamStationTerm)):
