@@ -190,7 +190,8 @@ class VarianceComponents(FactorWeighting):
         point = self._points.pop(key, None)  # re-inserted below: the most recently used point comes last
         if point is None:
             assert self.camera_covariances is not None
-            point = Point(self.terms, poses, self.groups, self.camera_frame, self.camera_covariances, self._columns_of())
+            point = Point(self.terms, poses, self.groups, self.camera_frame, self.camera_covariances,
+                          self._columns_of())
             while len(self._points) >= _REMEMBERED_POINTS:
                 self._points.pop(next(iter(self._points)))
         self._points[key] = point

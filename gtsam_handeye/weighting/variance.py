@@ -199,25 +199,31 @@ def group_maps(term: HandEyeTerm, poses: dict[int, np.ndarray], camera_frame: st
     if isinstance(term, StreamStationTerm) and "clock" in names:  # a stamp off by dt moves the residual by dt's rate
         rate = term.time_jacobian([poses[k] for k in term.keys])
         maps["clock"] = np.concatenate((rate, np.zeros((n, 6, 5))), axis=2)
-    if not any(name in names for name in ("camera", *TARGET_GROUPS)):
-        return maps
+    if any(name in names for name in ("camera", *TARGET_GROUPS)):
+        _camera_maps(term, poses, camera_frame, names, maps)
+    return maps
+
+
+def _camera_maps(term: HandEyeTerm, poses: dict[int, np.ndarray], camera_frame: str, names: Sequence[str],
+                 maps: dict[str, np.ndarray | None]) -> None:
+    """The camera groups' maps of :func:`group_maps` (those of ``names``), into ``maps``."""
+    n = term.size
     if isinstance(term, RobotWorldTerm):
         tcp_T_mounted = term.tcp_T_mounted[0]
     elif isinstance(term, (StationTerm, MotionTerm, StreamStationTerm)):
         tcp_T_mounted = poses[term.hand_eye_key]
     else:
-        return maps  # the camera pose is a variable: its noise lives in the caller's own factors
+        return  # the camera pose is a variable: its noise lives in the caller's own factors
     ad_x = adjoint(tcp_T_mounted)
     if isinstance(term, MotionTerm):  # the camera's motions: no pose of the target per station
         maps["camera"] = np.broadcast_to(ad_x, (n, 6, 6))
-        return maps
+        return
     sensor = sensor_poses(term, poses)
     camera = np.broadcast_to(ad_x, (n, 6, 6)) if camera_frame == "mounted" else ad_x @ adjoint(se3_inv(sensor))
     maps["camera"] = camera
     for name in TARGET_GROUPS:
         if name in names:
             maps[name] = target_group_map(name, camera, sensor, camera_frame)
-    return maps
 
 
 def sensor_poses(term: HandEyeTerm, poses: dict[int, np.ndarray]) -> np.ndarray:
