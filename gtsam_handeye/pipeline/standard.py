@@ -257,17 +257,20 @@ def covariances(p: Problem, solved: Solved, options: CalibrationOptions) -> Cova
     (:func:`gtsam_handeye.covariance.overlap.axxb_uncertainty`).
     """
     k, weighting, values = options.keys, solved.weighting, solved.values
-    marginals = weighting.marginals(solved.graph, values)
     hand_eye = values.atPose3(k.hand_eye)
-    cov_hand_eye = np.array(marginals.marginalCovariance(k.hand_eye))
     if options.formulation == "AX=ZB":
         robot_world = values.atPose3(k.robot_world)
-        cov_robot_world = np.array(marginals.marginalCovariance(k.robot_world))
         if (isinstance(weighting, VarianceComponents) and options.sigmas is None and options.kernel is None
                 and sum(t.size for t in weighting.terms) <= uncertainty.KR_MAX_STATIONS):
+            # The weighting's own information and its components' uncertainty (no gtsam.Marginals of the graph:
+            # it holds only these factors, whose marginals those of the correction replace).
             _, cov = weighting.corrected_covariance(values, blocks=(k.hand_eye, k.robot_world))
             x, z = weighting.columns()[k.hand_eye], weighting.columns()[k.robot_world]
-            cov_hand_eye, cov_robot_world = cov[x, x], cov[z, z]
+            return Covariances(hand_eye, robot_world, cov[x, x], cov[z, z])
+    marginals = weighting.marginals(solved.graph, values)
+    cov_hand_eye = np.array(marginals.marginalCovariance(k.hand_eye))
+    if options.formulation == "AX=ZB":
+        cov_robot_world = np.array(marginals.marginalCovariance(k.robot_world))
     elif not isinstance(weighting, VarianceComponents):  # the paper's weighting
         robot_world, cov_robot_world = robot_world_after_hand_eye(
             p, hand_eye.matrix(), weighting.sigmas if options.sigmas else None, options)

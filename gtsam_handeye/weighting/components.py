@@ -471,7 +471,8 @@ class VarianceComponents(FactorWeighting):
 
     def _graph_cost(self, values: gtsam.Values) -> float:
         """Sum of squared whitened residuals of these factors: twice their error in the graph being solved."""
-        if self._graph is None or len(self.indices) != len(self.terms):
+        if (self._graph is None or len(self.indices) != len(self.terms)
+                or (self.robust is None and self._placed is self._sqrt_information)):  # the graph's whitening
             return self.cost(values)
         return 2.0 * float(sum(self._graph.at(i).error(values) for i in self.indices))
 

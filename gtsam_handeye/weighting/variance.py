@@ -393,4 +393,10 @@ def refine(sigmas: dict[str, float], groups: Sequence[NoiseGroup], share: float 
 
 def component_labels(groups: Sequence[NoiseGroup]) -> list[str]:
     """The labels of the components of ``groups``, in order (e.g. "robot_tcp.rot")."""
-    return [label for group in groups for label, _ in group.components()]
+    return list(_labels(tuple(groups)))
+
+
+@functools.lru_cache(maxsize=256)
+def _labels(groups: tuple[NoiseGroup, ...]) -> tuple[str, ...]:
+    """:func:`component_labels` of a tuple of groups, formed once per tuple."""
+    return tuple(label for group in groups for label, _ in group.components())
