@@ -279,7 +279,7 @@ class VarianceComponents(FactorWeighting):
 
     def _set_state(self, state: Any, values: gtsam.Values) -> None:
         self.variances = np.array(state, dtype=float)
-        self._sqrt_information = sqrt_information(covariances(self._point(values).Q, self._current()))
+        self._sqrt_information = sqrt_information(self._point(values).covariances(self._current()))
 
     def _settled(self, old: Any, new: Any, rtol: float) -> bool:
         if old is None:
@@ -304,7 +304,7 @@ class VarianceComponents(FactorWeighting):
         quasi-Newton ones of :func:`~gtsam_handeye.weighting.reml.scoring_step`, whose fixed point is unchanged).
         """
         point = self._point(values)
-        r, Q = point.r, point.Q
+        r = point.r
         if self.variances is None:
             theta = self._default_variances(np.mean(r**2, axis=0))
         else:
@@ -313,13 +313,13 @@ class VarianceComponents(FactorWeighting):
         n_other = self._other_information(values, point)
         scoring = resolve or len(theta) * len(r) <= FISHER_SCORING_LIMIT
         sums = point.sums
-        shift_from = sums.gradient(covariances(Q, self._current())) if resolve else None
+        shift_from = sums.gradient(point.covariances(self._current())) if resolve else None
         once = resolve or settle is not None  # S formed once per call (an approximation anyway when resolved)
         settle = INNER_SE if resolve else settle
         S = se = None
         for _ in range(inner):
             fresh = scoring and (S is None or not once)
-            q, trace, S_new = sums(covariances(Q, theta), n_other, fresh, shift_from)
+            q, trace, S_new = sums(point.covariances(theta), n_other, fresh, shift_from)
             new = scoring_step(theta, q, trace, S_new if fresh else S, quasi=not (sums.exact_fisher and fresh))
             if fresh:
                 S, se = S_new, None
@@ -371,7 +371,7 @@ class VarianceComponents(FactorWeighting):
         n_other = self._other_information(values, point)
         S = None
         for _ in range(INNER_PER_ROUND):
-            q, trace, S = point.sums(covariances(point.Q, theta), n_other, True)
+            q, trace, S = point.sums(point.covariances(theta), n_other, True)
             assert S is not None
             new = bounded_step(theta, q, trace, S)
             if self.minimum is not None:
@@ -446,7 +446,7 @@ class VarianceComponents(FactorWeighting):
         point = self._point(values)
         S = self._sqrt_information
         if S is None:
-            S = sqrt_information(covariances(point.Q, self._current()))
+            S = sqrt_information(point.covariances(self._current()))
         return np.sum(np.einsum("nab,nb->na", S, point.r) ** 2, axis=1)
 
     def cost(self, values: gtsam.Values) -> float:
@@ -456,7 +456,7 @@ class VarianceComponents(FactorWeighting):
     def log_likelihood(self, values: gtsam.Values) -> float:
         """Gaussian log-likelihood of the residuals at ``values`` with the current covariances."""
         point = self._point(values)
-        d2, logdet = squared_distances_logdets(covariances(point.Q, self._current()), point.r)
+        d2, logdet = squared_distances_logdets(point.covariances(self._current()), point.r)
         return -0.5 * float(np.sum(d2 + logdet + 6 * np.log(2 * np.pi)))
 
     def _round(self, values: gtsam.Values, iterations: int | None, new: Any) -> WeightingRound:
@@ -520,7 +520,7 @@ class VarianceComponents(FactorWeighting):
             raise ValueError(f"the dense information of {point.columns.p} coordinates would need "
                              f"{8e-9 * len(point.r) * 6 * point.columns.p:.1f} GB for its Jacobians: use "
                              "information_logdet() for its determinant, gtsam.Marginals(graph, values) for covariances")
-        W = inverse_covariances(covariances(point.Q, self._current()))
+        W = inverse_covariances(point.covariances(self._current()))
         J = point.J
         p = J.shape[2]
         other = self._other_information(values, point)
@@ -548,7 +548,7 @@ class VarianceComponents(FactorWeighting):
         """``(log det N, p)`` of the information about the terms' p coordinates at ``values`` (that of
         :meth:`information`; sparse for many keys: the chain's selected inverse, never a p x p matrix)."""
         point = self._point(values)
-        cov = covariances(point.Q, self._current())
+        cov = point.covariances(self._current())
         if not point.columns.sparse:
             sign, logdet = np.linalg.slogdet(self.information(values))
             return (float(logdet) if sign > 0 else -np.inf), point.columns.p

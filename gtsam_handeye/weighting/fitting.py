@@ -264,7 +264,7 @@ def screen_model(screen: VarianceComponents, values: gtsam.Values, bic_base: flo
     if (np.abs(theta - start) <= 1e-4 * np.maximum(theta, 1e-300)).all():  # the screen's own stop (_estimate's tol)
         return first, True
     point = screen._point(values)
-    q, trace, S = point.sums(variance.covariances(point.Q, theta), None, True)
+    q, trace, S = point.sums(point.covariances(theta), None, True)
     g = q - trace
     try:
         gain = 0.5 * float(g @ np.linalg.solve(S, g)) if S is not None else np.inf

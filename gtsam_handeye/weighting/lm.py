@@ -172,11 +172,12 @@ def _dense_iterate(state: _DenseState, keys: Sequence[int], system: Callable[[gt
     """One LM iteration of :func:`dense_optimize` (:func:`_iterate` on the dense system)."""
     J, r = state.jacobian(), state.r
     H, g = J.T @ J, J.T @ r
-    eye = np.eye(len(g))
+    diagonal = np.diag(H).copy()
     old_linear = 0.5 * float(r @ r)
     while True:
+        np.fill_diagonal(H, diagonal + state.lam)  # H + lambda I
         try:
-            delta = -np.linalg.solve(H + state.lam * eye, g)
+            delta = -np.linalg.solve(H, g)
         except np.linalg.LinAlgError:  # an indeterminant system: more damping
             delta = None
         stop, accepted, new = False, False, None

@@ -28,7 +28,11 @@ from gtsam_handeye.weighting.variance import (
     POSE_FREE_GROUPS,
     NoiseGroup,
     component_matrices,
+    covariances,
 )
+
+#: The covariances a point remembers (:meth:`Point.covariances`).
+_REMEMBERED_COVARIANCES = 3
 
 
 def _roles(term: HandEyeTerm) -> tuple[np.ndarray, tuple[int, ...]]:
@@ -123,6 +127,7 @@ class Point:
         self._Jc: np.ndarray | None = None
         self._Q: np.ndarray | None = None
         self._sums: RemlSums | None = None
+        self._covariances: dict[bytes, np.ndarray] = {}
 
     @property
     def r(self) -> np.ndarray:
@@ -175,6 +180,20 @@ class Point:
                 blocks.append(term.remember_at(point, ("component_matrices", group, frame),
                                                _PoseBlocks(term, self._poses, group, frame)))
         return blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
+
+    def covariances(self, theta: np.ndarray) -> np.ndarray:
+        """:func:`~gtsam_handeye.weighting.variance.covariances` (N, 6, 6) at the components ``theta`` (K,),
+        read-only, remembered for the last few ``theta`` (a step's sums and the likelihood after it share them)."""
+        theta = np.asarray(theta, dtype=float)
+        key = theta.tobytes()
+        cov = self._covariances.get(key)
+        if cov is None:
+            cov = covariances(self.Q, theta)
+            cov.setflags(write=False)
+            while len(self._covariances) >= _REMEMBERED_COVARIANCES:
+                self._covariances.pop(next(iter(self._covariances)))
+            self._covariances[key] = cov
+        return cov
 
     @property
     def sums(self) -> RemlSums:
