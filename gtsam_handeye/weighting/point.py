@@ -209,6 +209,13 @@ class Point:
     def _evaluate(self) -> None:
         support = self.columns.support
         n = len(support)
+        if len(self._terms) == 1 and self.columns.widths[0] == support.shape[1]:  # one term: its own rows
+            rt, H = evaluate(self._terms[0], [self._poses[k] for k in self._terms[0].keys])
+            Jc = H[0] if len(H) == 1 else np.concatenate(H, axis=2)
+            rt.setflags(write=False)
+            Jc.setflags(write=False)
+            self._r, self._Jc = rt, Jc  # (views of) the term's remembered evaluation
+            return
         r = np.empty((n, 6))
         Jc = np.zeros((n, 6, support.shape[1]))
         start = 0
