@@ -547,5 +547,9 @@ def test_dense_solve_is_gtsams_lm(split: bool) -> None:
     assert graph.error(ours) == pytest.approx(graph.error(theirs), rel=1e-12)
     for key in (X(0), W(0)):
         np.testing.assert_allclose(ours.atPose3(key).matrix(), theirs.atPose3(key).matrix(), rtol=0, atol=1e-12)
+    weighting.set_point(ours)  # new whitening, not yet in the graph: GTSAM's LM on the graph's factors
+    assert not weighting._dense_solvable(graph, start)
+    weighting.replace_in(graph)
+    assert weighting._dense_solvable(graph, start)
     graph.add(gtsam.PriorFactorPose3(X(0), start.atPose3(X(0)), gtsam.noiseModel.Isotropic.Sigma(6, 1.0)))
     assert not weighting._dense_solvable(graph, start)

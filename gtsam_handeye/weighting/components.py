@@ -120,7 +120,8 @@ class VarianceComponents(FactorWeighting):
     _damping: float = field(default=1.0, repr=False)
     #: Re-estimations of the current optimize() on many stations of few keys (:meth:`_estimate_round`).
     _dense_rounds: int = field(default=0, repr=False)
-    #: The whitening of the factors last built (:meth:`_factors`): the graph's, while it is :attr:`_sqrt_information`.
+    #: The whitening of the factors last placed in a graph (:meth:`add_to`, :meth:`replace_in`): the graph's, while it
+    #: is :attr:`_sqrt_information`.
     _placed: np.ndarray | None = field(default=None, repr=False)
 
     default_rtol: ClassVar[float] = 1e-2
@@ -224,10 +225,18 @@ class VarianceComponents(FactorWeighting):
     def _current(self) -> np.ndarray:
         return self.variances if self.variances is not None else self._default_variances()
 
+    def add_to(self, graph: gtsam.NonlinearFactorGraph) -> list[int]:
+        indices = super().add_to(graph)
+        self._placed = self._sqrt_information
+        return indices
+
+    def replace_in(self, graph: gtsam.NonlinearFactorGraph) -> None:
+        super().replace_in(graph)
+        self._placed = self._sqrt_information
+
     def _factors(self) -> list[gtsam.CustomFactor]:
         if self._sqrt_information is None:
             self._sqrt_information = sqrt_information(covariances(self._point(None).Q, self._current()))
-        self._placed = self._sqrt_information
         out = []
         for term, S in zip(self.terms, self._split(self._sqrt_information)):
             unit = gtsam.noiseModel.Unit.Create(term.rows)
