@@ -139,6 +139,11 @@ class CalibrationResult:
             "drift"; ``robot_world`` is the first), else (0, 4, 4).
         station_frames: (n,) for :func:`gtsam_handeye.calibrate_streams`: the index of each station's camera
             frame in the camera stream (frames outside the robot stream are left out), else empty.
+        covariance_check: the noise model's covariances against the station sandwich (AX=ZB with an estimated
+            Gaussian model; :func:`gtsam_handeye.covariance.sandwich.station_check`): ``"reported"`` ("model" or
+            "model+sandwich": grown where the data show more spread than the model), per pose ("hand_eye",
+            "robot_world") the test's ``ratio``, ``dof``, ``p_value``, ``alpha``, ``rejected`` and the ``weight`` of
+            the sandwich's excess; or ``"reason"`` when too few stations; empty when not checked.
     """
 
     hand_eye: gtsam.Pose3
@@ -168,6 +173,7 @@ class CalibrationResult:
     formulation_reason: str = ""
     robot_world_track: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
     station_frames: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    covariance_check: dict[str, Any] = field(default_factory=dict)
 
     @property
     def hand_eye_std(self) -> np.ndarray:

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from gtsam_handeye.covariance import overlap, uncertainty
+from gtsam_handeye.covariance import overlap, sandwich, uncertainty
 from gtsam_handeye.factors.factories import (
     fixed_T_mounted,
     motion_term,
@@ -98,6 +98,7 @@ class Covariances:
     robot_world: gtsam.Pose3
     hand_eye_cov: np.ndarray
     robot_world_cov: np.ndarray
+    check: dict[str, object] = field(default_factory=dict)  # the station sandwich's check (sandwich.station_check)
 
 
 @dataclass
@@ -267,7 +268,9 @@ def covariances(p: Problem, solved: Solved, options: CalibrationOptions) -> Cova
                 and sum(t.size for t in weighting.terms) <= uncertainty.KR_MAX_STATIONS):
             _, cov = weighting.corrected_covariance(values, blocks=(k.hand_eye, k.robot_world))
             x, z = weighting.columns()[k.hand_eye], weighting.columns()[k.robot_world]
-            cov_hand_eye, cov_robot_world = cov[x, x], cov[z, z]
+            grown, check = sandwich.station_check(weighting.station_moments(values), {"hand_eye": x, "robot_world": z},
+                                                  {"hand_eye": cov[x, x], "robot_world": cov[z, z]})
+            return Covariances(hand_eye, robot_world, grown["hand_eye"], grown["robot_world"], check)
     elif not isinstance(weighting, VarianceComponents):  # the paper's weighting
         robot_world, cov_robot_world = robot_world_after_hand_eye(
             p, hand_eye.matrix(), weighting.sigmas if options.sigmas else None, options)
@@ -315,6 +318,7 @@ def result(p: Problem, start: Start, solved: Solved, cov: Covariances, options: 
         weighting_history=list(weighting.history),
         covariance_hand_eye=cov.hand_eye_cov,
         covariance_robot_world=cov.robot_world_cov,
+        covariance_check=dict(cov.check),
         residuals=p.term.errors(values),
         formulation=options.formulation,
         setup=options.setup,
