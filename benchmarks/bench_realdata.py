@@ -80,6 +80,7 @@ class Estimate:
         inliers: stations the estimator kept, or None when it keeps all.
         robot_world: (4, 4) ``base_T_fixed`` [m], or None.
         sigmas: the package's ``(sigma_rot [rad], sigma_tra [m])``: RMS error angle and length per station.
+        check: the package's ``result.covariance_check`` (which covariance is reported, the sandwich test).
     """
 
     hand_eye: np.ndarray
@@ -87,6 +88,7 @@ class Estimate:
     inliers: np.ndarray | None = None
     robot_world: np.ndarray | None = None
     sigmas: tuple[float, float] | None = None
+    check: dict[str, Any] | None = None
 
 
 #: ``estimator(base_T_tcp (n, 4, 4), cam_T_target (n, 4, 4), setup) -> Estimate``.
@@ -99,7 +101,8 @@ def ghe_estimator(**options: Any) -> Estimator:
     def run(B: np.ndarray, C: np.ndarray, setup: str) -> Estimate:
         r = ghe.calibrate(B, C, setup=setup, **options)
         return Estimate(np.asarray(r.hand_eye.matrix()), np.asarray(r.covariance_hand_eye), np.asarray(r.inliers),
-                        np.asarray(r.robot_world.matrix()), (float(r.sigma_rot), float(r.sigma_tra)))
+                        np.asarray(r.robot_world.matrix()), (float(r.sigma_rot), float(r.sigma_tra)),
+                        dict(r.covariance_check))
 
     return run
 
@@ -302,6 +305,7 @@ def evaluate_method(name: str, estimator: Estimator, B: np.ndarray, C: np.ndarra
         "influential_station": int(np.argmax(np.linalg.norm(d[:, 3:], axis=1))),
         "influence_mm": float(np.max(np.linalg.norm(d[:, 3:], axis=1)) * MM),
         "outliers": None if full.inliers is None else np.flatnonzero(~full.inliers.astype(bool)).tolist(),
+        "covariance_check": full.check,
     }
     if full.covariance is not None:
         rep_rot, rep_tra = block_sigmas(full.covariance)
@@ -321,6 +325,17 @@ def _row(m: dict[str, Any], reference: np.ndarray | None) -> list[str]:
     return [m["method"], _estimate_text(np.asarray(m["hand_eye"])), f("rep_rot_deg", ".3f"), f("jk_rot_deg", ".3f"),
             f("ratio_rot", ".2f"), f("rep_tra_mm", ".2f"), f("jk_tra_mm", ".2f"), f("ratio_tra", ".2f"),
             f"{m['influence_mm']:.2f} (#{m['influential_station'] + 1})", ref]
+
+
+def _check_text(check: dict[str, Any] | None) -> str:
+    """One line on which covariance the default reports (``result.covariance_check``)."""
+    if not check:
+        return "default covariance: not checked against the sandwich"
+    if "reason" in check:
+        return f"default covariance: {check['reported']} ({check['reason']})"
+    parts = [f"{k} sandwich/model {v['ratio']:.2f} (p {v['p_value']:.3f}, weight {v['weight']:.2f})"
+             for k, v in check.items() if isinstance(v, dict)]
+    return f"default covariance: {check['reported']}; " + ", ".join(parts)
 
 
 def _detection_text(data: rd.RealSet, st: rd.Stations) -> str:
@@ -363,6 +378,7 @@ def evaluate_set(data: rd.RealSet, methods: dict[str, Estimator], splits: int, s
     default = next(m for m in rows if m["method"] == DEFAULT)
     ok = ratio_ok(default["ratio_rot"]) and ratio_ok(default["ratio_tra"])
     rel = jackknife_relative_error(n)
+    print("  " + _check_text(default["covariance_check"]))
     print(f"  jackknife sigma +- {100 * rel:.0f} % (n = {n}); default rep/jk rotation {default['ratio_rot']:.2f}, "
           f"translation {default['ratio_tra']:.2f}: {verdict(ok)}"
           + ("" if not default["outliers"] else f"; default drops station(s) {[k + 1 for k in default['outliers']]}"))
@@ -414,6 +430,21 @@ def _split_halves(methods: dict[str, Estimator], B: np.ndarray, C: np.ndarray, s
     return res
 
 
+def _jackknife_bias_note(results: Sequence[dict[str, Any]]) -> str:
+    """Where the control shows the delete-one jackknife's own bias (its rep/jk below the target with the model
+    right and the reported sigma honest against the actual error): a note naming those sets (the verdict stays)."""
+    biased = [r for r in results if "control" in r and min(r["control"]["ratio_rot"], r["control"]["ratio_tra"])
+              < RATIO_RANGE[0] + 0.15 and min(r["control"]["honest_rot"], r["control"]["honest_tra"]) >= 0.85]
+    if not biased:
+        return ""
+    names = ", ".join(f"{r['name']} (n = {r['stations']}: control rep/jk {r['control']['ratio_rot']:.2f} / "
+                      f"{r['control']['ratio_tra']:.2f}, rep/actual {r['control']['honest_rot']:.2f} / "
+                      f"{r['control']['honest_tra']:.2f})" for r in biased)
+    return ("note: with the noise model right (the control), the delete-one jackknife exceeds the actual spread on "
+            f"{names}: there rep/jk cannot judge the covariance (the jackknife is biased high at these n); "
+            "real/control is the bias-corrected ratio. The verdict above is unchanged.")
+
+
 # ------------------------------------------------------------------------------------------------------
 
 
@@ -450,11 +481,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     results = [evaluate_set(s, methods, args.splits, args.seed, args.control_trials) for s in sets]
     ctl = lambda r, key: f"{r['control'][key]:.2f}" if "control" in r else "-"
     print("\n" + format_table(
-        ["set", "n", "rep/jk rot", "rep/jk tra", "target [0.7, 1.3]", "control rot", "control tra",
+        ["set", "n", "reported", "rep/jk rot", "rep/jk tra", "target [0.7, 1.3]", "control rot", "control tra",
          "real/control rot", "real/control tra"],
-        [[r["name"], r["stations"], f"{r['methods'][0]['ratio_rot']:.2f}", f"{r['methods'][0]['ratio_tra']:.2f}",
+        [[r["name"], r["stations"], (r["methods"][0]["covariance_check"] or {}).get("reported", "-"),
+          f"{r['methods'][0]['ratio_rot']:.2f}", f"{r['methods'][0]['ratio_tra']:.2f}",
           verdict(r["pass"]), ctl(r, "ratio_rot"), ctl(r, "ratio_tra"), ctl(r, "relative_rot"),
           ctl(r, "relative_tra")] for r in results]))
+    note = _jackknife_bias_note(results)
+    if note:
+        print(note)
     overall = all(r["pass"] for r in results)
     print(f"overall: {verdict(overall)}")
     if args.json:
