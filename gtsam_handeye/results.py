@@ -139,11 +139,9 @@ class CalibrationResult:
             "drift"; ``robot_world`` is the first), else (0, 4, 4).
         station_frames: (n,) for :func:`gtsam_handeye.calibrate_streams`: the index of each station's camera
             frame in the camera stream (frames outside the robot stream are left out), else empty.
-        covariance_check: the noise model's covariances against the station sandwich (AX=ZB with an estimated
-            Gaussian model; :func:`gtsam_handeye.covariance.sandwich.station_check`): ``"reported"`` ("model" or
-            "model+sandwich": grown where the data show more spread than the model), per pose ("hand_eye",
-            "robot_world") the test's ``ratio``, ``dof``, ``p_value``, ``alpha``, ``rejected`` and the ``weight`` of
-            the sandwich's excess; or ``"reason"`` when too few stations; empty when not checked.
+        covariance_check: the covariances against the station sandwich (AX=ZB, estimated Gaussian model; empty
+            otherwise): ``"reported"`` ("model" / "model+sandwich") and per pose the test's numbers or a
+            ``"reason"`` (:func:`gtsam_handeye.covariance.sandwich.station_check`).
     """
 
     hand_eye: gtsam.Pose3
@@ -436,6 +434,16 @@ def _pose_lines(title: str, pose: gtsam.Pose3, std: np.ndarray) -> list[str]:
 MAX_LISTED = 50
 
 
+def _check_lines(check: dict[str, Any]) -> list[str]:
+    """The report's line on which covariance is reported (:attr:`CalibrationResult.covariance_check`)."""
+    tests = {k: v for k, v in check.items() if isinstance(v, dict)}
+    if not tests:
+        return []
+    return [f"covariance reported: {check['reported']} (station sandwich / model: " + ", ".join(
+        f"{k.replace('_', '-')} {v['ratio']:.2f}, p {v['p_value']:.3f}, weight {v['weight']:.2f}"
+        for k, v in tests.items()) + ")"]
+
+
 def format_result(result: CalibrationResult, labels: Sequence[str] | None = None) -> str:
     """A human-readable report of a calibration (degrees and millimetres).
 
@@ -464,6 +472,7 @@ def format_result(result: CalibrationResult, labels: Sequence[str] | None = None
     for label, sigma in result.noise_components.items():
         value, unit = (sigma * DEG, "deg") if ".r" in label else (sigma * MM, "mm") if ".t" in label else (sigma, "")
         lines.append(f"  {label:<20} {value:10.4f} {unit}")
+    lines += _check_lines(result.covariance_check)
     lines.append("automatic weighting (sigmas of each solve):")
     lines.append("  round  sigma_rot [deg]  sigma_tra [mm]  ratio [mm/deg]  iterations")
     for r in result.weighting_history:
