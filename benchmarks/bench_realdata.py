@@ -26,6 +26,12 @@ Per set and estimator (``ghe.calibrate()`` default, ``formulation="AX=ZB"``, ``f
   on few stations even then (about 0.6-0.85 on 7-8 stations, 0.9-1 on 19-22), so the real ratio relative
   to the control's is what shows a covariance that is too small or too large.
 
+The default's line ``default covariance`` says which covariance it reports (``result.covariance_check``: the
+model's, or the model grown by the station sandwich's excess, with the test's ratio, p-value and weight), and a
+note after the summary names the sets where the control shows the jackknife's own bias (its rep/jk below 0.85
+though the reported sigma matches the actual error): there rep/jk cannot judge, real/control is the
+bias-corrected ratio; the verdict is not changed by it.
+
 Also the sets' detection (stations with a pose, reprojection RMS), the package's convention check
 (:func:`gtsam_handeye.files.diagnostics.check_convention`: the data as read against the robot / camera poses
 inverted), OpenCV's wrappers' own convention self-check, the largest leave-one-out shift of the translation
