@@ -4,16 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers import gaussian_stations
 
 import gtsam_handeye as ghe
 from gtsam_handeye.covariance import sandwich as sw
 from gtsam_handeye.covariance import uncertainty as unc
+from helpers import gaussian_stations
 
 ROT, TRA = np.deg2rad(0.05), 0.5e-3  # per axis [rad], [m]
 
 
-def linear_fit(rng: np.random.Generator, J: np.ndarray, scale: np.ndarray | float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def linear_fit(rng: np.random.Generator, J: np.ndarray,
+               scale: np.ndarray | float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Whitened residuals (n, k) of a linear least-squares fit of ``J x = e`` and the estimate x (p,)."""
     e = rng.normal(size=J.shape[:2]) * scale
     x = np.linalg.lstsq(J.reshape(-1, J.shape[2]), e.ravel(), rcond=None)[0]
