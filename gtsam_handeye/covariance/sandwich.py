@@ -111,31 +111,55 @@ def sandwich_test(jacobians: np.ndarray, residuals: np.ndarray, block: slice, al
         ValueError: shapes, non-finite input, ``alpha`` out of (0, 1), or too few stations
             (fewer than ``p +`` :data:`MIN_EXTRA_STATIONS`).
     """
-    J = np.asarray(jacobians, dtype=float)
-    if J.ndim != 3:
-        raise ValueError(f"jacobians must be (n, k, p), got shape {J.shape}")
-    n, k, p = J.shape
-    r = np.asarray(residuals, dtype=float).reshape(n, k)
-    if not (np.all(np.isfinite(J)) and np.all(np.isfinite(r))):
-        raise ValueError("jacobians and residuals must be finite")
-    if not 0.0 < alpha < 1.0:
-        raise ValueError(f"alpha must be in (0, 1), got {alpha}")
-    if n < p + MIN_EXTRA_STATIONS:
-        raise ValueError(f"the sandwich test needs at least {p + MIN_EXTRA_STATIONS} stations for {p} parameters, "
-                         f"got {n}: keep the model's covariance")
-    A_inv = inverse_information(np.einsum("nki,nkj->ij", J, J))
-    H, root = _leverage_roots(J, A_inv)
-    scores = np.einsum("nki,nkl,nl->ni", J, root, r)  # s_i = J_i^T (I - H_ii)^(-1/2) r_i
-    S = symmetric(A_inv @ (scores.T @ scores) @ A_inv)
+    return _block_test(_StationSandwich.of(jacobians, residuals, alpha), block)
+
+
+@dataclass(frozen=True)
+class _StationSandwich:
+    """What every block's test shares: ``J``, ``r``, ``A^-1``, ``H_ii``, ``(I - H_ii)^(-1/2)`` and the sandwich."""
+
+    J: np.ndarray  # (n, k, p)
+    r: np.ndarray  # (n, k)
+    A_inv: np.ndarray  # (p, p)
+    H: np.ndarray  # (n, k, k)
+    root: np.ndarray  # (n, k, k)
+    S: np.ndarray  # (p, p)
+    alpha: float
+
+    @classmethod
+    def of(cls, jacobians: np.ndarray, residuals: np.ndarray, alpha: float) -> _StationSandwich:
+        """Checks the input (see :func:`sandwich_test`) and forms the shared parts."""
+        J = np.asarray(jacobians, dtype=float)
+        if J.ndim != 3:
+            raise ValueError(f"jacobians must be (n, k, p), got shape {J.shape}")
+        n, k, p = J.shape
+        r = np.asarray(residuals, dtype=float).reshape(n, k)
+        if not (np.all(np.isfinite(J)) and np.all(np.isfinite(r))):
+            raise ValueError("jacobians and residuals must be finite")
+        if not 0.0 < alpha < 1.0:
+            raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+        if n < p + MIN_EXTRA_STATIONS:
+            raise ValueError(f"the sandwich test needs at least {p + MIN_EXTRA_STATIONS} stations for {p} "
+                             f"parameters, got {n}: keep the model's covariance")
+        A_inv = inverse_information(np.einsum("nki,nkj->ij", J, J))
+        H, root = _leverage_roots(J, A_inv)
+        scores = np.einsum("nki,nkl,nl->ni", J, root, r)  # s_i = J_i^T (I - H_ii)^(-1/2) r_i
+        S = symmetric(A_inv @ (scores.T @ scores) @ A_inv)
+        return cls(J, r, A_inv, H, root, S, alpha)
+
+
+def _block_test(parts: _StationSandwich, block: slice) -> SandwichTest:
+    """:func:`sandwich_test` in ``block`` from the shared parts."""
+    J, r, A_inv = parts.J, parts.r, parts.A_inv
     M_inv = np.linalg.inv(A_inv[block, block])
-    G = np.einsum("bi,nki,nkl->nbl", A_inv[block], J, root)  # a_i = G_i r_i, the block of A^-1 s_i (n, l, k)
+    G = np.einsum("bi,nki,nkl->nbl", A_inv[block], J, parts.root)  # a_i = G_i r_i, the block of A^-1 s_i
     K = np.swapaxes(G, 1, 2) @ M_inv @ G  # T = sum_i r_i^T K_i r_i (n, k, k)
     T = float(np.einsum("ni,nij,nj->", r, K, r))
-    mean, var = _quadratic_moments(J, A_inv, H, K)
+    mean, var = _quadratic_moments(J, A_inv, parts.H, K)
     g, h = var / (2.0 * mean), 2.0 * mean**2 / var
     p_value = chi2_sf(T / g, h)
-    return SandwichTest(ratio=T / mean, dof=h, p_value=p_value, alpha=alpha, rejected=p_value < alpha, sandwich=S,
-                        model=A_inv)
+    return SandwichTest(ratio=T / mean, dof=h, p_value=p_value, alpha=parts.alpha, rejected=p_value < parts.alpha,
+                        sandwich=parts.S, model=A_inv)
 
 
 def _quadratic_moments(J: np.ndarray, A_inv: np.ndarray, H: np.ndarray, K: np.ndarray) -> tuple[float, float]:
@@ -224,9 +248,10 @@ def station_check(
         return dict(reported), {"reported": "model", "reason": f"{len(r)} stations for {J.shape[2]} parameters: "
                                 f"the sandwich needs at least {J.shape[2] + MIN_EXTRA_STATIONS}"}
     rw, Jw = whiten(cov, r, J)
+    parts = _StationSandwich.of(Jw, rw, alpha)
     out, record = {}, {}
     for name, block in blocks.items():
-        test = sandwich_test(Jw, rw, block, alpha)
+        test = _block_test(parts, block)
         out[name], w = honest_block(test, reported[name], block)
         record[name] = {**test.summary(), "weight": w}
     grown = any(v["weight"] > 0.0 for v in record.values())
