@@ -14,7 +14,7 @@ Data (:mod:`gtsam_handeye.paper.protocols`, which gives every range and the sour
    frame). ``--pnp-tests`` trials (default ``--tests``).
 
 Methods: ``ghe.calibrate()`` (the default), ``calibrate(noise=...)`` for each model of the ladder (paper,
-isotropic, anisotropic, camera, target, sight, auto), in the PnP cases ``default + pnp_covariance`` (the default given
+isotropic, anisotropic, camera, target, sight, planar, auto), in the PnP cases ``default + pnp_covariance`` (the default given
 ``camera_covariances`` from :func:`gtsam_handeye.camera.pnp_covariances` of the detected corners at the
 solvePnP poses, sigma estimated from their residuals: what a user with corners can do), every OpenCV method
 (eye-to-hand fed ``inv(base_T_tcp)``, as OpenCV's test does), and the ORACLE
@@ -88,7 +88,7 @@ TARGET_NEES = 6.0
 TARGET_NEES_TOLERANCE = 0.15
 #: OpenCV's threshold without noise (its eps_rvec / eps_tvec): rvec difference [rad] and translation [m].
 NOISE_FREE_THRESHOLD = 1e-8
-NOISE_MODELS: tuple[str, ...] = ("paper", "isotropic", "anisotropic", "camera", "target", "sight", "auto")
+NOISE_MODELS: tuple[str, ...] = ("paper", "isotropic", "anisotropic", "camera", "target", "sight", "planar", "auto")
 DEFAULT = "calibrate"
 ORACLE = "oracle"
 LOOP_ORACLE = "oracle(loop residuals)"

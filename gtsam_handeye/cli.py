@@ -128,7 +128,7 @@ camera covariances (--camera-covariances COV; AX=ZB, not --noise paper): one 6x6
 NOISE_HELP = ("noise model: 'auto' (default: a Gaussian model of the robot's errors in its two frames, with the "
               "camera's errors, symmetric about the tool or optical axis, about the target or per axis when the data "
               "support it: the lowest BIC), 'paper' (the paper's metric and weighting as published), or one model "
-              "by name: 'isotropic', 'tool', 'camera', 'target', 'sight', 'axial', 'anisotropic'")
+              "by name: 'isotropic', 'tool', 'camera', 'target', 'sight', 'planar', 'axial', 'anisotropic'")
 
 #: The flag of each keyword argument that library messages name in backticks (`force=True`, `robust='cauchy'`).
 CLI_FLAGS = {"force": "--force", "robot_inverse": "--robot-inverse", "camera_inverse": "--camera-inverse",

@@ -44,7 +44,7 @@ NOISE_MODELS = ("auto", "paper", *variance.MODELS)
 #: The Gaussian models that take fixed ``sigmas`` (the paper's two sigmas spread over the tcp frame's axes).
 FIXED_SIGMA_MODELS = ("paper", "isotropic")
 #: The models whose camera errors are written about the target (stations only: not with AX=XB motions).
-STATION_MODELS = ("target", "sight")
+STATION_MODELS = ("target", "sight", "planar")
 #: The default ``pairs``: for AX=XB the motions between neighbouring stations.
 DEFAULT_PAIRS = "consecutive"
 #: The widest clock offset searched by ``time_offset="estimate"`` by default [s].
@@ -365,7 +365,7 @@ RULES: tuple[Rule, ...] = (
          "camera covariances (in the Gaussian noise models) are used by the AX=ZB formulation only: pass "
          "`formulation='AX=ZB'`, or leave out `camera_covariances=...`"),
     Rule(("noise", "formulation"),
-         "noise='target' or 'sight' with formulation='AX=XB'",
+         "noise='target', 'sight' or 'planar' with formulation='AX=XB'",
          lambda o: o.noise in STATION_MODELS and o.formulation == "AX=XB",
          "`noise='{noise}'` models the camera's errors about the target with each station's pose of the target, "
          "which the AX=XB motions do not have: pass `formulation='AX=ZB'`, or `noise='auto'` / `noise='camera'`"),

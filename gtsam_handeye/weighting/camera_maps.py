@@ -15,6 +15,9 @@ error in a frame at the target's origin instead, where its rotation and translat
     ``cam_T_sight[i] = (R_u, cam_t_target[i])``: at the target's origin, z along the line of sight ``u``
     from the camera to it (PnP: the rotation about axes across the line of sight is coupled with the lateral
     translation in the camera frame, and the origin's lateral position is known best).
+``camera_planar``
+    the ``camera_target`` error, with the covariance of PnP of a planar target predicted at each station's
+    pose (:mod:`gtsam_handeye.weighting.camera_planar`).
 
 The camera-frame error is ``c_i = Ad(cam_T_frame[i]) e_i``, so the group's map onto the residual is
 ``G_i = G^cam_i Ad(cam_T_frame[i])``, with ``G^cam_i`` the ``camera`` group's map
@@ -34,7 +37,7 @@ import numpy as np
 from gtsam_handeye.geometry.poses import adjoint, se3_inv
 
 #: The camera groups written at the target's origin (module docstring).
-TARGET_GROUPS = ("camera_target", "camera_sight")
+TARGET_GROUPS = ("camera_target", "camera_sight", "camera_planar")
 #: Groups that need each station's sensor pose (station terms only; a motion term has no map for them).
 STATION_ONLY_GROUPS = TARGET_GROUPS
 #: Below this distance [m] from the camera the line of sight counts as undefined (the optical axis is used).
@@ -82,13 +85,14 @@ def target_group_map(name: str, camera_map: np.ndarray, sensor: np.ndarray, came
     """The map ``G_i`` (n, 6, 6) of the group ``name`` (:data:`TARGET_GROUPS`) onto the station residuals.
 
     Args:
-        name: "camera_target" or "camera_sight".
+        name: "camera_target", "camera_sight" or "camera_planar" (the camera_target map: the planar model's
+            covariance root multiplies it, :mod:`gtsam_handeye.weighting.camera_planar`).
         camera_map: (n, 6, 6) the ``camera`` group's map ``G^cam_i`` (of a camera-frame left perturbation).
         sensor: (n, 4, 4) the stations' ``fixed_T_mounted`` [m] (times the scale, if any).
         camera_frame: "mounted" (eye-in-hand) or "fixed" (eye-to-hand).
     """
     poses = cam_T_target(sensor, camera_frame)
-    if name == "camera_target":
+    if name in ("camera_target", "camera_planar"):  # camera_planar: times its root (variance.component_matrices)
         return camera_map @ adjoint(poses)
     if name == "camera_sight":
         return camera_map @ adjoint(sight_frames(poses))

@@ -35,11 +35,12 @@ import gtsam
 import numpy as np
 
 from gtsam_handeye.conventions import OUTLIER_CHI2
+from gtsam_handeye.factors.callback import read_variables
 from gtsam_handeye.factors.motion_terms import MotionTerm
 from gtsam_handeye.factors.terms import HandEyeTerm, StationTerm
 from gtsam_handeye.geometry.poses import to_pose3
 from gtsam_handeye.start import consensus
-from gtsam_handeye.weighting import rejection, variance
+from gtsam_handeye.weighting import camera_maps, camera_planar, rejection, variance
 from gtsam_handeye.weighting.camera_maps import STATION_ONLY_GROUPS, TARGET_GROUPS
 from gtsam_handeye.weighting.components import VarianceComponents
 
@@ -55,7 +56,8 @@ SCREEN_INNER = 6
 #: shows in the axial model of its sensor, half of it in the component of the two axes).
 #: "sight" (the camera's errors about the line of sight to the target) refines "target" (about the target's
 #: origin, isotropic) and is screened only when that passed.
-SCREEN_AFTER: dict[str, tuple[str, ...]] = {"sight": ("target",), "axial": ("tool", "camera"),
+#: "planar" (the PnP covariance of a planar target predicted at each station's pose) likewise refines "target".
+SCREEN_AFTER: dict[str, tuple[str, ...]] = {"sight": ("target",), "planar": ("target",), "axial": ("tool", "camera"),
                                            "anisotropic": ("tool", "camera")}
 #: A richer model is screened to the end only when its first iteration's quadratic prediction of the BIC
 #: is below the isotropic model's plus this margin (:func:`screen_model`). Measured on the four Gaussian
@@ -130,7 +132,40 @@ def supported(groups: tuple[variance.NoiseGroup, ...], term: HandEyeTerm) -> boo
     residual degrees of freedom: ``6 n - p >= MIN_ROWS_PER_COMPONENT * K`` (n stations or motions, p fitted
     coordinates, K components)."""
     rows = 6 * term.size - sum(term.key_dims)
-    return rows >= MIN_ROWS_PER_COMPONENT * len(variance.component_labels(groups))
+    return rows >= MIN_ROWS_PER_COMPONENT * (len(variance.component_labels(groups)) + shape_parameters(groups))
+
+
+def shape_parameters(groups: tuple[variance.NoiseGroup, ...]) -> int:
+    """The parameters of ``groups`` besides their variance components: a planar camera's half-sizes."""
+    return sum(camera_planar.SHAPE_PARAMETERS for g in groups if g.name == "camera_planar")
+
+
+def needs_shape(groups: tuple[variance.NoiseGroup, ...]) -> bool:
+    """Whether ``groups`` hold a planar camera group whose target size is still to be chosen."""
+    return any(g.name == "camera_planar" and g.shape is None for g in groups)
+
+
+def with_shape(term: HandEyeTerm, groups: tuple[variance.NoiseGroup, ...], values: gtsam.Values,
+               options: CalibrationOptions, known: dict[str, float] | None = None) -> tuple[variance.NoiseGroup, ...]:
+    """``groups`` with the planar camera group's half-sizes chosen at the poses ``values`` held
+    (:func:`gtsam_handeye.weighting.camera_planar.choose_shape`: each candidate's components screened for
+    :data:`SCREEN_INNER` iterations, its log-likelihood compared); ``known``: sigmas to start from."""
+    terms, covs = _split(term, options)
+    poses = dict(zip(term.keys, read_variables(values, term.keys, term.key_dims)))
+    cam = camera_maps.cam_T_target(variance.sensor_poses(term, poses), options.camera_frame)
+
+    def shaped(shape: tuple[float, float]) -> tuple[variance.NoiseGroup, ...]:
+        return tuple(variance.NoiseGroup(g.name, g.structure, shape) if g.name == "camera_planar" else g
+                     for g in groups)
+
+    def score(shape: tuple[float, float]) -> float:
+        candidate = shaped(shape)
+        screen = VarianceComponents(terms, groups=candidate, camera_frame=options.camera_frame, robust=options.kernel,
+                                    camera_covariances=covs, variances=variance.refine(known or {}, candidate))
+        screen.reestimate(values, inner=SCREEN_INNER, whiten=False)
+        return screen.log_likelihood(values)
+
+    return shaped(camera_planar.choose_shape(score, cam))
 
 
 def _split(term: HandEyeTerm, options: CalibrationOptions) -> tuple[list[HandEyeTerm], list[np.ndarray | None]]:
@@ -144,7 +179,7 @@ def _split(term: HandEyeTerm, options: CalibrationOptions) -> tuple[list[HandEye
 
 
 def fit(term: HandEyeTerm, model: str, initial: gtsam.Values, options: CalibrationOptions,
-        start: np.ndarray | None = None) -> Fit:
+        start: np.ndarray | None = None, groups: tuple[variance.NoiseGroup, ...] | None = None) -> Fit:
     """Fit the Gaussian ``model`` to ``term`` (all its stations) from ``initial``.
 
     Args:
@@ -153,12 +188,19 @@ def fit(term: HandEyeTerm, model: str, initial: gtsam.Values, options: Calibrati
         initial: start values of the term's keys.
         options: the calibration's shared options.
         start: optional start values of the variance components.
+        groups: the model's groups when the caller has chosen them (a planar camera's target size); else
+            those of ``model``, a planar camera's target size chosen at the isotropic fit's solution.
     """
     if not applicable(model, term):
         raise ValueError(f"noise={model!r} models the camera's errors about the target with each station's pose of "
                          f"the target, which {type(term).__name__} does not have: use the stations (AX=ZB) or "
                          "noise='camera'")
-    groups, fixed = groups_of(model, options), None
+    groups, fixed = groups or groups_of(model, options), None
+    if needs_shape(groups) and options.sigmas is None:
+        simple = fit(term, "isotropic", initial, options)
+        initial, groups = simple.values, with_shape(term, groups, simple.values, options,
+                                                    simple.weighting.sigmas_by_component)
+        start = None
     if options.sigmas is not None:  # theta's and O_tra's sigmas spread over the three axes, tcp frame
         groups = (variance.NoiseGroup("robot_tcp"),)
         fixed = np.array([options.sigmas[0] ** 2 / 3.0, options.sigmas[1] ** 2 / 3.0])
@@ -174,7 +216,8 @@ def fit(term: HandEyeTerm, model: str, initial: gtsam.Values, options: Calibrati
 def bic(weighting: VarianceComponents, values: gtsam.Values) -> float:
     """Bayesian information criterion ``-2 log L + k log(rows)`` of a fitted weighting."""
     rows = sum(t.rows for t in weighting.terms)
-    return float(-2.0 * weighting.log_likelihood(values) + len(weighting.labels) * np.log(rows))
+    parameters = len(weighting.labels) + shape_parameters(weighting.groups)
+    return float(-2.0 * weighting.log_likelihood(values) + parameters * np.log(rows))
 
 
 def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptions,
@@ -223,6 +266,8 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
         if not applicable(model, term) or not supported(groups, term):
             continue
         tried.append(groups)
+        if needs_shape(groups):  # a planar camera's target size, chosen at the isotropic solution
+            groups = with_shape(screen_term, groups, simple.values, sub_options, known)
         screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.kernel,
                                     camera_covariances=covs,
                                     variances=variance.refine(known, groups))
@@ -234,7 +279,7 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
         if not complete or screened >= bic_base:  # (not complete: far from winning after its first step)
             continue
         passed.add(model)
-        rich = fit(term, model, simple.values, options, start=screen.variances)
+        rich = fit(term, model, simple.values, options, start=screen.variances, groups=groups)
         selection[model] = bic(rich.weighting, rich.values)
         if selection[model] < best_bic:
             best, best_bic = rich, selection[model]

@@ -12,6 +12,9 @@ each group has a few variance components that are re-estimated the same way, bet
     camera_target  camera reading about the target's origin, its axes     G^cam_i Ad(cam_T_target[i]) (stations)
     camera_sight   ... about the target's origin, z along the line of     G^cam_i Ad(cam_T_sight[i]) (stations)
                    sight (:mod:`gtsam_handeye.weighting.camera_maps`)
+    camera_planar  PnP of a planar target of half-sizes ``shape``: its    G^cam_i Ad(cam_T_target[i]) L_i (stations)
+                   covariance ``L_i L_i^T`` at the measured pose
+                   (:mod:`gtsam_handeye.weighting.camera_planar`)
     drift        the camera world's random walk per step (a DriftTerm     sqrt(steps) I on the drift links, 0 on
                  between the robot-world poses of two stations)           the stations (the others: 0 on the links)
     clock        the camera stamps' jitter [s] (a StreamStationTerm:      d r_i / d t_i, the residual's rate of
@@ -61,10 +64,11 @@ from gtsam_handeye.factors.terms import (
 )
 from gtsam_handeye.geometry.poses import adjoint, se3_inv
 from gtsam_handeye.geometry.residuals import scale_translations
-from gtsam_handeye.weighting.camera_maps import TARGET_GROUPS, target_group_map
+from gtsam_handeye.weighting.camera_maps import TARGET_GROUPS, cam_T_target, target_group_map
+from gtsam_handeye.weighting.camera_planar import planar_root
 
-GROUPS = ("robot_tcp", "robot_base", "camera", "camera_target", "camera_sight", "drift", "clock")
-STRUCTURES = ("isotropic", "rotation", "axial", "diagonal", "given", "scalar")
+GROUPS = ("robot_tcp", "robot_base", "camera", "camera_target", "camera_sight", "camera_planar", "drift", "clock")
+STRUCTURES = ("isotropic", "rotation", "axial", "diagonal", "given", "scalar", "planar")
 #: Smallest variance kept per axis [rad^2 or m^2]: noise-free data must not make a covariance singular.
 VARIANCE_FLOOR = 1e-24
 _AXES = ("rx", "ry", "rz", "tx", "ty", "tz")
@@ -86,11 +90,15 @@ class NoiseGroup:
             "rotation" (the rotation block only, isotropic: 1), "axial" (symmetric about the frame's z axis,
             e.g. a camera's optical axis: rotation about x/y and about z, translation along x/y and along z:
             4), "diagonal" (one per axis: 6) or "given"
-            (camera only: the caller's per-station covariances times one scale).
+            (camera only: the caller's per-station covariances times one scale), "planar" (camera_planar
+            only: the predicted PnP covariance times one scale).
+        shape: camera_planar only: the virtual target's half-sizes ``(sx, sy)`` [m], None for the default
+            (:mod:`gtsam_handeye.weighting.camera_planar`).
     """
 
     name: str
     structure: str = "isotropic"
+    shape: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.name not in GROUPS:
@@ -101,6 +109,12 @@ class NoiseGroup:
             raise ValueError("only the camera group can use given per-station covariances")
         if (self.structure == "scalar") != (self.name == "clock"):
             raise ValueError("the clock group (and only it) has one scalar component: structure='scalar'")
+        if (self.structure == "planar") != (self.name == "camera_planar"):
+            raise ValueError("the camera_planar group (and only it) has the structure 'planar'")
+        if self.shape is not None and (self.name != "camera_planar" or len(self.shape) != 2
+                                       or not all(np.isfinite(s) and s > 0 for s in self.shape)):
+            raise ValueError(f"shape (two positive half-sizes [m]) is for the camera_planar group only, got "
+                             f"{self.shape!r} for {self.name!r}")
 
     def components(self) -> list[tuple[str, np.ndarray | None]]:
         """``(label, E)`` per component: E (6, 6) the pattern (read-only), None for the given covariances."""
@@ -113,6 +127,8 @@ def _components(name: str, structure: str) -> tuple[tuple[str, np.ndarray | None
     out: list[tuple[str, np.ndarray | None]] = []
     if structure == "given":
         out.append((f"{name}.given", None))
+    elif structure == "planar":  # the map carries the predicted covariance's root
+        out.append((f"{name}.scale", np.eye(6)))
     elif structure == "scalar":  # the map's first column carries it
         E = np.zeros((6, 6))
         E[0, 0] = 1.0
@@ -145,13 +161,16 @@ def _components(name: str, structure: str) -> tuple[tuple[str, np.ndarray | None
 #: "target": the isotropic robot and the camera's isotropic errors about the target's origin (a rotation error
 #: of the measured target pose turns the target about its own origin); "sight": the same about the line of
 #: sight to the target's origin (rotation across / about it, translation lateral / along it: PnP);
-#: "axial": "tool" and "camera"; "anisotropic": per-axis errors of every sensor in its frame.
+#: "planar": the isotropic robot and the camera's PnP covariance of a planar target predicted at each
+#: station's pose (its size chosen from the data); "axial": "tool" and "camera"; "anisotropic": per-axis
+#: errors of every sensor in its frame.
 MODELS: dict[str, tuple[NoiseGroup, ...]] = {
     "isotropic": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation")),
     "tool": (NoiseGroup("robot_tcp", "axial"), NoiseGroup("robot_base", "rotation")),
     "camera": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation"), NoiseGroup("camera", "axial")),
     "target": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation"), NoiseGroup("camera_target", "rotation")),
     "sight": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation"), NoiseGroup("camera_sight", "axial")),
+    "planar": (NoiseGroup("robot_tcp"), NoiseGroup("robot_base", "rotation"), NoiseGroup("camera_planar", "planar")),
     "axial": (NoiseGroup("robot_tcp", "axial"), NoiseGroup("robot_base", "rotation"), NoiseGroup("camera", "axial")),
     "anisotropic": (NoiseGroup("robot_tcp", "diagonal"), NoiseGroup("robot_base", "diagonal"),
                     NoiseGroup("camera", "diagonal")),
@@ -244,6 +263,8 @@ def component_matrices(
     out = []
     for group in groups:
         G = maps[group.name]
+        if group.name == "camera_planar" and G is not None:  # the predicted PnP covariance's root
+            G = G @ planar_root(cam_T_target(sensor_poses(term, poses), camera_frame), group.shape)
         for _, E in group.components():
             if G is None:
                 out.append(np.zeros((term.size, 6, 6)))
