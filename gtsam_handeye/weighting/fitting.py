@@ -195,12 +195,26 @@ def fit(term: HandEyeTerm, model: str, initial: gtsam.Values, options: Calibrati
         raise ValueError(f"noise={model!r} models the camera's errors about the target with each station's pose of "
                          f"the target, which {type(term).__name__} does not have: use the stations (AX=ZB) or "
                          "noise='camera'")
-    groups, fixed = groups or groups_of(model, options), None
-    if needs_shape(groups) and options.sigmas is None:
+    groups = groups or groups_of(model, options)
+    if options.sigmas is not None or not any(g.name == "camera_planar" for g in groups):
+        return _fit_groups(term, model, groups, initial, options, start)
+    if needs_shape(groups):  # the target's size chosen at the isotropic fit's solution
         simple = fit(term, "isotropic", initial, options)
-        initial, groups = simple.values, with_shape(term, groups, simple.values, options,
-                                                    simple.weighting.sigmas_by_component)
-        start = None
+        initial, start = simple.values, None
+        groups = with_shape(term, groups, initial, options, simple.weighting.sigmas_by_component)
+    first = _fit_groups(term, model, groups, initial, options, start)
+    # Once more at the planar fit's own solution (closer to the truth than the start's poses).
+    unshaped = tuple(variance.NoiseGroup(g.name, g.structure) for g in groups)
+    again = with_shape(term, unshaped, first.values, options, first.weighting.sigmas_by_component)
+    if again == groups:
+        return first
+    return _fit_groups(term, model, again, first.values, options, first.weighting.variances)
+
+
+def _fit_groups(term: HandEyeTerm, model: str, groups: tuple[variance.NoiseGroup, ...], initial: gtsam.Values,
+                options: CalibrationOptions, start: np.ndarray | None) -> Fit:
+    """:func:`fit` with the groups given."""
+    fixed = None
     if options.sigmas is not None:  # theta's and O_tra's sigmas spread over the three axes, tcp frame
         groups = (variance.NoiseGroup("robot_tcp"),)
         fixed = np.array([options.sigmas[0] ** 2 / 3.0, options.sigmas[1] ** 2 / 3.0])
@@ -267,7 +281,7 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
             continue
         tried.append(groups)
         if needs_shape(groups):  # a planar camera's target size, chosen at the isotropic solution
-            groups = with_shape(screen_term, groups, simple.values, sub_options, known)
+            groups = with_shape(screen_term, groups, best.values, sub_options, known)
         screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.kernel,
                                     camera_covariances=covs,
                                     variances=variance.refine(known, groups))
