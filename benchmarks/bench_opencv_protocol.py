@@ -14,8 +14,8 @@ Data (:mod:`gtsam_handeye.paper.protocols`, which gives every range and the sour
    frame). ``--pnp-tests`` trials (default ``--tests``).
 
 Methods: ``ghe.calibrate()`` (the default), ``calibrate(noise=...)`` for each model of the ladder (paper,
-isotropic, anisotropic, camera, target, sight, planar, auto), in the PnP cases ``default + pnp_covariance`` (the default given
-``camera_covariances`` from :func:`gtsam_handeye.camera.pnp_covariances` of the detected corners at the
+isotropic, anisotropic, camera, target, sight, planar, auto), in the PnP cases ``default + pnp_covariance``
+(the default given ``camera_covariances`` from :func:`gtsam_handeye.camera.pnp_covariances` of the detected corners at the
 solvePnP poses, sigma estimated from their residuals: what a user with corners can do), every OpenCV method
 (eye-to-hand fed ``inv(base_T_tcp)``, as OpenCV's test does), and the ORACLE
 (:mod:`gtsam_handeye.paper.oracles`): the maximum-likelihood estimate that knows the exact noise model,

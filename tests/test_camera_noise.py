@@ -45,7 +45,7 @@ def _perturbed(name: str, C: np.ndarray, d: np.ndarray, scale: float) -> np.ndar
     metric[:3, 3] *= scale
     if name == "camera":
         out = _exp(d) @ metric
-    elif name == "camera_target":
+    elif name in ("camera_target", "camera_planar"):  # camera_planar: the camera_target map (times its root)
         out = metric @ _exp(d)
     else:
         S = camera_maps.sight_frames(metric[None])[0]

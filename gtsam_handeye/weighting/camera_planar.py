@@ -31,8 +31,8 @@ import numpy as np
 
 #: The half-sizes of a target without a chosen shape, as a share of the stations' median distance.
 DEFAULT_SHAPE_SHARE = 0.125
-#: The largest half-size searched, as a share of the smallest distance (every virtual point stays well in
-#: front of the camera at any tilt below 90 deg).
+#: The largest half-size searched, as a share of the largest that keeps every virtual point of every station
+#: in front of its camera (:func:`shape_grid_bounds`).
 MAX_SHAPE_SHARE = 0.5
 #: The smallest half-size searched, as a share of the median distance.
 MIN_SHAPE_SHARE = 0.02
@@ -90,15 +90,32 @@ def planar_root(cam_T_tgt: np.ndarray, shape: tuple[float, float] | None) -> np.
 
 
 def default_shape(cam_T_tgt: np.ndarray) -> tuple[float, float]:
-    """Half-sizes [m] of :data:`DEFAULT_SHAPE_SHARE` times the poses' (n, 4, 4) median distance."""
+    """Half-sizes [m] of :data:`DEFAULT_SHAPE_SHARE` times the poses' (n, 4, 4) median distance (at most the
+    largest searched, :func:`shape_grid_bounds`)."""
     s = DEFAULT_SHAPE_SHARE * float(np.median(np.linalg.norm(np.asarray(cam_T_tgt)[:, :3, 3], axis=1)))
+    if (np.asarray(cam_T_tgt)[:, 2, 3] > 0).all():  # at most the largest searched (every point in front)
+        s = min(s, shape_grid_bounds(cam_T_tgt)[1])
     return (s, s)
 
 
+def in_front(cam_T_tgt: np.ndarray) -> bool:
+    """Whether every station's target origin is in front of its camera (``p_z > 0``) with room for a target
+    of at least the smallest half-size searched (:func:`shape_grid_bounds`): the model's premise."""
+    if not (np.asarray(cam_T_tgt)[:, 2, 3] > 0).all():
+        return False
+    low, high = shape_grid_bounds(cam_T_tgt)
+    return high > low
+
+
 def shape_grid_bounds(cam_T_tgt: np.ndarray) -> tuple[float, float]:
-    """The smallest and largest half-size searched [m] (:data:`MIN_SHAPE_SHARE`, :data:`MAX_SHAPE_SHARE`)."""
-    d = np.linalg.norm(np.asarray(cam_T_tgt)[:, :3, 3], axis=1)
-    return MIN_SHAPE_SHARE * float(np.median(d)), MAX_SHAPE_SHARE * float(d.min())
+    """The smallest and largest half-size searched [m]: :data:`MIN_SHAPE_SHARE` of the median distance, and
+    :data:`MAX_SHAPE_SHARE` of the largest square target whose points stay in front of every camera
+    (``p_z = t_z + sx R_20 + sy R_21 > 0`` at every corner)."""
+    poses = np.asarray(cam_T_tgt)
+    d = np.linalg.norm(poses[:, :3, 3], axis=1)
+    reach = np.abs(poses[:, 2, 0]) + np.abs(poses[:, 2, 1])
+    room = np.where(reach > 0, poses[:, 2, 3] / np.maximum(reach, 1e-300), np.inf)
+    return MIN_SHAPE_SHARE * float(np.median(d)), MAX_SHAPE_SHARE * float(min(room.min(), d.max()))
 
 
 def choose_shape(score: Callable[[tuple[float, float]], float], cam_T_tgt: np.ndarray) -> tuple[float, float]:
@@ -111,10 +128,15 @@ def choose_shape(score: Callable[[tuple[float, float]], float], cam_T_tgt: np.nd
     Args:
         score: the restricted log-likelihood of a shape (higher is better).
         cam_T_tgt: (n, 4, 4) the camera's poses of the target [m].
+
+    Raises:
+        ValueError: a station's target is not in front of its camera.
     """
+    if not in_front(cam_T_tgt):
+        raise ValueError("the planar camera model needs every station's target in front of its camera, seen at "
+                         "less than 90 deg from its normal (cam_T_target's z translation > 0): check the camera "
+                         "poses' direction, or use another noise model")
     low, high = shape_grid_bounds(cam_T_tgt)
-    if not high > low:
-        return default_shape(cam_T_tgt)
     seen: dict[tuple[float, float], float] = {}
 
     def value(shape: tuple[float, float]) -> float:

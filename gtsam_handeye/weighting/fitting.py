@@ -140,6 +140,23 @@ def shape_parameters(groups: tuple[variance.NoiseGroup, ...]) -> int:
     return sum(camera_planar.SHAPE_PARAMETERS for g in groups if g.name == "camera_planar")
 
 
+def _cam_T_target(term: HandEyeTerm, values: gtsam.Values, options: CalibrationOptions) -> np.ndarray:
+    """The stations' cam_T_target (n, 4, 4) [m] at ``values`` (a scale key's)."""
+    poses = dict(zip(term.keys, read_variables(values, term.keys, term.key_dims)))
+    return camera_maps.cam_T_target(variance.sensor_poses(term, poses), options.camera_frame)
+
+
+def _shaped(term: HandEyeTerm, groups: tuple[variance.NoiseGroup, ...], values: gtsam.Values,
+            options: CalibrationOptions, known: dict[str, float]) -> tuple[variance.NoiseGroup, ...] | None:
+    """``groups`` with a planar camera's target size chosen at the best fit so far (:func:`with_shape`; groups
+    without one unchanged), or None where the planar model does not apply (a target behind a camera)."""
+    if not needs_shape(groups):
+        return groups
+    if not camera_planar.in_front(_cam_T_target(term, values, options)):
+        return None
+    return with_shape(term, groups, values, options, known)
+
+
 def needs_shape(groups: tuple[variance.NoiseGroup, ...]) -> bool:
     """Whether ``groups`` hold a planar camera group whose target size is still to be chosen."""
     return any(g.name == "camera_planar" and g.shape is None for g in groups)
@@ -151,8 +168,7 @@ def with_shape(term: HandEyeTerm, groups: tuple[variance.NoiseGroup, ...], value
     (:func:`gtsam_handeye.weighting.camera_planar.choose_shape`: each candidate's components screened for
     :data:`SCREEN_INNER` iterations, its log-likelihood compared); ``known``: sigmas to start from."""
     terms, covs = _split(term, options)
-    poses = dict(zip(term.keys, read_variables(values, term.keys, term.key_dims)))
-    cam = camera_maps.cam_T_target(variance.sensor_poses(term, poses), options.camera_frame)
+    cam = _cam_T_target(term, values, options)
 
     def shaped(shape: tuple[float, float]) -> tuple[variance.NoiseGroup, ...]:
         return tuple(variance.NoiseGroup(g.name, g.structure, shape) if g.name == "camera_planar" else g
@@ -280,8 +296,10 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
         if not applicable(model, term) or not supported(groups, term):
             continue
         tried.append(groups)
-        if needs_shape(groups):  # a planar camera's target size, chosen at the isotropic solution
-            groups = with_shape(screen_term, groups, best.values, sub_options, known)
+        shaped = _shaped(screen_term, groups, best.values, sub_options, known)  # a planar camera's target size
+        if shaped is None:
+            continue
+        groups = shaped
         screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.kernel,
                                     camera_covariances=covs,
                                     variances=variance.refine(known, groups))
