@@ -15,9 +15,9 @@ Data (:mod:`gtsam_handeye.paper.protocols`, which gives every range and the sour
 
 Methods: ``ghe.calibrate()`` (the default), ``calibrate(noise=...)`` for each model of the ladder (paper,
 isotropic, anisotropic, camera, target, sight, planar, auto), in the PnP cases ``default + pnp_covariance``
-(the default given ``camera_covariances`` from :func:`gtsam_handeye.camera.pnp_covariances` of the detected corners at the
-solvePnP poses, sigma estimated from their residuals: what a user with corners can do), every OpenCV method
-(eye-to-hand fed ``inv(base_T_tcp)``, as OpenCV's test does), and the ORACLE
+(the default given ``camera_covariances`` from :func:`gtsam_handeye.camera.pnp_covariances` of the detected
+corners at the solvePnP poses, sigma estimated from their residuals: what a user with corners can do), every OpenCV
+method (eye-to-hand fed ``inv(base_T_tcp)``, as OpenCV's test does), and the ORACLE
 (:mod:`gtsam_handeye.paper.oracles`): the maximum-likelihood estimate that knows the exact noise model,
 solved by GTSAM from Shah's closed form on the measured poses (truth-free): in OpenCV's protocol its
 residuals are the camera reading's rvec and translation errors with their true sigmas (eye-to-hand also the
