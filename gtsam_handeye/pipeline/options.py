@@ -365,7 +365,7 @@ RULES: tuple[Rule, ...] = (
          "camera covariances (in the Gaussian noise models) are used by the AX=ZB formulation only: pass "
          "`formulation='AX=ZB'`, or leave out `camera_covariances=...`"),
     Rule(("noise", "formulation"),
-         "noise='target', 'sight' or 'planar' with formulation='AX=XB'",
+         "noise='target' or 'sight' with formulation='AX=XB'",
          lambda o: o.noise in STATION_MODELS and o.formulation == "AX=XB",
          "`noise='{noise}'` models the camera's errors about the target with each station's pose of the target, "
          "which the AX=XB motions do not have: pass `formulation='AX=ZB'`, or `noise='auto'` / `noise='camera'`"),
