@@ -145,6 +145,7 @@ class FactorWeighting(ABC):
         start = graph.size()
         graph.push_back(self.graph())
         self.indices = list(range(start, graph.size()))
+        self._placed_factors()
         return list(self.indices)
 
     def replace_in(self, graph: gtsam.NonlinearFactorGraph) -> None:
@@ -152,6 +153,12 @@ class FactorWeighting(ABC):
         self._check_indices(graph)
         for i, factor in zip(self.indices, self._factors()):
             graph.replace(i, factor)
+        self._placed_factors()
+
+    def _placed_factors(self) -> None:
+        """Called when the factors with the current noise parameters are placed in a graph (:meth:`add_to`,
+        :meth:`replace_in`): nothing by default."""
+        return
 
     def _check_indices(self, graph: gtsam.NonlinearFactorGraph) -> None:
         validation.check_graph(graph)

@@ -225,13 +225,7 @@ class VarianceComponents(FactorWeighting):
     def _current(self) -> np.ndarray:
         return self.variances if self.variances is not None else self._default_variances()
 
-    def add_to(self, graph: gtsam.NonlinearFactorGraph) -> list[int]:
-        indices = super().add_to(graph)
-        self._placed = self._sqrt_information
-        return indices
-
-    def replace_in(self, graph: gtsam.NonlinearFactorGraph) -> None:
-        super().replace_in(graph)
+    def _placed_factors(self) -> None:
         self._placed = self._sqrt_information
 
     def _factors(self) -> list[gtsam.CustomFactor]:
