@@ -351,7 +351,7 @@ class VarianceComponents(FactorWeighting):
             self._dense_rounds += 1
             if len(self.labels) * len(point.r) > FISHER_SCORING_LIMIT and self._dense_rounds > SCORED_AFTER:
                 return self._estimate_scored(values, point)
-            return self._estimate(values, inner=INNER_PER_ROUND, settle=INNER_SE)
+            return self._estimate(values, inner=INNER_PER_ROUND)
         current = np.maximum(self._current(), VARIANCE_FLOOR)
         estimate = self._estimate(values, inner=INNER_RESOLVED, resolve=True)
         # The linearised re-solve can overshoot (a nonlinear model: rounds alternating between two states).
