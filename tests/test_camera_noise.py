@@ -134,17 +134,17 @@ def test_auto_keeps_the_target_model_where_the_camera_errs_about_the_target() ->
 
 
 def test_richer_models_need_residual_degrees_of_freedom_for_their_components() -> None:
-    """At :data:`fitting.MIN_ROWS_PER_COMPONENT` = 8 residual degrees of freedom per component (6 n - 12 on n
-    stations): "target" (4 components) needs 8 stations, "sight" (7) 12, "anisotropic" (18) 26; and
+    """At :data:`fitting.MIN_ROWS_PER_COMPONENT` = 10 residual degrees of freedom per component (6 n - 12 on n
+    stations): "target" (4 components) needs 9 stations, "tool" (5) 11, "sight" (7) 14, "anisotropic" (18) 32; and
     ``calibrate()`` on 7 stations never keeps (or screens) a model that is not supported."""
     d = pr.opencv_dataset(np.random.default_rng(0), "eye_in_hand")
-    assert fitting.MIN_ROWS_PER_COMPONENT == 8
-    B, C = np.concatenate([d.base_T_tcp] * 3), np.concatenate([d.cam_T_target] * 3)  # 30: only the count counts
+    assert fitting.MIN_ROWS_PER_COMPONENT == 10
+    B, C = np.concatenate([d.base_T_tcp] * 4), np.concatenate([d.cam_T_target] * 4)  # 40: only the count counts
 
     def term(n: int) -> StationTerm:  # n stations' term
         return station_term(0, 1, B[:n], C[:n], metric="gaussian")
 
-    for model, first in (("target", 8), ("tool", 9), ("sight", 12), ("anisotropic", 26)):
+    for model, first in (("target", 9), ("tool", 11), ("sight", 14), ("anisotropic", 32)):
         assert not fitting.supported(variance.MODELS[model], term(first - 1)), model
         assert fitting.supported(variance.MODELS[model], term(first)), model
     for k in range(4):

@@ -73,9 +73,11 @@ CAMERA_GROUPS = ("camera", *TARGET_GROUPS)
 #: A richer model is tried only when its components have at least this many residual degrees of freedom
 #: each (:func:`supported`). On a real set of 7 stations (30 of them) "target" (4 components) was kept with
 #: a 1-sigma 2.5x smaller than its leave-one-out spread, and "sight" (7) in 5 of its 6-station subsets,
-#: each 3-4x too confident; with 8 per component "target" needs 8 stations, "tool" 9, "camera" and "sight"
-#: 12, "anisotropic" 26 (bench_noise's Gaussian cases on 18 and 30 stations: no trial changed).
-MIN_ROWS_PER_COMPONENT = 8
+#: each 3-4x too confident. On OpenCV's eye-to-hand protocol (10 stations, robot and camera noise) "tool"
+#: (5 components, 9.6 each) was kept in 5 of 100 tests by chance, each time with a robot-world rotation error
+#: 1.2-1.8x the isotropic model's (base_T_cam 1.054x the oracle, 1.036x without). With 10 per component
+#: "target" needs 9 stations, "tool" 11, "camera" and "sight" 14, "axial" 17, "anisotropic" 32.
+MIN_ROWS_PER_COMPONENT = 10
 #: The chance of a clean station to exceed :data:`~gtsam_handeye.conventions.OUTLIER_CHI2`.
 OUTLIER_RATE = 0.001
 #: Rounds of the inlier / fit fixed point of the robust pipeline.
@@ -226,20 +228,36 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
         screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.kernel,
                                     camera_covariances=covs,
                                     variances=variance.refine(known, groups))
+        allowance = screen_allowance(len(screen.labels) - len(simple.weighting.labels), sum(t.rows for t in terms))
         screened, complete = screen_model(screen, simple.values, bic_base,
-                                          PRESCREEN_MARGINS.get(model, PRESCREEN_MARGIN))
+                                          PRESCREEN_MARGINS.get(model, PRESCREEN_MARGIN) + allowance)
         if sub is None:
             selection[model] = screened  # an upper bound: the poses held
-        known = {**known, **screen.sigmas_by_component}  # warm starts for the richer models that follow
-        if not complete or screened >= bic_base:  # (not complete: far from winning after its first step)
+        if not complete or screened >= bic_base + allowance:  # (not complete: far from winning after its first step)
             continue
         passed.add(model)
+        # Warm starts for the richer models that follow: of a screen that passed only, so that stopping a
+        # screen early (a model that would not pass) changes nothing after it.
+        known = {**known, **screen.sigmas_by_component}
         rich = fit(term, model, simple.values, options, start=screen.variances)
         selection[model] = bic(rich.weighting, rich.values)
         if selection[model] < best_bic:
             best, best_bic = rich, selection[model]
     best.selection = selection
     return best
+
+
+def screen_allowance(extra: int, rows: int) -> float:
+    """How far above the isotropic model's BIC a richer model's screened BIC may be and the model still be
+    fitted: ``extra (log(rows) - 2)``, BIC's penalty of its ``extra`` components less AIC's, so that a model is
+    fitted when its AIC with the poses held is below the isotropic model's.
+
+    The screen holds the poses of the isotropic solution, where a model that moves them far has a loose upper
+    bound (bench_noise, paper geometry, the camera's errors dominant: in 13 of 200 trials the camera model's
+    screen ended 1-8 above the isotropic BIC, its full fit 3-26 below it). The fitted models are still chosen
+    by their BIC.
+    """
+    return max(extra, 0) * max(float(np.log(rows)) - 2.0, 0.0)
 
 
 def screen_model(screen: VarianceComponents, values: gtsam.Values, bic_base: float,
