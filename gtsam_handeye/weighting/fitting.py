@@ -174,9 +174,20 @@ def fit(term: HandEyeTerm, model: str, initial: gtsam.Values, options: Calibrati
 
 
 def bic(weighting: VarianceComponents, values: gtsam.Values) -> float:
-    """Bayesian information criterion ``-2 log L + k log(rows)`` of a fitted weighting."""
+    """Bayesian information criterion of the restricted likelihood, ``-2 (log L - log det N / 2) + k log(rows)``
+    of a fitted weighting (N: the information about the fitted poses; k components).
+
+    The components are restricted-likelihood (REML) estimates, and the models compared share the poses, so
+    their restricted likelihoods compare (the constant of the poses' p dimensions is left out). The plain
+    likelihood overstates a richer model's gain on few stations, whose residuals the fitted poses have shrunk:
+    with every model fitted, bench_noise's paper geometry (18 stations, isotropic robot noise) kept a richer
+    model in 12 of 200 trials by chance (hand-eye translation 1.033x the oracle), the restricted one in 6
+    (1.025x). With a singular information (the same for every model) the plain likelihood is used.
+    """
     rows = sum(t.rows for t in weighting.terms)
-    return float(-2.0 * weighting.log_likelihood(values) + len(weighting.labels) * np.log(rows))
+    logdet, _ = weighting.information_logdet(values)
+    restricted = weighting.log_likelihood(values) - (0.5 * logdet if np.isfinite(logdet) else 0.0)
+    return float(-2.0 * restricted + len(weighting.labels) * np.log(rows))
 
 
 def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptions,
