@@ -44,7 +44,7 @@ NOISE_MODELS = ("auto", "paper", *variance.MODELS)
 #: The Gaussian models that take fixed ``sigmas`` (the paper's two sigmas spread over the tcp frame's axes).
 FIXED_SIGMA_MODELS = ("paper", "isotropic")
 #: The models whose camera errors are written about the target (stations only: not with AX=XB motions).
-STATION_MODELS = ("target", "sight")
+STATION_MODELS = ("target", "sight", "planar")
 #: The default ``pairs``: for AX=XB the motions between neighbouring stations.
 DEFAULT_PAIRS = "consecutive"
 #: The widest clock offset searched by ``time_offset="estimate"`` by default [s].

@@ -35,11 +35,12 @@ import gtsam
 import numpy as np
 
 from gtsam_handeye.conventions import OUTLIER_CHI2
+from gtsam_handeye.factors.callback import read_variables
 from gtsam_handeye.factors.motion_terms import MotionTerm
 from gtsam_handeye.factors.terms import HandEyeTerm, StationTerm
 from gtsam_handeye.geometry.poses import to_pose3
 from gtsam_handeye.start import consensus
-from gtsam_handeye.weighting import rejection, variance
+from gtsam_handeye.weighting import camera_maps, camera_planar, rejection, variance
 from gtsam_handeye.weighting.camera_maps import STATION_ONLY_GROUPS, TARGET_GROUPS
 from gtsam_handeye.weighting.components import VarianceComponents
 
@@ -55,7 +56,8 @@ SCREEN_INNER = 6
 #: shows in the axial model of its sensor, half of it in the component of the two axes).
 #: "sight" (the camera's errors about the line of sight to the target) refines "target" (about the target's
 #: origin, isotropic) and is screened only when that passed.
-SCREEN_AFTER: dict[str, tuple[str, ...]] = {"sight": ("target",), "axial": ("tool", "camera"),
+#: "planar" (the PnP covariance of a planar target predicted at each station's pose) likewise refines "target".
+SCREEN_AFTER: dict[str, tuple[str, ...]] = {"sight": ("target",), "planar": ("target",), "axial": ("tool", "camera"),
                                            "anisotropic": ("tool", "camera")}
 #: A richer model is screened to the end only when its first iteration's quadratic prediction of the BIC
 #: is below the isotropic model's plus this margin (:func:`screen_model`). Measured on the four Gaussian
@@ -132,7 +134,56 @@ def supported(groups: tuple[variance.NoiseGroup, ...], term: HandEyeTerm) -> boo
     residual degrees of freedom: ``6 n - p >= MIN_ROWS_PER_COMPONENT * K`` (n stations or motions, p fitted
     coordinates, K components)."""
     rows = 6 * term.size - sum(term.key_dims)
-    return rows >= MIN_ROWS_PER_COMPONENT * len(variance.component_labels(groups))
+    return rows >= MIN_ROWS_PER_COMPONENT * (len(variance.component_labels(groups)) + shape_parameters(groups))
+
+
+def shape_parameters(groups: tuple[variance.NoiseGroup, ...]) -> int:
+    """The parameters of ``groups`` besides their variance components: a planar camera's half-sizes."""
+    return sum(camera_planar.SHAPE_PARAMETERS for g in groups if g.name == "camera_planar")
+
+
+def _cam_T_target(term: HandEyeTerm, values: gtsam.Values, options: CalibrationOptions) -> np.ndarray:
+    """The stations' cam_T_target (n, 4, 4) [m] at ``values`` (a scale key's)."""
+    poses = dict(zip(term.keys, read_variables(values, term.keys, term.key_dims)))
+    return camera_maps.cam_T_target(variance.sensor_poses(term, poses), options.camera_frame)
+
+
+def _shaped(term: HandEyeTerm, groups: tuple[variance.NoiseGroup, ...], values: gtsam.Values,
+            options: CalibrationOptions, known: dict[str, float]) -> tuple[variance.NoiseGroup, ...] | None:
+    """``groups`` with a planar camera's target size chosen at the best fit so far (:func:`with_shape`; groups
+    without one unchanged), or None where the planar model does not apply (a target behind a camera)."""
+    if not needs_shape(groups):
+        return groups
+    if not camera_planar.in_front(_cam_T_target(term, values, options)):
+        return None
+    return with_shape(term, groups, values, options, known)
+
+
+def needs_shape(groups: tuple[variance.NoiseGroup, ...]) -> bool:
+    """Whether ``groups`` hold a planar camera group whose target size is still to be chosen."""
+    return any(g.name == "camera_planar" and g.shape is None for g in groups)
+
+
+def with_shape(term: HandEyeTerm, groups: tuple[variance.NoiseGroup, ...], values: gtsam.Values,
+               options: CalibrationOptions, known: dict[str, float] | None = None) -> tuple[variance.NoiseGroup, ...]:
+    """``groups`` with the planar camera group's half-sizes chosen at the poses ``values`` held
+    (:func:`gtsam_handeye.weighting.camera_planar.choose_shape`: each candidate's components screened for
+    :data:`SCREEN_INNER` iterations, its log-likelihood compared); ``known``: sigmas to start from."""
+    terms, covs = _split(term, options)
+    cam = _cam_T_target(term, values, options)
+
+    def shaped(shape: tuple[float, float]) -> tuple[variance.NoiseGroup, ...]:
+        return tuple(variance.NoiseGroup(g.name, g.structure, shape) if g.name == "camera_planar" else g
+                     for g in groups)
+
+    def score(shape: tuple[float, float]) -> float:
+        candidate = shaped(shape)
+        screen = VarianceComponents(terms, groups=candidate, camera_frame=options.camera_frame, robust=options.kernel,
+                                    camera_covariances=covs, variances=variance.refine(known or {}, candidate))
+        screen.reestimate(values, inner=SCREEN_INNER, whiten=False)
+        return screen.log_likelihood(values)
+
+    return shaped(camera_planar.choose_shape(score, cam))
 
 
 def _split(term: HandEyeTerm, options: CalibrationOptions) -> tuple[list[HandEyeTerm], list[np.ndarray | None]]:
@@ -146,7 +197,7 @@ def _split(term: HandEyeTerm, options: CalibrationOptions) -> tuple[list[HandEye
 
 
 def fit(term: HandEyeTerm, model: str, initial: gtsam.Values, options: CalibrationOptions,
-        start: np.ndarray | None = None) -> Fit:
+        start: np.ndarray | None = None, groups: tuple[variance.NoiseGroup, ...] | None = None) -> Fit:
     """Fit the Gaussian ``model`` to ``term`` (all its stations) from ``initial``.
 
     Args:
@@ -155,12 +206,33 @@ def fit(term: HandEyeTerm, model: str, initial: gtsam.Values, options: Calibrati
         initial: start values of the term's keys.
         options: the calibration's shared options.
         start: optional start values of the variance components.
+        groups: the model's groups when the caller has chosen them (a planar camera's target size); else
+            those of ``model``, a planar camera's target size chosen at the isotropic fit's solution.
     """
     if not applicable(model, term):
         raise ValueError(f"noise={model!r} models the camera's errors about the target with each station's pose of "
                          f"the target, which {type(term).__name__} does not have: use the stations (AX=ZB) or "
                          "noise='camera'")
-    groups, fixed = groups_of(model, options), None
+    groups = groups or groups_of(model, options)
+    if options.sigmas is not None or not any(g.name == "camera_planar" for g in groups):
+        return _fit_groups(term, model, groups, initial, options, start)
+    if needs_shape(groups):  # the target's size chosen at the isotropic fit's solution
+        simple = fit(term, "isotropic", initial, options)
+        initial, start = simple.values, None
+        groups = with_shape(term, groups, initial, options, simple.weighting.sigmas_by_component)
+    first = _fit_groups(term, model, groups, initial, options, start)
+    # Once more at the planar fit's own solution (closer to the truth than the start's poses).
+    unshaped = tuple(variance.NoiseGroup(g.name, g.structure) for g in groups)
+    again = with_shape(term, unshaped, first.values, options, first.weighting.sigmas_by_component)
+    if again == groups:
+        return first
+    return _fit_groups(term, model, again, first.values, options, first.weighting.variances)
+
+
+def _fit_groups(term: HandEyeTerm, model: str, groups: tuple[variance.NoiseGroup, ...], initial: gtsam.Values,
+                options: CalibrationOptions, start: np.ndarray | None) -> Fit:
+    """:func:`fit` with the groups given."""
+    fixed = None
     if options.sigmas is not None:  # theta's and O_tra's sigmas spread over the three axes, tcp frame
         groups = (variance.NoiseGroup("robot_tcp"),)
         fixed = np.array([options.sigmas[0] ** 2 / 3.0, options.sigmas[1] ** 2 / 3.0])
@@ -175,7 +247,7 @@ def fit(term: HandEyeTerm, model: str, initial: gtsam.Values, options: Calibrati
 
 def bic(weighting: VarianceComponents, values: gtsam.Values) -> float:
     """Bayesian information criterion of the restricted likelihood, ``-2 (log L - log det N / 2) + k log(rows)``
-    of a fitted weighting (N: the information about the fitted poses; k components).
+    of a fitted weighting (N: the information about the fitted poses; k components and shape parameters).
 
     The components are restricted-likelihood (REML) estimates, and the models compared share the poses, so
     their restricted likelihoods compare (the constant of the poses' p dimensions is left out). The plain
@@ -187,7 +259,8 @@ def bic(weighting: VarianceComponents, values: gtsam.Values) -> float:
     rows = sum(t.rows for t in weighting.terms)
     logdet, _ = weighting.information_logdet(values)
     restricted = weighting.log_likelihood(values) - (0.5 * logdet if np.isfinite(logdet) else 0.0)
-    return float(-2.0 * restricted + len(weighting.labels) * np.log(rows))
+    parameters = len(weighting.labels) + shape_parameters(weighting.groups)
+    return float(-2.0 * restricted + parameters * np.log(rows))
 
 
 def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptions,
@@ -236,6 +309,10 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
         if not applicable(model, term) or not supported(groups, term):
             continue
         tried.append(groups)
+        shaped = _shaped(screen_term, groups, best.values, sub_options, known)  # a planar camera's target size
+        if shaped is None:
+            continue
+        groups = shaped
         screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.kernel,
                                     camera_covariances=covs,
                                     variances=variance.refine(known, groups))
@@ -250,7 +327,7 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
         # Warm starts for the richer models that follow: of a screen that passed only, so that stopping a
         # screen early (a model that would not pass) changes nothing after it.
         known = {**known, **screen.sigmas_by_component}
-        rich = fit(term, model, simple.values, options, start=screen.variances)
+        rich = fit(term, model, simple.values, options, start=screen.variances, groups=groups)
         selection[model] = bic(rich.weighting, rich.values)
         if selection[model] < best_bic:
             best, best_bic = rich, selection[model]
