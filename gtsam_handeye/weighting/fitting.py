@@ -316,7 +316,8 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
         screen = VarianceComponents(terms, groups=groups, camera_frame=options.camera_frame, robust=options.kernel,
                                     camera_covariances=covs,
                                     variances=variance.refine(known, groups))
-        allowance = screen_allowance(len(screen.labels) - len(simple.weighting.labels), sum(t.rows for t in terms))
+        allowance = (screen_allowance(len(screen.labels) - len(simple.weighting.labels), sum(t.rows for t in terms))
+                     if any(g.name in CAMERA_GROUPS for g in groups) else 0.0)
         screened, complete = screen_model(screen, simple.values, bic_base,
                                           PRESCREEN_MARGINS.get(model, PRESCREEN_MARGIN) + allowance)
         if sub is None:
