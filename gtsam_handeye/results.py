@@ -24,6 +24,8 @@ Schema, version 2 (version 1 files are read too; angles in the ``*_rad`` / ``*_d
     camera_scale:           {scale_m_per_unit, std (None: metric camera), estimated}           (version 2)
     time_offset:            None or {offset_s, std_s, meaning: camera clock minus robot clock}  (version 2)
     formulation_reason:     why formulation "auto" chose the formulation ("" otherwise)          (version 2)
+    covariance_check:       which covariance is reported ("model" / "model+sandwich") and the station
+                            sandwich's test per pose ({} when not checked)                     (optional)
 
 Version 2 added the last three and the formulation "drift".
 """
@@ -241,6 +243,7 @@ class CalibrationResult:
                             {"offset_s": self.time_offset, "std_s": self.time_offset_std,
                              "meaning": "camera clock minus robot clock"}),
             "formulation_reason": self.formulation_reason,
+            "covariance_check": _plain(self.covariance_check),
         }
 
     @classmethod
@@ -344,6 +347,10 @@ def _read_history(rows: Any) -> list[WeightingRound]:
 def _read_extensions(data: dict[str, Any]) -> dict[str, Any]:
     """The optional camera-scale, time-offset and formulation-reason fields of a result dictionary."""
     out: dict[str, Any] = {"formulation_reason": str(data.get("formulation_reason", ""))}
+    check = data.get("covariance_check", {})
+    if not isinstance(check, dict):
+        raise ValueError(f"covariance_check must be a mapping, got {type(check).__name__}")
+    out["covariance_check"] = dict(check)
     scale = data.get("camera_scale")
     if scale is not None:
         out["scale"] = _number(scale["scale_m_per_unit"], "camera_scale.scale_m_per_unit")
@@ -356,6 +363,17 @@ def _read_extensions(data: dict[str, Any]) -> dict[str, Any]:
         out["time_offset"] = _number(offset["offset_s"], "time_offset.offset_s")
         out["time_offset_std"] = None if offset.get("std_s") is None else _number(offset["std_s"], "time_offset.std_s")
     return out
+
+
+def _plain(value: Any) -> Any:
+    """``value`` with numpy scalars as Python numbers (JSON-ready), mappings and lists walked."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
 
 
 def pose_entry(name: str, pose: gtsam.Pose3, covariance: np.ndarray) -> dict[str, Any]:

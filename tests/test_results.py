@@ -28,6 +28,8 @@ def test_round_trip_through_json_is_exact(result: ghe.CalibrationResult) -> None
     assert back.weighting_history == result.weighting_history
     assert back.motion_pairs == result.motion_pairs and back.formulation == result.formulation
     assert back.initial_costs == result.initial_costs and back.sigmas_estimated == result.sigmas_estimated
+    assert back.covariance_check == result.covariance_check  # AX=ZB: the sandwich's test; AX=XB: {}
+    assert bool(result.covariance_check) == (result.formulation == "AX=ZB")
 
 
 def test_schema_is_versioned_and_names_the_frames(result: ghe.CalibrationResult) -> None:
@@ -50,6 +52,8 @@ def test_from_dict_refuses_other_files_and_newer_versions(result: ghe.Calibratio
         ghe.CalibrationResult.from_dict({**d, "robot_noise": {**d["robot_noise"], "sigma_rot_rad": 0.0}})
     with pytest.raises(ValueError, match="setup must be one of"):
         ghe.CalibrationResult.from_dict({**d, "setup": "eye_on_hand"})
+    with pytest.raises(ValueError, match="covariance_check must be a mapping"):
+        ghe.CalibrationResult.from_dict({**d, "covariance_check": [1, 2]})
     bad = {**d["hand_eye"], "matrix": (2 * np.eye(4)).tolist()}
     with pytest.raises(ValueError, match="hand_eye.matrix is not a rigid transform"):
         ghe.CalibrationResult.from_dict({**d, "hand_eye": bad})
