@@ -262,7 +262,8 @@ def covariances(p: Problem, solved: Solved, options: CalibrationOptions) -> Cova
     if options.formulation == "AX=ZB":
         robot_world = values.atPose3(k.robot_world)
         if (isinstance(weighting, VarianceComponents) and options.sigmas is None and options.kernel is None
-                and sum(t.size for t in weighting.terms) <= uncertainty.KR_MAX_STATIONS):
+                and sum(t.size for t in weighting.terms) <= uncertainty.KR_MAX_STATIONS
+                and _determined(weighting.information(values))):
             # The weighting's own information and its components' uncertainty (no gtsam.Marginals of the graph:
             # it holds only these factors, whose marginals those of the correction replace).
             _, cov = weighting.corrected_covariance(values, blocks=(k.hand_eye, k.robot_world))
@@ -283,6 +284,19 @@ def covariances(p: Problem, solved: Solved, options: CalibrationOptions) -> Cova
         cov_hand_eye, robot_world, cov_robot_world = overlap.axxb_uncertainty(
             hand_eye, p.base_T_tcp, p.cam_T_target, options.setup, used, np.concatenate(weighting.covariances(values)))
     return Covariances(hand_eye, robot_world, cov_hand_eye, cov_robot_world)
+
+
+def _determined(information: np.ndarray) -> bool:
+    """Whether the (p, p) information is positive definite.
+
+    If not, ``gtsam.Marginals`` of the graph names the undetermined variable (its "indeterminate linear system",
+    :func:`~gtsam_handeye.pipeline.calibration.solver_error`).
+    """
+    try:
+        np.linalg.cholesky(information)
+    except np.linalg.LinAlgError:
+        return False
+    return bool(np.all(np.isfinite(information)))
 
 
 def robot_world_after_hand_eye(p: Problem, tcp_T_mounted: np.ndarray, sigmas: tuple[float, float] | None,
