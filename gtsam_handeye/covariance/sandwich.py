@@ -141,9 +141,10 @@ class _StationSandwich:
         if n < p + MIN_EXTRA_STATIONS:
             raise ValueError(f"the sandwich test needs at least {p + MIN_EXTRA_STATIONS} stations for {p} "
                              f"parameters, got {n}: keep the model's covariance")
-        A_inv = inverse_information(np.einsum("nki,nkj->ij", J, J))
+        flat = J.reshape(-1, p)
+        A_inv = inverse_information(flat.T @ flat)
         H, root = _leverage_roots(J, A_inv)
-        scores = np.einsum("nki,nkl,nl->ni", J, root, r)  # s_i = J_i^T (I - H_ii)^(-1/2) r_i
+        scores = (np.swapaxes(J, 1, 2) @ (root @ r[:, :, None]))[:, :, 0]  # s_i = J_i^T (I - H_ii)^(-1/2) r_i
         S = symmetric(A_inv @ (scores.T @ scores) @ A_inv)
         return cls(J, r, A_inv, H, root, S, alpha)
 
@@ -152,9 +153,9 @@ def _block_test(parts: _StationSandwich, block: slice) -> SandwichTest:
     """:func:`sandwich_test` in ``block`` from the shared parts."""
     J, r, A_inv = parts.J, parts.r, parts.A_inv
     M_inv = np.linalg.inv(A_inv[block, block])
-    G = np.einsum("bi,nki,nkl->nbl", A_inv[block], J, parts.root)  # a_i = G_i r_i, the block of A^-1 s_i
+    G = A_inv[block] @ np.swapaxes(J, 1, 2) @ parts.root  # a_i = G_i r_i, the block of A^-1 s_i (n, l, k)
     K = np.swapaxes(G, 1, 2) @ M_inv @ G  # T = sum_i r_i^T K_i r_i (n, k, k)
-    T = float(np.einsum("ni,nij,nj->", r, K, r))
+    T = float(np.sum((K @ r[:, :, None])[:, :, 0] * r))
     mean, var = _quadratic_moments(J, A_inv, parts.H, K)
     g, h = var / (2.0 * mean), 2.0 * mean**2 / var
     p_value = chi2_sf(T / g, h)
@@ -169,11 +170,12 @@ def _quadratic_moments(J: np.ndarray, A_inv: np.ndarray, H: np.ndarray, K: np.nd
     with ``tr(K H) = sum_i tr(K_i H_ii)``, ``tr(K^2 H) = sum_i tr(K_i^2 H_ii)`` and ``tr((K H)^2) = tr(Z^2)``,
     ``Z = (sum_i J_i^T K_i J_i) A^-1`` (p, p).
     """
-    tr_K = float(np.einsum("nii->", K))
-    tr_KH = float(np.einsum("nij,nji->", K, H))
+    Ht = np.swapaxes(H, 1, 2)
+    tr_K = float(np.trace(K, axis1=1, axis2=2).sum())
+    tr_KH = float(np.sum(K * Ht))
     K2 = K @ K
-    Z = np.einsum("nki,nkl,nlj->ij", J, K, J) @ A_inv
-    tr_Q2 = float(np.einsum("nii->", K2)) - 2.0 * float(np.einsum("nij,nji->", K2, H)) + float(np.trace(Z @ Z))
+    Z = (np.swapaxes(J, 1, 2) @ K @ J).sum(axis=0) @ A_inv
+    tr_Q2 = float(np.trace(K2, axis1=1, axis2=2).sum()) - 2.0 * float(np.sum(K2 * Ht)) + float(np.trace(Z @ Z))
     return tr_K - tr_KH, 2.0 * tr_Q2
 
 
