@@ -152,3 +152,32 @@ def test_richer_models_need_residual_degrees_of_freedom_for_their_components() -
         r = ghe.calibrate(d.base_T_tcp[:7], d.cam_T_target[:7])
         assert r.noise_model == "isotropic", r.noise_model
         assert set(r.model_selection) == {"isotropic"}, r.model_selection
+
+
+def test_camera_screens_get_the_aic_allowance_on_few_stations_only(monkeypatch: pytest.MonkeyPatch) -> None:
+    """On 300 stations of isotropic robot noise (cap geometry, seeds 0-3) only the isotropic model is fitted:
+    without ALLOWANCE_MAX_STATIONS the camera models' AIC screen fits `target` in 1 of the 4 (measured)."""
+    from gtsam_handeye.paper import geometries, noise_cases
+
+    fitted: list[str] = []
+    fit = fitting.fit
+
+    def counting(term, model, *args, **kwargs):  # type: ignore[no-untyped-def]
+        fitted.append(model)
+        return fit(term, model, *args, **kwargs)
+
+    monkeypatch.setattr(fitting, "fit", counting)
+    for seed in range(4):
+        truth = geometries.cap_geometry(np.random.default_rng(seed), 300)
+        d = noise_cases.simulate_measurements(truth, noise_cases.CASES["robot_isotropic"],
+                                              np.random.default_rng([seed, 1]))
+        assert ghe.calibrate(d.base_T_tcp, d.cam_T_target).noise_model == "isotropic"
+    assert set(fitted) == {"isotropic"}
+    fitted.clear()
+    monkeypatch.setattr(fitting, "ALLOWANCE_MAX_STATIONS", 10**9)
+    for seed in range(4):
+        truth = geometries.cap_geometry(np.random.default_rng(seed), 300)
+        d = noise_cases.simulate_measurements(truth, noise_cases.CASES["robot_isotropic"],
+                                              np.random.default_rng([seed, 1]))
+        ghe.calibrate(d.base_T_tcp, d.cam_T_target)
+    assert "target" in fitted  # the rule is what keeps the fits away (the test can fail)

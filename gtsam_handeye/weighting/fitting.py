@@ -64,6 +64,11 @@ SCREEN_AFTER: dict[str, tuple[str, ...]] = {"sight": ("target",), "planar": ("ta
 #: cases of ``bench_noise`` (paper and cap geometries, 70 trials each, every model screened to the end): no
 #: model that passed its screen had a prediction above the isotropic BIC + 3.2.
 PRESCREEN_MARGIN = 8.0
+#: The camera models' screens get :func:`screen_allowance` on at most this many stations (motions), where the
+#: poses held in the screen are uncertain enough to make it a loose bound (measured on 10-30 stations). On more,
+#: the allowance (growing with log(rows)) let `target` and `sight` be fitted on isotropic data: 10,000 stations
+#: took 2.3 s instead of 0.5 s, for the same model kept.
+ALLOWANCE_MAX_STATIONS = 100
 #: The margin of models with one component more than the isotropic model ("target": the camera's rotation
 #: about the target's origin), whose quadratic prediction is close to the screen's end (measured on the paper's
 #: noise #1, OpenCV's protocol and PnP with robot noise, 15 data sets each: every model that passed had a
@@ -317,7 +322,7 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
                                     camera_covariances=covs,
                                     variances=variance.refine(known, groups))
         allowance = (screen_allowance(len(screen.labels) - len(simple.weighting.labels), sum(t.rows for t in terms))
-                     if any(g.name in CAMERA_GROUPS for g in groups) else 0.0)
+                     if term.size <= ALLOWANCE_MAX_STATIONS and any(g.name in CAMERA_GROUPS for g in groups) else 0.0)
         screened, complete = screen_model(screen, simple.values, bic_base,
                                           PRESCREEN_MARGINS.get(model, PRESCREEN_MARGIN) + allowance)
         if sub is None:
