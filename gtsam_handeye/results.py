@@ -32,6 +32,7 @@ Version 2 added the last three and the formulation "drift".
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -243,7 +244,7 @@ class CalibrationResult:
                             {"offset_s": self.time_offset, "std_s": self.time_offset_std,
                              "meaning": "camera clock minus robot clock"}),
             "formulation_reason": self.formulation_reason,
-            "covariance_check": _plain(self.covariance_check),
+            "covariance_check": copy.deepcopy(self.covariance_check),  # plain floats, bools, strings
         }
 
     @classmethod
@@ -363,17 +364,6 @@ def _read_extensions(data: dict[str, Any]) -> dict[str, Any]:
         out["time_offset"] = _number(offset["offset_s"], "time_offset.offset_s")
         out["time_offset_std"] = None if offset.get("std_s") is None else _number(offset["std_s"], "time_offset.std_s")
     return out
-
-
-def _plain(value: Any) -> Any:
-    """``value`` with numpy scalars as Python numbers (JSON-ready), mappings and lists walked."""
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 def pose_entry(name: str, pose: gtsam.Pose3, covariance: np.ndarray) -> dict[str, Any]:
