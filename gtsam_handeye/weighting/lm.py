@@ -58,6 +58,20 @@ class _State:
     iterations: int = 0
 
 
+def _damping(state: _State | _DenseState, params: gtsam.LevenbergMarquardtParams, accepted: bool,
+             stop: bool) -> bool:
+    """GTSAM's lambda schedule after one trial step: whether the iteration ends (lambda lowered after an
+    accepted step, raised after a rejected one until its upper bound)."""
+    if accepted:
+        state.lam = max(params.getlambdaLowerBound(), state.lam / params.getlambdaFactor())
+        state.iterations += 1
+        return True
+    if stop:
+        return True
+    state.lam *= params.getlambdaFactor()
+    return state.lam >= params.getlambdaUpperBound()
+
+
 def _iterate(graph: gtsam.NonlinearFactorGraph, state: _State, params: gtsam.LevenbergMarquardtParams,
              ordering: gtsam.Ordering, dims: dict[int, int]) -> None:
     """One LM iteration (GTSAM's ``iterate``: linearise, then raise lambda until a step is accepted)."""
@@ -83,13 +97,7 @@ def _iterate(graph: gtsam.NonlinearFactorGraph, state: _State, params: gtsam.Lev
         if accepted:
             release(state.values)
             state.values, state.error = new_values, new_error
-            state.lam = max(params.getlambdaLowerBound(), state.lam / params.getlambdaFactor())
-            state.iterations += 1
-            return
-        if stop:
-            return
-        state.lam *= params.getlambdaFactor()
-        if state.lam >= params.getlambdaUpperBound():
+        if _damping(state, params, accepted, stop):
             return
 
 
@@ -194,16 +202,11 @@ def _dense_iterate(state: _DenseState, keys: Sequence[int], system: Callable[[gt
                 if linear_change > np.finfo(float).eps * old_linear:
                     accepted = change / linear_change > MIN_MODEL_FIDELITY
                 stop = abs(change) < params.getRelativeErrorTol() * state.error
+        accepted = accepted and new is not None
         if accepted and new is not None:
             state.values, state.r, state.jacobian = new
             state.error = new_error
-            state.lam = max(params.getlambdaLowerBound(), state.lam / params.getlambdaFactor())
-            state.iterations += 1
-            return
-        if stop:
-            return
-        state.lam *= params.getlambdaFactor()
-        if state.lam >= params.getlambdaUpperBound():
+        if _damping(state, params, accepted, stop):
             return
 
 
