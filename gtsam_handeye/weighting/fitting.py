@@ -43,14 +43,20 @@ from gtsam_handeye.start import consensus
 from gtsam_handeye.weighting import camera_maps, camera_planar, rejection, variance
 from gtsam_handeye.weighting.camera_maps import STATION_ONLY_GROUPS, TARGET_GROUPS
 from gtsam_handeye.weighting.components import VarianceComponents
+from gtsam_handeye.weighting.screens import (
+    PRESCREEN_MARGIN,
+    SCREEN_INNER,
+    bic,
+    screen_allowance,
+    screen_model,
+    shape_parameters,
+)
 
 if TYPE_CHECKING:  # the pipeline's options: read here, built and checked by the pipeline's front doors
     from gtsam_handeye.pipeline.options import CalibrationOptions
 
 #: The per-axis model is screened on at most this many stations (evenly spread over the data).
 SCREEN_SUBSET = 1000
-#: Fixed-point iterations of a richer model's components in the screen (fewer only loosen its upper bound).
-SCREEN_INNER = 6
 #: A model that contains others is screened only when one of them passed its screen (forward selection:
 #: "axial" is "tool" and "camera" together, and "anisotropic" contains both; an error along one axis alone
 #: shows in the axial model of its sensor, half of it in the component of the two axes).
@@ -59,15 +65,10 @@ SCREEN_INNER = 6
 #: "planar" (the PnP covariance of a planar target predicted at each station's pose) likewise refines "target".
 SCREEN_AFTER: dict[str, tuple[str, ...]] = {"sight": ("target",), "planar": ("target",), "axial": ("tool", "camera"),
                                            "anisotropic": ("tool", "camera")}
-#: A richer model is screened to the end only when its first iteration's quadratic prediction of the BIC
-#: is below the isotropic model's plus this margin (:func:`screen_model`). Measured on the four Gaussian
-#: cases of ``bench_noise`` (paper and cap geometries, 70 trials each, every model screened to the end): no
-#: model that passed its screen had a prediction above the isotropic BIC + 3.2.
-PRESCREEN_MARGIN = 8.0
-#: The camera models' screens get :func:`screen_allowance` on at most this many stations (motions), where the
-#: poses held in the screen are uncertain enough to make it a loose bound (measured on 10-30 stations). On more,
-#: the allowance (growing with log(rows)) let `target` and `sight` be fitted on isotropic data: 10,000 stations
-#: took 2.3 s instead of 0.5 s, for the same model kept.
+#: The camera models' screens get :func:`~gtsam_handeye.weighting.screens.screen_allowance` on at most this
+#: many stations (motions), where the poses held in the screen are uncertain enough to make it a loose bound
+#: (measured on 10-30 stations). On more, the allowance (growing with log(rows)) let `target` and `sight` be
+#: fitted on isotropic data: 10,000 stations took 2.3 s instead of 0.5 s, for the same model kept.
 ALLOWANCE_MAX_STATIONS = 100
 #: The margin of models with one component more than the isotropic model ("target": the camera's rotation
 #: about the target's origin), whose quadratic prediction is close to the screen's end (measured on the paper's
@@ -142,11 +143,6 @@ def supported(groups: tuple[variance.NoiseGroup, ...], term: HandEyeTerm) -> boo
     return rows >= MIN_ROWS_PER_COMPONENT * (len(variance.component_labels(groups)) + shape_parameters(groups))
 
 
-def shape_parameters(groups: tuple[variance.NoiseGroup, ...]) -> int:
-    """The parameters of ``groups`` besides their variance components: a planar camera's half-sizes."""
-    return sum(camera_planar.SHAPE_PARAMETERS for g in groups if g.name == "camera_planar")
-
-
 def _cam_T_target(term: HandEyeTerm, values: gtsam.Values, options: CalibrationOptions) -> np.ndarray:
     """The stations' cam_T_target (n, 4, 4) [m] at ``values`` (a scale key's)."""
     poses = dict(zip(term.keys, read_variables(values, term.keys, term.key_dims)))
@@ -173,7 +169,8 @@ def with_shape(term: HandEyeTerm, groups: tuple[variance.NoiseGroup, ...], value
                options: CalibrationOptions, known: dict[str, float] | None = None) -> tuple[variance.NoiseGroup, ...]:
     """``groups`` with the planar camera group's half-sizes chosen at the poses ``values`` held
     (:func:`gtsam_handeye.weighting.camera_planar.choose_shape`: each candidate's components screened for
-    :data:`SCREEN_INNER` iterations, its log-likelihood compared); ``known``: sigmas to start from."""
+    :data:`~gtsam_handeye.weighting.screens.SCREEN_INNER` iterations, its log-likelihood compared);
+    ``known``: sigmas to start from."""
     terms, covs = _split(term, options)
     cam = _cam_T_target(term, values, options)
 
@@ -250,24 +247,6 @@ def _fit_groups(term: HandEyeTerm, model: str, groups: tuple[variance.NoiseGroup
     return Fit(weighting, graph, values, model, {}, np.ones(term.size, dtype=bool))
 
 
-def bic(weighting: VarianceComponents, values: gtsam.Values) -> float:
-    """Bayesian information criterion of the restricted likelihood, ``-2 (log L - log det N / 2) + k log(rows)``
-    of a fitted weighting (N: the information about the fitted poses; k components and shape parameters).
-
-    The components are restricted-likelihood (REML) estimates, and the models compared share the poses, so
-    their restricted likelihoods compare (the constant of the poses' p dimensions is left out). The plain
-    likelihood overstates a richer model's gain on few stations, whose residuals the fitted poses have shrunk:
-    with every model fitted, bench_noise's paper geometry (18 stations, isotropic robot noise) kept a richer
-    model in 12 of 200 trials by chance (hand-eye translation 1.033x the oracle), the restricted one in 6
-    (1.025x). With a singular information (the same for every model) the plain likelihood is used.
-    """
-    rows = sum(t.rows for t in weighting.terms)
-    logdet, _ = weighting.information_logdet(values)
-    restricted = weighting.log_likelihood(values) - (0.5 * logdet if np.isfinite(logdet) else 0.0)
-    parameters = len(weighting.labels) + shape_parameters(weighting.groups)
-    return float(-2.0 * restricted + parameters * np.log(rows))
-
-
 def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptions,
              start: np.ndarray | None = None, simple: Fit | None = None) -> Fit:
     """The model of :data:`gtsam_handeye.weighting.variance.MODELS` with the lowest BIC, the isotropic one first.
@@ -276,7 +255,7 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
     (its components estimated with the poses held, from the isotropic fit; on :data:`SCREEN_SUBSET`
     stations at most) and fitted only when its screened BIC is below the isotropic model's (the re-solve
     can only lower it); a screen whose first iteration predicts a BIC far above the isotropic one stops
-    there (:func:`screen_model`). Of the fitted models the one with the lowest BIC
+    there (:func:`~gtsam_handeye.weighting.screens.screen_model`). Of the fitted models the one with the lowest BIC
     ``-2 log L + k log(6 n)`` is kept. ``selection`` holds each model's BIC on all stations (the screen's
     upper bound for a model that was not fitted; absent when the screen used a subset). ``start``:
     optional start values of the isotropic model's components; ``simple``: the isotropic model's fit of
@@ -339,53 +318,6 @@ def fit_auto(term: HandEyeTerm, initial: gtsam.Values, options: CalibrationOptio
             best, best_bic = rich, selection[model]
     best.selection = selection
     return best
-
-
-def screen_allowance(extra: int, rows: int) -> float:
-    """How far above the isotropic model's BIC a richer model's screened BIC may be and the model still be
-    fitted: ``extra (log(rows) - 2)``, BIC's penalty of its ``extra`` components less AIC's, so that a model is
-    fitted when its AIC with the poses held is below the isotropic model's.
-
-    The screen holds the poses of the isotropic solution, where a model that moves them far has a loose upper
-    bound (bench_noise, paper geometry, the camera's errors dominant: in 13 of 200 trials the camera model's
-    screen ended 1-8 above the isotropic BIC, its full fit 3-26 below it). The fitted models are still chosen
-    by their BIC.
-    """
-    return max(extra, 0) * max(float(np.log(rows)) - 2.0, 0.0)
-
-
-def screen_model(screen: VarianceComponents, values: gtsam.Values, bic_base: float,
-                 margin: float = PRESCREEN_MARGIN) -> tuple[float, bool]:
-    """A richer model's screened BIC at the poses ``values`` held, and whether its screen ran to the end.
-
-    The screen is :data:`SCREEN_INNER` fixed-point iterations of its components from their start, then the
-    BIC. After the first iteration, the quadratic model of the restricted log-likelihood ``l`` of the
-    second (gradient ``(q - trace) / 2``, information ``S / 2``:
-    :class:`~gtsam_handeye.weighting.reml.RemlSums`) predicts the gain of the rest,
-    ``2 dl = (q - trace)^T S^-1 (q - trace) / 2``; a model whose predicted BIC stays above ``bic_base`` by
-    ``margin`` (:data:`PRESCREEN_MARGIN`, :data:`PRESCREEN_MARGINS`) is not screened further, and its BIC
-    after the first iteration (an upper bound of its BIC: a point of the model) is returned with False. The
-    iterations are those of one uninterrupted screen
-    (:meth:`~gtsam_handeye.weighting.components.VarianceComponents.reestimate`), so a model screened to the end
-    has the same components as without the prediction.
-    """
-    start = np.asarray(screen.variances, dtype=float)
-    screen.reestimate(values, inner=1, whiten=False)
-    theta = np.asarray(screen.variances, dtype=float)
-    first = bic(screen, values)
-    if (np.abs(theta - start) <= 1e-4 * np.maximum(theta, 1e-300)).all():  # the screen's own stop (_estimate's tol)
-        return first, True
-    point = screen._point(values)
-    q, trace, S = point.sums(point.covariances(theta), None, True)
-    g = q - trace
-    try:
-        gain = 0.5 * float(g @ np.linalg.solve(S, g)) if S is not None else np.inf
-    except np.linalg.LinAlgError:
-        gain = np.inf
-    if np.isfinite(gain) and gain >= 0.0 and first - gain >= bic_base + margin:
-        return first, False
-    screen.reestimate(values, inner=SCREEN_INNER - 1, whiten=False)
-    return bic(screen, values), True
 
 
 def mahalanobis(term: HandEyeTerm, fitted: Fit, options: CalibrationOptions) -> np.ndarray:
